@@ -1,0 +1,38 @@
+# Two commands do everything: `make stimuli` (the main job) and `make test`.
+# Both run `make setup` first, which is idempotent: it installs only what is missing.
+
+PY      := .venv/bin/python
+PIP     := .venv/bin/pip
+APT_PKGS := libllvm19
+CONFIG  ?= config/default.toml
+
+.PHONY: setup stimuli test bench clean
+
+setup: .venv/.installed
+
+# Re-run the install whenever the package metadata changes.
+.venv/.installed: pyproject.toml
+	@missing=""; for p in $(APT_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "setup: installing Debian packages:$$missing"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	fi
+	@[ -x $(PY) ] || python3 -m venv .venv
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q -e '.[test]'
+	@touch $@
+
+stimuli: setup
+	$(PY) -m stimuli.cli make --config $(CONFIG)
+
+test: setup
+	$(PY) -m pytest -q
+
+bench: setup
+	$(PY) bench/stats.py
+	$(PY) bench/similarity.py
+	$(PY) bench/substitution.py
+
+clean:
+	rm -rf out cache .pytest_cache

@@ -1,0 +1,195 @@
+"""Project configuration: TOML files under ``config/`` → typed, validated objects.
+
+This is the one place where settings are read.  Each TOML table maps to a
+frozen dataclass below; every field declares its type and, where it has one,
+its admissible range.  An unknown key, a wrong type or an impossible value is a
+:class:`ConfigError` whose message names the file, the dotted key and what was
+expected, e.g.::
+
+    config/default.toml: quantize.eps[2]: expected a number >= 0, got -3
+
+Later parts of the project add their own tables here (``render``,
+``experiment``, ``analysis``) in the same style.
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "default.toml"
+
+
+class ConfigError(ValueError):
+    """A configuration file that cannot be used; the message says where and why."""
+
+
+def _check(lo=None, hi=None, lo_open=False, choices=None, nonempty=False):
+    """Field metadata: bounds (inclusive unless ``lo_open``) or allowed values."""
+    return {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "nonempty": nonempty}
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    #: Where results (statistics tables, figures, stimuli) are written.
+    dir: str = "out"
+    #: Where content-addressed intermediate results (BTF caches, indices) live.
+    cache_dir: str = "cache"
+
+
+@dataclass(frozen=True)
+class MaterialsConfig:
+    #: Recipe names of :mod:`stimuli.synth.recipes` or paths to real BTF data
+    #: (a UBO2003 folder/zip, a UTIA folder, or a ``.btf`` cache folder).
+    names: tuple[str, ...] = field(default=("alu", "corduroy", "fabric_dark", "leather_dark",
+                                            "leather_light", "impalla", "wood_dark", "wool"),
+                                   metadata=_check(nonempty=True))
+    #: Validation set (paper, Section 8).
+    validation: tuple[str, ...] = ()
+    #: Spatial size of synthetic materials, in texels (square).
+    size: int = field(default=64, metadata=_check(lo=1, hi=4096))
+    #: Directions per ring kept of the 81 (0 = all 81).  Small values for tests.
+    per_ring: int = field(default=0, metadata=_check(lo=0, hi=24))
+    #: Supersampling per texel side when synthesising.
+    supersample: int = field(default=2, metadata=_check(lo=1, hi=8))
+    #: Seed of the synthetic micro-geometry; materials are deterministic for it.
+    seed: int = field(default=2008, metadata=_check(lo=0))
+    #: Storage type of the BTF cache.
+    dtype: str = field(default="float32", metadata=_check(choices=("float32", "float16")))
+
+
+@dataclass(frozen=True)
+class StatisticsConfig:
+    #: Images per streaming chunk (bounds the float64 working memory).
+    chunk_images: int = field(default=256, metadata=_check(lo=1))
+
+
+@dataclass(frozen=True)
+class QuantizeConfig:
+    #: Luminance-difference thresholds ε in L* units (Section 5, Figure 4).
+    eps: tuple[float, ...] = field(default=(3.0, 6.0, 9.0, 12.0, 15.0, 18.0),
+                                   metadata=_check(lo=0.0, nonempty=True))
+    #: View-distance limit η of hemiDist (default 0.8 ≈ 47°).
+    eta: float = field(default=0.8, metadata=_check(lo=0.0, hi=2.0))
+
+
+@dataclass(frozen=True)
+class Config:
+    output: OutputConfig = OutputConfig()
+    materials: MaterialsConfig = MaterialsConfig()
+    statistics: StatisticsConfig = StatisticsConfig()
+    quantize: QuantizeConfig = QuantizeConfig()
+    #: The file this was read from (for messages); not a TOML key.
+    source: str = field(default="<defaults>", metadata={"internal": True})
+
+    def resolve(self, path: str) -> Path:
+        """A path from the config, relative to the project root (the folder above config/)."""
+        p = Path(path)
+        if p.is_absolute() or self.source == "<defaults>":
+            return p
+        return Path(self.source).resolve().parent.parent / p
+
+
+# --- loading --------------------------------------------------------------
+
+def _type_name(tp) -> str:
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        return f"a list of {_type_name(typing.get_args(tp)[0])}s"
+    return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(
+        tp, getattr(tp, "__name__", str(tp)))
+
+
+def _convert_scalar(value, tp, where: str):
+    if tp is bool:
+        ok = isinstance(value, bool)
+    elif tp is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif tp is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    elif tp is str:
+        ok = isinstance(value, str)
+    else:  # pragma: no cover - a programming error in this module
+        raise TypeError(tp)
+    if not ok:
+        raise ConfigError(f"{where}: expected {_type_name(tp)}, got {value!r}")
+    return value
+
+
+def _check_value(value, meta: dict, tp, where: str):
+    lo, hi = meta.get("lo"), meta.get("hi")
+    bad = (lo is not None and (value <= lo if meta.get("lo_open") else value < lo)) or \
+          (hi is not None and value > hi)
+    if isinstance(value, float) and value != value:
+        bad = True
+    if bad:
+        rng = []
+        if lo is not None:
+            rng.append(f"{'>' if meta.get('lo_open') else '>='} {lo}")
+        if hi is not None:
+            rng.append(f"<= {hi}")
+        raise ConfigError(f"{where}: expected {_type_name(tp)} {' and '.join(rng)}, got {value!r}")
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{where}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
+
+
+def _build(cls, table: dict, where: str):
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table, got {table!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}.{unknown[0]}: unknown key (expected one of: "
+                          f"{', '.join(fields)})".replace(": .", ": "))
+    kwargs = {}
+    for name, value in table.items():
+        f, tp, key = fields[name], hints[name], f"{where}.{name}".lstrip(".")
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = _build(tp, value, key)
+            continue
+        meta = dict(f.metadata)
+        if typing.get_origin(tp) is tuple:
+            if not isinstance(value, list):
+                raise ConfigError(f"{key}: expected {_type_name(tp)}, got {value!r}")
+            if meta.get("nonempty") and not value:
+                raise ConfigError(f"{key}: expected a non-empty list")
+            item_tp = typing.get_args(tp)[0]
+            items = []
+            for k, item in enumerate(value):
+                item = _convert_scalar(item, item_tp, f"{key}[{k}]")
+                _check_value(item, meta, item_tp, f"{key}[{k}]")
+                items.append(item)
+            kwargs[name] = tuple(items)
+        else:
+            value = _convert_scalar(value, tp, key)
+            _check_value(value, meta, tp, key)
+            kwargs[name] = value
+    return cls(**kwargs)
+
+
+def load_config(path=None) -> Config:
+    """Read and validate a TOML configuration (the default one if ``path`` is None)."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read configuration ({e.strerror})") from None
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML ({e})") from None
+    try:
+        cfg = _build(Config, table, "")
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+    return dataclasses.replace(cfg, source=str(path))
