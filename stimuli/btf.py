@@ -131,7 +131,8 @@ class BTF:
                 out[v] = self.images[v]
             out.flush()
             del out
-            stored = load(tmp)  # hash what was written, after any float16 rounding
+            # hash what was written, after any float16 rounding
+            stored = BTF(np.load(tmp / "images.npy", mmap_mode="r"), self.lights, self.views)
             meta = {"format": FORMAT_VERSION, "lights": self.lights.to_dict(),
                     "views": self.views.to_dict(), "provenance": self.provenance,
                     "content_hash": stored.content_hash()}

@@ -12,16 +12,28 @@ float32 inputs near black or above white lose nothing.
 References
 ----------
 IEC 61966-2-1:1999 (sRGB transfer function and primaries).
+SMPTE RP 177-1993 (deriving the RGB → XYZ matrix from primaries and white).
 CIE 15:2004, Colorimetry, 3rd ed. (CIE 1976 L*a*b*).
 """
 from __future__ import annotations
 
 import numpy as np
 
-#: Linear sRGB → XYZ for D65 white (IEC 61966-2-1, rounded as in the standard).
-RGB_TO_XYZ = np.array([[0.4124, 0.3576, 0.1805],
-                       [0.2126, 0.7152, 0.0722],
-                       [0.0193, 0.1192, 0.9505]])
+#: CIE xy chromaticities of the sRGB primaries and of the D65 white (IEC 61966-2-1).
+SRGB_PRIMARIES_XY = np.array([[0.64, 0.33], [0.30, 0.60], [0.15, 0.06]])
+D65_XY = np.array([0.3127, 0.3290])
+
+
+def _rgb_to_xyz_matrix(primaries_xy: np.ndarray, white_xy: np.ndarray) -> np.ndarray:
+    """The normalised primary matrix (SMPTE RP 177): RGB (1, 1, 1) maps to the white with Y = 1."""
+    def xyz(xy):
+        return np.array([xy[0] / xy[1], 1.0, (1.0 - xy[0] - xy[1]) / xy[1]])
+    P = np.stack([xyz(p) for p in primaries_xy], axis=1)
+    return P * np.linalg.solve(P, xyz(white_xy))
+
+
+#: Linear sRGB → XYZ for the D65 white, derived from the primaries in float64.
+RGB_TO_XYZ = _rgb_to_xyz_matrix(SRGB_PRIMARIES_XY, D65_XY)
 XYZ_TO_RGB = np.linalg.inv(RGB_TO_XYZ)
 #: D65 white in XYZ with Y_n = 1 (the row sums of RGB_TO_XYZ).
 WHITE_D65 = RGB_TO_XYZ.sum(axis=1)

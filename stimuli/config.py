@@ -102,7 +102,8 @@ class Config:
 def _type_name(tp) -> str:
     origin = typing.get_origin(tp)
     if origin is tuple:
-        return f"a list of {_type_name(typing.get_args(tp)[0])}s"
+        item = _type_name(typing.get_args(tp)[0]).split(" ", 1)[1]
+        return f"a list of {'numbers' if item == 'number' else item + 's'}"
     return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(
         tp, getattr(tp, "__name__", str(tp)))
 
@@ -149,8 +150,8 @@ def _build(cls, table: dict, where: str):
     fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
     unknown = sorted(set(table) - set(fields))
     if unknown:
-        raise ConfigError(f"{where}.{unknown[0]}: unknown key (expected one of: "
-                          f"{', '.join(fields)})".replace(": .", ": "))
+        key = f"{where}.{unknown[0]}".lstrip(".")
+        raise ConfigError(f"{key}: unknown key (expected one of: {', '.join(fields)})")
     kwargs = {}
     for name, value in table.items():
         f, tp, key = fields[name], hints[name], f"{where}.{name}".lstrip(".")

@@ -1,0 +1,155 @@
+"""``stimuli``: prepare the materials and stimuli of the experiment.
+
+Sub-commands::
+
+    stimuli make     [--config F]            everything `make stimuli` does
+    stimuli synth    NAME... [--size N]      synthesise recipes into the cache
+    stimuli stats    MATERIAL... [--csv F]   Table 1: σ1, σ2, σ3 and L, a, b variances
+    stimuli quantize MATERIAL... --eps ...   Section 5: substitution indices, k(ε), maps
+
+A user's mistake (a bad config key, a missing file, an unknown recipe) is one
+line on stderr naming what is wrong, and exit status 2; never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import sys
+import time
+from pathlib import Path
+
+from .btf import BTFError
+from .config import ConfigError, load_config
+from .materials import MaterialError, resolve_material
+
+log = logging.getLogger("stimuli")
+
+USER_ERRORS = (ConfigError, BTFError, MaterialError, FileNotFoundError)
+
+
+def _config(args):
+    cfg = load_config(args.config)
+    overrides = {k: getattr(args, k) for k in ("size", "per_ring", "seed")
+                 if getattr(args, k, None) is not None}
+    if overrides:
+        cfg = dataclasses.replace(cfg, materials=dataclasses.replace(cfg.materials, **overrides))
+    return cfg
+
+
+def _statistics(cfg, names, progress=True):
+    from .statistics import btf_statistics
+
+    rows, extra = {}, {}
+    for name in names:
+        btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir), progress)
+        t0 = time.perf_counter()
+        try:
+            rows[Path(name).stem if Path(name).exists() else name] = btf_statistics(
+                btf.images, chunk_images=cfg.statistics.chunk_images, progress=progress,
+                label=f"{name}: statistics")
+        except ValueError as e:
+            raise BTFError(f"{name}: {e}") from None
+        H, W = btf.shape_xy
+        extra[name] = {"ni": btf.ni, "nv": btf.nv, "height": H, "width": W}
+        log.info("%s: statistics of %d images of %dx%d texels in %.2f s", name, btf.n_images,
+                 H, W, time.perf_counter() - t0)
+    return rows, extra
+
+
+def cmd_stats(args) -> int:
+    from .stats_table import format_table, write_csv
+
+    cfg = _config(args)
+    rows, extra = _statistics(cfg, args.materials)
+    print(format_table(rows))
+    out = Path(args.csv) if args.csv else cfg.resolve(cfg.output.dir) / "statistics.csv"
+    write_csv(rows, out, extra)
+    log.info("wrote %s", out)
+    return 0
+
+
+def cmd_synth(args) -> int:
+    cfg = _config(args)
+    for name in args.names:
+        btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir))
+        print(f"{name}: {btf.nv} views x {btf.ni} lights, {btf.shape_xy[0]}x{btf.shape_xy[1]} texels")
+    return 0
+
+
+def cmd_make(args) -> int:
+    """The main job: every configured material → statistics (and what later stages add)."""
+    from .stats_table import format_table, write_csv
+
+    cfg = _config(args)
+    names = list(cfg.materials.names) + list(cfg.materials.validation)
+    log.info("config %s: %d materials at %d texels", cfg.source, len(names), cfg.materials.size)
+    rows, extra = _statistics(cfg, names)
+    print(format_table(rows))
+    out = cfg.resolve(cfg.output.dir) / "statistics.csv"
+    write_csv(rows, out, extra)
+    log.info("wrote %s", out)
+    return 0
+
+
+def _add_common(p):
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="TOML configuration (default: config/default.toml)")
+    p.add_argument("--size", type=int, default=None, help="override materials.size (texels)")
+    p.add_argument("--per-ring", type=int, default=None, dest="per_ring",
+                   help="override materials.per_ring (directions kept per ring, 0 = all 81)")
+    p.add_argument("--seed", type=int, default=None, help="override materials.seed")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="stimuli", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    ap.add_argument("-q", "--quiet", action="store_true", help="warnings only")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("make", help="synthesise or load every configured material and "
+                                    "write its statistics (what `make stimuli` runs)")
+    _add_common(p)
+    p.set_defaults(func=cmd_make)
+
+    p = sub.add_parser("synth", help="synthesise recipes into the cache")
+    p.add_argument("names", nargs="+", metavar="NAME", help="recipe names")
+    _add_common(p)
+    p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("stats", help="Table 1: sigma1-3 and L, a, b variances of materials")
+    p.add_argument("materials", nargs="+", metavar="MATERIAL",
+                   help="recipe name, .btf cache folder, or UBO2003/UTIA folder or zip")
+    p.add_argument("--csv", default=None, help="CSV output (default: OUTPUT_DIR/statistics.csv)")
+    _add_common(p)
+    p.set_defaults(func=cmd_stats)
+
+    try:
+        from . import quantize
+    except ImportError:  # the quantisation stage is optional while it is being built
+        quantize = None
+    if quantize is not None:
+        p = sub.add_parser("quantize", help="Section 5: substitution indices I(eps), k(eps), maps")
+        quantize.add_arguments(p)
+        p.set_defaults(func=quantize.run)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
+    logging.basicConfig(level=level, format="%(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except USER_ERRORS as e:
+        print(f"stimuli: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("stimuli: interrupted; finished outputs are kept, nothing partial is left",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

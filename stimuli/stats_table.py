@@ -1,0 +1,38 @@
+"""Table 1 of the paper, as a console table and a CSV file."""
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+from .atomic import atomic_write_text
+from .statistics import FIELDS, BTFStatistics
+
+_HEAD = {"var_L": "L", "var_a": "a", "var_b": "b",
+         "sigma1": "sigma1", "sigma2": "sigma2", "sigma3": "sigma3"}
+
+
+def format_table(rows: dict[str, BTFStatistics]) -> str:
+    """A Table-1-like text table: variances (L*²) and, in brackets, standard deviations."""
+    name_w = max([len("material")] + [len(n) for n in rows])
+    cells = [f"{_HEAD[f]:>16}" for f in FIELDS]
+    lines = [f"{'material':<{name_w}}" + "".join(cells),
+             f"{'':<{name_w}}" + "".join(f"{'var (sd)':>16}" for _ in FIELDS)]
+    for name, st in rows.items():
+        sd = st.sd()
+        lines.append(f"{name:<{name_w}}" + "".join(
+            f"{getattr(st, f):>9.1f} ({sd[f]:4.1f})" for f in FIELDS))
+    return "\n".join(lines)
+
+
+def write_csv(rows: dict[str, BTFStatistics], path, extra: dict[str, dict] | None = None) -> Path:
+    """One row per material: the variances, their standard deviations (``sd_*``) and ``extra``."""
+    buf = io.StringIO()
+    first = next(iter(rows.values())).as_row()
+    extra = extra or {}
+    extra_cols = sorted({k for e in extra.values() for k in e})
+    w = csv.DictWriter(buf, fieldnames=["material"] + list(first) + extra_cols)
+    w.writeheader()
+    for name, st in rows.items():
+        w.writerow({"material": name, **st.as_row(), **extra.get(name, {})})
+    return atomic_write_text(path, buf.getvalue())

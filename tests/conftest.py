@@ -1,0 +1,15 @@
+import numpy as np
+import pytest
+
+from stimuli.btf import BTF
+from stimuli.directions import ring_subset, ubo81
+
+
+@pytest.fixture
+def small_btf():
+    """A random BTF with ni != nv and non-square texels, so transposes show."""
+    rng = np.random.default_rng(7)
+    lights = ring_subset(ubo81(), 2)        # 11 lights
+    views = ring_subset(ubo81(), 1)         # 6 views
+    imgs = rng.random((len(views), len(lights), 5, 4, 3)).astype(np.float32)
+    return BTF(imgs, lights, views, {"source": "test"})
