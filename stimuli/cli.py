@@ -43,15 +43,16 @@ def _statistics(cfg, names, progress=True):
     rows, extra = {}, {}
     for name in names:
         btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir), progress)
+        label = Path(name).stem if Path(name).exists() else name
         t0 = time.perf_counter()
         try:
-            rows[Path(name).stem if Path(name).exists() else name] = btf_statistics(
+            rows[label] = btf_statistics(
                 btf.images, chunk_images=cfg.statistics.chunk_images, progress=progress,
                 label=f"{name}: statistics")
         except ValueError as e:
             raise BTFError(f"{name}: {e}") from None
         H, W = btf.shape_xy
-        extra[name] = {"ni": btf.ni, "nv": btf.nv, "height": H, "width": W}
+        extra[label] = {"ni": btf.ni, "nv": btf.nv, "height": H, "width": W}
         log.info("%s: statistics of %d images of %dx%d texels in %.2f s", name, btf.n_images,
                  H, W, time.perf_counter() - t0)
     return rows, extra
