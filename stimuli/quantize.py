@@ -30,13 +30,13 @@ import math
 import os
 import sys
 import time
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import btf as btf_mod
+from .atomic import atomic_path
 from .btf import BTF, BTFError, stored_hash
 from .similarity import similarity_from_btf
 from .substitution import check_index, preserved_count, substitution_indices
@@ -104,15 +104,9 @@ def cache_key(btf_hash: str, eps, eta: float) -> str:
 
 
 def _atomic_bytes(path: Path, data: bytes) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{uuid.uuid4().hex[:8]}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(data)
+    return Path(path)
 
 
 def _npy_bytes(arr) -> bytes:
@@ -240,23 +234,25 @@ def material_name(name_or_path: str) -> str:
     return p.name or str(name_or_path)
 
 
-def resolve_material(name_or_path: str, cfg=None) -> BTF:
+def resolve_material(name_or_path: str, cfg=None, cache_dir=None) -> BTF:
     """The BTF a MATERIAL argument names.
 
     A ``.btf`` cache folder (or any folder with the cache's ``meta.json`` and
     ``images.npy``) is loaded memory-mapped; another existing path goes to
-    :func:`stimuli.readers.read_btf` (UBO2003/UTIA folders and zips).  A user
-    mistake raises ``SystemExit`` with a message naming the input.
+    :func:`stimuli.readers.read_btf` (UBO2003/UTIA folders and zips); anything
+    else is taken as a synthetic recipe name (:func:`stimuli.materials.resolve_material`,
+    synthesised into ``cache_dir`` once).  A user mistake raises ``SystemExit``
+    with a message naming the input.
     """
     p = Path(name_or_path)
-    if p.suffix == btf_mod.CACHE_SUFFIX or (p / "meta.json").is_file():
-        if not p.exists():
-            raise SystemExit(f"quantize: BTF cache {str(p)!r} does not exist")
-        try:
-            return btf_mod.load(p)
-        except BTFError as e:
-            raise SystemExit(f"quantize: {e}") from None
+    if p.suffix == btf_mod.CACHE_SUFFIX and not p.exists():
+        raise SystemExit(f"quantize: BTF cache {str(p)!r} does not exist")
     if p.exists():
+        if p.suffix == btf_mod.CACHE_SUFFIX or (p / "meta.json").is_file():
+            try:
+                return btf_mod.load(p)
+            except BTFError as e:
+                raise SystemExit(f"quantize: {e}") from None
         try:
             from .readers import read_btf
         except ImportError:
@@ -266,8 +262,24 @@ def resolve_material(name_or_path: str, cfg=None) -> BTF:
             return read_btf(p)
         except (ValueError, OSError) as e:
             raise SystemExit(f"quantize: cannot read BTF data {str(p)!r}: {e}") from None
-    raise SystemExit(f"quantize: material {str(name_or_path)!r} not found (expected a .btf cache "
-                     "folder, a UBO2003/UTIA folder or zip, or a recipe name)")
+    not_found = (f"quantize: material {str(name_or_path)!r} not found (expected a .btf cache "
+                 "folder, a UBO2003/UTIA folder or zip, or a synthetic recipe name)")
+    try:
+        from .materials import MaterialError
+        from .materials import resolve_material as resolve_any
+    except ImportError:
+        raise SystemExit(not_found) from None
+    if cfg is None:
+        from .config import load_config
+        cfg = load_config()
+    if cache_dir is None:
+        cache_dir = cfg.resolve(cfg.output.cache_dir)
+    try:
+        return resolve_any(str(name_or_path), cfg.materials, Path(cache_dir))
+    except (MaterialError, BTFError) as e:
+        raise SystemExit(f"quantize: {e}") from None
+    except ImportError as e:  # a recipe needs the renderer
+        raise SystemExit(f"{not_found}; synthesis is unavailable here ({e})") from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -312,7 +324,7 @@ def run(args) -> int:
     results = {}
     for arg, name in zip(args.materials, names):
         try:
-            btf = resolve_material(arg, cfg)
+            btf = resolve_material(arg, cfg, cache)
         except SystemExit as e:
             print(e, file=sys.stderr)
             return 2

@@ -12,11 +12,11 @@ written under a temporary name and renamed, so a figure on disk is complete.
 """
 from __future__ import annotations
 
-import os
-import uuid
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_path
 
 #: Map colours: preserved, substituted (Figure 5: black and green).
 PRESERVED_RGB = (0.0, 0.0, 0.0)
@@ -32,16 +32,9 @@ def _figure(figsize):
 
 
 def _save(fig, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp-{uuid.uuid4().hex[:8]}.png")
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return Path(path)
 
 
 def map_image(index, ni: int, nv: int) -> np.ndarray:

@@ -302,13 +302,19 @@ def pyramid(L, shape_xy, grids=None, chunk_images: int = 256) -> tuple[np.ndarra
 
 
 def default_grids(H: int, W: int) -> tuple[int, ...]:
-    """Pyramid grid sides: 8×8 blocks always, 32×32 as well from 128 texels up
-    (where the full evaluation costs ≥ 16× the 32×32 bound)."""
+    """Pyramid grid sides, coarse first.
+
+    An 8×8 grid costs 64 differences per pair; from 128 texels up a 32×32 grid
+    is added, which costs ≤ 1/16 of the full evaluation it may save.  Below 32
+    texels a grid of a quarter of the side keeps the bound cheap (1/16).
+    """
     side = min(H, W)
     if side >= 128:
         return (8, 32)
-    if side >= 16:
+    if side >= 32:
         return (8,)
+    if side >= 4:
+        return (side // 4,)
     return ()
 
 
