@@ -74,10 +74,12 @@ def synthesize_surface(surface: Surface, size: int = 64, lights: Directions | No
     """Render the BTF of an explicit :class:`Surface` (for tests and custom materials)."""
     from . import trace
     lights, views = _directions(lights), _directions(views)
-    images = trace.render_btf(surface, int(size), lights, views, int(supersample), progress, desc)
+    info: dict = {}
+    images = trace.render_btf(surface, int(size), lights, views, int(supersample), progress, desc,
+                              info)
     prov = {"source": "synthetic", "generator": f"stimuli.synth v{GENERATOR_VERSION}",
             "size": int(size), "supersample": int(supersample), "resolution": surface.n,
-            "variant": trace.mitsuba()[0].variant()}
+            "variant": trace.mitsuba()[0].variant(), "missed_rays": info["missed_rays"]}
     prov.update(provenance or {})
     return BTF(images, lights, views, prov)
 

@@ -57,6 +57,11 @@ MAX_THETA = 88.0
 MAX_LANES = 1 << 21
 #: Number of sky directions of the openness map.
 OPENNESS_DIRECTIONS = 32
+#: Offset of the mesh (and the maps with it) from the texel grid, in grid cells (x, y).
+#: Texel and sub-texel centres are dyadic fractions of the tile; without the offset a
+#: ray at φ = 0°, 45° or 90° through such a point runs exactly along triangle edges and
+#: can slip through the mesh.  Different x and y offsets also keep the diagonals clear.
+GRID_OFFSET = (0.3183, 0.1416)
 
 _modules = None
 
@@ -112,17 +117,23 @@ class HeightFieldScene:
     surface : Surface
     margin : float
         How far beyond the unit tile the mesh must extend (tile units).
+    smooth_normals : bool
+        Shade with normals interpolated from the vertices (central differences)
+        instead of the triangles' own.  Smooth normals bleed the tilt of a steep
+        wall one grid cell into the flat faces beside it (dark fringes along tile
+        and groove edges at grazing light), so the default is the facet normal,
+        which is exactly the geometry that casts the shadows; supersampling
+        averages the facets.
     """
 
-    def __init__(self, surface: Surface, margin: float):
+    def __init__(self, surface: Surface, margin: float, smooth_normals: bool = False):
         mi, dr = mitsuba()
         self.surface = surface
         n = surface.n
         m = int(np.clip(np.ceil(margin * n) + 1, 1, 4 * n))
         idx = np.arange(-m, n + m + 1)
         w = idx.size
-        xs = idx / n
-        X, Y = np.meshgrid(xs, xs, indexing="xy")
+        X, Y = np.meshgrid((idx + GRID_OFFSET[0]) / n, (idx + GRID_OFFSET[1]) / n, indexing="xy")
         Z = surface.height[np.ix_(idx % n, idx % n)]
         nrm = surface.normals()[np.ix_(idx % n, idx % n)]
         verts = np.stack([X, Y, Z], axis=-1).reshape(-1, 3)
@@ -131,10 +142,12 @@ class HeightFieldScene:
         # counter-clockwise seen from +z, so geometric normals point up
         faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3),
                                 np.stack([a, d, c], -1).reshape(-1, 3)])
-        mesh = mi.Mesh("heightfield", verts.shape[0], faces.shape[0], has_vertex_normals=True)
+        mesh = mi.Mesh("heightfield", verts.shape[0], faces.shape[0],
+                       has_vertex_normals=bool(smooth_normals))
         params = mi.traverse(mesh)
         params["vertex_positions"] = mi.Float(verts.astype(np.float32).ravel())
-        params["vertex_normals"] = mi.Float(nrm.astype(np.float32).reshape(-1))
+        if smooth_normals:
+            params["vertex_normals"] = mi.Float(nrm.astype(np.float32).reshape(-1))
         params["faces"] = mi.UInt32(faces.astype(np.uint32).ravel())
         params.update()
         self.scene = mi.load_dict({"type": "scene", "heightfield": mesh})
@@ -170,7 +183,8 @@ class HeightFieldScene:
         dirs = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1.0 - r * r)], -1)
         if s.relief <= 0:
             return np.ones((n, n))
-        x, y = np.meshgrid(np.arange(n) / n, np.arange(n) / n, indexing="xy")
+        x, y = np.meshgrid((np.arange(n) + GRID_OFFSET[0]) / n,
+                           (np.arange(n) + GRID_OFFSET[1]) / n, indexing="xy")
         p = np.stack([x, y, s.height], -1).reshape(-1, 3) + self.eps * s.normals().reshape(-1, 3)
         seen = np.zeros(n * n)
         top = self.zmax + self.delta
@@ -182,7 +196,7 @@ class HeightFieldScene:
     def lookup(self, q: np.ndarray) -> np.ndarray:
         """Bilinear, periodic lookup of the material maps at tile points ``q`` (R, 2)."""
         n = self.surface.n
-        g = np.asarray(q, dtype=np.float64) * n
+        g = np.asarray(q, dtype=np.float64) * n - np.asarray(GRID_OFFSET)
         g0 = np.floor(g)
         f = g - g0
         i0 = g0.astype(np.int64) % n
@@ -310,11 +324,14 @@ def subtexel_points(size: int, supersample: int) -> np.ndarray:
 
 
 def render_btf(surface: Surface, size: int, lights: Directions, views: Directions,
-               supersample: int = 2, progress: bool = False, desc: str = "synth") -> np.ndarray:
+               supersample: int = 2, progress: bool = False, desc: str = "synth",
+               info: dict | None = None) -> np.ndarray:
     """Images ``(nv, ni, size, size, 3)`` float32 of a surface, one view at a time.
 
     Texel ``(y, x)`` covers ``[x/size, (x+1)/size) × [y/size, (y+1)/size)`` of the tile
-    (column x along s, row y along t) and averages ``supersample²`` rays.
+    (column x along s, row y along t) and averages ``supersample²`` rays.  If given,
+    ``info`` receives ``missed_rays`` (primary rays that found no surface and fell
+    back to the mean plane; 0 unless θ > MAX_THETA) and ``margin`` (tile units).
     """
     if size < 1 or supersample < 1:
         raise ValueError("size and supersample must be >= 1")
@@ -327,10 +344,14 @@ def render_btf(surface: Surface, size: int, lights: Directions, views: Direction
         from tqdm import tqdm
         it = tqdm(it, desc=desc, unit="view", leave=False)
     ss = supersample
+    missed = 0
     for v in it:
         wo = views.vectors[v]
         hit = hf.trace_view(wo, uv)
+        missed += hit["missed"]
         val = hf.shade(hit, wo, L)                               # (ni, R, 3)
         val = val.reshape(len(lights), size, ss, size, ss, 3)
         out[v] = val.mean(axis=(2, 4), dtype=np.float64)
+    if info is not None:
+        info.update(missed_rays=int(missed), margin=float(hf.extent))
     return out
