@@ -156,7 +156,7 @@ def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None) -> QuantizeResu
         got = _load_cached(cfile, eps, eta, ni, nv)
         if got is not None:
             indices, stats = got
-            log.info("quantize: cache hit %s", cfile)
+            log.info("cache hit %s", cfile)
             return QuantizeResult(eps, eta, indices, (indices < 0).sum(axis=1).astype(np.int64),
                                   ni, nv, key, True, stats)
     t0 = time.perf_counter()
@@ -174,7 +174,7 @@ def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None) -> QuantizeResu
         np.savez(buf, indices=indices, eps=eps, eta=np.float64(eta), k=k,
                  stats=np.array(json.dumps(stats)))
         _atomic_bytes(cfile, buf.getvalue())
-        log.info("quantize: computed and cached %s in %.1f s", cfile, stats["total_seconds"])
+        log.info("computed and cached %s in %.1f s", cfile, stats["total_seconds"])
     return QuantizeResult(eps, eta, indices, k, ni, nv, key, False, stats)
 
 
@@ -333,7 +333,7 @@ def run(args) -> int:
         folder = write_outputs(name, res, out, figures)
         ks = ", ".join(f"k({e:g})={k}" for e, k in zip(res.eps, res.k))
         how = "cached" if res.from_cache else f"computed in {time.perf_counter() - t:.1f} s"
-        print(f"{name}: {btf.ni}x{btf.nv} images, eta={eta:g}: {ks} [{how}] -> {folder}")
+        print(f"{name}: {btf.ni} lights x {btf.nv} views, eta={eta:g}: {ks} [{how}] -> {folder}")
         results[name] = res
     write_summary(results, out, figures)
     return 0

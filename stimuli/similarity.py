@@ -44,12 +44,16 @@ drift by ~1e-4 L*, this stays near 1e-6.
 Cost model
 ----------
 Work is ``N_eval · H·W`` absolute differences for the ``N_eval`` evaluated pairs
-(≈ 10¹⁰ per second per core here) plus the pyramid bounds (≈ 1/16 and 1/256 of
-that per candidate).  Memory: the float32 L* stack (N·H·W·4 bytes, 1.7 GB for
-6561×256×256), A (N²·4 bytes, 172 MB for 6561), the pyramid (~N·H·W/16·4
-bytes) and, per thread, one tile of pair bookkeeping.  Images are processed in
-tiles of 64×64 pairs and texel chunks of 2048, so each chunk of a tile stays
-in the L2 cache while all its pairs are evaluated.
+(measured ≈ 6·10⁹ per second per core on this 2-core Xeon, with fastmath off)
+plus the pyramid bounds of the view-masked candidates (64 values each, and
+1024 more from 128 texels up).  With η = 0.8 the view mask alone removes 69 %
+of the 81×81 pairs.  Memory: the float32 L* stack (N·H·W·4 bytes, 1.7 GB for
+6561×256×256), A (N²·4 bytes, 172 MB for 6561), the pyramid (≤ 1088·N·4
+bytes) and, per thread, one tile of pair bookkeeping (< 1 MB).  Pairs are
+processed in tiles of 64×64 images and texel chunks of 2048, so each chunk of
+a tile stays in the L2 cache while all its pairs use it.  ``bench/similarity.py``
+prints the measured times (6561 images: about 1.8 s at 32×32 and 36 s at
+256×256 with the skips, 166 s at 256×256 without).
 """
 from __future__ import annotations
 
