@@ -45,15 +45,14 @@ Cost model
 ----------
 Work is ``N_eval · H·W`` absolute differences for the ``N_eval`` evaluated pairs
 (measured ≈ 6·10⁹ per second per core on this 2-core Xeon, with fastmath off)
-plus the pyramid bounds of the view-masked candidates (64 values each, and
-1024 more from 128 texels up).  With η = 0.8 the view mask alone removes 69 %
-of the 81×81 pairs.  Memory: the float32 L* stack (N·H·W·4 bytes, 1.7 GB for
-6561×256×256), A (N²·4 bytes, 172 MB for 6561), the pyramid (≤ 1088·N·4
-bytes) and, per thread, one tile of pair bookkeeping (< 1 MB).  Pairs are
-processed in tiles of 64×64 images and texel chunks of 2048, so each chunk of
-a tile stays in the L2 cache while all its pairs use it.  ``bench/similarity.py``
-prints the measured times (6561 images: about 1.8 s at 32×32 and 36 s at
-256×256 with the skips, 166 s at 256×256 without).
+plus the pyramid bounds of the view-masked candidates.  With η = 0.8 the view
+mask alone removes 69 % of the 81×81 pairs; tiles hold whole views, so a
+masked view pair costs nothing.  Memory: the float32 L* stack (N·H·W·4 bytes,
+1.7 GB for 6561×256×256), A (N²·4 bytes, 172 MB for 6561), the pyramid
+(≤ 1088·N·4 bytes, twice) and, per thread, one tile of pair bookkeeping
+(< 1 MB).  The texel loop runs in chunks of 2048 outside the pair loop, so
+each chunk of a tile's images stays in the L2 cache while all its pairs use
+it.  ``bench/similarity.py`` prints the measured times.
 """
 from __future__ import annotations
 
@@ -76,7 +75,8 @@ BOUND_MARGIN = 1e-3
 LANES = 128
 #: Texels per float32 partial sum before it is added into float64.
 CHUNK = 2048
-#: Images per side of a tile of pairs.
+#: Images per side of a tile of pairs, at least: a tile holds whole views
+#: (ceil(TILE / ni) of them), so one view pair is masked or computed whole.
 TILE = 64
 
 
@@ -182,61 +182,91 @@ def _absdiff_sum(a, b, t0, t1, buf):
 
 
 @njit(cache=True, fastmath=False)
-def _tile_list(N, B):
-    nb = (N + B - 1) // B
-    ti = np.empty(nb * (nb + 1) // 2, np.int64)
-    tj = np.empty_like(ti)
+def _tile_list(ngroups):
+    ta = np.empty(ngroups * (ngroups + 1) // 2, np.int64)
+    tb = np.empty_like(ta)
     k = 0
-    for i in range(nb):
-        for j in range(i, nb):
-            ti[k] = i
-            tj[k] = j
+    for i in range(ngroups):
+        for j in range(i, ngroups):
+            ta[k] = i
+            tb[k] = j
             k += 1
-    return ti, tj
+    return ta, tb
 
 
 @njit(parallel=True, cache=True, fastmath=False)
-def _similarity_kernel(L, C, coff, ni, view_ok, thr, order, ti, tj, B, T, A, counts):
+def _similarity_kernel(L, C, CT0, coff, ni, nv, G, view_ok, thr, ta, tb, order, T, A, counts):
     """Fill A for the tiles ``order`` of the upper triangle.
 
-    ``counts[tile, 0]`` = pairs masked by view, ``counts[tile, 1 + l]`` = pairs
-    skipped at pyramid level l, ``counts[tile, -1]`` = pairs evaluated exactly.
+    A tile is a pair of view groups (G views each, so ``G*ni`` images); within
+    it, view pairs failing ``view_ok`` are never touched.  For one image m and
+    the ni images n of one view, the coarsest bound is computed for all n
+    together from the transposed block sums ``CT0`` (a vectorised loop over n,
+    no per-pair call, float64); finer levels ``C`` pair by pair for survivors.  ``counts[tile, l]`` = pairs skipped at pyramid level l,
+    ``counts[tile, -1]`` = pairs evaluated exactly.
     """
     N, P = L.shape
     nlev = coff.size - 1
     for q in prange(order.size):
         k = order[q]
-        m0 = ti[k] * B
-        m1 = min(N, m0 + B)
-        n0 = tj[k] * B
-        n1 = min(N, n0 + B)
-        pm = np.empty(B * B, np.int64)
-        pn = np.empty(B * B, np.int64)
+        va0 = ta[k] * G
+        va1 = min(nv, va0 + G)
+        vb0 = tb[k] * G
+        vb1 = min(nv, vb0 + G)
+        cap = (va1 - va0) * (vb1 - vb0) * ni * ni
+        pm = np.empty(cap, np.int64)
+        pn = np.empty(cap, np.int64)
+        bnd = np.empty(ni, np.float64)
+        alive = np.empty(ni, np.bool_)
         buf = np.empty(LANES, np.float32)
         cnt = 0
-        for m in range(m0, m1):
-            vm = m // ni
-            for n in range(max(n0, m + 1), n1):
-                if not view_ok[vm, n // ni]:
-                    counts[k, 0] += 1
+        for v1 in range(va0, va1):
+            for v2 in range(max(vb0, v1), vb1):
+                if not view_ok[v1, v2]:
                     continue
-                skipped = False
-                for lev in range(nlev):
-                    c0 = coff[lev]
-                    c1 = coff[lev + 1]
-                    bound = 0.0
-                    for t0 in range(c0, c1, CHUNK):
-                        bound += _absdiff_sum(C[m], C[n], t0, min(c1, t0 + CHUNK), buf)
-                    if bound >= thr:
-                        counts[k, 1 + lev] += 1
-                        skipped = True
-                        break
-                if skipped:
-                    continue
-                pm[cnt] = m
-                pn[cnt] = n
-                cnt += 1
-        counts[k, 1 + nlev] += cnt
+                base2 = v2 * ni
+                for i1 in range(ni):
+                    m = v1 * ni + i1
+                    jlo = i1 + 1 if v1 == v2 else 0
+                    nalive = ni - jlo
+                    for j in range(jlo, ni):
+                        alive[j] = True
+                    if nlev > 0:
+                        # coarsest level for all ni partners at once (vectorised over n)
+                        for j in range(jlo, ni):
+                            bnd[j] = 0.0
+                        for t in range(CT0.shape[0]):
+                            x = CT0[t, m]
+                            row = CT0[t, base2:base2 + ni]
+                            for j in range(jlo, ni):
+                                bnd[j] += abs(x - row[j])
+                        for j in range(jlo, ni):
+                            if bnd[j] >= thr:
+                                alive[j] = False
+                                nalive -= 1
+                                counts[k, 0] += 1
+                    # finer levels pair by pair, for the survivors only
+                    for lev in range(1, nlev):
+                        if nalive == 0:
+                            break
+                        c0 = coff[lev]
+                        c1 = coff[lev + 1]
+                        for j in range(jlo, ni):
+                            if not alive[j]:
+                                continue
+                            b = 0.0
+                            for t0 in range(c0, c1, CHUNK):
+                                b += _absdiff_sum(C[m], C[base2 + j], t0, min(c1, t0 + CHUNK), buf)
+                            if b >= thr:
+                                alive[j] = False
+                                nalive -= 1
+                                counts[k, lev] += 1
+                    for j in range(jlo, ni):
+                        if alive[j]:
+                            pm[cnt] = m
+                            pn[cnt] = base2 + j
+                            cnt += 1
+        counts[k, nlev] += cnt
         acc = np.zeros(cnt, np.float64)
         # Texel chunks outside the pair loop: a chunk of the tile's images stays
         # in cache while every surviving pair of the tile uses it.
@@ -306,19 +336,22 @@ def pyramid(L, shape_xy, grids=None, chunk_images: int = 256) -> tuple[np.ndarra
 
 
 def default_grids(H: int, W: int) -> tuple[int, ...]:
-    """Pyramid grid sides, coarse first.
+    """Pyramid grid sides, coarse first, as measured best on real-like data
+    (``bench/similarity.py``; single thread, 81 lights).
 
-    An 8×8 grid costs 64 differences per pair; from 128 texels up a 32×32 grid
-    is added, which costs ≤ 1/16 of the full evaluation it may save.  Below 32
-    texels a grid of a quarter of the side keeps the bound cheap (1/16).
+    The coarsest level is evaluated for a whole view at once and costs little;
+    a finer level pays off only where the full evaluation it may save costs
+    ≳ 16× more.
     """
     side = min(H, W)
     if side >= 128:
         return (8, 32)
+    if side >= 64:
+        return (4, 16)
     if side >= 32:
-        return (8,)
+        return (4,)
     if side >= 4:
-        return (side // 4,)
+        return (2,)
     return ()
 
 
@@ -384,6 +417,10 @@ def similarity_matrix(L, ni: int, nv: int, views: Directions | None = None, eta:
         Image size, for the pyramid (default: square ``sqrt(P)``).
     grids : sequence of int, optional
         Pyramid grid sides, coarse first (default :func:`default_grids`).
+    tile : int, optional
+        Least images per tile side; a tile holds ``ceil(tile / ni)`` whole views.
+    chunk : int, optional
+        Texels per float32 partial sum (≤ ``CHUNK``).
 
     Returns
     -------
@@ -417,20 +454,27 @@ def similarity_matrix(L, ni: int, nv: int, views: Directions | None = None, eta:
         C, coff = np.zeros((N, 0), np.float32), np.zeros(1, np.int64)
         thr = math.inf
     nlev = coff.size - 1
+    # coarsest level transposed: one view's ni images are contiguous
+    CT0 = np.ascontiguousarray(C[:, coff[0]:coff[1]].T) if nlev else np.zeros((0, N), np.float32)
     A = np.full((N, N), np.inf, dtype=np.float32)
     np.fill_diagonal(A, 0.0)
-    ti, tj = _tile_list(N, tile)
+    G = max(1, -(-int(tile) // int(ni)))  # views per tile side
+    ta, tb = _tile_list(-(-nv // G))
     # A fixed shuffle spreads cheap (mostly skipped) and dear tiles evenly
     # over the threads; deterministic, so runs are reproducible.
-    order = np.random.default_rng(0).permutation(ti.size).astype(np.int64)
-    counts = np.zeros((ti.size, nlev + 2), np.int64)
+    order = np.random.default_rng(0).permutation(ta.size).astype(np.int64)
+    counts = np.zeros((ta.size, nlev + 1), np.int64)
     with numba.parallel_chunksize(1):
-        _similarity_kernel(L, C, coff, int(ni), view_ok, thr, order, ti, tj,
-                           int(tile), int(chunk), A, counts)
+        _similarity_kernel(L, C, CT0, coff, int(ni), int(nv), G, view_ok, thr, ta, tb, order,
+                           int(chunk), A, counts)
     assert is_symmetric(A), "similarity matrix is not exactly symmetric"
     tot = counts.sum(axis=0)
-    stats = {"pairs": N * (N - 1) // 2, "masked_view": int(tot[0]),
-             "skipped_bound": [int(x) for x in tot[1:1 + nlev]],
+    # masked pairs: ni² per masked view pair v1 < v2, ni(ni-1)/2 per masked v1 = v2
+    off = np.triu(~view_ok, 1).sum()
+    diag = np.count_nonzero(~np.diag(view_ok))
+    masked = int(off) * ni * ni + int(diag) * ni * (ni - 1) // 2
+    stats = {"pairs": N * (N - 1) // 2, "masked_view": masked,
+             "skipped_bound": [int(x) for x in tot[:nlev]],
              "evaluated": int(tot[-1]),
              "grids": [int(math.isqrt(int(coff[l + 1] - coff[l]))) for l in range(nlev)],
              "seconds": time.perf_counter() - t_start}

@@ -130,9 +130,14 @@ def test_accuracy_over_65536_texels():
 
 def test_tiles_and_chunks_do_not_matter(btf, brute):
     L = S.lstar_stack(btf)
-    for tile, chunk in [(1, 1), (5, 7), (200, 2048)]:
+    for tile, chunk in [(1, 1), (30, 7), (200, 2048)]:  # 1, 3 and all 9 views per tile
         A = S.similarity_matrix(L, btf.ni, btf.nv, tile=tile, chunk=chunk).A
         assert np.abs(A - brute).max() < TOL
+        sim = S.similarity_matrix(L, btf.ni, btf.nv, btf.views, eta=0.8, eps_max=9.0,
+                                  shape_xy=btf.shape_xy, tile=tile, chunk=chunk, grids=(2, 4))
+        fin = np.isfinite(sim.A)
+        assert np.abs(sim.A[fin] - brute[fin]).max() < TOL
+        assert sum(sim.stats["skipped_bound"]) > 0
 
 
 def test_bad_inputs():
