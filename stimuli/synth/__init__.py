@@ -70,13 +70,17 @@ def _directions(d: Directions | None) -> Directions:
 def synthesize_surface(surface: Surface, size: int = 64, lights: Directions | None = None,
                        views: Directions | None = None, supersample: int = 2,
                        progress: bool = False, provenance: dict | None = None,
-                       desc: str = "synth") -> BTF:
-    """Render the BTF of an explicit :class:`Surface` (for tests and custom materials)."""
+                       desc: str = "synth", out: np.ndarray | None = None) -> BTF:
+    """Render the BTF of an explicit :class:`Surface` (for tests and custom materials).
+
+    ``out``: optional preallocated float32 array ``(nv, ni, size, size, 3)`` (a memmap
+    keeps large BTFs out of memory); the returned BTF wraps it.
+    """
     from . import trace
     lights, views = _directions(lights), _directions(views)
     info: dict = {}
     images = trace.render_btf(surface, int(size), lights, views, int(supersample), progress, desc,
-                              info)
+                              info, out)
     prov = {"source": "synthetic", "generator": f"stimuli.synth v{GENERATOR_VERSION}",
             "size": int(size), "supersample": int(supersample), "resolution": surface.n,
             "variant": trace.mitsuba()[0].variant(), "missed_rays": info["missed_rays"]}
@@ -86,7 +90,7 @@ def synthesize_surface(surface: Surface, size: int = 64, lights: Directions | No
 
 def synthesize(name: str, size: int = 64, lights: Directions | None = None,
                views: Directions | None = None, supersample: int = 2, seed: int = 2008,
-               progress: bool = False) -> BTF:
+               progress: bool = False, out: np.ndarray | None = None) -> BTF:
     """The synthetic BTF of recipe ``name``: ``size × size`` texels, one periodic tile.
 
     Parameters
@@ -103,6 +107,12 @@ def synthesize(name: str, size: int = 64, lights: Directions | None = None,
         The result is deterministic for (name, size, supersample, directions, seed).
     progress : bool
         A tqdm bar over the views.
+    out : ndarray, optional
+        Preallocated float32 ``(nv, ni, size, size, 3)`` array to fill (e.g. a memmap).
+
+    Cost: about ``(size·supersample)² · ni · nv`` shadow rays and shading
+    evaluations; 64² texels, 81 × 81 directions, supersample 2 take ~10-20 s on two
+    CPU cores (LLVM variant).  Memory: the output plus one view's lanes.
     """
     recipe = get_recipe(name)
     if int(size) < 1 or int(supersample) < 1:
@@ -111,7 +121,8 @@ def synthesize(name: str, size: int = 64, lights: Directions | None = None,
     surface = recipe.surface(res, _rng(name, seed))
     prov = {"recipe": name, "echoes": recipe.echoes, "seed": int(seed),
             "params": _jsonable(dataclasses.asdict(recipe))}
-    return synthesize_surface(surface, size, lights, views, supersample, progress, prov, desc=name)
+    return synthesize_surface(surface, size, lights, views, supersample, progress, prov, desc=name,
+                              out=out)
 
 
 def _jsonable(d):

@@ -171,7 +171,9 @@ def spectral_noise(n: int, rng: np.random.Generator, kmax: float, kmin: float = 
 
     The random coefficients are drawn for every frequency up to the band's
     reach in a fixed order, so the result does not depend on ``n`` except for
-    frequencies above Nyquist, which are dropped.
+    frequencies above Nyquist, which are dropped: recipes keep the band's reach
+    ``1.25 · kmax · max(stretch)`` below 64, so the 128-point minimum grid
+    resolves all of it and every spatial size sees the same surface.
     """
     sx, sy = float(stretch[0]), float(stretch[1])
     K = int(np.ceil(kmax * max(sx, sy) * 1.25)) + 1

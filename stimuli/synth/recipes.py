@@ -63,7 +63,7 @@ class BrushedProfile(Recipe):
     grooves: int = 4
     groove_width: float = 0.35      # fraction of the period
     depth: float = 0.016
-    brush_amp: float = 0.0015
+    brush_amp: float = 0.0008
     f0: tuple = (0.7, 0.71, 0.72)
     alpha_along: float = 0.22
     alpha_across: float = 0.6
@@ -77,7 +77,7 @@ class BrushedProfile(Recipe):
         # V groove with rounded bottom, centred in the period
         d = np.abs(f - 0.5) / (w / 2)
         groove = np.clip(1.0 - d, 0.0, 1.0) ** 1.5
-        brush = hf.spectral_noise(n, rng, kmax=40.0, kmin=2.0, beta=1.5, stretch=(1.0, 16.0))
+        brush = hf.spectral_noise(n, rng, kmax=3.0, kmin=1.0, beta=1.5, stretch=(1.0, 16.0))
         h = -self.depth * groove + self.brush_amp * brush
         dirt = hf.spectral_noise(n, rng, kmax=8.0, beta=2.0)
         alb = _rgb(self.albedo)[None, None] * (1.0 + 0.6 * groove + 0.2 * dirt)[..., None]
@@ -93,7 +93,7 @@ class Corduroy(Recipe):
     narrow valleys, fibre noise, a warm brown dye, a faint sheen along the pile."""
 
     wales: int = 6
-    depth: float = 0.07
+    depth: float = 0.055
     sharpness: float = 0.45
     gap: float = 0.15
     pile_amp: float = 0.004
@@ -101,11 +101,11 @@ class Corduroy(Recipe):
     valley_dark: float = 0.45
     f0: float = 0.02
     alpha: float = 0.55
-    ambient: float = 0.12
+    ambient: float = 0.06
 
     def surface(self, n, rng):
         rib = hf.ribs(n, self.wales, axis=1, sharpness=self.sharpness, gap=self.gap)
-        pile = hf.spectral_noise(n, rng, kmax=48.0, kmin=8.0, beta=1.0, stretch=(4.0, 1.0))
+        pile = hf.spectral_noise(n, rng, kmax=12.0, kmin=3.0, beta=1.0, stretch=(4.0, 1.0))
         h = self.depth * rib + self.pile_amp * pile
         alb = _tint(self.albedo, n, rng, 0.12) * (1.0 - self.valley_dark * (1.0 - rib))[..., None]
         return Surface(h, albedo=alb, specular=self.f0, roughness=(self.alpha, self.alpha * 1.6),
@@ -121,14 +121,14 @@ class Woven(Recipe):
 
     threads: int = 12
     twill: int = 2
-    depth: float = 0.03
-    fuzz: float = 0.002
+    depth: float = 0.009
+    fuzz: float = 0.0008
     albedo: tuple = (0.07, 0.055, 0.065)
     albedo2: tuple | None = None    # second yarn colour: weft threads, for patterns
     pattern_stripes: int = 0        # >0: the weft colour alternates in bands
-    thread_var: float = 0.2
+    thread_var: float = 0.12
     f0: float = 0.04
-    alpha: float = 0.3
+    alpha: float = 0.25
     ambient: float = 0.0
 
     def surface(self, n, rng):
@@ -163,13 +163,13 @@ class Leather(Recipe):
     set's real light leather: coarser, irregular grain and mottled colour."""
 
     cells: int = 20
-    crease_depth: float = 0.0035
+    crease_depth: float = 0.002
     crease_width: float = 0.12     # in cell units
-    bump_amp: float = 0.001
+    bump_amp: float = 0.0006
     irregular: float = 0.0         # warp of the cell pattern by noise, in cell units
     albedo: tuple = (0.05, 0.04, 0.035)
     mottle: float = 0.06
-    crease_dark: float = 0.15
+    crease_dark: float = 0.1
     f0: float = 0.04
     alpha: float = 0.18
     ambient: float = 0.05
@@ -230,16 +230,16 @@ class LacqueredWood(Recipe):
 
     rings: int = 9
     early: tuple = (0.13, 0.06, 0.026)
-    late: tuple = (0.035, 0.015, 0.007)
+    late: tuple = (0.025, 0.011, 0.005)
     pore_amp: float = 0.35
     relief: float = 0.0008
     f0: float = 0.045
-    alpha: float = 0.18
+    alpha: float = 0.25
     ambient: float = 0.03
 
     def surface(self, n, rng):
         g = hf.grain_rings(n, rng, self.rings, axis=0)
-        pores = hf.spectral_noise(n, rng, kmax=40.0, kmin=8.0, beta=0.5, stretch=(1.0, 10.0))
+        pores = hf.spectral_noise(n, rng, kmax=4.5, kmin=1.0, beta=0.5, stretch=(1.0, 10.0))
         pores = hf.smoothstep(1.0, 2.5, pores)          # sparse dark streaks
         alb = hf.lerp(_rgb(self.early), _rgb(self.late), g)
         alb = alb * (1.0 - self.pore_amp * pores)[..., None]
@@ -256,17 +256,17 @@ class Knitted(Recipe):
 
     cols: int = 6
     rows: int = 8
-    depth: float = 0.035
-    fuzz: float = 0.003
+    depth: float = 0.012
+    fuzz: float = 0.0008
     albedo: tuple = (0.55, 0.42, 0.15)
-    gap_dark: float = 0.15
+    gap_dark: float = 0.1
     f0: float = 0.0
     alpha: float = 0.6
     ambient: float = 0.2
 
     def surface(self, n, rng):
         k, ang = hf.knit(n, self.cols, self.rows)
-        fibres = hf.spectral_noise(n, rng, kmax=56.0, kmin=12.0, beta=1.0)
+        fibres = hf.spectral_noise(n, rng, kmax=48.0, kmin=12.0, beta=1.0)
         h = self.depth * k + self.fuzz * fibres
         alb = _tint(self.albedo, n, rng, 0.1, kmax=20.0) * (1.0 - self.gap_dark * (1.0 - k))[..., None]
         return Surface(h, albedo=np.clip(alb, 0, 1), specular=self.f0,
@@ -314,7 +314,8 @@ RECIPES: dict[str, Recipe] = {r.name: r for r in (
     Woven(name="fabric_dark", echoes="fabric d. (dark cushion fabric), Table 1"),
     Leather(name="leather_dark", echoes="leather d. (artificial dark leather), Table 1"),
     Leather(name="leather_light", echoes="leather l. (artificial light leather), Table 1",
-            albedo=(0.55, 0.45, 0.33), alpha=0.15, mottle=0.05, crease_dark=0.2),
+            albedo=(0.55, 0.45, 0.33), f0=0.05, alpha=0.12, mottle=0.05, crease_dark=0.06,
+            crease_depth=0.0017),
     GlazedTiles(name="impalla", echoes="impalla (glazed tile with white pointing), Table 1"),
     LacqueredWood(name="wood_dark", echoes="wood d. (dark lacquered wood), Table 1"),
     Knitted(name="wool", echoes="wool (knitted wool), Table 1"),

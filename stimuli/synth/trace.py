@@ -75,7 +75,11 @@ def mitsuba():
     """
     global _modules
     if _modules is not None:
-        return _modules
+        mi = _modules[0]
+        cur = mi.variant() or ""
+        if cur.split("_")[0] in ("llvm", "cuda") and cur.endswith("_rgb"):
+            return _modules
+        _modules = None                     # someone switched to a scalar variant: set ours again
     try:
         import drjit as dr
         import mitsuba as mi
@@ -325,20 +329,26 @@ def subtexel_points(size: int, supersample: int) -> np.ndarray:
 
 def render_btf(surface: Surface, size: int, lights: Directions, views: Directions,
                supersample: int = 2, progress: bool = False, desc: str = "synth",
-               info: dict | None = None) -> np.ndarray:
+               info: dict | None = None, out: np.ndarray | None = None) -> np.ndarray:
     """Images ``(nv, ni, size, size, 3)`` float32 of a surface, one view at a time.
 
     Texel ``(y, x)`` covers ``[x/size, (x+1)/size) × [y/size, (y+1)/size)`` of the tile
     (column x along s, row y along t) and averages ``supersample²`` rays.  If given,
     ``info`` receives ``missed_rays`` (primary rays that found no surface and fell
     back to the mean plane; 0 unless θ > MAX_THETA) and ``margin`` (tile units).
+    ``out`` may be a preallocated array of that shape (e.g. a ``numpy.memmap``, so
+    a 256² BTF never sits in memory whole); it is filled one view at a time.
     """
     if size < 1 or supersample < 1:
         raise ValueError("size and supersample must be >= 1")
     hf = HeightFieldScene(surface, _margin(surface, lights, views, 1e-3 * max(surface.relief, 1e-2)))
     uv = subtexel_points(size, supersample)
     L = lights.vectors
-    out = np.empty((len(views), len(lights), size, size, 3), dtype=np.float32)
+    shape = (len(views), len(lights), size, size, 3)
+    if out is None:
+        out = np.empty(shape, dtype=np.float32)
+    elif out.shape != shape:
+        raise ValueError(f"out has shape {out.shape}, expected {shape}")
     it = range(len(views))
     if progress:
         from tqdm import tqdm
