@@ -155,7 +155,7 @@ def similarity_naive(L, block: int = 32) -> np.ndarray:
 def _absdiff_sum(a, b, t0, t1, buf):
     """Σ_{t0 ≤ t < t1} |a_t − b_t| in float64, for ``t1 - t0 ≤ CHUNK``.
 
-    The float32 partial sums live in ``LANES`` independent accumulators (an
+    The float32 partial sums live in ``buf.size`` (a power of two) independent accumulators (an
     elementwise update, which LLVM vectorises without reassociation), then are
     added pairwise, so no float32 sum grows beyond ``CHUNK / LANES`` terms.
     """
@@ -299,6 +299,8 @@ def is_symmetric(A) -> bool:
     A = np.asarray(A)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
         return False
+    if A.shape[0] <= 1024:  # small: a thread launch costs more than the check
+        return bool(np.array_equal(A, A.T, equal_nan=True))
     return bool(_is_symmetric(A))
 
 

@@ -166,7 +166,10 @@ def substitution_indices(A, ni: int, nv: int, views, eps_list, eta: float,
     out = np.empty((eps_arr.size, ni * nv), dtype=INDEX_DTYPE)
     if not A.flags.c_contiguous:
         A = np.ascontiguousarray(A)
-    _substitute_many(A, int(ni), int(nv), near, eps_arr, out)
+    if eps_arr.size == 1:  # no thread launch for a single ε
+        _substitute(A, int(ni), int(nv), near, eps_arr[0], out[0])
+    else:
+        _substitute_many(A, int(ni), int(nv), near, eps_arr, out)
     return out
 
 
