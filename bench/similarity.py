@@ -143,7 +143,7 @@ def main():
         runs = []
         if size <= args.plain_max_size:
             runs.append(("fast, all pairs", {}))
-        runs.append((f"fast, skip (eta, bound)", {"views": dirs, "eta": args.eta,
+        runs.append(("fast, skip (eta, bound)", {"views": dirs, "eta": args.eta,
                                                    "eps_max": args.eps_max}))
         for name, kw in runs:
             sim, dt, peak = measure(S.similarity_matrix, L, ni, nv, shape_xy=(size, size), **kw)

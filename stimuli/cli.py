@@ -37,24 +37,30 @@ def _config(args):
     return cfg
 
 
-def _statistics(cfg, names, progress=True):
+def _label(name: str) -> str:
+    return Path(name).stem if Path(name).exists() else name
+
+
+def _statistics_of(cfg, name, btf, progress=True):
     from .statistics import btf_statistics
 
+    t0 = time.perf_counter()
+    try:
+        st = btf_statistics(btf.images, chunk_images=cfg.statistics.chunk_images,
+                            progress=progress, label=f"{name}: statistics")
+    except ValueError as e:
+        raise BTFError(f"{name}: {e}") from None
+    H, W = btf.shape_xy
+    log.info("%s: statistics of %d images of %dx%d texels in %.2f s", name, btf.n_images,
+             H, W, time.perf_counter() - t0)
+    return st, {"ni": btf.ni, "nv": btf.nv, "height": H, "width": W}
+
+
+def _statistics(cfg, names, progress=True):
     rows, extra = {}, {}
     for name in names:
         btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir), progress)
-        label = Path(name).stem if Path(name).exists() else name
-        t0 = time.perf_counter()
-        try:
-            rows[label] = btf_statistics(
-                btf.images, chunk_images=cfg.statistics.chunk_images, progress=progress,
-                label=f"{name}: statistics")
-        except ValueError as e:
-            raise BTFError(f"{name}: {e}") from None
-        H, W = btf.shape_xy
-        extra[label] = {"ni": btf.ni, "nv": btf.nv, "height": H, "width": W}
-        log.info("%s: statistics of %d images of %dx%d texels in %.2f s", name, btf.n_images,
-                 H, W, time.perf_counter() - t0)
+        rows[_label(name)], extra[_label(name)] = _statistics_of(cfg, name, btf, progress)
     return rows, extra
 
 
@@ -79,17 +85,32 @@ def cmd_synth(args) -> int:
 
 
 def cmd_make(args) -> int:
-    """The main job: every configured material → statistics (and what later stages add)."""
+    """The main job: every configured material → statistics, substitution indices, k(ε), maps."""
+    from . import quantize
     from .stats_table import format_table, write_csv
 
     cfg = _config(args)
     names = list(cfg.materials.names) + list(cfg.materials.validation)
-    log.info("config %s: %d materials at %d texels", cfg.source, len(names), cfg.materials.size)
-    rows, extra = _statistics(cfg, names)
+    out, cache = cfg.resolve(cfg.output.dir), cfg.resolve(cfg.output.cache_dir)
+    log.info("config %s: %d materials at %d texels -> %s", cfg.source, len(names),
+             cfg.materials.size, out)
+    rows, extra, results = {}, {}, {}
+    for name in names:
+        label = _label(name)
+        btf = resolve_material(name, cfg.materials, cache)
+        rows[label], extra[label] = _statistics_of(cfg, name, btf)
+        res = quantize.quantize_btf(btf, cfg.quantize.eps, cfg.quantize.eta, cache)
+        quantize.write_outputs(label, res, out)
+        extra[label].update({f"k_eps{e:g}": int(k) for e, k in zip(res.eps, res.k)})
+        log.info("%s: k(eps) = %s [%s]", label, ", ".join(f"{e:g}:{k}" for e, k in
+                                                         zip(res.eps, res.k)),
+                 "cached" if res.from_cache else "computed")
+        results[label] = res
+        del btf
+    quantize.write_summary(results, out)
     print(format_table(rows))
-    out = cfg.resolve(cfg.output.dir) / "statistics.csv"
-    write_csv(rows, out, extra)
-    log.info("wrote %s", out)
+    write_csv(rows, out / "statistics.csv", extra)
+    log.info("wrote %s and %s", out / "statistics.csv", out / "quantize")
     return 0
 
 
@@ -126,14 +147,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p)
     p.set_defaults(func=cmd_stats)
 
-    try:
-        from . import quantize
-    except ImportError:  # the quantisation stage is optional while it is being built
-        quantize = None
-    if quantize is not None:
-        p = sub.add_parser("quantize", help="Section 5: substitution indices I(eps), k(eps), maps")
-        quantize.add_arguments(p)
-        p.set_defaults(func=quantize.run)
+    from . import quantize
+    p = sub.add_parser("quantize", help="Section 5: substitution indices I(eps), k(eps), maps")
+    quantize.add_arguments(p)
+    p.set_defaults(func=quantize.run)
     return ap
 
 

@@ -27,7 +27,6 @@ import io
 import json
 import logging
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -36,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from . import btf as btf_mod
-from .atomic import atomic_path
+from .atomic import atomic_write_bytes as _atomic_bytes
 from .btf import BTF, BTFError, stored_hash
 from .similarity import similarity_from_btf
 from .substitution import check_index, preserved_count, substitution_indices
@@ -101,12 +100,6 @@ def cache_key(btf_hash: str, eps, eta: float) -> str:
     blob = json.dumps({"btf": btf_hash, "eps": [float(e) for e in eps], "eta": float(eta),
                        "code": CODE_VERSION, "what": "quantize"}, sort_keys=True)
     return hashlib.blake2b(blob.encode(), digest_size=16).hexdigest()
-
-
-def _atomic_bytes(path: Path, data: bytes) -> Path:
-    with atomic_path(path) as tmp:
-        Path(tmp).write_bytes(data)
-    return Path(path)
 
 
 def _npy_bytes(arr) -> bytes:
@@ -235,40 +228,12 @@ def material_name(name_or_path: str) -> str:
 
 
 def resolve_material(name_or_path: str, cfg=None, cache_dir=None) -> BTF:
-    """The BTF a MATERIAL argument names.
+    """The BTF a MATERIAL argument names (see :func:`stimuli.materials.resolve_material`).
 
-    A ``.btf`` cache folder (or any folder with the cache's ``meta.json`` and
-    ``images.npy``) is loaded memory-mapped; another existing path goes to
-    :func:`stimuli.readers.read_btf` (UBO2003/UTIA folders and zips); anything
-    else is taken as a synthetic recipe name (:func:`stimuli.materials.resolve_material`,
-    synthesised into ``cache_dir`` once).  A user mistake raises ``SystemExit``
-    with a message naming the input.
+    A user mistake raises ``SystemExit`` with a message naming the input.
     """
-    p = Path(name_or_path)
-    if p.suffix == btf_mod.CACHE_SUFFIX and not p.exists():
-        raise SystemExit(f"quantize: BTF cache {str(p)!r} does not exist")
-    if p.exists():
-        if p.suffix == btf_mod.CACHE_SUFFIX or (p / "meta.json").is_file():
-            try:
-                return btf_mod.load(p)
-            except BTFError as e:
-                raise SystemExit(f"quantize: {e}") from None
-        try:
-            from .readers import read_btf
-        except ImportError:
-            raise SystemExit(f"quantize: {str(p)!r} is not a .btf cache folder, and no reader "
-                             "for real BTF data (stimuli.readers.read_btf) is available") from None
-        try:
-            return read_btf(p)
-        except (ValueError, OSError) as e:
-            raise SystemExit(f"quantize: cannot read BTF data {str(p)!r}: {e}") from None
-    not_found = (f"quantize: material {str(name_or_path)!r} not found (expected a .btf cache "
-                 "folder, a UBO2003/UTIA folder or zip, or a synthetic recipe name)")
-    try:
-        from .materials import MaterialError
-        from .materials import resolve_material as resolve_any
-    except ImportError:
-        raise SystemExit(not_found) from None
+    from .materials import MaterialError
+    from .materials import resolve_material as resolve_any
     if cfg is None:
         from .config import load_config
         cfg = load_config()
@@ -278,8 +243,6 @@ def resolve_material(name_or_path: str, cfg=None, cache_dir=None) -> BTF:
         return resolve_any(str(name_or_path), cfg.materials, Path(cache_dir))
     except (MaterialError, BTFError) as e:
         raise SystemExit(f"quantize: {e}") from None
-    except ImportError as e:  # a recipe needs the renderer
-        raise SystemExit(f"{not_found}; synthesis is unavailable here ({e})") from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:

@@ -30,7 +30,7 @@ def write_csv(rows: dict[str, BTFStatistics], path, extra: dict[str, dict] | Non
     buf = io.StringIO()
     first = next(iter(rows.values())).as_row()
     extra = extra or {}
-    extra_cols = sorted({k for e in extra.values() for k in e})
+    extra_cols = list(dict.fromkeys(k for e in extra.values() for k in e))
     w = csv.DictWriter(buf, fieldnames=["material"] + list(first) + extra_cols)
     w.writeheader()
     for name, st in rows.items():
