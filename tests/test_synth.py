@@ -193,3 +193,25 @@ def test_sigma3_ordering():
         sd3[name] = btf_statistics(b.images).sd()["sigma3"]
     assert min(sd3["impalla"], sd3["corduroy"]) > 1.5 * max(sd3["leather_dark"], sd3["wood_dark"]), sd3
     assert all(1.0 < v < 30.0 for v in sd3.values()), sd3
+
+
+def test_fills_a_preallocated_memmap(tmp_path):
+    L, V = ring_subset(ubo81(), 1), Directions([0.0, 45.0], [0.0, 90.0])
+    out = np.lib.format.open_memmap(tmp_path / "img.npy", mode="w+", dtype=np.float32,
+                                    shape=(2, 6, 8, 8, 3))
+    b = synthesize("wool", size=8, lights=L, views=V, supersample=1, out=out)
+    assert b.images is out
+    ref = synthesize("wool", size=8, lights=L, views=V, supersample=1)
+    assert np.array_equal(np.asarray(out), ref.images)
+    with pytest.raises(ValueError, match="shape"):
+        synthesize("wool", size=4, lights=L, views=V, supersample=1, out=out)
+
+
+def test_bad_variant_gives_a_remedy():
+    code = ("import numpy as np\n"
+            "from stimuli.synth import synthesize_surface, Surface\n"
+            "synthesize_surface(Surface.flat(8), size=2)\n")
+    env = dict(__import__("os").environ, STIMULI_VARIANT="llvm_no_such_variant")
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert r.returncode != 0
+    assert "libllvm19" in r.stderr and "llvm_no_such_variant" in r.stderr

@@ -203,7 +203,7 @@ def worley(n: int, rng: np.random.Generator, cells: int, jitter: float = 0.9):
 
     Returns ``(f1, f2, cell_id)``, each ``(n, n)``.
     """
-    pts = (np.arange(cells)[None, :, None] * 0 + 0.5) + jitter * (rng.random((cells, cells, 2)) - 0.5)
+    pts = 0.5 + jitter * (rng.random((cells, cells, 2)) - 0.5)   # (row, column, xy) in the cell
     pts[..., 0] += np.arange(cells)[None, :]       # x: column of the cell
     pts[..., 1] += np.arange(cells)[:, None]       # y: row of the cell
     x, y = grid(n)

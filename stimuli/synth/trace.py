@@ -107,6 +107,21 @@ def mitsuba():
 
 # --- the scene ------------------------------------------------------------------
 
+def _sky_directions() -> np.ndarray:
+    """``OPENNESS_DIRECTIONS`` fixed directions, a Fibonacci spiral cosine-distributed
+    about the mean normal, ``(k, 3)``."""
+    k = OPENNESS_DIRECTIONS
+    j = np.arange(k) + 0.5
+    r = np.sqrt(j / k)
+    phi = j * np.pi * (3.0 - np.sqrt(5.0))
+    return np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1.0 - r * r)], -1)
+
+
+def _sky_tan_max() -> float:
+    d = _sky_directions()
+    return float(np.max(np.hypot(d[:, 0], d[:, 1]) / d[:, 2]))
+
+
 def _margin(surface: Surface, lights: Directions, views: Directions, delta: float) -> float:
     """Sideways reach of any ray, in tile units (see the module docstring)."""
     theta = min(MAX_THETA, float(max(lights.theta.max(), views.theta.max())))
@@ -134,6 +149,12 @@ class HeightFieldScene:
         mi, dr = mitsuba()
         self.surface = surface
         n = surface.n
+        self.zmin = float(surface.height.min())
+        self.zmax = float(surface.height.max())
+        self.delta = 1e-3 * max(surface.relief, 1e-2)
+        self.eps = 2e-5 + 1e-4 * surface.relief
+        # the openness rays go lower than any light or view: the mesh must reach them too
+        margin = max(margin, (surface.relief + 2 * self.delta) * _sky_tan_max())
         m = int(np.clip(np.ceil(margin * n) + 1, 1, 4 * n))
         idx = np.arange(-m, n + m + 1)
         w = idx.size
@@ -156,10 +177,6 @@ class HeightFieldScene:
         params.update()
         self.scene = mi.load_dict({"type": "scene", "heightfield": mesh})
         self.extent = m / n
-        self.zmin = float(surface.height.min())
-        self.zmax = float(surface.height.max())
-        self.delta = 1e-3 * max(surface.relief, 1e-2)
-        self.eps = 2e-5 + 1e-4 * surface.relief
         self.openness = self._openness()
         # material maps sampled at the grid points, one (N, N, C) array for bilinear lookups
         t = surface.tangent_angle
@@ -180,11 +197,7 @@ class HeightFieldScene:
         s = self.surface
         n = s.n
         k = OPENNESS_DIRECTIONS
-        # a fixed Fibonacci spiral, cosine-weighted about the mean normal
-        j = np.arange(k) + 0.5
-        r = np.sqrt(j / k)
-        phi = j * np.pi * (3.0 - np.sqrt(5.0))
-        dirs = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1.0 - r * r)], -1)
+        dirs = _sky_directions()
         if s.relief <= 0:
             return np.ones((n, n))
         x, y = np.meshgrid((np.arange(n) + GRID_OFFSET[0]) / n,
