@@ -14,9 +14,35 @@ The paper's set (Filip et al. 2008, Section 4, Table 1): ``alu``, ``corduroy``,
 Colours are linear-sRGB reflectances.  The parameters were tuned so that the
 standard deviations of σ1 and σ3 (L* units) fall near Table 1 and, above all,
 keep its order: the deep structured samples (tiles with pointing, corduroy) at
-the top of σ3, the smooth ones (leathers, lacquered wood) at the bottom; see
-``docs`` in the package README / the report of :func:`stimuli.synth.synthesize`
-for the measured values.
+the top of σ3, the smooth ones (leathers, lacquered wood) at the bottom.
+
+Where they land (seed 2008, 64×64 texels, 81×81 directions, supersample 2;
+standard deviations, i.e. square roots of the σ variances, in L*; the paper's
+Table 1 values in brackets)::
+
+    recipe          sd σ1         sd σ2         sd σ3
+    alu             30.1 (26.1)   30.0 (26.4)    8.5 (8.6)
+    corduroy        18.1 (22.7)   16.8 (18.4)   13.0 (11.5)
+    fabric_dark     13.0 (16.1)   12.9 (14.0)    7.1 (6.8)
+    leather_dark    15.1 (18.5)   15.0 (18.6)    3.8 (3.6)
+    leather_light   16.9 (25.6)   16.8 (15.1)    4.6 (4.2)
+    impalla         25.8 (29.5)   25.1 (19.4)   18.8 (17.5)
+    wood_dark       13.4 (13.9)   12.9 (13.8)    3.8 (4.5)
+    wool            15.3 (22.2)   15.0 (14.8)    8.4 (7.9)
+    fabric_light    16.1          15.4           8.9
+    leather_real    13.1          12.1           7.8
+    proposte        15.8          13.1          12.8
+    pulli           16.9          15.6          12.4
+    wallpaper       13.6          11.6           7.5
+    wood_light      20.9          20.6           4.0
+
+σ3 is close to Table 1 and in nearly its order; σ1 is mostly lower than the
+paper's (measured data probably add camera noise, registration error and
+inter-reflections that a height field with a cheap fill term lacks).  σ2 sits
+just below σ1, as it must for variances of the same data (σ2 ≤ σ1; the paper's
+σ2 > σ1 for two samples is one of its inconsistencies, DESIGN.md,
+Clarifications).  At 32 texels σ3 comes out 3–18 % lower (fine structure
+averages out within a texel) and keeps the order.
 """
 from __future__ import annotations
 

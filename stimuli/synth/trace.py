@@ -13,6 +13,8 @@ central tile (origins are wrapped modulo the period) and is limited to the slab
 between the lowest and highest point of the relief, so it travels at most
 ``relief · tan θ`` sideways.  At θ ≤ 75° (the UBO sampling) and the recipes'
 reliefs this is a fraction of a tile, i.e. the classic 3×3 tiling or less.
+The mesh (with its maps) sits :data:`GRID_OFFSET` of a grid cell off the texel
+grid, so that no ray runs exactly along a triangle edge.
 
 Rectification (DESIGN.md, Synthetic materials): the primary ray of the
 sub-texel ``(u, v)`` and view direction ``ωo`` is the line through the point
