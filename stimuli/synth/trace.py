@@ -198,7 +198,6 @@ class HeightFieldScene:
         each grid point sees, ``(N, N)`` in [0, 1]."""
         s = self.surface
         n = s.n
-        k = OPENNESS_DIRECTIONS
         dirs = _sky_directions()
         if s.relief <= 0:
             return np.ones((n, n))
@@ -210,7 +209,7 @@ class HeightFieldScene:
         for dvec in dirs:                         # n² rays per launch
             maxt = np.maximum(top - p[:, 2], 0.0) / dvec[2]
             seen += ~self._ray_test(p, np.broadcast_to(dvec, p.shape), maxt)
-        return (seen / k).reshape(n, n)
+        return (seen / len(dirs)).reshape(n, n)
 
     def lookup(self, q: np.ndarray) -> np.ndarray:
         """Bilinear, periodic lookup of the material maps at tile points ``q`` (R, 2)."""
@@ -250,8 +249,7 @@ class HeightFieldScene:
         ns = np.asarray(si.sh_frame.n, dtype=np.float64).T
         missed = int((~valid).sum())
         if missed:  # cannot happen for θ ≤ MAX_THETA; fall back to the mean plane
-            t0 = lift
-            q[~valid] = o[~valid] - t0 * wo
+            q[~valid] = o[~valid] - lift * wo
             ng[~valid] = ns[~valid] = (0.0, 0.0, 1.0)
         q[:, :2] -= np.floor(q[:, :2])
         mat = self.lookup(q[:, :2])
