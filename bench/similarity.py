@@ -31,12 +31,12 @@ import os
 import resource
 import sys
 import time
-import tracemalloc
 
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from benchlib import measure  # noqa: E402  (bench/benchlib.py)
 from stimuli import similarity as S  # noqa: E402
 from stimuli.directions import ring_subset, ubo81  # noqa: E402
 
@@ -72,16 +72,6 @@ def real_like_lstar(size: int, lights, views, seed: int = 0) -> np.ndarray:
         Y = a[None] * (0.03 + dif) + spec
         L[v * ni:(v + 1) * ni] = (116.0 * np.cbrt(Y) - 16.0).reshape(ni, -1)
     return L
-
-
-def measure(fn, *a, **k):
-    tracemalloc.start()
-    t0 = time.perf_counter()
-    r = fn(*a, **k)
-    dt = time.perf_counter() - t0
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    return r, dt, peak
 
 
 def sample_error(L, A, idx):

@@ -10,11 +10,10 @@ each call (NumPy allocations are traced), time is wall-clock.
 from __future__ import annotations
 
 import argparse
-import time
-import tracemalloc
 
 import numpy as np
 
+from benchlib import measure  # bench/benchlib.py
 from stimuli.directions import ubo81
 from stimuli.statistics import FIELDS, btf_statistics, btf_statistics_reference
 
@@ -36,16 +35,6 @@ def real_like_btf(size: int, n_dirs: int, seed: int = 0) -> np.ndarray:
         img = bright * np.exp(contrast * tex[None])
         out[v] = (img[..., None] * tint).astype(np.float32)
     return out
-
-
-def measure(fn, *a, **k):
-    tracemalloc.start()
-    t0 = time.perf_counter()
-    r = fn(*a, **k)
-    dt = time.perf_counter() - t0
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    return r, dt, peak
 
 
 def main():

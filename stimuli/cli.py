@@ -42,18 +42,29 @@ def _label(name: str) -> str:
 
 
 def _statistics_of(cfg, name, btf, progress=True):
-    from .statistics import btf_statistics
+    """Table 1 of one material, cached by the BTF's content hash."""
+    import json
 
+    from .atomic import atomic_write_text
+    from .btf import stored_hash
+    from .statistics import BTFStatistics, btf_statistics
+
+    H, W = btf.shape_xy
+    shape = {"ni": btf.ni, "nv": btf.nv, "height": H, "width": W}
+    cached = cfg.resolve(cfg.output.cache_dir) / "statistics" / f"{stored_hash(btf)}.json"
+    if cached.is_file():
+        log.info("%s: statistics from cache %s", name, cached)
+        return BTFStatistics(**json.loads(cached.read_text())), shape
     t0 = time.perf_counter()
     try:
         st = btf_statistics(btf.images, chunk_images=cfg.statistics.chunk_images,
                             progress=progress, label=f"{name}: statistics")
     except ValueError as e:
         raise BTFError(f"{name}: {e}") from None
-    H, W = btf.shape_xy
+    atomic_write_text(cached, json.dumps(dataclasses.asdict(st)))
     log.info("%s: statistics of %d images of %dx%d texels in %.2f s", name, btf.n_images,
              H, W, time.perf_counter() - t0)
-    return st, {"ni": btf.ni, "nv": btf.nv, "height": H, "width": W}
+    return st, shape
 
 
 def _statistics(cfg, names, progress=True):

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import time
 from pathlib import Path
 
 import numpy as np
@@ -84,7 +85,9 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
         return btf_mod.load(cached)
     log.info("%s: synthesising %dx%d texels, %d lights x %d views", name, m.size, m.size,
              len(dirs), len(dirs))
+    t0 = time.perf_counter()
     btf = synth.synthesize(name, size=m.size, lights=dirs, views=dirs,
                            supersample=m.supersample, seed=m.seed, progress=progress)
     btf.save(cached, dtype=np.dtype(m.dtype))
+    log.info("%s: synthesised in %.1f s -> %s", name, time.perf_counter() - t0, cached)
     return btf_mod.load(cached)

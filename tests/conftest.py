@@ -13,3 +13,12 @@ def small_btf():
     views = ring_subset(ubo81(), 1)         # 6 views
     imgs = rng.random((len(views), len(lights), 5, 4, 3)).astype(np.float32)
     return BTF(imgs, lights, views, {"source": "test"})
+
+
+@pytest.fixture
+def tmp_config(tmp_path):
+    """A config whose outputs and caches live under tmp_path (never in the checkout)."""
+    p = tmp_path / "config" / "test.toml"
+    p.parent.mkdir()
+    p.write_text('[output]\ndir = "out"\ncache_dir = "cache"\n')
+    return p
