@@ -1,0 +1,255 @@
+"""Parametric bootstrap of a psychometric fit: threshold intervals and goodness of fit (Sections 6–7).
+
+The paper shows "confidence intervals for individual functions at response
+levels (0.25, 0.5, and 0.75)" (Figure 7) and at 0.25 (Figures 8 and 9),
+computed, as psignifit 2 does (Wichmann and Hill 2001, parts I and II), by a
+parametric bootstrap: new counts k* ~ Binomial(n, ψ̂(x)) are drawn from the
+fitted function at the tested levels, each set is refitted with the same
+options and priors, and the thresholds of the refits give percentile
+intervals.  The deviance of each refit against its own data gives the
+reference distribution for the observed deviance (its bootstrap p-value).
+
+Conventions for thresholds of refits (:func:`analysis.psychometric.threshold`):
+"below" enters the percentiles as 0.0, "above" as +inf, "extrapolated" as
+its value; the fractions of each are reported beside the interval, so that an
+interval that reaches "below" or "above" is visible as such.
+
+Speed: every refit of a bootstrap runs in one vectorised Levenberg–Marquardt
+iteration (:meth:`analysis.psychometric._Model.lm`) started from the
+estimate and from one generic start, keeping the better of the two; 1000
+refits of a 7-level data set take about 0.1–0.3 s on one core (bench/fit.py).
+Results are deterministic for a given seed (``numpy.random.default_rng``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .psychometric import STATUSES, Fit, _Model, thresholds_array
+
+#: Response levels of the reported thresholds (the paper's Figure 7).
+LEVELS = (0.25, 0.5, 0.75)
+#: Coverage of the reported intervals: ±1 SD-like (Figure 7's text) and 95 %.
+COVERAGES = (0.68, 0.95)
+
+_BELOW, _ABOVE, _EXTRAP = STATUSES.index("below"), STATUSES.index("above"), STATUSES.index("extrapolated")
+
+
+@dataclass(frozen=True)
+class ThresholdCI:
+    """A threshold of the fit and its bootstrap percentile intervals.
+
+    Attributes
+    ----------
+    p : float
+        Response level ψ = p.
+    value, status : float, str
+        The estimate from the fit itself (see :class:`analysis.psychometric.Threshold`).
+    intervals : mapping coverage → (lo, hi)
+        Percentile intervals, e.g. ``intervals[0.95]``; an end may be 0.0
+        ("below") or inf ("above").
+    frac_below, frac_above, frac_extrapolated : float
+        Fractions of refits whose threshold had that status.
+    """
+
+    p: float
+    value: float
+    status: str
+    intervals: Mapping[float, tuple[float, float]]
+    frac_below: float
+    frac_above: float
+    frac_extrapolated: float
+
+    @property
+    def ci68(self) -> tuple[float, float]:
+        return self.intervals[0.68]
+
+    @property
+    def ci95(self) -> tuple[float, float]:
+        return self.intervals[0.95]
+
+
+@dataclass(frozen=True)
+class BootstrapResult:
+    """Outcome of :func:`bootstrap`.
+
+    Attributes
+    ----------
+    fit : Fit
+    thresholds : mapping p → ThresholdCI
+    deviance : float
+        Deviance of the fit to the observed data.
+    p_deviance : float
+        (1 + #{D* ≥ D}) / (B + 1): small values mean the model fits worse
+        than binomial noise explains.
+    samples : ndarray (B, len(levels))
+        Thresholds of the refits (below → 0, above → inf).
+    codes : ndarray (B, len(levels))
+        Their status codes (indices into ``STATUSES``).
+    deviances : ndarray (B,)
+    params : ndarray (B, 4)
+        α, β, γ, λ of the refits.
+    n_not_converged : int
+    seconds : float
+        Wall time of simulation and refits.
+    reason : str or None
+        Set when the fit had no estimate to bootstrap.
+    """
+
+    fit: Fit
+    n_boot: int
+    seed: object
+    thresholds: Mapping[float, ThresholdCI]
+    deviance: float
+    p_deviance: float
+    samples: np.ndarray = field(repr=False)
+    codes: np.ndarray = field(repr=False)
+    deviances: np.ndarray = field(repr=False)
+    params: np.ndarray = field(repr=False)
+    n_not_converged: int = 0
+    seconds: float = 0.0
+    reason: str | None = None
+
+    def __getitem__(self, p: float) -> ThresholdCI:
+        return self.thresholds[p]
+
+
+def percentile_interval(values, coverage: float) -> tuple[float, float]:
+    """Equal-tailed percentile interval of ``values``; +inf entries are kept as inf.
+
+    ``numpy.quantile`` interpolates inf − inf to NaN, so infinities are
+    replaced by a sentinel above every finite value and mapped back.
+    """
+    v = np.asarray(values, float)
+    v = v[~np.isnan(v)]
+    if not len(v):
+        return (float("nan"), float("nan"))
+    big = 1e300
+    w = np.where(v > big, big, v)
+    a = (1 - coverage) / 2
+    lo, hi = np.quantile(w, [a, 1 - a], method="linear")
+    # A quantile that interpolates towards the sentinel lies beyond every
+    # finite sample: it is "above", as an interval end that is open.
+    fix = lambda q: float("inf") if q > 1e299 else float(q)
+    return fix(lo), fix(hi)
+
+
+def refit(model: _Model, theta_hat: np.ndarray, K: np.ndarray, N: np.ndarray, extra_starts=None,
+          polish: bool = True):
+    """Refit many data sets sharing the levels of ``model``; vectorised.
+
+    Each row of K (B, L) is fitted from ``theta_hat`` and from each of
+    ``extra_starts`` (S, 4); the best start per row wins; rows the vectorised
+    iteration leaves unconverged are polished by L-BFGS-B when ``polish``.
+
+    Returns
+    -------
+    theta (B, 4), objective (B,), converged (B,)
+    """
+    B = len(K)
+    starts = [np.broadcast_to(theta_hat, (B, 4))]
+    if extra_starts is not None:
+        starts += [np.broadcast_to(s, (B, 4)) for s in np.atleast_2d(extra_starts)]
+    S = len(starts)
+    th0 = np.concatenate(starts)
+    KK = np.tile(K, (S, 1))
+    NN = np.tile(np.broadcast_to(N, K.shape), (S, 1))
+    th, obj, conv = model.lm(th0, KK, NN)
+    obj = obj.reshape(S, B)
+    best = np.argmin(obj, axis=0)
+    pick = best * B + np.arange(B)
+    th, obj, conv = th[pick], obj[best, np.arange(B)], conv[pick].copy()
+    # The few rows that still crawl (a slope creeping to its bound along a flat
+    # ridge) are finished by L-BFGS-B, one by one; typically 1–3 % of rows.
+    if polish:
+        Nb = np.broadcast_to(N, K.shape)
+        for i in np.flatnonzero(~conv):
+            tp, op, okp = model.polish(th[i], K[i], Nb[i])
+            if op <= obj[i]:
+                th[i], obj[i] = tp, op
+            conv[i] = okp
+    return th, obj, conv
+
+
+def _generic_start(model: _Model, k, n):
+    """One start from the data grid, away from the estimate, that rescues rows the warm start misses."""
+    grid = model.starts(k, n)
+    return grid[len(grid) // 2]
+
+
+def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LEVELS,
+              coverages: Sequence[float] = COVERAGES, generic_start: bool = True) -> BootstrapResult:
+    """Parametric bootstrap of ``fit``: threshold intervals and the deviance p-value.
+
+    Parameters
+    ----------
+    fit : Fit
+        From :func:`analysis.psychometric.fit`.
+    n_boot : int
+        Number of simulated data sets (≥ 1000 recommended for 95 % intervals).
+    seed : int or numpy.random.Generator
+        Same seed, same result.
+    levels : sequence of float
+        Response levels p of the thresholds (default 0.25, 0.5, 0.75; the
+        0.25 one is equation 5).
+    coverages : sequence of float
+        Interval coverages (default 0.68 and 0.95).
+    generic_start : bool
+        Also refit every sample from one generic start (doubles the cost;
+        protects against the warm start converging to a poor local optimum).
+
+    Returns
+    -------
+    BootstrapResult
+    """
+    levels = tuple(float(p) for p in levels)
+    coverages = tuple(float(c) for c in coverages)
+    if not fit.ok:
+        nan = float("nan")
+        ths = {p: ThresholdCI(p, nan, "undefined", {c: (nan, nan) for c in coverages}, nan, nan, nan)
+               for p in levels}
+        e = np.empty((0, len(levels)))
+        return BootstrapResult(fit, n_boot, seed, ths, nan, nan, e, e.astype(int), np.empty(0),
+                               np.empty((0, 4)), 0, 0.0, fit.reason)
+    t0 = time.perf_counter()
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    model = _Model(fit.x, fit.options)
+    p_hat = np.clip(fit.psi(fit.x), 0.0, 1.0)
+    N = fit.n.astype(np.int64)
+    K = rng.binomial(N, p_hat, size=(n_boot, len(N))).astype(float)
+    Nf = np.broadcast_to(fit.n, K.shape).astype(float)
+    extra = _generic_start(model, fit.k, fit.n) if generic_start else None
+    th, _, conv = refit(model, fit.theta, K, Nf, extra)
+    alpha, beta, gamma, lam = model.natural(th)
+    x_max = float(fit.x.max())
+    samples = np.empty((n_boot, len(levels)))
+    codes = np.empty((n_boot, len(levels)), int)
+    for j, p in enumerate(levels):
+        samples[:, j], codes[:, j] = thresholds_array(p, alpha, beta, gamma, lam, fit.family, x_max)
+    # Deviance of each refit against its own sample: the reference distribution
+    # of the observed deviance under the fitted model.
+    ll = model.loglik(th, K, Nf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ph = K / Nf
+        sat = np.sum(np.where(K > 0, K * np.log(np.where(K > 0, ph, 1)), 0)
+                     + np.where(Nf - K > 0, (Nf - K) * np.log(np.where(Nf - K > 0, 1 - ph, 1)), 0), axis=1)
+    devs = 2 * (sat - ll)
+    p_dev = float((1 + np.sum(devs >= fit.deviance - 1e-9)) / (n_boot + 1))
+    ths = {}
+    for j, p in enumerate(levels):
+        est = fit.threshold(p)
+        c = codes[:, j]
+        ths[p] = ThresholdCI(p, est.value, est.status,
+                             {cv: percentile_interval(samples[:, j], cv) for cv in coverages},
+                             float(np.mean(c == _BELOW)), float(np.mean(c == _ABOVE)),
+                             float(np.mean(c == _EXTRAP)))
+    secs = time.perf_counter() - t0
+    return BootstrapResult(fit, n_boot, seed, ths, fit.deviance, p_dev, samples, codes, devs,
+                           np.stack([alpha, beta, gamma, lam], axis=1), int(np.sum(~conv)), secs, None)
+
+
+__all__ = ["LEVELS", "COVERAGES", "ThresholdCI", "BootstrapResult", "bootstrap", "refit",
+           "percentile_interval"]

@@ -1,0 +1,859 @@
+"""Psychometric functions, equation 5 and their binomial maximum-likelihood fit (Sections 6–7).
+
+The paper models the proportion of "yes, I see a difference" answers at
+degradation ε (the luminance threshold of Section 5) by its equation 3,
+
+    ψ(x; α, β, γ, λ) = γ + (1 − γ − λ) F(x; α, β),
+
+with γ the guess (false-alarm) rate, λ the miss (lapse) rate and, in its
+equation 4, the Weibull ``F(x) = 1 − exp(−(x/α)^β)``.  The 25 % threshold of
+equation 5 is the inverse at ψ = 0.25,
+
+    ε̂_{p=0.25} = α · [ ln((1 − γ − λ) / (1 − 0.25 − λ)) ]^{1/β},
+
+which is 0 at γ = 0.25 and undefined for γ > 0.25.  The paper "tested several
+distributions (Weibull, Gumbel, sigmoid)" and kept the Weibull; all three are
+offered here (:data:`FAMILIES`) in the same γ + (1 − γ − λ)F form:
+
+* ``weibull``  (default): F = 1 − exp(−(x/α)^β), α > 0 scale, β > 0 shape, x ≥ 0;
+* ``gumbel``   (linear-x Gumbel, i.e. the Weibull of exp x):
+  F = 1 − exp(−exp((x − α)/β)), α location, β > 0 scale;
+* ``logistic`` (the paper's "sigmoid"): F = 1 / (1 + exp(−(x − α)/β)).
+
+Fitting (:func:`fit`)
+---------------------
+Counts k "yes" of n trials per level are fitted by binomial likelihood.
+γ and λ are free, each on a bounded interval through a scaled logit,
+γ = γ_max·expit(u), λ = λ_max·expit(v) (γ_max = λ_max = 0.5 by default), and
+each carries a *weak* Beta(1.2, 1.2) prior on γ/γ_max and λ/λ_max, so the
+estimate is a posterior mode (penalised likelihood) rather than a pure MLE.
+Why both:
+
+* the bound keeps ψ a rising function from γ to 1 − λ (γ + λ < 1) and states
+  that at no stimulus most observers say "no", at the largest most say "yes";
+* the prior's density vanishes at the ends of the interval, which keeps the
+  logit coordinates finite (a pure MLE at γ = 0, routine with 11 observers and
+  no false alarm, sits at u = −∞ where the optimiser drifts without end),
+  while being close to flat in between: Beta(1.2, 1.2) moves a boundary
+  estimate by about 0.2/N (N the number of trials that inform it) and costs
+  at most log 1.2 ≈ 0.18 of log-likelihood anywhere in [0.05, 0.95]·γ_max.
+
+The slope and location live on wide boxes in a stable parameterisation:
+log α and log β for the Weibull (positive, scale-free), α and log β for the
+other two, all on levels divided by the largest tested ε so that huge or tiny
+ε behave alike.  The likelihood is evaluated in log space (log ψ and
+log(1 − ψ) by ``logaddexp`` of log γ, log λ and log F, log(1 − F)), so that no
+term underflows to log 0 however far a level sits in either tail.  Several
+starts (a grid over location, slope, γ and λ) are refined together by a
+vectorised Fisher-scoring / Levenberg–Marquardt iteration and the best is
+polished by ``scipy.optimize`` L-BFGS-B with the analytic gradient; the same
+vectorised iteration refits bootstrap samples (:mod:`analysis.bootstrap`).
+
+Without ε = 0 trials ("catch trials") γ is only weakly identified: the fit
+still runs (prior and bound keep it defined) and is flagged ``no_zero_level``;
+include catch trials, or fix γ (``gamma=0.0``) if the design justifies it.
+
+Data that cannot define a fit (fewer than two levels, all "no", all "yes")
+return a :class:`Fit` full of NaN with the ``reason``; everything else is
+fitted and annotated by ``flags`` (non-monotonic data, parameters at a bound,
+extrapolated threshold, dropped missing levels, no catch trials).
+
+References
+----------
+Wichmann and Hill (2001), "The psychometric function: I. Fitting, sampling
+and goodness of fit", Perception & Psychophysics 63(8).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Mapping, Sequence
+
+import numpy as np
+
+#: The offered families of F; the first is the default (the paper's choice).
+FAMILIES = ("weibull", "gumbel", "logistic")
+
+#: Threshold statuses (see :func:`threshold`).
+STATUSES = ("ok", "below", "above", "extrapolated", "undefined")
+_OK, _BELOW, _ABOVE, _EXTRAP, _UNDEF = range(5)
+
+#: The paper's criterion: the ε that only 25 % of observers detect (Section 7).
+P_THRESHOLD = 0.25
+
+# Box bounds of the internal coordinates (levels divided by their maximum).
+_LOGIT_BOUND = 25.0           # expit(−25) ≈ 1.4e−11: "at the bound" long before this
+_LOG_BETA_WEIBULL = (math.log(0.1), math.log(50.0))
+_AT_BOUND = 0.01              # fraction of an interval that counts as "at its bound"
+_NONMONO_CRIT = 3.84          # χ²₁ 95 % point for the isotonic likelihood ratio
+
+
+# ----------------------------------------------------------------------------- options
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """How a psychometric function is fitted.
+
+    Parameters
+    ----------
+    family : {"weibull", "gumbel", "logistic"}
+        F of equation 3; ``weibull`` is equation 4.
+    gamma, lam : float or None
+        Fixed guess / lapse rate, or ``None`` (default) to fit it.
+    gamma_max, lam_max : float
+        Upper bounds of γ and λ; γ_max + λ_max ≤ 1 keeps 1 − γ − λ > 0.
+    gamma_prior, lam_prior : (a, b)
+        Beta(a, b) prior on γ/γ_max and λ/λ_max; a, b ≥ 1.  (1, 1) is a pure
+        bounded MLE, which may sit at γ = 0 exactly (then the logit diverges
+        to the box edge and the estimate is flagged at its bound).
+    log_beta_bounds : (lo, hi) or None
+        Box for log β of the Weibull (shape).  For gumbel/logistic the
+        scale β is bounded relative to the tested range instead.
+    """
+
+    family: str = "weibull"
+    gamma: float | None = None
+    lam: float | None = None
+    gamma_max: float = 0.5
+    lam_max: float = 0.5
+    gamma_prior: tuple[float, float] = (1.2, 1.2)
+    lam_prior: tuple[float, float] = (1.2, 1.2)
+    log_beta_bounds: tuple[float, float] | None = None
+
+    def __post_init__(self):
+        if self.family not in FAMILIES:
+            raise ValueError(f"unknown family {self.family!r}; choose one of {FAMILIES}")
+        if not (0 < self.gamma_max < 1 and 0 < self.lam_max < 1 and self.gamma_max + self.lam_max <= 1):
+            raise ValueError("need 0 < gamma_max, lam_max and gamma_max + lam_max <= 1")
+        for name, lim in (("gamma", self.gamma_max), ("lam", self.lam_max)):
+            v = getattr(self, name)
+            if v is not None and not (0 <= v <= lim):
+                raise ValueError(f"fixed {name}={v} outside [0, {lim}]")
+        for pr in (self.gamma_prior, self.lam_prior):
+            if len(pr) != 2 or min(pr) < 1:
+                raise ValueError("Beta prior parameters must be >= 1 (a density that does not diverge)")
+
+
+# ----------------------------------------------------------------------------- results
+
+
+@dataclass(frozen=True)
+class Threshold:
+    """A threshold of a fitted ψ: the value and how to read it.
+
+    ``status`` is ``"ok"``; ``"below"`` when ψ already reaches p at ε = 0
+    (γ ≥ p for the Weibull; value 0.0 as the paper prints it);
+    ``"above"`` when ψ never reaches p (p ≥ 1 − λ; value inf);
+    ``"extrapolated"`` when the value lies beyond the largest tested ε;
+    ``"undefined"`` (value NaN) when there is no fit.
+    """
+
+    value: float
+    status: str
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+@dataclass(frozen=True)
+class Fit:
+    """A fitted psychometric function (equation 3) and how it was obtained.
+
+    Attributes
+    ----------
+    family : str
+    alpha, beta, gamma, lam : float
+        Parameters of equation 3 in the units of the data (NaN without a fit).
+    loglik : float
+        Binomial log-likelihood at the estimate, binomial coefficients included.
+    deviance : float
+        2 (loglik of the saturated model − loglik); the goodness of fit that
+        :mod:`analysis.bootstrap` calibrates.
+    logpost : float
+        loglik + log prior, the maximised objective.
+    x, k, n : ndarray
+        The levels actually fitted (sorted, merged, missing ones dropped).
+    n_levels : int
+    flags : tuple of str
+        Annotations; see :func:`fit`.
+    reason : str or None
+        Why there is no fit (then every number is NaN).
+    converged : bool
+    options : FitOptions
+    nonmonotonic_lr : float
+        Likelihood-ratio statistic of the saturated model against the best
+        non-decreasing one (0 for monotonic proportions).
+    """
+
+    family: str
+    alpha: float
+    beta: float
+    gamma: float
+    lam: float
+    loglik: float
+    deviance: float
+    logpost: float
+    x: np.ndarray
+    k: np.ndarray
+    n: np.ndarray
+    n_levels: int
+    flags: tuple[str, ...]
+    reason: str | None
+    converged: bool
+    options: FitOptions
+    nonmonotonic_lr: float = float("nan")
+    theta: np.ndarray = field(default=None, repr=False)     # internal coordinates
+    x_scale: float = field(default=1.0, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        """True when there is a fit (flags or not)."""
+        return self.reason is None
+
+    @property
+    def n_free(self) -> int:
+        return 2 + (self.options.gamma is None) + (self.options.lam is None)
+
+    @property
+    def aic(self) -> float:
+        """Akaike's criterion, 2·(free parameters) − 2·loglik."""
+        return 2 * self.n_free - 2 * self.loglik
+
+    @property
+    def params(self) -> dict:
+        return {"alpha": self.alpha, "beta": self.beta, "gamma": self.gamma, "lambda": self.lam}
+
+    def psi(self, x) -> np.ndarray:
+        """ψ(x) of equation 3 at the estimate."""
+        return psi(x, self.alpha, self.beta, self.gamma, self.lam, self.family)
+
+    def threshold(self, p: float = P_THRESHOLD) -> Threshold:
+        """ε at ψ = p (equation 5 for the Weibull), with its status."""
+        if not self.ok:
+            return Threshold(float("nan"), "undefined")
+        return threshold(p, self.alpha, self.beta, self.gamma, self.lam, self.family,
+                         x_max=float(self.x.max()))
+
+
+# ----------------------------------------------------------------------------- ψ and its inverse
+
+
+def _expit(u):
+    return 0.5 * (1.0 + np.tanh(0.5 * u))      # no overflow warning for large |u|
+
+
+def _log_expit(u):
+    return -np.logaddexp(0.0, -u)
+
+
+def _F(x, alpha, beta, family):
+    x = np.asarray(x, float)
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        if family == "weibull":
+            return -np.expm1(-np.power(np.maximum(x, 0.0) / alpha, beta))
+        w = (x - alpha) / beta
+        if family == "gumbel":
+            return -np.expm1(-np.exp(np.minimum(w, 700.0)))
+        if family == "logistic":
+            return _expit(w)
+    raise ValueError(f"unknown family {family!r}")
+
+
+def psi(x, alpha, beta, gamma, lam, family: str = "weibull") -> np.ndarray:
+    """Equation 3, ψ = γ + (1 − γ − λ) F(x; α, β), for any of :data:`FAMILIES`.
+
+    Parameters
+    ----------
+    x : array_like
+        Stimulus levels ε (≥ 0 for the Weibull).
+    alpha, beta : float
+        Weibull scale and shape (eq. 4), or location and scale of gumbel/logistic.
+    gamma, lam : float
+        Guess and lapse rates.
+    """
+    return gamma + (1.0 - gamma - lam) * _F(x, alpha, beta, family)
+
+
+def psi_inverse(p, alpha, beta, gamma, lam, family: str = "weibull") -> np.ndarray:
+    """The raw inverse of equation 3: x with ψ(x) = p, NaN where no real x exists.
+
+    For the Weibull this is equation 5 generalised to any p,
+    x = α [ln((1 − γ − λ)/(1 − p − λ))]^{1/β}; it may be negative for
+    gumbel/logistic.  :func:`threshold` adds the statuses.
+    """
+    val, _ = _inverse(np.asarray(p, float), alpha, beta, gamma, lam, family)
+    return val
+
+
+def _inverse(p, alpha, beta, gamma, lam, family):
+    """(x, code) with code _BELOW where f ≤ 0, _ABOVE where f ≥ 1, NaN x there."""
+    p, alpha, beta, gamma, lam = np.broadcast_arrays(*(np.asarray(a, float) for a in (p, alpha, beta, gamma, lam)))
+    c = 1.0 - gamma - lam
+    rest = 1.0 - p - lam                       # 1 − F at the threshold, times c
+    code = np.zeros(p.shape, int)
+    code[p <= gamma] = _BELOW
+    code[rest <= 0] = _ABOVE
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # −ln(1 − f) with f = (p − γ)/c, written as log1p so that γ → p keeps its digits.
+        r = np.log1p((p - gamma) / rest)
+        if family == "weibull":
+            x = alpha * np.exp(np.log(r) / beta)                     # equation 5
+        elif family == "gumbel":
+            x = alpha + beta * np.log(r)
+        elif family == "logistic":
+            f = (p - gamma) / c
+            x = alpha + beta * (np.log(f) - np.log1p(-f))
+        else:
+            raise ValueError(f"unknown family {family!r}")
+    x = np.where(code == _OK, x, np.nan)
+    bad = (code == _OK) & ~np.isfinite(x)
+    code = np.where(bad & (x > 0), _ABOVE, code)
+    return x, code
+
+
+def _classify(x, code, x_max):
+    """Apply the reporting conventions to raw inverses: below → 0, above → inf."""
+    code = np.array(code)
+    x = np.array(x, float)
+    code[(code == _OK) & np.isnan(x)] = _UNDEF
+    code[(code == _OK) & (x <= 0)] = _BELOW      # ε cannot be negative (gumbel/logistic)
+    code[(code == _OK) & ~np.isfinite(x)] = _ABOVE
+    if x_max is not None:
+        code[(code == _OK) & (x > x_max)] = _EXTRAP
+    x[code == _BELOW] = 0.0
+    x[code == _ABOVE] = np.inf
+    return x, code
+
+
+def threshold(p, alpha, beta, gamma, lam, family: str = "weibull", x_max: float | None = None) -> Threshold:
+    """ε at which ψ = p, equation 5 of the paper for the Weibull and p = 0.25.
+
+    ``ε̂ = α [ln((1 − γ − λ)/(1 − p − λ))]^{1/β}``: 0 at γ = p; for γ > p
+    it is undefined and reported as ``"below"`` the tested range with value 0.0
+    (as the paper's Table 3 prints it; γ = p exactly also gives 0.0 "below").
+    ``"above"`` (value inf) when ψ never reaches p, i.e. p ≥ 1 − λ.
+    ``"extrapolated"`` when the value exceeds ``x_max``, the largest tested ε
+    (the paper prints such values, e.g. 25.4).  For gumbel/logistic a
+    negative root is "below" too.
+
+    Returns
+    -------
+    Threshold
+    """
+    if any(not np.isfinite(v) for v in (alpha, beta, gamma, lam)):
+        return Threshold(float("nan"), "undefined")
+    x, code = _inverse(p, alpha, beta, gamma, lam, family)
+    x, code = _classify(x, code, x_max)
+    return Threshold(float(x), STATUSES[int(code)])
+
+
+def thresholds_array(p, alpha, beta, gamma, lam, family: str = "weibull", x_max=None):
+    """Vectorised :func:`threshold`: (values, status codes) arrays; codes index :data:`STATUSES`."""
+    x, code = _inverse(p, alpha, beta, gamma, lam, family)
+    finite = np.isfinite(np.asarray(alpha, float)) & np.isfinite(np.asarray(gamma, float))
+    x, code = _classify(x, code, x_max)
+    code = np.where(np.broadcast_to(finite, code.shape), code, _UNDEF)
+    x = np.where(code == _UNDEF, np.nan, x)
+    return x, code
+
+
+# ----------------------------------------------------------------------------- data handling
+
+
+def tally(levels, responses):
+    """Per-trial (ε, answer) → per-level counts, dropping missing answers.
+
+    Parameters
+    ----------
+    levels : array_like
+        ε of each trial.
+    responses : array_like
+        1/True for "yes", 0/False for "no", NaN (or None) for a missing answer.
+
+    Returns
+    -------
+    x, k, n : ndarray
+        Sorted distinct levels, "yes" counts and trial counts.
+    n_missing : int
+        Trials dropped for a missing answer or a non-finite level.
+    """
+    lv = np.asarray(levels, float).ravel()
+    r = np.asarray([np.nan if v is None else v for v in np.asarray(responses, object).ravel()], float)
+    if lv.shape != r.shape:
+        raise ValueError("levels and responses differ in length")
+    good = np.isfinite(lv) & np.isfinite(r)
+    if np.any((r[good] != 0) & (r[good] != 1)):
+        raise ValueError("responses must be 0/1 (or NaN for missing)")
+    x, inv = np.unique(lv[good], return_inverse=True)
+    k = np.bincount(inv, weights=r[good], minlength=len(x)).astype(np.int64)
+    n = np.bincount(inv, minlength=len(x)).astype(np.int64)
+    return x, k, n, int((~good).sum())
+
+
+def pool(*tallies):
+    """Add several (x, k, n) tallies level by level (e.g. over illuminations or observers)."""
+    xs = np.concatenate([np.asarray(t[0], float) for t in tallies])
+    ks = np.concatenate([np.asarray(t[1], float) for t in tallies])
+    ns = np.concatenate([np.asarray(t[2], float) for t in tallies])
+    x, inv = np.unique(xs, return_inverse=True)
+    return x, np.bincount(inv, ks, len(x)).astype(np.int64), np.bincount(inv, ns, len(x)).astype(np.int64)
+
+
+def _clean(x, k, n):
+    """Validate, drop missing levels, merge duplicates, sort.  Returns x, k, n, dropped."""
+    x, k, n = (np.asarray(a, float).ravel() for a in (x, k, n))
+    if not (x.shape == k.shape == n.shape):
+        raise ValueError(f"x, k, n differ in length: {x.shape}, {k.shape}, {n.shape}")
+    good = np.isfinite(x) & np.isfinite(k) & np.isfinite(n) & (n > 0)
+    dropped = int((~good).sum())
+    x, k, n = x[good], k[good], n[good]
+    if np.any(k < 0) or np.any(k > n):
+        raise ValueError("need 0 <= k <= n at every level")
+    if np.any(k != np.round(k)) or np.any(n != np.round(n)):
+        raise ValueError("k and n must be whole counts")
+    if len(x):
+        x, k, n = pool((x, k, n))
+    return x.astype(float), k.astype(float), n.astype(float), dropped
+
+
+def isotonic_lr(x, k, n) -> float:
+    """2·(loglik saturated − loglik of the best non-decreasing proportions).
+
+    Pool-adjacent-violators on k/n with weights n (levels sorted by x).
+    0 when the observed proportions already rise; large when they fall by
+    more than binomial noise explains.  Used for the ``non_monotonic`` flag.
+    """
+    order = np.argsort(x, kind="stable")
+    k, n = np.asarray(k, float)[order], np.asarray(n, float)[order]
+    blocks = []                                 # [k, n, count]
+    for ki, ni in zip(k, n):
+        blocks.append([ki, ni, 1])
+        while len(blocks) > 1 and blocks[-2][0] / blocks[-2][1] > blocks[-1][0] / blocks[-1][1]:
+            b = blocks.pop()
+            blocks[-1][0] += b[0]; blocks[-1][1] += b[1]; blocks[-1][2] += b[2]
+    p_iso = np.concatenate([np.full(c, bk / bn) for bk, bn, c in blocks])
+    return float(2 * (_sat_loglik(k, n) - _binom_ll(k, n, p_iso)))
+
+
+def _xlogy(a, b):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(a > 0, a * np.log(np.where(a > 0, b, 1.0)), 0.0)
+
+
+def _binom_ll(k, n, p):
+    return float(np.sum(_xlogy(k, p) + _xlogy(n - k, 1 - p)))
+
+
+def _sat_loglik(k, n):
+    return _binom_ll(k, n, np.divide(k, n))
+
+
+def _log_binom_coef(k, n) -> float:
+    return float(sum(math.lgamma(a + 1) - math.lgamma(b + 1) - math.lgamma(a - b + 1) for a, b in zip(n, k)))
+
+
+# ----------------------------------------------------------------------------- the vectorised core
+
+
+class _Model:
+    """Log posterior of equation 3 and its derivatives for a batch of data sets.
+
+    Internal coordinates θ = (t0, t1, u, v): t0 = log α' (Weibull) or α'
+    (gumbel/logistic), t1 = log β (Weibull) or log β', u, v the logits of
+    γ/γ_max and λ/λ_max; primes are in units of the largest level.  All data
+    sets of a batch share the levels ``x``.
+    """
+
+    def __init__(self, x, opts: FitOptions):
+        self.opts = opts
+        self.family = opts.family
+        x = np.asarray(x, float)
+        self.scale = float(np.max(np.abs(x))) or 1.0
+        self.xs = x / self.scale
+        with np.errstate(divide="ignore"):
+            self.lx = np.log(self.xs) if self.family == "weibull" else None
+        self.xpos = self.xs > 0
+        self.free = np.array([True, True, opts.gamma is None, opts.lam is None])
+        lo, hi = self._box()
+        self.lo, self.hi = np.array(lo), np.array(hi)
+
+    def _box(self):
+        xs = self.xs
+        if self.family == "weibull":
+            pos = xs[xs > 0]
+            xmin = pos.min() if len(pos) else 1.0
+            # α from 1/100 of the smallest positive level to 100× the largest:
+            # wide enough for any threshold the data can speak about, finite for
+            # samples (all "no") whose MLE runs away.
+            b0 = (math.log(xmin / 100.0), math.log(100.0))
+            b1 = self.opts.log_beta_bounds or _LOG_BETA_WEIBULL
+        else:
+            rng = float(xs.max() - xs.min()) or 1.0
+            b0 = (float(xs.min()) - 10 * rng, float(xs.max()) + 10 * rng)
+            b1 = (math.log(rng / 1000.0), math.log(rng * 10.0))
+        return ([b0[0], b1[0], -_LOGIT_BOUND, -_LOGIT_BOUND],
+                [b0[1], b1[1], _LOGIT_BOUND, _LOGIT_BOUND])
+
+    # -- parameters in data units ------------------------------------------------
+    def natural(self, theta):
+        theta = np.atleast_2d(theta)
+        o = self.opts
+        if self.family == "weibull":
+            alpha = np.exp(theta[:, 0]) * self.scale
+            beta = np.exp(theta[:, 1])
+        else:
+            alpha = theta[:, 0] * self.scale
+            beta = np.exp(theta[:, 1]) * self.scale
+        gamma = o.gamma_max * _expit(theta[:, 2]) if o.gamma is None else np.full(len(theta), float(o.gamma))
+        lam = o.lam_max * _expit(theta[:, 3]) if o.lam is None else np.full(len(theta), float(o.lam))
+        return alpha, beta, gamma, lam
+
+    def to_theta(self, alpha, beta, gamma, lam):
+        """Inverse of :meth:`natural` (clipped into the box)."""
+        o = self.opts
+        if self.family == "weibull":
+            t0, t1 = np.log(alpha / self.scale), np.log(beta)
+        else:
+            t0, t1 = alpha / self.scale, np.log(beta / self.scale)
+        g = np.clip(np.asarray(gamma, float) / o.gamma_max, 1e-9, 1 - 1e-9)
+        l = np.clip(np.asarray(lam, float) / o.lam_max, 1e-9, 1 - 1e-9)
+        th = np.stack(np.broadcast_arrays(t0, t1, np.log(g / (1 - g)), np.log(l / (1 - l))), axis=-1).astype(float)
+        return np.clip(th, self.lo, self.hi)
+
+    # -- log posterior ------------------------------------------------------------
+    def evaluate(self, theta, K, N, need_fisher=True):
+        """Objective (−log posterior, binomial constants left out), gradient, Fisher matrix.
+
+        theta (B, 4); K, N (B, L).  The Fisher matrix is the expected
+        information of the binomial likelihood plus the prior's curvature: a
+        positive semi-definite Hessian approximation for the LM iteration.
+        """
+        o = self.opts
+        t0, t1 = theta[:, :1], theta[:, 1:2]
+        B, L = K.shape
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+            if self.family == "weibull":
+                b = np.exp(t1)
+                w = b * (self.lx - t0)                         # −inf at ε = 0
+                dw0 = np.broadcast_to(-b, (B, L))
+                dw1 = np.where(self.xpos, w, 0.0)              # ψ(0) does not depend on β
+            else:
+                b = np.exp(t1)
+                w = (self.xs - t0) / b
+                dw0 = np.broadcast_to(-1.0 / b, (B, L))
+                dw1 = -w
+            if self.family == "logistic":
+                logF = -np.logaddexp(0.0, -w)
+                logS = -np.logaddexp(0.0, w)
+                logf = logF + logS                             # log dF/dw
+            else:                                              # complementary log-log
+                z = np.exp(np.minimum(w, 700.0))
+                logS = -z
+                # log(1 − e^{−z}) loses everything to log 0 for z < 1e-308; its
+                # series w − z/2 + z²/24 is exact to 1e-13 below z = 1e-3.
+                logF = np.where(z < 1e-3, w - 0.5 * z + z * z / 24.0, np.log(-np.expm1(-z)))
+                logf = w - z
+
+            if o.gamma is None:
+                u = theta[:, 2:3]
+                lg = math.log(o.gamma_max) + _log_expit(u)
+                dg = np.exp(lg) * _expit(-u)                   # dγ/du
+            else:
+                lg = np.full((B, 1), math.log(o.gamma) if o.gamma > 0 else -np.inf)
+                dg = np.zeros((B, 1))
+            if o.lam is None:
+                v = theta[:, 3:4]
+                ll = math.log(o.lam_max) + _log_expit(v)
+                dl = np.exp(ll) * _expit(-v)
+            else:
+                ll = np.full((B, 1), math.log(o.lam) if o.lam > 0 else -np.inf)
+                dl = np.zeros((B, 1))
+            lc = np.log1p(-(np.exp(lg) + np.exp(ll)))         # log(1 − γ − λ)
+
+            logpsi = np.logaddexp(lg, lc + logF)               # log ψ
+            logq = np.logaddexp(ll, lc + logS)                 # log(1 − ψ)
+            M = N - K
+            kp, mp = K > 0, M > 0
+            loglik = np.sum(np.where(kp, K * logpsi, 0.0) + np.where(mp, M * logq, 0.0), axis=1)
+
+            # d log ψ and d log(1 − ψ) by the ratios of their terms, all ≤ 1 in size.
+            aw = np.where(kp, K * np.exp(lc + logf - logpsi), 0.0) - np.where(mp, M * np.exp(lc + logf - logq), 0.0)
+            ag = np.where(kp, K * np.exp(logS - logpsi), 0.0) - np.where(mp, M * np.exp(logS - logq), 0.0)
+            al = -np.where(kp, K * np.exp(logF - logpsi), 0.0) + np.where(mp, M * np.exp(logF - logq), 0.0)
+            grad = np.stack([np.sum(aw * dw0, 1), np.sum(aw * dw1, 1),
+                             np.sum(ag * dg, 1), np.sum(al * dl, 1)], axis=1)
+
+            lp, gp, hp = np.zeros(B), np.zeros((B, 4)), np.zeros((B, 4))
+            for j, fixed, (a, bb) in ((2, o.gamma, o.gamma_prior), (3, o.lam, o.lam_prior)):
+                if fixed is None:
+                    t = theta[:, j]
+                    lp += (a - 1) * _log_expit(t) + (bb - 1) * _log_expit(-t)
+                    gp[:, j] = (a - 1) * _expit(-t) - (bb - 1) * _expit(t)
+                    hp[:, j] = (a + bb - 2) * _expit(t) * _expit(-t)
+
+            obj = -(loglik + lp)
+            g = -(grad + gp)
+            g[:, ~self.free] = 0.0
+            if not need_fisher:
+                return obj, g, None
+            jw = np.exp(lc + logf)
+            J = np.stack([jw * dw0, jw * dw1, np.exp(logS) * dg, -np.exp(logF) * dl], axis=2)  # dψ/dθ
+            W = N * np.exp(-logpsi - logq)
+            H = np.einsum("bl,bli,blj->bij", W, J, J) + hp[:, :, None] * np.eye(4)
+        bad = ~np.isfinite(obj)
+        obj[bad] = np.inf
+        g[~np.isfinite(g)] = 0.0
+        H[~np.isfinite(H)] = 0.0
+        return obj, g, H
+
+    def log_prior(self, theta):
+        """log of the Beta priors on γ/γ_max and λ/λ_max (normalising constants left out)."""
+        theta = np.atleast_2d(theta)
+        lp = np.zeros(len(theta))
+        for j, fixed, (a, b) in ((2, self.opts.gamma, self.opts.gamma_prior), (3, self.opts.lam, self.opts.lam_prior)):
+            if fixed is None:
+                lp += (a - 1) * _log_expit(theta[:, j]) + (b - 1) * _log_expit(-theta[:, j])
+        return lp
+
+    def loglik(self, theta, K, N):
+        """Binomial log-likelihood in log space, binomial constants left out; (B,)."""
+        theta = np.atleast_2d(theta)
+        K = np.broadcast_to(K, (len(theta), np.shape(K)[-1]))
+        N = np.broadcast_to(N, K.shape)
+        obj, _, _ = self.evaluate(theta, K, N, need_fisher=False)
+        return -obj - self.log_prior(theta)
+
+    # -- vectorised optimiser -------------------------------------------------------
+    def lm(self, theta0, K, N, max_iter=200, tol=1e-10):
+        """Projected Levenberg–Marquardt on Fisher scoring, one problem per row.
+
+        Each row keeps its own damping and stops on its own; rows that stall
+        with a large projected gradient are reported as not converged.
+        """
+        theta = np.clip(np.array(theta0, float), self.lo, self.hi)
+        B = len(theta)
+        K = np.broadcast_to(K, (B, K.shape[-1]))
+        N = np.broadcast_to(N, (B, N.shape[-1]))
+        obj, g, H = self.evaluate(theta, K, N)
+        mu = np.full(B, 1e-3)
+        done = np.zeros(B, bool)
+        conv = np.zeros(B, bool)
+        eye = np.eye(4)
+        for _ in range(max_iter):
+            idx = np.flatnonzero(~done)
+            if not len(idx):
+                break
+            th, gg, HH, m = theta[idx], g[idx].copy(), H[idx].copy(), mu[idx]
+            blocked = (~self.free) | ((th <= self.lo) & (gg > 0)) | ((th >= self.hi) & (gg < 0))
+            gg[blocked] = 0.0
+            keep = (~blocked).astype(float)
+            HH = HH * keep[:, :, None] * keep[:, None, :] + eye * (1 - keep)[:, :, None]
+            # Marquardt's scaling by diag(H), floored at 1 (internal coordinates
+            # are O(1)): when the levels sit far in the tails of a steep ψ the
+            # curvature along the location is ~0 up to a cliff (a level
+            # crossed) and unfloored damping would let Newton leap over it.
+            d = np.maximum(np.einsum("bii->bi", HH), 1.0)
+            A = HH + (m[:, None] * d)[:, :, None] * eye
+            try:
+                step = -np.linalg.solve(A, gg[:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:
+                step = -gg / np.maximum(np.einsum("bii->bi", A), 1e-12)
+            new = np.clip(th + step, self.lo, self.hi)
+            nobj, ng, nH = self.evaluate(new, K[idx], N[idx])
+            better = np.isfinite(nobj) & (nobj <= obj[idx])
+            gain = obj[idx] - nobj
+            acc = idx[better]
+            theta[acc], obj[acc], g[acc], H[acc] = new[better], nobj[better], ng[better], nH[better]
+            mu[idx] = np.where(better, np.maximum(m / 5.0, 1e-9), m * 8.0)
+            # Converged: an accepted step that changed almost nothing and a small
+            # Newton decrement; or a projected gradient that is already zero.
+            dec = -np.sum(gg * step, axis=1)
+            small = better & (gain < tol * (1 + np.abs(nobj))) & (dec < 1e-8)
+            flat = np.max(np.abs(gg), axis=1) < 1e-9
+            stuck = m > 1e10
+            fin = small | flat | stuck
+            conv[idx[fin]] = (small | flat)[fin]
+            done[idx[fin]] = True
+        return theta, obj, conv
+
+    def polish(self, theta, K, N):
+        """scipy L-BFGS-B on the free coordinates with the analytic gradient."""
+        from scipy.optimize import minimize      # lazy: keeps ``import analysis`` fast
+        free = self.free
+        K2, N2 = K[None, :], N[None, :]
+        base = np.array(theta, float)
+
+        def f(z):
+            th = base.copy()
+            th[free] = z
+            o, g, _ = self.evaluate(th[None, :], K2, N2, need_fisher=False)
+            return float(o[0]), g[0, free]
+
+        res = minimize(f, base[free], jac=True, method="L-BFGS-B",
+                       bounds=list(zip(self.lo[free], self.hi[free])),
+                       options={"ftol": 1e-13, "gtol": 1e-9, "maxiter": 500})
+        th = base.copy()
+        th[free] = res.x
+        return th, float(res.fun), bool(res.success)
+
+    def starts(self, k, n):
+        """A grid of starting points from the data: location, slope, γ and λ."""
+        xs = self.xs
+        p = k / n
+        o = self.opts
+        lo_p = float(np.clip(p[0] if xs[0] == 0 else 0.5 * p[0], 0.02, 0.9 * o.gamma_max))
+        hi_q = float(np.clip(1 - p[-1], 0.02, 0.9 * o.lam_max))
+        gs = sorted({0.02, lo_p}) if o.gamma is None else [o.gamma]
+        ls = sorted({0.02, hi_q}) if o.lam is None else [o.lam]
+        span = xs[-1] - xs[0]
+        locs = xs[0] + span * np.array([0.2, 0.45, 0.7, 1.0])
+        if self.family == "weibull":
+            locs = np.maximum(locs, xs[xs > 0].min() * 0.5)
+            t0s, t1s = np.log(locs), np.log([1.2, 3.5])
+        else:
+            t0s, t1s = locs, np.log(span * np.array([0.08, 0.3]))
+        grid = np.array([(a, b, g, l) for a in t0s for b in t1s for g in gs for l in ls])
+        gm = np.clip(grid[:, 2] / o.gamma_max, 1e-9, 1 - 1e-9)
+        lm_ = np.clip(grid[:, 3] / o.lam_max, 1e-9, 1 - 1e-9)
+        grid[:, 2] = np.log(gm / (1 - gm))
+        grid[:, 3] = np.log(lm_ / (1 - lm_))
+        return np.clip(grid, self.lo, self.hi)
+
+
+# ----------------------------------------------------------------------------- fit
+
+
+def _nan_fit(x, k, n, opts, reason, flags=()):
+    nan = float("nan")
+    return Fit(opts.family, nan, nan, nan, nan, nan, nan, nan, x, k, n, len(x), tuple(flags), reason,
+               False, opts)
+
+
+def fit(x, k, n, family: str | None = None, *, options: FitOptions | None = None, **overrides) -> Fit:
+    """Fit equation 3 to k "yes" of n trials per level by (penalised) binomial ML.
+
+    Parameters
+    ----------
+    x, k, n : array_like
+        Levels ε, "yes" counts, trial counts.  Levels with a NaN anywhere or
+        n = 0 are dropped (flag ``dropped_levels``); repeated levels are merged.
+    family : str, optional
+        One of :data:`FAMILIES` (default ``"weibull"``, equation 4).
+    options : FitOptions, optional
+    **overrides
+        Fields of :class:`FitOptions` (e.g. ``gamma=0.0`` to fix γ).
+
+    Returns
+    -------
+    Fit
+        ``reason`` is set (and every number NaN) only for data that cannot
+        define a fit: fewer than two levels, all "no", all "yes", or yes
+        answers at ε = 0 with γ fixed at 0.  ``flags`` may hold
+        ``non_monotonic`` (isotonic LR > 3.84), ``no_zero_level`` (no ε = 0
+        trials: γ weakly identified), ``gamma_at_bound``, ``lambda_at_bound``
+        (within 1 % of either end of its interval), ``alpha_at_bound``,
+        ``beta_at_bound`` (box of the optimiser), ``extrapolated`` (ε̂ at 0.25
+        beyond the largest level), ``threshold_below`` (γ ≥ 0.25),
+        ``dropped_levels``, ``not_converged``.
+    """
+    opts = options or FitOptions()
+    if family is not None:
+        overrides["family"] = family
+    if overrides:
+        opts = replace(opts, **overrides)
+    x, k, n, dropped = _clean(x, k, n)
+    flags = ["dropped_levels"] if dropped else []
+    if opts.family == "weibull" and np.any(x < 0):
+        raise ValueError("the Weibull needs levels >= 0")
+    if len(x) < 2:
+        return _nan_fit(x, k, n, opts, f"fewer than two levels with trials ({len(x)})", flags)
+    if k.sum() == 0:
+        return _nan_fit(x, k, n, opts, "no variation: every answer is 'no'", flags)
+    if k.sum() == n.sum():
+        return _nan_fit(x, k, n, opts, "no variation: every answer is 'yes'", flags)
+    if opts.family == "weibull" and opts.gamma == 0 and x[0] == 0 and k[0] > 0:
+        return _nan_fit(x, k, n, opts, "gamma fixed at 0 but 'yes' answers at epsilon = 0", flags)
+
+    model = _Model(x, opts)
+    starts = model.starts(k, n)
+    th, obj, conv = model.lm(starts, k[None, :], n[None, :])
+    best = int(np.argmin(obj))
+    th_b, obj_b, conv_b = th[best], obj[best], bool(conv[best])
+    th_p, obj_p, ok_p = model.polish(th_b, k, n)
+    if obj_p < obj_b:
+        th_b, obj_b, conv_b = th_p, obj_p, conv_b or ok_p
+    return _finish(model, th_b, obj_b, conv_b, x, k, n, opts, flags)
+
+
+def _finish(model, theta, obj, converged, x, k, n, opts, flags):
+    alpha, beta, gamma, lam = (float(v[0]) for v in model.natural(theta))
+    ll_core = float(model.loglik(theta, k[None, :], n[None, :])[0])
+    dev = 2 * (_sat_loglik(k, n) - ll_core)
+    loglik = ll_core + _log_binom_coef(k, n)
+    logpost = -obj + _log_binom_coef(k, n)
+    lr = isotonic_lr(x, k, n)
+    flags = list(flags)
+    if lr > _NONMONO_CRIT:
+        flags.append("non_monotonic")
+    if x[0] > 0:
+        flags.append("no_zero_level")
+    for name, fixed, val, lim in (("gamma", opts.gamma, gamma, opts.gamma_max), ("lambda", opts.lam, lam, opts.lam_max)):
+        if fixed is None and (val < _AT_BOUND * lim or val > (1 - _AT_BOUND) * lim):
+            flags.append(f"{name}_at_bound")
+    at = (np.abs(theta - model.lo) < 1e-6) | (np.abs(theta - model.hi) < 1e-6)
+    if at[0]:
+        flags.append("alpha_at_bound")
+    if at[1]:
+        flags.append("beta_at_bound")
+    t = threshold(P_THRESHOLD, alpha, beta, gamma, lam, opts.family, x_max=float(x.max()))
+    if t.status == "extrapolated":
+        flags.append("extrapolated")
+    elif t.status == "below":
+        flags.append("threshold_below")
+    elif t.status == "above":
+        flags.append("threshold_above")
+    if not converged:
+        flags.append("not_converged")
+    return Fit(opts.family, alpha, beta, gamma, lam, loglik, float(dev), logpost, x, k, n, len(x),
+               tuple(flags), None, converged, opts, lr, np.asarray(theta, float), model.scale)
+
+
+# ----------------------------------------------------------------------------- model comparison
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Fits of several families to one data set and the best by the criterion."""
+
+    best: str
+    criterion: str
+    fits: Mapping[str, Fit]
+    scores: Mapping[str, float]
+
+    def table(self) -> list[dict]:
+        return [{"family": f, self.criterion: self.scores[f], "deviance": self.fits[f].deviance,
+                 "loglik": self.fits[f].loglik, "best": f == self.best} for f in self.fits]
+
+
+def compare_families(x, k, n, families: Sequence[str] = FAMILIES, criterion: str = "aic",
+                     options: FitOptions | None = None, **overrides) -> Comparison:
+    """Fit each family and report which fits best (the paper tried several, Section 6).
+
+    ``criterion`` is ``"aic"`` (2·free parameters − 2·loglik) or
+    ``"deviance"``; with the same free parameters in every family both rank
+    alike.  Families without a fit score +inf; ``best`` is ``""`` if none fits.
+    """
+    if criterion not in ("aic", "deviance"):
+        raise ValueError("criterion must be 'aic' or 'deviance'")
+    fits = {f: fit(x, k, n, family=f, options=options, **overrides) for f in families}
+    scores = {f: (getattr(ft, criterion) if ft.ok else float("inf")) for f, ft in fits.items()}
+    finite = {f: s for f, s in scores.items() if np.isfinite(s)}
+    best = min(finite, key=finite.get) if finite else ""
+    return Comparison(best, criterion, fits, scores)
+
+
+__all__ = ["FAMILIES", "STATUSES", "P_THRESHOLD", "FitOptions", "Fit", "Threshold", "Comparison",
+           "psi", "psi_inverse", "threshold", "thresholds_array", "fit", "compare_families",
+           "tally", "pool", "isotonic_lr"]
