@@ -1,0 +1,1 @@
+"""The psychophysical experiment of Section 6: observers, trials, session files."""
