@@ -226,6 +226,16 @@ class DirectionTriangulation:
 
         P = self.points
         tri = Delaunay(P[uniq])
+        # scipy computes find_simplex's affine maps lazily through LAPACK, one
+        # tiny call per triangle; with OpenBLAS threads on a busy machine that
+        # took ~1 s for 136 triangles.  The same maps in closed form (scipy's
+        # layout: T⁻¹ with T's columns r_j − r_2, then r_2).  Were the layout
+        # ever to change, _find_fast's check of every λ would send the points
+        # to the exhaustive search: slower, never wrong.
+        qs = tri.points[tri.simplices]
+        tri._transform = np.concatenate(
+            [_inv2(np.stack([qs[:, 0] - qs[:, 2], qs[:, 1] - qs[:, 2]], axis=-1)),
+             qs[:, 2][:, None, :]], axis=1)
         simp = uniq[tri.simplices]
         A, B, C = P[simp[:, 0]], P[simp[:, 1]], P[simp[:, 2]]
         area2 = np.abs(_cross(B - A, C - A))
@@ -245,7 +255,7 @@ class DirectionTriangulation:
         A, B, C = P[S[:, 0]], P[S[:, 1]], P[S[:, 2]]
         M = np.stack([B - A, C - A], axis=-1)         # (T, 2, 2), columns B−A, C−A
         self._tri_origin = A
-        self._tri_minv = np.linalg.inv(M)
+        self._tri_minv = _inv2(M)
 
         # Boundary edges: those of exactly one triangle.
         e = np.concatenate([S[:, [0, 1]], S[:, [1, 2]], S[:, [0, 2]]])
@@ -326,7 +336,9 @@ class DirectionTriangulation:
         """Weights as a dense ``(N, n)`` matrix (row k: weight of every direction)."""
         idx, w = self.locate(vectors, method)
         out = np.zeros((len(idx), self.n))
-        np.add.at(out, (np.arange(len(idx))[:, None], idx), w)
+        r = np.arange(len(idx))
+        for k in range(3):  # one column at a time: (row, vertex) pairs are then unique
+            out[r, idx[:, k]] += w[:, k]
         return out
 
     def interpolate(self, values, vectors, method: str = "fast") -> np.ndarray:
@@ -437,22 +449,24 @@ class DirectionTriangulation:
         and whether the point actually lies inside the hull."""
         P = self.points
         E = self.hull_edges
-        pa, pb = P[E[:, 0]], P[E[:, 1]]
-        d = pb - pa
+        ax, ay = P[E[:, 0], 0], P[E[:, 0], 1]
+        dx, dy = P[E[:, 1], 0] - ax, P[E[:, 1], 1] - ay
+        inv_len2 = 1.0 / (dx * dx + dy * dy)
+        nx, ny = self._hull_normal[:, 0], self._hull_normal[:, 1]
         inside = np.ones(len(xy), bool)
         best_e = np.empty(len(xy), np.int64)
         best_t = np.empty(len(xy))
         step = max(1, _CHUNK_ELEMS // (4 * len(E)))
         for c0 in range(0, len(xy), step):
-            q = xy[c0:c0 + step, None, :]                            # (k, 1, 2)
-            t = np.clip(np.einsum("kej,ej->ke", q - pa, d) / np.einsum("ej,ej->e", d, d), 0, 1)
-            foot = pa + t[..., None] * d
-            dist2 = np.sum((q - foot) ** 2, axis=-1)
+            # component-wise on (k, E) arrays: 2x faster than einsum on (k, E, 2)
+            rx = xy[c0:c0 + step, 0:1] - ax
+            ry = xy[c0:c0 + step, 1:2] - ay
+            t = np.clip((rx * dx + ry * dy) * inv_len2, 0.0, 1.0)
+            dist2 = (rx - t * dx) ** 2 + (ry - t * dy) ** 2
             e = np.argmin(dist2, axis=1)
             r = np.arange(len(e))
             best_e[c0:c0 + step], best_t[c0:c0 + step] = e, t[r, e]
-            signed = np.einsum("kej,ej->ke", q - pa, self._hull_normal)
-            inside[c0:c0 + step] = signed.min(axis=1) >= -WEIGHT_TOL
+            inside[c0:c0 + step] = (rx * nx + ry * ny).min(axis=1) >= -WEIGHT_TOL
         s = self.hull_simplex[best_e]
         lam = np.zeros((len(xy), 3))
         simp = self.simplices[s]
@@ -554,6 +568,17 @@ class DirectionTriangulation:
             idx[k] = row
             w[k] = _snap(lam[None])[0]
         return idx, w
+
+
+def _inv2(M):
+    """Inverses of 2×2 matrices ``(..., 2, 2)`` in closed form (NaN where singular,
+    as scipy marks degenerate simplices)."""
+    a, b, c, d = M[..., 0, 0], M[..., 0, 1], M[..., 1, 0], M[..., 1, 1]
+    det = a * d - b * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2) / det[..., None, None]
+    inv[det == 0] = np.nan
+    return inv
 
 
 def _cross(a, b):
