@@ -149,9 +149,15 @@ class DirectionTriangulation:
         collinear set (``dim == 1``) the rows are segments ``(a, b, b)``; for a
         single distinct direction (``dim == 0``) one row ``(k, k, k)``.
     hull_edges : ndarray, shape (E, 2), int64
-        Boundary edges of the triangulation (edges of exactly one triangle).
+        Boundary edges of the triangulation (edges of exactly one triangle),
+        where the clamp lands; for a collinear set the two end points, each as
+        ``(k, k)``.
     hull_simplex : ndarray, shape (E,), int64
         The triangle each boundary edge belongs to.
+
+    A port (drjit renderer, Mitsuba plugin) needs only :attr:`points`,
+    :attr:`simplices`, :attr:`hull_edges`, :attr:`hull_simplex` and, for a
+    walk-free location, :meth:`grid_table`.
     dim : int
         2 for a proper triangulation, 1 for collinear directions, 0 for one point.
 
