@@ -64,7 +64,10 @@ def test_exact_at_measured_directions(name, method):
     d = SETS[name]
     tri = triangulation(d)
     if tri.dim < 2 and method == "grid":
-        pytest.skip("grid table needs a 2-D triangulation")
+        # a collinear set has no triangles to tabulate; "grid" falls back to the line
+        assert tri.dim == 1
+        with pytest.raises(ValueError, match="2-D"):
+            tri.grid_table()
     np.testing.assert_array_equal(dense(tri, d.vectors, method), np.eye(len(d)))
 
 
