@@ -16,8 +16,8 @@ interval that reaches "below" or "above" is visible as such.
 
 Speed: every refit of a bootstrap runs in one vectorised Levenberg–Marquardt
 iteration (:meth:`analysis.psychometric._Model.lm`) started from the
-estimate and from one generic start, keeping the better of the two; 1000
-refits of a 7-level data set take about 0.1–0.3 s on one core (bench/fit.py).
+estimate and from three other starts (:func:`extra_starts`), keeping the best;
+1000 refits of a 7-level data set take about 0.5 s on one core (bench/fit.py).
 Results are deterministic for a given seed (``numpy.random.default_rng``).
 """
 from __future__ import annotations
@@ -174,10 +174,20 @@ def refit(model: _Model, theta_hat: np.ndarray, K: np.ndarray, N: np.ndarray, ex
     return th, obj, conv
 
 
-def _generic_start(model: _Model, k, n):
-    """One start from the data grid, away from the estimate, that rescues rows the warm start misses."""
-    grid = model.starts(k, n)
-    return grid[len(grid) // 2]
+def extra_starts(model: _Model, fit: Fit) -> np.ndarray:
+    """Starts besides the estimate: one from the data grid, one 4× steeper, one 4× shallower.
+
+    With 11 observers a resampled data set often has two modes, a smooth ψ
+    and a near-step one; a warm start alone finds whichever is nearer.
+    """
+    grid = model.starts(fit.k, fit.n)
+    steeper = np.log(4.0) if fit.family == "weibull" else -np.log(4.0)   # t1 = log shape, or log scale
+    out = [grid[len(grid) // 2]]
+    for d in (steeper, -steeper):
+        t = np.array(fit.theta, float)
+        t[1] += d
+        out.append(t)
+    return np.clip(np.array(out), model.lo, model.hi)
 
 
 def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LEVELS,
@@ -198,8 +208,9 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
     coverages : sequence of float
         Interval coverages (default 0.68 and 0.95).
     generic_start : bool
-        Also refit every sample from one generic start (doubles the cost;
-        protects against the warm start converging to a poor local optimum).
+        Also refit every sample from the :func:`extra_starts` (4× the cost of
+        a warm start alone; protects against the warm start converging to the
+        poorer of two modes, which it does for a few % of samples).
 
     Returns
     -------
@@ -221,7 +232,7 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
     N = fit.n.astype(np.int64)
     K = rng.binomial(N, p_hat, size=(n_boot, len(N))).astype(float)
     Nf = np.broadcast_to(fit.n, K.shape).astype(float)
-    extra = _generic_start(model, fit.k, fit.n) if generic_start else None
+    extra = extra_starts(model, fit) if generic_start else None
     th, _, conv = refit(model, fit.theta, K, Nf, extra)
     alpha, beta, gamma, lam = model.natural(th)
     x_max = float(fit.x.max())
@@ -252,4 +263,4 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
 
 
 __all__ = ["LEVELS", "COVERAGES", "ThresholdCI", "BootstrapResult", "bootstrap", "refit",
-           "percentile_interval"]
+           "extra_starts", "percentile_interval"]

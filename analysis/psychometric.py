@@ -24,19 +24,30 @@ Fitting (:func:`fit`)
 ---------------------
 Counts k "yes" of n trials per level are fitted by binomial likelihood.
 γ and λ are free, each on a bounded interval through a scaled logit,
-γ = γ_max·expit(u), λ = λ_max·expit(v) (γ_max = λ_max = 0.5 by default), and
-each carries a *weak* Beta(1.2, 1.2) prior on γ/γ_max and λ/λ_max, so the
-estimate is a posterior mode (penalised likelihood) rather than a pure MLE.
-Why both:
+γ = γ_max·expit(u), λ = λ_max·expit(v) (γ_max = λ_max = 0.5 by default),
+*and* under weak Beta priors on γ/γ_max and λ/λ_max, so the estimate is a
+posterior mode (penalised likelihood) rather than a pure MLE:
+
+* γ/0.5 ~ Beta(1.2, 1.2): close to flat (its log density varies by 0.33
+  between γ = 0.025 and 0.25), vanishing at the ends;
+* λ/0.5 ~ Beta(1.2, 6): mode λ ≈ 0.02, mean 0.08, 95 % below 0.22 — lapses
+  are rare, but 11 observers at the top level still move it;
+* slope: log β ~ N(log 3, 1) for the Weibull shape (95 % in 0.4–21).
+
+Why bounds and priors:
 
 * the bound keeps ψ a rising function from γ to 1 − λ (γ + λ < 1) and states
   that at no stimulus most observers say "no", at the largest most say "yes";
-* the prior's density vanishes at the ends of the interval, which keeps the
-  logit coordinates finite (a pure MLE at γ = 0, routine with 11 observers and
-  no false alarm, sits at u = −∞ where the optimiser drifts without end),
-  while being close to flat in between: Beta(1.2, 1.2) moves a boundary
-  estimate by about 0.2/N (N the number of trials that inform it) and costs
-  at most log 1.2 ≈ 0.18 of log-likelihood anywhere in [0.05, 0.95]·γ_max.
+* a density that vanishes at the ends keeps the logit coordinates finite: a
+  pure MLE at γ = 0 (routine with 11 observers and no false alarm) sits at
+  u = −∞ where an optimiser drifts without end;
+* with 11 observers the likelihood alone is multimodal and biased: steep
+  "step" fits (β → ∞) explain noise, put the 25 % point at the step, and
+  inflate ε̂ and its spread; the weak slope and lapse priors cut the RMSE of
+  ε̂ by 10–15 % and bring the 95 % bootstrap coverage from 0.88–0.93 to
+  0.93–0.97 in bench/fit.py's scenarios, with the generating β from 2 to 6.
+  ``FitOptions(lam_prior=(1, 1), slope_prior=None, gamma_prior=(1, 1))``
+  gives the bounded MLE instead.
 
 The slope and location live on wide boxes in a stable parameterisation:
 log α and log β for the Weibull (positive, scale-free), α and log β for the
@@ -84,8 +95,10 @@ P_THRESHOLD = 0.25
 # Box bounds of the internal coordinates (levels divided by their maximum).
 _LOGIT_BOUND = 25.0           # expit(−25) ≈ 1.4e−11: "at the bound" long before this
 _LOG_BETA_WEIBULL = (math.log(0.1), math.log(50.0))
-_AT_BOUND = 0.01              # fraction of an interval that counts as "at its bound"
+_AT_BOUND = 0.02              # fraction of an interval that counts as "at its bound"
 _NONMONO_CRIT = 3.84          # χ²₁ 95 % point for the isotonic likelihood ratio
+# Default slope priors (mean, sd) of the internal slope coordinate, see FitOptions.
+_SLOPE_PRIOR = {"weibull": (math.log(3.0), 1.0), "gumbel": (math.log(0.1), 1.0), "logistic": (math.log(0.1), 1.0)}
 
 
 # ----------------------------------------------------------------------------- options
@@ -110,6 +123,11 @@ class FitOptions:
     log_beta_bounds : (lo, hi) or None
         Box for log β of the Weibull (shape).  For gumbel/logistic the
         scale β is bounded relative to the tested range instead.
+    slope_prior : (mean, sd), "auto" or None
+        Normal prior on log β (Weibull) or log(β / largest level)
+        (gumbel/logistic).  "auto" is N(log 3, 1) for the Weibull shape
+        (95 % of its mass on 0.4 ≤ β ≤ 21) and N(log 0.1, 1) for the scale of
+        the other two; ``None`` turns it off (slopes then only have the box).
     """
 
     family: str = "weibull"
@@ -118,8 +136,15 @@ class FitOptions:
     gamma_max: float = 0.5
     lam_max: float = 0.5
     gamma_prior: tuple[float, float] = (1.2, 1.2)
-    lam_prior: tuple[float, float] = (1.2, 1.2)
+    lam_prior: tuple[float, float] = (1.2, 6.0)
     log_beta_bounds: tuple[float, float] | None = None
+    slope_prior: tuple[float, float] | str | None = "auto"
+
+    def slope_prior_for_family(self) -> tuple[float, float] | None:
+        """(mean, sd) of the normal prior on the internal slope coordinate, or None."""
+        if self.slope_prior == "auto":
+            return _SLOPE_PRIOR[self.family]
+        return self.slope_prior
 
     def __post_init__(self):
         if self.family not in FAMILIES:
@@ -466,8 +491,9 @@ class _Model:
     sets of a batch share the levels ``x``.
     """
 
-    def __init__(self, x, opts: FitOptions):
+    def __init__(self, x, opts: FitOptions, hessian: str = "exact"):
         self.opts = opts
+        self.hessian = hessian
         self.family = opts.family
         x = np.asarray(x, float)
         self.scale = float(np.max(np.abs(x))) or 1.0
@@ -585,37 +611,97 @@ class _Model:
             grad = np.stack([np.sum(aw * dw0, 1), np.sum(aw * dw1, 1),
                              np.sum(ag * dg, 1), np.sum(al * dl, 1)], axis=1)
 
-            lp, gp, hp = np.zeros(B), np.zeros((B, 4)), np.zeros((B, 4))
-            for j, fixed, (a, bb) in ((2, o.gamma, o.gamma_prior), (3, o.lam, o.lam_prior)):
-                if fixed is None:
-                    t = theta[:, j]
-                    lp += (a - 1) * _log_expit(t) + (bb - 1) * _log_expit(-t)
-                    gp[:, j] = (a - 1) * _expit(-t) - (bb - 1) * _expit(t)
-                    hp[:, j] = (a + bb - 2) * _expit(t) * _expit(-t)
+            lp, gp, hp = self._prior(theta)
 
             obj = -(loglik + lp)
             g = -(grad + gp)
             g[:, ~self.free] = 0.0
             if not need_fisher:
                 return obj, g, None
-            jw = np.exp(lc + logf)
-            J = np.stack([jw * dw0, jw * dw1, np.exp(logS) * dg, -np.exp(logF) * dl], axis=2)  # dψ/dθ
-            W = N * np.exp(-logpsi - logq)
-            H = np.einsum("bl,bli,blj->bij", W, J, J) + hp[:, :, None] * np.eye(4)
+            if self.hessian == "fisher":
+                jw = np.exp(lc + logf)
+                J = np.stack([jw * dw0, jw * dw1, np.exp(logS) * dg, -np.exp(logF) * dl], axis=2)  # dψ/dθ
+                W = N * np.exp(-logpsi - logq)
+                H = np.einsum("bl,bli,blj->bij", W, J, J) + hp[:, :, None] * np.eye(4)
+            else:
+                H = self._observed_hessian(K, M, kp, mp, w, dw0, dw1, b, logF, logS, logf, lc, logpsi, logq,
+                                           dg, dl, theta) + hp[:, :, None] * np.eye(4)
         bad = ~np.isfinite(obj)
         obj[bad] = np.inf
         g[~np.isfinite(g)] = 0.0
         H[~np.isfinite(H)] = 0.0
         return obj, g, H
 
-    def log_prior(self, theta):
-        """log of the Beta priors on γ/γ_max and λ/λ_max (normalising constants left out)."""
-        theta = np.atleast_2d(theta)
-        lp = np.zeros(len(theta))
-        for j, fixed, (a, b) in ((2, self.opts.gamma, self.opts.gamma_prior), (3, self.opts.lam, self.opts.lam_prior)):
+    def _observed_hessian(self, K, M, kp, mp, w, dw0, dw1, b, logF, logS, logf, lc, logpsi, logq, dg, dl, theta):
+        """−∂²loglik/∂θ² exactly (Newton converges quadratically where Fisher scoring crawls).
+
+        With ψ' and ψ'' the derivatives of ψ in θ and Q = 1 − ψ,
+        ∂²ℓ = Σ K (ψ''/ψ − (ψ'/ψ)(ψ'/ψ)ᵀ) − M (ψ''/Q + (ψ'/Q)(ψ'/Q)ᵀ);
+        every ratio is formed in log space as for the gradient.
+        """
+        o = self.opts
+        if self.family == "weibull":
+            w01 = np.where(self.xpos, -b, 0.0)
+            w11 = np.where(self.xpos, w, 0.0)
+        else:
+            w01 = np.broadcast_to(1.0 / b, w.shape)
+            w11 = w
+        if self.family == "logistic":
+            h = np.exp(logS) - np.exp(logF)                   # f'/f
+        else:
+            h = 1.0 - np.exp(np.minimum(w, 700.0))
+        if o.gamma is None:
+            u = theta[:, 2:3]
+            guu = dg * (_expit(-u) - _expit(u))
+        else:
+            guu = np.zeros_like(dg)
+        if o.lam is None:
+            v = theta[:, 3:4]
+            lvv = dl * (_expit(-v) - _expit(v))
+        else:
+            lvv = np.zeros_like(dl)
+        H = np.zeros(w.shape[:1] + (4, 4))
+        for logd, wt, sign in ((logpsi, np.where(kp, K, 0.0), 1.0), (logq, np.where(mp, M, 0.0), -1.0)):
+            A = np.exp(lc + logf - logd)                      # c f / d
+            Ah = A * h                                        # first, so 0·(huge) stays 0
+            f0 = np.exp(logf - logd)                          # f / d
+            Sd, Fd = np.exp(logS - logd), np.exp(logF - logd)
+            g = [A * dw0, A * dw1, Sd * dg, -Fd * dl]        # ψ'/d
+            P = {(0, 0): Ah * dw0 * dw0, (0, 1): Ah * dw0 * dw1 + A * w01, (1, 1): Ah * dw1 * dw1 + A * w11,
+                 (0, 2): -dg * f0 * dw0, (1, 2): -dg * f0 * dw1, (0, 3): -dl * f0 * dw0,
+                 (1, 3): -dl * f0 * dw1, (2, 2): Sd * guu, (3, 3): -Fd * lvv}
+            for i in range(4):
+                for j in range(i, 4):
+                    pij = P.get((i, j), 0.0)
+                    term = np.sum(np.where(wt > 0, wt * (sign * pij - g[i] * g[j]), 0.0), axis=1)
+                    H[:, i, j] -= term
+                    if j != i:
+                        H[:, j, i] -= term
+        return H
+
+    def _prior(self, theta):
+        """log prior (constants left out), its gradient and its negative curvature in θ."""
+        o = self.opts
+        B = len(theta)
+        lp, gp, hp = np.zeros(B), np.zeros((B, 4)), np.zeros((B, 4))
+        for j, fixed, (a, b) in ((2, o.gamma, o.gamma_prior), (3, o.lam, o.lam_prior)):
             if fixed is None:
-                lp += (a - 1) * _log_expit(theta[:, j]) + (b - 1) * _log_expit(-theta[:, j])
-        return lp
+                t = theta[:, j]
+                lp += (a - 1) * _log_expit(t) + (b - 1) * _log_expit(-t)
+                gp[:, j] = (a - 1) * _expit(-t) - (b - 1) * _expit(t)
+                hp[:, j] = (a + b - 2) * _expit(t) * _expit(-t)
+        sp = o.slope_prior_for_family()
+        if sp is not None:
+            mu, sd = sp
+            d = (theta[:, 1] - mu) / sd
+            lp += -0.5 * d * d
+            gp[:, 1] = -d / sd
+            hp[:, 1] = 1.0 / sd ** 2
+        return lp, gp, hp
+
+    def log_prior(self, theta):
+        """log of the priors on γ, λ (and the slope, if any), normalising constants left out."""
+        return self._prior(np.atleast_2d(theta))[0]
 
     def loglik(self, theta, K, N):
         """Binomial log-likelihood in log space, binomial constants left out; (B,)."""
@@ -654,7 +740,7 @@ class _Model:
             # are O(1)): when the levels sit far in the tails of a steep ψ the
             # curvature along the location is ~0 up to a cliff (a level
             # crossed) and unfloored damping would let Newton leap over it.
-            d = np.maximum(np.einsum("bii->bi", HH), 1.0)
+            d = np.maximum(np.abs(np.einsum("bii->bi", HH)), 1.0)
             A = HH + (m[:, None] * d)[:, :, None] * eye
             try:
                 step = -np.linalg.solve(A, gg[:, :, None])[:, :, 0]
@@ -753,7 +839,7 @@ def fit(x, k, n, family: str | None = None, *, options: FitOptions | None = None
         answers at ε = 0 with γ fixed at 0.  ``flags`` may hold
         ``non_monotonic`` (isotonic LR > 3.84), ``no_zero_level`` (no ε = 0
         trials: γ weakly identified), ``gamma_at_bound``, ``lambda_at_bound``
-        (within 1 % of either end of its interval), ``alpha_at_bound``,
+        (within 2 % of either end of its interval), ``alpha_at_bound``,
         ``beta_at_bound`` (box of the optimiser), ``extrapolated`` (ε̂ at 0.25
         beyond the largest level), ``threshold_below`` (γ ≥ 0.25),
         ``dropped_levels``, ``not_converged``.

@@ -1,0 +1,344 @@
+"""Psychophysical scaling: which variance predicts ε̂, the scale s and the safe threshold εσ (Section 7).
+
+The paper correlates the three BTF variances of Section 4 (σ1, σ2, σ3,
+Table 1) with the 25 % thresholds ε̂ of the sphere (Table 3's AVG column) by
+Pearson's R_{X,Y} = E[(X − μ_X)(Y − μ_Y)] / (σ_X σ_Y), finds σ3 best
+(R = 0.76, 0.90 without alu), and then, per illumination, solves the
+overdetermined system Σ3 · s = Ê by least squares (one unknown, no
+intercept: s = Σ σ3 ε̂ / Σ σ3²), so that a new sample's threshold is
+εσ = s · σ3, capped at 6.0 "to preserve correct shadowing effects" of rough
+samples.  Figure 9 compares εσ with the measured ε̂; εσ ≤ ε̂ is
+*conservative* (the degradation stays invisible to 75 % of observers).
+
+Inputs (DESIGN.md, "Scaling inputs"): thresholds come with the statuses of
+:func:`analysis.psychometric.threshold`.  "below" enters as 0 and
+"extrapolated" as its value, as the paper did; "above" and "undefined" have
+no finite value and are left out (NaN).  ``drop_flagged=True`` leaves every
+threshold whose status is not "ok" out instead.
+
+Averaging over illuminations: Table 3's AVG column is *not* the mean of its
+point/grace/grass columns (corduroy: 6.0, 9.8, 9.0 → 7.6, their mean is 8.3),
+and lies below the mean for every sample, as the 25 % point of a fit to the
+pooled data does; the paper's AVG is the fit of the data "averaged for all
+environments" (Figure 8's black curves).  Both are available: pass the
+threshold of a fit to :func:`analysis.psychometric.pool`-ed counts, or use
+:func:`mean_over_illuminations` for the arithmetic mean.
+
+Everything here is a pure function of arrays; samples are rows, named by an
+optional ``names`` sequence that ``leave_out`` refers to.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+#: The paper's cap on εσ (Section 7); configurable everywhere.
+DEFAULT_CAP = 6.0
+SIGMAS = ("sigma1", "sigma2", "sigma3")
+
+
+# ----------------------------------------------------------------------------- inputs
+
+
+def threshold_inputs(values, statuses=None, drop_flagged: bool = False) -> np.ndarray:
+    """Thresholds as numbers for R and s: below → 0, above/undefined → NaN.
+
+    Parameters
+    ----------
+    values : array_like
+        ε̂ values.
+    statuses : array_like of str, optional
+        Their statuses ("ok", "below", "above", "extrapolated", "undefined");
+        without them values are taken as they are (inf → NaN).
+    drop_flagged : bool
+        Leave out (NaN) every value whose status is not "ok".
+    """
+    v = np.array(values, float)
+    if statuses is None:
+        return np.where(np.isfinite(v), v, np.nan)
+    st = np.asarray(statuses, dtype=object)
+    if st.shape != v.shape:
+        raise ValueError(f"values {v.shape} and statuses {st.shape} differ in shape")
+    v = np.where(st == "below", 0.0, v)
+    v = np.where((st == "above") | (st == "undefined") | ~np.isfinite(v), np.nan, v)
+    if drop_flagged:
+        v = np.where(st == "ok", v, np.nan)
+    return v
+
+
+def mean_over_illuminations(values, statuses=None, drop_flagged: bool = False) -> np.ndarray:
+    """Row means of an (S, I) table of thresholds (samples × illuminations).
+
+    A row with an unknown entry ("above", "undefined") has no mean (NaN),
+    since leaving it out would bias the mean low; with ``drop_flagged`` the
+    flagged entries are left out and the rest averaged.
+    """
+    v = threshold_inputs(values, statuses, drop_flagged)
+    if v.ndim != 2:
+        raise ValueError("expected a (samples, illuminations) table")
+    if drop_flagged:
+        with np.errstate(invalid="ignore"):
+            cnt = np.sum(np.isfinite(v), axis=1)
+            return np.where(cnt > 0, np.nansum(v, axis=1) / np.maximum(cnt, 1), np.nan)
+    return v.mean(axis=1)
+
+
+def _keep(n: int, names, leave_out) -> np.ndarray:
+    keep = np.ones(n, bool)
+    if leave_out:
+        if names is None:
+            raise ValueError("leave_out needs the sample names")
+        names = list(names)
+        if len(names) != n:
+            raise ValueError(f"{len(names)} names for {n} samples")
+        unknown = set(leave_out) - set(names)
+        if unknown:
+            raise ValueError(f"leave_out names unknown samples: {sorted(unknown)}")
+        keep &= ~np.isin(np.array(names, dtype=object), list(leave_out))
+    return keep
+
+
+# ----------------------------------------------------------------------------- correlation
+
+
+def pearson(x, y) -> float:
+    """Pearson's R of the paper's Section 7 over the pairs where both are finite.
+
+    NaN with fewer than three pairs or a constant vector (R is undefined).
+    """
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    m = np.isfinite(x) & np.isfinite(y)
+    x, y = x[m], y[m]
+    if len(x) < 3:
+        return float("nan")
+    dx, dy = x - x.mean(), y - y.mean()
+    den = np.sqrt(np.sum(dx * dx) * np.sum(dy * dy))
+    return float(np.sum(dx * dy) / den) if den > 0 else float("nan")
+
+
+@dataclass(frozen=True)
+class Correlations:
+    """R of each variance metric with ε̂ and which samples entered."""
+
+    R: Mapping[str, float]
+    used: tuple
+    best: str
+
+    def __getitem__(self, k):
+        return self.R[k]
+
+
+def correlations(sigmas, eps, names: Sequence[str] | None = None, leave_out: Sequence[str] = ()) -> Correlations:
+    """R of σ1, σ2, σ3 with ε̂ (the paper: 0.48, 0.67, 0.76; σ3 0.90 without alu).
+
+    Parameters
+    ----------
+    sigmas : mapping name → (S,) or array (S, m)
+        The variance metrics per sample (columns named sigma1, sigma2, ...
+        when an array is given).
+    eps : (S,) array
+        ε̂ per sample (use :func:`threshold_inputs` or
+        :func:`mean_over_illuminations` first); NaN samples are left out.
+    names : sequence of str, optional
+        Sample names, required for ``leave_out``.
+    leave_out : sequence of str
+        Samples to leave out (e.g. ``["alu"]``).
+    """
+    if isinstance(sigmas, Mapping):
+        cols = {k: np.asarray(v, float) for k, v in sigmas.items()}
+    else:
+        a = np.asarray(sigmas, float)
+        if a.ndim == 1:
+            a = a[:, None]
+        cols = {(SIGMAS[j] if j < 3 else f"sigma{j + 1}"): a[:, j] for j in range(a.shape[1])}
+    eps = np.asarray(eps, float)
+    keep = _keep(len(eps), names, leave_out) & np.isfinite(eps)
+    for k, v in cols.items():
+        if v.shape != eps.shape:
+            raise ValueError(f"{k} has {v.shape}, eps {eps.shape}")
+    R = {k: pearson(v[keep], eps[keep]) for k, v in cols.items()}
+    fin = {k: r for k, r in R.items() if np.isfinite(r)}
+    best = max(fin, key=fin.get) if fin else ""
+    used = tuple(np.asarray(names, dtype=object)[keep]) if names is not None else tuple(np.flatnonzero(keep))
+    return Correlations(R, used, best)
+
+
+# ----------------------------------------------------------------------------- scaling
+
+
+def fit_scaling(sigma3, eps, names: Sequence[str] | None = None, leave_out: Sequence[str] = ()):
+    """Least-squares s of Σ3 · s = Ê (no intercept), per illumination.
+
+    Parameters
+    ----------
+    sigma3 : (S,) array
+    eps : (S,) array, (S, I) array, or mapping illumination → (S,)
+        ε̂ of the sphere under each illumination; NaN entries are left out
+        of their column only.
+    names, leave_out : as in :func:`correlations`.
+
+    Returns
+    -------
+    float, (I,) ndarray or dict
+        s = Σ σ3 ε̂ / Σ σ3² for each column (NaN where no sample is left).
+    """
+    s3 = np.asarray(sigma3, float)
+    keep = _keep(len(s3), names, leave_out) & np.isfinite(s3)
+
+    def one(e):
+        e = np.asarray(e, float)
+        if e.shape != s3.shape:
+            raise ValueError(f"eps column {e.shape} vs sigma3 {s3.shape}")
+        m = keep & np.isfinite(e)
+        den = np.sum(s3[m] ** 2)
+        return float(np.sum(s3[m] * e[m]) / den) if den > 0 else float("nan")
+
+    if isinstance(eps, Mapping):
+        return {k: one(v) for k, v in eps.items()}
+    e = np.asarray(eps, float)
+    if e.ndim == 1:
+        return one(e)
+    return np.array([one(e[:, j]) for j in range(e.shape[1])])
+
+
+def predict_threshold(sigma3, s, cap: float | None = DEFAULT_CAP):
+    """εσ = min(s · σ3, cap) (Section 7); ``cap=None`` leaves it uncapped.
+
+    Broadcasts: σ3 (S,) with s (I,) gives (S, I) via ``np.multiply.outer``.
+    """
+    s3 = np.asarray(sigma3, float)
+    sv = np.asarray(s, float)
+    e = np.multiply.outer(s3, sv) if sv.ndim else s3 * sv
+    return np.minimum(e, cap) if cap is not None else e
+
+
+# ----------------------------------------------------------------------------- validation (Figure 11)
+
+
+@dataclass(frozen=True)
+class Validation:
+    """Predicted εσ against measured ε̂ for a validation set, per sample.
+
+    ``conservative`` is εσ ≤ ε̂ (True/False), meaningful only where
+    ``valid`` (a finite prediction and a measured threshold that is not
+    "undefined"; a measured "above" counts as +inf, so any εσ is conservative).
+    """
+
+    names: tuple
+    predicted: np.ndarray
+    measured: np.ndarray
+    conservative: np.ndarray
+    valid: np.ndarray
+    difference: np.ndarray         # measured − predicted (positive: margin to spare)
+
+    @property
+    def n_conservative(self) -> int:
+        return int(np.sum(self.conservative & self.valid))
+
+    @property
+    def fraction_conservative(self) -> float:
+        n = int(np.sum(self.valid))
+        return self.n_conservative / n if n else float("nan")
+
+    def rows(self) -> list[dict]:
+        return [{"sample": nm, "eps_sigma": float(p), "eps_hat": float(m), "conservative": bool(c) if v else None,
+                 "margin": float(d)}
+                for nm, p, m, c, v, d in zip(self.names, self.predicted.ravel(), self.measured.ravel(),
+                                             self.conservative.ravel(), self.valid.ravel(), self.difference.ravel())]
+
+
+def validate(sigma3, measured, s, cap: float | None = DEFAULT_CAP, statuses=None,
+             names: Sequence[str] | None = None) -> Validation:
+    """Compare εσ from a saved scaling s with measured ε̂ on new samples (Figure 11).
+
+    Parameters
+    ----------
+    sigma3 : (S,) array
+        σ3 of the validation samples.
+    measured : (S,) array
+        Their measured ε̂ (same illumination as ``s``).
+    s : float
+        The saved scale for that illumination.
+    cap : float or None
+    statuses : (S,) of str, optional
+        Statuses of ``measured``: "below" counts as 0, "above" as +inf,
+        "undefined" as unknown.
+    names : sequence of str, optional
+    """
+    pred = predict_threshold(sigma3, s, cap)
+    m = np.array(measured, float)
+    if statuses is not None:
+        st = np.asarray(statuses, dtype=object)
+        m = np.where(st == "below", 0.0, m)
+        m = np.where(st == "above", np.inf, m)
+        m = np.where(st == "undefined", np.nan, m)
+    valid = np.isfinite(pred) & ~np.isnan(m)
+    with np.errstate(invalid="ignore"):
+        cons = valid & (pred <= m)
+        diff = m - pred
+    nm = tuple(names) if names is not None else tuple(range(len(m)))
+    return Validation(nm, pred, m, cons, valid, diff)
+
+
+# ----------------------------------------------------------------------------- the whole of Section 7
+
+
+@dataclass(frozen=True)
+class ScalingSummary:
+    """Section 7 for one data set: R, s per illumination, εσ per sample."""
+
+    names: tuple
+    illuminations: tuple
+    eps_avg: np.ndarray            # (S,) ε̂ entering R
+    correlations: Correlations
+    s: np.ndarray                  # (I,)
+    eps_sigma: np.ndarray          # (S, I) capped s·σ3
+    eps_sigma_mean: np.ndarray     # (S,) the yellow bars of Figure 9: mean over illuminations
+    cap: float | None
+    conservative: np.ndarray       # (S, I) εσ ≤ ε̂ under that illumination
+
+
+def scaling_summary(names: Sequence[str], sigmas, eps, statuses=None, illuminations: Sequence[str] | None = None,
+                    eps_avg=None, eps_avg_statuses=None, leave_out: Sequence[str] = (),
+                    drop_flagged: bool = False, cap: float | None = DEFAULT_CAP) -> ScalingSummary:
+    """Correlations, scaling and εσ of Section 7 in one call.
+
+    Parameters
+    ----------
+    names : (S,) sample names.
+    sigmas : (S, 3) array or mapping of σ1..σ3.
+    eps, statuses : (S, I) ε̂ of the sphere per illumination and their statuses.
+    illuminations : (I,) names.
+    eps_avg, eps_avg_statuses : (S,), optional
+        The ε̂ that enters R, e.g. from a fit to the data pooled over
+        illuminations (the paper's AVG); default: :func:`mean_over_illuminations`.
+    leave_out : names left out of R and s (they still get an εσ).
+    drop_flagged : leave out thresholds whose status is not "ok".
+    cap : the εσ cap (6.0).
+    """
+    names = tuple(names)
+    e = threshold_inputs(eps, statuses, drop_flagged)
+    if e.ndim != 2 or e.shape[0] != len(names):
+        raise ValueError("eps must be (samples, illuminations)")
+    illum = tuple(illuminations) if illuminations is not None else tuple(f"illum{j}" for j in range(e.shape[1]))
+    if eps_avg is None:
+        avg = mean_over_illuminations(eps, statuses, drop_flagged)
+    else:
+        avg = threshold_inputs(eps_avg, eps_avg_statuses, drop_flagged)
+    if isinstance(sigmas, Mapping):
+        s3 = np.asarray(sigmas["sigma3"], float)
+    else:
+        s3 = np.asarray(sigmas, float)[:, 2]
+    corr = correlations(sigmas, avg, names, leave_out)
+    s = fit_scaling(s3, e, names, leave_out)
+    es = predict_threshold(s3, s, cap)
+    with np.errstate(invalid="ignore"):
+        cons = es <= np.where(np.isnan(e), np.nan, e)
+    return ScalingSummary(names, illum, avg, corr, np.asarray(s), es, es.mean(axis=1), cap, cons)
+
+
+__all__ = ["DEFAULT_CAP", "SIGMAS", "threshold_inputs", "mean_over_illuminations", "pearson", "Correlations",
+           "correlations", "fit_scaling", "predict_threshold", "Validation", "validate", "ScalingSummary",
+           "scaling_summary"]

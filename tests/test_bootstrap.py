@@ -1,0 +1,147 @@
+"""analysis.bootstrap: determinism, intervals, deviance p-value, speed, recovery and coverage (loose band)."""
+import math
+import time
+
+import numpy as np
+import pytest
+
+from analysis import psychometric as P
+from analysis.bootstrap import bootstrap, extra_starts, percentile_interval, refit
+from analysis.psychometric import fit, psi, threshold
+
+LEVELS0 = np.array([0, 3, 6, 9, 12, 15, 18], float)
+TRUE = (10.0, 2.5, 0.05, 0.03)
+
+
+def _data(seed, levels=LEVELS0, n_obs=11):
+    rng = np.random.default_rng(seed)
+    n = np.full(len(levels), n_obs)
+    return levels, rng.binomial(n, psi(levels, *TRUE)), n
+
+
+def test_deterministic_given_seed():
+    f = fit(*_data(1))
+    a = bootstrap(f, 200, seed=42)
+    b = bootstrap(f, 200, seed=42)
+    c = bootstrap(f, 200, seed=43)
+    assert np.array_equal(a.samples, b.samples) and a.p_deviance == b.p_deviance
+    assert not np.array_equal(a.samples, c.samples)
+    g = bootstrap(f, 200, seed=np.random.default_rng(42))
+    assert np.array_equal(a.samples, g.samples)
+
+
+def test_intervals_nested_and_around_the_estimate():
+    f = fit(*_data(2))
+    r = bootstrap(f, 1000, seed=0)
+    assert set(r.thresholds) == {0.25, 0.5, 0.75}
+    for p, t in r.thresholds.items():
+        assert t.value == pytest.approx(f.threshold(p).value)
+        lo95, hi95 = t.ci95
+        lo68, hi68 = t.ci68
+        assert lo95 <= lo68 <= hi68 <= hi95
+        assert lo95 <= t.value <= hi95
+    # Thresholds rise with p, so do the medians of their bootstrap samples.
+    med = np.median(r.samples, axis=0)
+    assert med[0] <= med[1] <= med[2]
+    assert r.samples.shape == (1000, 3) and r.params.shape == (1000, 4)
+    assert r.n_not_converged == 0
+
+
+def test_refits_reach_the_full_multistart_optimum():
+    f = fit(*_data(3))
+    rng = np.random.default_rng(9)
+    K = rng.binomial(f.n.astype(int), f.psi(f.x), size=(25, len(f.x))).astype(float)
+    m = P._Model(f.x, f.options)
+    th, obj, conv = refit(m, f.theta, K, f.n, extra_starts(m, f))
+    for i in range(len(K)):
+        if K[i].sum() in (0, f.n.sum()):
+            continue
+        full = fit(f.x, K[i], f.n)
+        # Same objective up to the binomial constant, which fit() adds back.
+        mine = -obj[i] + P._log_binom_coef(K[i], f.n)
+        assert mine == pytest.approx(full.logpost, abs=1e-6)
+
+
+def test_speed_1000_refits():
+    f = fit(*_data(4))
+    t0 = time.perf_counter()
+    r = bootstrap(f, 1000, seed=0)
+    dt = time.perf_counter() - t0
+    assert dt < 10.0, f"1000 refits took {dt:.1f} s"           # ~0.2–0.3 s unloaded
+    assert r.seconds <= dt + 1e-6
+
+
+def test_deviance_p_value():
+    good = fit(*_data(5, n_obs=50))
+    r = bootstrap(good, 300, seed=1)
+    assert 0.01 < r.p_deviance <= 1.0 and r.deviance == pytest.approx(good.deviance)
+    n = np.full(7, 200)
+    zigzag = np.array([10, 150, 40, 160, 60, 190, 80])        # no ψ of eq. 3 fits this
+    bad = fit(LEVELS0, zigzag, n)
+    assert "non_monotonic" in bad.flags
+    rb = bootstrap(bad, 300, seed=1)
+    assert rb.p_deviance <= 2 / 301
+
+
+def test_degenerate_fit_gives_nan_intervals():
+    f = fit(LEVELS0, np.zeros(7), np.full(7, 11))
+    r = bootstrap(f, 100, seed=0)
+    assert r.reason and math.isnan(r.p_deviance)
+    assert all(math.isnan(t.ci95[0]) and t.status == "undefined" for t in r.thresholds.values())
+
+
+def test_below_and_above_fractions():
+    n = np.full(7, 11)
+    f = fit(LEVELS0, np.array([3, 4, 5, 7, 9, 10, 10]), n)      # high false-alarm rate
+    r = bootstrap(f, 400, seed=0)
+    t = r[0.25]
+    assert t.frac_below > 0.2                                   # γ* ≥ 0.25 often
+    assert t.ci95[0] == 0.0                                      # "below" enters as 0
+    assert 0 <= t.frac_above <= 1 and 0 <= t.frac_extrapolated <= 1
+
+
+def test_percentile_interval_with_infinities():
+    v = np.r_[np.linspace(1, 2, 90), np.full(10, np.inf)]
+    lo, hi = percentile_interval(v, 0.95)
+    assert lo == pytest.approx(np.quantile(np.linspace(1, 2, 90), 0.025 * 100 / 90), abs=0.05)
+    assert hi == math.inf
+    lo, hi = percentile_interval(v, 0.68)
+    assert math.isfinite(hi)
+    assert all(math.isnan(x) for x in percentile_interval([np.nan], 0.95))
+
+
+def test_one_and_thousands_of_observers():
+    x, k, n = _data(6, n_obs=1)
+    f = fit(x, k, n)
+    if f.ok:                                                     # one observer may see all or nothing
+        r = bootstrap(f, 200, seed=0)
+        assert r.samples.shape == (200, 3)
+    x, k, n = _data(6, n_obs=5000)
+    r = bootstrap(fit(x, k, n), 200, seed=0)
+    lo, hi = r[0.25].ci95
+    true = threshold(0.25, *TRUE).value
+    assert lo <= true <= hi and hi - lo < 1.0
+
+
+def test_recovery_and_coverage_loose_band():
+    """100 simulated 11-observer sets with catch trials, 200 refits each.
+
+    The study itself (>= 500 sets, 1000 refits, target 0.92–0.98) is
+    bench/fit.py; this only guards against gross errors.
+    """
+    rng = np.random.default_rng(2024)
+    true = threshold(0.25, *TRUE).value
+    n = np.full(7, 11)
+    est, hit = [], []
+    for _ in range(100):
+        k = rng.binomial(n, psi(LEVELS0, *TRUE))
+        f = fit(LEVELS0, k, n)
+        assert f.ok
+        r = bootstrap(f, 200, seed=rng)
+        lo, hi = r[0.25].ci95
+        est.append(f.threshold().value)
+        hit.append(lo <= true <= hi)
+    est = np.asarray(est)
+    assert abs(np.mean(est) - true) < 1.0
+    assert np.sqrt(np.mean((est - true) ** 2)) < 2.5
+    assert 0.85 <= np.mean(hit) <= 1.0

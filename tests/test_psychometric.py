@@ -1,0 +1,293 @@
+"""analysis.psychometric: equation 3–5, the three families, the fit and its flags."""
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from analysis import psychometric as P
+from analysis.psychometric import FAMILIES, FitOptions, fit, psi, psi_inverse, threshold
+
+LEVELS0 = np.array([0, 3, 6, 9, 12, 15, 18], float)
+TRUE = dict(alpha=10.0, beta=2.5, gamma=0.05, lam=0.03)
+# True functions of the other families with similar thresholds (location, scale).
+TRUE_FAM = {"weibull": (10.0, 2.5), "gumbel": (10.0, 3.0), "logistic": (9.0, 2.0)}
+
+
+def expected_counts(x, n, a, b, g, l, family="weibull"):
+    """Noise-free data: k = n·ψ rounded, so a large n recovers ψ to ~1/n."""
+    return np.round(n * psi(x, a, b, g, l, family))
+
+
+# ----------------------------------------------------------------------------- equation 5
+
+
+def test_equation5_closed_form():
+    a, b, g, l = 10.0, 2.5, 0.05, 0.03
+    t = threshold(0.25, a, b, g, l)
+    assert t.status == "ok"
+    assert t.value == pytest.approx(a * math.log((1 - g - l) / (1 - 0.25 - l)) ** (1 / b), rel=1e-14)
+    assert psi(t.value, a, b, g, l) == pytest.approx(0.25, abs=1e-14)
+    for p in (0.5, 0.75):
+        tp = threshold(p, a, b, g, l)
+        assert tp.value == pytest.approx(a * math.log((1 - g - l) / (1 - p - l)) ** (1 / b), rel=1e-14)
+
+
+def test_equation5_gamma_at_and_above_criterion():
+    t = threshold(0.25, 10, 2.5, 0.25, 0.03)
+    assert t.value == 0.0 and t.status == "below"          # eq. 5 is exactly 0 at γ = 0.25
+    t = threshold(0.25, 10, 2.5, 0.3, 0.03)
+    assert t.value == 0.0 and t.status == "below"          # undefined: the paper prints 0.0
+    # Just above γ = 0.25: small but positive, computed without cancellation (log1p).
+    t = threshold(0.25, 10, 2.5, 0.25 - 1e-9, 0.03)
+    assert t.status == "ok" and 0 < t.value < 1e-2
+    expect = 10 * (1e-9 / 0.72) ** (1 / 2.5)
+    assert t.value == pytest.approx(expect, rel=1e-6)
+
+
+def test_threshold_above_and_extrapolated():
+    t = threshold(0.75, 10, 2.5, 0.05, 0.3)                # ψ tops out at 0.7
+    assert t.status == "above" and t.value == math.inf
+    t = threshold(0.25, 40, 2.5, 0.05, 0.03, x_max=18.0)   # like the paper's 25.4
+    assert t.status == "extrapolated" and t.value > 18
+    assert threshold(0.25, float("nan"), 2, 0.1, 0.1).status == "undefined"
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_inverse_round_trip(family):
+    a, b = TRUE_FAM[family]
+    for p in (0.2, 0.25, 0.5, 0.75, 0.9):
+        x = psi_inverse(p, a, b, 0.1, 0.05, family)
+        assert psi(x, a, b, 0.1, 0.05, family) == pytest.approx(p, abs=1e-12)
+    vals, codes = P.thresholds_array(np.array([0.05, 0.25, 0.97]), a, b, 0.1, 0.05, family)
+    assert [P.STATUSES[c] for c in codes] == ["below", "ok", "above"]
+
+
+def test_families_share_equation3_form():
+    x = np.linspace(0, 30, 61)
+    for fam in FAMILIES:
+        a, b = TRUE_FAM[fam]
+        y = psi(x, a, b, 0.1, 0.05, fam)
+        assert np.all(np.diff(y) >= 0) and y[-1] <= 0.95 + 1e-12 and y[0] >= 0.1 - 1e-12
+    assert psi(0.0, 10, 2.5, 0.1, 0.05) == pytest.approx(0.1)   # Weibull: ψ(0) = γ
+    # F of the Weibull is eq. 4.
+    assert psi(7.0, 10, 2.5, 0, 0) == pytest.approx(1 - math.exp(-(0.7 ** 2.5)))
+
+
+# ----------------------------------------------------------------------------- the objective
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("fixed", [{}, {"gamma": 0.0}, {"lam": 0.02}])
+def test_analytic_gradient(family, fixed):
+    x = LEVELS0 if family == "weibull" else LEVELS0 - 2.0
+    k = np.array([1, 2, 4, 6, 9, 10, 11], float)
+    n = np.full(7, 11.0)
+    if fixed.get("gamma") == 0.0:
+        k[0] = 0
+    m = P._Model(x, FitOptions(family=family, slope_prior=(1.0, 1.0), **fixed))
+    rng = np.random.default_rng(3)
+    th = m.starts(k, n)[:5] + rng.normal(0, 0.3, (5, 4))
+    K, N = np.broadcast_to(k, (5, 7)), np.broadcast_to(n, (5, 7))
+    _, g, _ = m.evaluate(th, K, N)
+    num = np.zeros_like(g)
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = 1e-6
+        num[:, j] = (m.evaluate(th + e, K, N)[0] - m.evaluate(th - e, K, N)[0]) / 2e-6
+    num[:, ~m.free] = 0
+    assert np.allclose(g, num, rtol=1e-5, atol=1e-6)
+
+
+def test_log_space_likelihood_far_tails():
+    """Levels 10⁶ and 10⁻⁶ times the scale: no −inf, the same optimum as a direct sum."""
+    m = P._Model(np.array([1e-6, 1.0, 1e6]), FitOptions())
+    th = m.to_theta(1.0, 3.0, 0.1, 0.05)[None, :]
+    ll = m.loglik(th, np.array([[1.0, 5, 9]]), np.array([[10.0, 10, 10]]))
+    p = psi(np.array([1e-6, 1.0, 1e6]), 1.0, 3.0, 0.1, 0.05)
+    direct = np.sum([1 * np.log(p[0]) + 9 * np.log(1 - p[0]), 5 * np.log(p[1]) + 5 * np.log(1 - p[1]),
+                     9 * np.log(p[2]) + 1 * np.log(1 - p[2])])
+    assert np.isfinite(ll[0]) and ll[0] == pytest.approx(direct, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- fitting
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_recovery_thousands_of_observers(family):
+    a, b = TRUE_FAM[family]
+    x = LEVELS0 if family == "weibull" else np.linspace(2, 20, 10)
+    n = np.full(len(x), 5000)
+    k = expected_counts(x, n, a, b, 0.05, 0.03, family)
+    f = fit(x, k, n, family=family)
+    assert f.ok and f.converged and f.family == family
+    true = threshold(0.25, a, b, 0.05, 0.03, family).value
+    assert f.threshold(0.25).value == pytest.approx(true, rel=0.01)
+    assert f.alpha == pytest.approx(a, rel=0.02) and f.beta == pytest.approx(b, rel=0.05)
+    assert f.gamma == pytest.approx(0.05, abs=0.005) and f.lam == pytest.approx(0.03, abs=0.005)
+    assert f.deviance < 1.0                                  # rounding noise only
+
+
+def test_fit_is_a_local_optimum_and_matches_scipy_from_truth():
+    rng = np.random.default_rng(11)
+    n = np.full(7, 11)
+    k = rng.binomial(n, psi(LEVELS0, **TRUE))
+    f = fit(LEVELS0, k, n)
+    m = P._Model(f.x, f.options)
+    base = m.loglik(f.theta, f.k[None], f.n[None]) + m.log_prior(f.theta)
+    pert = f.theta + rng.normal(0, 1e-3, (200, 4))
+    pert = np.clip(pert, m.lo, m.hi)
+    other = m.loglik(pert, np.broadcast_to(f.k, (200, 7)), np.broadcast_to(f.n, (200, 7))) + m.log_prior(pert)
+    assert np.all(other <= base + 1e-9)
+    th, obj, _ = m.polish(m.to_theta(10.0, 2.5, 0.05, 0.03), f.k, f.n)
+    assert -obj <= base[0] + 1e-7
+
+
+def test_fit_with_and_without_catch_trials():
+    rng = np.random.default_rng(5)
+    n7, n6 = np.full(7, 11), np.full(6, 11)
+    k = rng.binomial(n7, psi(LEVELS0, **TRUE))
+    with0 = fit(LEVELS0, k, n7)
+    without = fit(LEVELS0[1:], k[1:], n6)
+    assert with0.ok and without.ok
+    assert "no_zero_level" not in with0.flags and "no_zero_level" in without.flags
+    fixed = fit(LEVELS0[1:], k[1:], n6, gamma=0.0)
+    assert fixed.gamma == 0.0 and fixed.n_free == 3 and np.isfinite(fixed.threshold().value)
+
+
+def test_degenerate_data_give_nan_with_reason():
+    n = np.full(7, 11)
+    for k, word in ((np.zeros(7), "'no'"), (n.copy(), "'yes'")):
+        f = fit(LEVELS0, k, n)
+        assert not f.ok and word in f.reason and math.isnan(f.alpha)
+        assert f.threshold().status == "undefined"
+    f = fit([6.0], [3], [11])
+    assert not f.ok and "fewer than two" in f.reason
+    f = fit([6.0, 6.0], [3, 4], [11, 11])                  # one level twice is one level
+    assert not f.ok and "fewer than two" in f.reason
+    f = fit([0, 6, 12], [1, 4, 9], [11, 11, 11], gamma=0.0)
+    assert not f.ok and "gamma fixed at 0" in f.reason
+
+
+def test_invalid_input_raises():
+    with pytest.raises(ValueError):
+        fit([0, 3], [5, 3], [4, 11])                       # k > n
+    with pytest.raises(ValueError):
+        fit([0, 3], [1.5, 3], [4, 11])                     # not whole counts
+    with pytest.raises(ValueError):
+        fit([-1, 3], [1, 3], [4, 11])                      # negative ε for the Weibull
+    with pytest.raises(ValueError):
+        fit([0, 3], [1, 3], [4, 11], family="probit")
+    with pytest.raises(ValueError):
+        FitOptions(gamma_max=0.7, lam_max=0.5)
+
+
+def test_missing_responses_dropped_and_flagged():
+    x = np.array([0, 3, 6, 9, 12, np.nan, 18])
+    k = np.array([0, 1, np.nan, 6, 9, 3, 11])
+    n = np.array([11, 11, 11, 11, 11, 11, 0])
+    f = fit(x, k, n)
+    assert f.ok and "dropped_levels" in f.flags and f.n_levels == 4
+    # Per-trial answers with NaN for a missing one.
+    xs, ks, ns, miss = P.tally([3, 3, 3, 6, 6, np.nan], [1, 0, np.nan, 1, 1, 1])
+    assert list(xs) == [3, 6] and list(ks) == [1, 2] and list(ns) == [2, 2] and miss == 2
+    with pytest.raises(ValueError):
+        P.tally([3, 6], [1, 2])
+
+
+def test_pool_adds_levels():
+    x, k, n = P.pool(([3, 6], [1, 2], [11, 11]), ([6, 9], [5, 7], [11, 11]))
+    assert list(x) == [3, 6, 9] and list(k) == [1, 7, 7] and list(n) == [11, 22, 11]
+
+
+def test_non_monotonic_is_flagged_not_suppressed():
+    n = np.full(7, 11)
+    k = np.array([0, 9, 1, 10, 1, 11, 2])
+    f = fit(LEVELS0, k, n)
+    assert f.ok and "non_monotonic" in f.flags and f.nonmonotonic_lr > 3.84
+    mono = fit(LEVELS0, np.array([0, 1, 3, 5, 8, 10, 11]), n)
+    assert "non_monotonic" not in mono.flags and mono.nonmonotonic_lr == 0.0
+
+
+def test_gamma_near_and_above_criterion_many_observers():
+    n = np.full(7, 4000)
+    near = fit(LEVELS0, expected_counts(LEVELS0, n, 10, 2.5, 0.24, 0.03), n)
+    t = near.threshold()
+    assert t.status == "ok" and 0 < t.value < 3.0
+    above = fit(LEVELS0, expected_counts(LEVELS0, n, 10, 2.5, 0.30, 0.03), n)
+    assert above.threshold().status == "below" and above.threshold().value == 0.0
+    assert "threshold_below" in above.flags
+    assert above.threshold(0.5).status == "ok"
+
+
+def test_lambda_at_its_bound():
+    n = np.full(7, 11)
+    top = fit(LEVELS0, np.array([0, 0, 2, 8, 11, 11, 11]), n)      # no lapse at all
+    assert top.ok and "lambda_at_bound" in top.flags and top.lam < 0.01
+    fixed = fit(LEVELS0, np.array([0, 0, 2, 8, 11, 11, 11]), n, lam=0.0)
+    assert fixed.lam == 0.0 and np.isfinite(fixed.loglik) and fixed.threshold().ok
+    plateau = fit(LEVELS0, np.full(7, 4000) * 0 + np.array([0, 1200, 2000, 2000, 2000, 2000, 2000]),
+                  np.full(7, 4000))                               # ψ stops at 0.5
+    assert "lambda_at_bound" in plateau.flags
+    assert plateau.threshold(0.75).status == "above"
+
+
+def test_step_data_slope_prior_or_beta_at_bound():
+    n = np.full(7, 11)
+    k = np.array([0, 0, 0, 0, 11, 11, 11])
+    f = fit(LEVELS0, k, n)                                  # the slope prior keeps β finite
+    assert f.ok and "beta_at_bound" not in f.flags and 5 < f.beta < 50
+    assert 9.0 < f.threshold().value < 12.0
+    g = fit(LEVELS0, k, n, slope_prior=None)                # without it, the box stops β
+    assert g.ok and "beta_at_bound" in g.flags and g.beta == pytest.approx(50.0)
+    assert 9.0 < g.threshold().value < 12.0
+
+
+def test_extrapolated_threshold_flag():
+    n = np.full(7, 11)
+    f = fit(LEVELS0, np.array([0, 0, 0, 0, 0, 1, 1]), n)           # alu-like: hardly seen
+    assert f.ok and f.threshold().status == "extrapolated" and "extrapolated" in f.flags
+    assert f.threshold().value > 18
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1e6])
+def test_huge_and_tiny_epsilon_are_equivariant(scale):
+    rng = np.random.default_rng(2)
+    n = np.full(7, 11)
+    k = rng.binomial(n, psi(LEVELS0, **TRUE))
+    base = fit(LEVELS0, k, n)
+    for fam in FAMILIES:
+        ref = fit(LEVELS0, k, n, family=fam)
+        f = fit(LEVELS0 * scale, k, n, family=fam)
+        assert f.ok and f.loglik == pytest.approx(ref.loglik, abs=1e-6)
+        assert f.threshold().value == pytest.approx(ref.threshold().value * scale, rel=1e-4)
+    assert base.ok
+
+
+def test_one_observer():
+    f = fit(LEVELS0, np.array([0, 0, 1, 0, 1, 1, 1]), np.ones(7))
+    assert f.ok and np.isfinite(f.threshold().value)
+    f = fit(LEVELS0, np.zeros(7), np.ones(7))
+    assert not f.ok
+
+
+def test_compare_families_picks_the_generator():
+    n = np.full(10, 20000)
+    x = np.linspace(1, 19, 10)
+    for fam in ("weibull", "logistic"):
+        a, b = TRUE_FAM[fam]
+        k = expected_counts(x, n, a, b, 0.05, 0.03, fam)
+        c = P.compare_families(x, k, n)
+        assert c.best == fam, c.scores
+        assert {r["family"] for r in c.table()} == set(FAMILIES)
+    c = P.compare_families(x, np.zeros(10), n)
+    assert c.best == "" and all(s == math.inf for s in c.scores.values())
+
+
+def test_import_is_light():
+    code = ("import sys, analysis.psychometric, analysis.bootstrap, analysis.scaling; "
+            "bad = [m for m in ('mitsuba', 'drjit', 'psychopy', 'scipy.optimize') if m in sys.modules]; "
+            "print(','.join(bad))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
