@@ -212,6 +212,9 @@ def test_mitsuba_render_converges_to_the_envmap_render():
         img = per_light_render(lights)
         err[n] = rel_rms(img, ref)
         assert rel_rms(analytic(L.lights_irradiance(lights, normals)), img) < 2e-3
+        if n == 16:                  # mitsuba_emitters() in one scene: same light, sampled
+            many = mi.load_dict(scene(lights.mitsuba_emitters(), 256, {"type": "direct"}))
+            assert rel_rms(np.array(mi.render(many, seed=2), np.float64), img) < 0.02
     # The map's own quadrature stands for Mitsuba's bilinear map (convention and scale agree).
     err_map = rel_rms(analytic(L.map_irradiance(env, normals)), ref)
     assert err_map < 4e-3, err_map
