@@ -1,6 +1,5 @@
 """stimuli.envmap: the lat-long convention, solid angles, RGBE/EXR I/O, procedural maps."""
 import math
-import warnings
 from pathlib import Path
 
 import numpy as np
