@@ -56,7 +56,8 @@ other two, all on levels divided by the largest tested ε so that huge or tiny
 log(1 − ψ) by ``logaddexp`` of log γ, log λ and log F, log(1 − F)), so that no
 term underflows to log 0 however far a level sits in either tail.  Several
 starts (a grid over location, slope, γ and λ) are refined together by a
-vectorised Fisher-scoring / Levenberg–Marquardt iteration and the best is
+vectorised damped-Newton (Levenberg–Marquardt) iteration on the exact
+Hessian, and the best is
 polished by ``scipy.optimize`` L-BFGS-B with the analytic gradient; the same
 vectorised iteration refits bootstrap samples (:mod:`analysis.bootstrap`).
 
@@ -171,7 +172,9 @@ class Threshold:
     (γ ≥ p for the Weibull; value 0.0 as the paper prints it);
     ``"above"`` when ψ never reaches p (p ≥ 1 − λ; value inf);
     ``"extrapolated"`` when the value lies beyond the largest tested ε;
-    ``"undefined"`` (value NaN) when there is no fit.
+    ``"undefined"`` (value NaN) when there is no fit.  A positive value below
+    the smallest tested ε is "ok" (the paper prints 1.7 with ε ≥ 3 tested):
+    ψ(0) = γ anchors the Weibull there, more firmly with ε = 0 trials.
     """
 
     value: float
@@ -550,11 +553,12 @@ class _Model:
 
     # -- log posterior ------------------------------------------------------------
     def evaluate(self, theta, K, N, need_fisher=True):
-        """Objective (−log posterior, binomial constants left out), gradient, Fisher matrix.
+        """Objective (−log posterior, binomial constants left out), its gradient and Hessian.
 
-        theta (B, 4); K, N (B, L).  The Fisher matrix is the expected
-        information of the binomial likelihood plus the prior's curvature: a
-        positive semi-definite Hessian approximation for the LM iteration.
+        theta (B, 4); K, N (B, L).  The Hessian is the exact observed one
+        (``hessian="exact"``, default) or the expected (Fisher) information,
+        positive semi-definite but only linearly convergent; either plus the
+        priors' exact curvature.  Fixed coordinates get a zero gradient.
         """
         o = self.opts
         t0, t1 = theta[:, :1], theta[:, 1:2]
@@ -713,7 +717,11 @@ class _Model:
 
     # -- vectorised optimiser -------------------------------------------------------
     def lm(self, theta0, K, N, max_iter=200, tol=1e-10):
-        """Projected Levenberg–Marquardt on Fisher scoring, one problem per row.
+        """Projected, damped Newton (Levenberg–Marquardt) iteration, one problem per row.
+
+        The step solves (H + μ·max(|diag H|, 1)) δ = −g on the coordinates
+        not held at a bound; μ shrinks ×5 after a step that lowers the
+        objective and grows ×8 after one that does not.
 
         Each row keeps its own damping and stops on its own; rows that stall
         with a large projected gradient are reported as not converged.
@@ -820,6 +828,10 @@ def _nan_fit(x, k, n, opts, reason, flags=()):
 def fit(x, k, n, family: str | None = None, *, options: FitOptions | None = None, **overrides) -> Fit:
     """Fit equation 3 to k "yes" of n trials per level by (penalised) binomial ML.
 
+    The estimate maximises the binomial log-likelihood plus the weak priors of
+    :class:`FitOptions` (see the module docstring); 32 starts run through the
+    vectorised Newton–LM iteration, the best is polished by L-BFGS-B.
+
     Parameters
     ----------
     x, k, n : array_like
@@ -842,7 +854,8 @@ def fit(x, k, n, family: str | None = None, *, options: FitOptions | None = None
         (within 2 % of either end of its interval), ``alpha_at_bound``,
         ``beta_at_bound`` (box of the optimiser), ``extrapolated`` (ε̂ at 0.25
         beyond the largest level), ``threshold_below`` (γ ≥ 0.25),
-        ``dropped_levels``, ``not_converged``.
+        ``threshold_above`` (ψ never reaches 0.25), ``dropped_levels``,
+        ``not_converged``.
     """
     opts = options or FitOptions()
     if family is not None:

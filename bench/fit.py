@@ -8,9 +8,11 @@ the nominal 95 % and 68 % percentile intervals (target 0.92–0.98 for 95 %,
 DESIGN.md Clarifications), the median interval width, and the time per fit
 with and without intervals.  "below" estimates enter as 0.0, as in the paper.
 
-Scenarios: two true functions (a mid-range threshold and a low one, close to
-the smallest tested ε) × two designs (the paper's ε = 3…18, and the same with
-ε = 0 catch trials, which identify γ).
+Scenarios: three true functions (a mid-range threshold, a low one close to
+the smallest tested ε, a steep one) × two designs (the paper's ε = 3…18, and
+the same with ε = 0 catch trials, which identify γ).  The baseline column is
+the bounded MLE without the weak priors (``MLE`` below) on the same data: its
+bias and RMSE, and the ratio RMSE(default) / RMSE(MLE).
 
 If ``psignifit`` (PyPI psignifit 4.3) imports, a comparison column is added:
 its threshold at 0.25 from the same data (error only; its own intervals are
@@ -34,9 +36,13 @@ from analysis.psychometric import fit, psi, threshold  # noqa: E402
 
 #: (name, alpha, beta, gamma, lambda) of the true Weibull functions.
 TRUTHS = (
-    ("mid  (a=10, b=2.5, g=.05, l=.03)", 10.0, 2.5, 0.05, 0.03),
-    ("low  (a=6,  b=2,   g=.10, l=.02)", 6.0, 2.0, 0.10, 0.02),
+    ("mid   (a=10, b=2.5, g=.05, l=.03)", 10.0, 2.5, 0.05, 0.03),
+    ("low   (a=6,  b=2,   g=.10, l=.02)", 6.0, 2.0, 0.10, 0.02),
+    ("steep (a=10, b=6,   g=.05, l=.03)", 10.0, 6.0, 0.05, 0.03),
 )
+#: The baseline: the bounded maximum-likelihood fit without the weak priors
+#: (Wichmann–Hill style), point estimates on the same data.
+MLE = dict(gamma_prior=(1.0, 1.0), lam_prior=(1.0, 1.0), slope_prior=None)
 #: (name, levels) of the experimental designs.
 DESIGNS = (
     ("paper eps 3..18", np.array([3, 6, 9, 12, 15, 18], float)),
@@ -44,14 +50,20 @@ DESIGNS = (
 )
 
 
+_PS_ERRORS: list = []
+
+
 def _psignifit_threshold(x, k, n):
     """ε at ψ = 0.25 from psignifit 4 (yes/no, Weibull, η fixed for speed), or NaN."""
     import psignifit as ps  # noqa: F401  (only when installed)
-    data = np.column_stack([x, k, n])
+    data = np.column_stack([x, k, n]).astype(float)
     try:
         res = ps.psignifit(data, sigmoid="weibull", experiment_type="yes/no", fixed_parameters={"eta": 0.0})
-        return float(res.threshold(0.25, return_ci=False)) if hasattr(res, "threshold") else float("nan")
-    except Exception:  # noqa: BLE001  (psignifit raises on some data; count as missing)
+        return float(np.asarray(res.threshold(0.25, return_ci=False)))
+    except Exception as e:  # noqa: BLE001  (psignifit raises on some data; count as missing)
+        if not _PS_ERRORS:
+            print(f"psignifit failed once ({type(e).__name__}: {e}); such sets count as missing")
+        _PS_ERRORS.append(e)
         return float("nan")
 
 
@@ -59,7 +71,7 @@ def run_scenario(truth, levels, n_sets, n_boot, rng, observers=11, with_psignifi
     _, a, b, g, l = truth
     true = threshold(0.25, a, b, g, l).value
     n = np.full(len(levels), observers)
-    est, lo95, hi95, lo68, hi68, ps_est = [], [], [], [], [], []
+    est, lo95, hi95, lo68, hi68, ps_est, mle = [], [], [], [], [], [], []
     t_fit = t_boot = 0.0
     n_nofit = 0
     for _ in range(n_sets):
@@ -75,6 +87,8 @@ def run_scenario(truth, levels, n_sets, n_boot, rng, observers=11, with_psignifi
         t_boot += time.perf_counter() - t1
         c = bs[0.25]
         est.append(c.value)
+        fm = fit(levels, k, n, **MLE)
+        mle.append(fm.threshold().value)
         lo95.append(c.ci95[0]); hi95.append(c.ci95[1])
         lo68.append(c.ci68[0]); hi68.append(c.ci68[1])
         if with_psignifit:
@@ -93,6 +107,8 @@ def run_scenario(truth, levels, n_sets, n_boot, rng, observers=11, with_psignifi
         "width95": float(np.median(hi95 - lo95)),
         "ms_fit": 1e3 * t_fit / n_sets,
         "ms_fit_ci": 1e3 * (t_fit + t_boot) / max(fitted, 1),
+        "mle_bias": float(np.mean(np.asarray(mle) - true)),
+        "mle_rmse": float(np.sqrt(np.mean((np.asarray(mle) - true) ** 2))),
     }
     if with_psignifit:
         pe = np.asarray(ps_est)
@@ -121,7 +137,8 @@ def main(argv=None):
     rng = np.random.default_rng(args.seed)
     print(f"{args.sets} sets per scenario, {args.boot} bootstrap refits, {args.observers} observers, seed {args.seed}")
     head = (f"{'truth':34s} {'design':17s} {'eps25':>6s} {'bias':>7s} {'med.err':>7s} {'RMSE':>6s} "
-            f"{'cov95':>6s} {'cov68':>6s} {'w95':>6s} {'ms/fit':>7s} {'ms/fit+CI':>9s}")
+            f"{'cov95':>6s} {'cov68':>6s} {'w95':>6s} {'ms/fit':>7s} {'ms/fit+CI':>9s} "
+            f"{'MLE bias':>8s} {'MLE RMSE':>8s} {'RMSE/MLE':>8s}")
     if with_ps:
         head += f" {'psig RMSE':>9s} {'psig bias':>9s}"
     print(head)
@@ -131,7 +148,8 @@ def main(argv=None):
             r = run_scenario(truth, levels, args.sets, args.boot, rng, args.observers, with_ps)
             line = (f"{truth[0]:34s} {dname:17s} {r['true']:6.2f} {r['bias']:+7.3f} {r['median_err']:+7.3f} "
                     f"{r['rmse']:6.3f} {r['cov95']:6.3f} {r['cov68']:6.3f} {r['width95']:6.2f} "
-                    f"{r['ms_fit']:7.1f} {r['ms_fit_ci']:9.1f}")
+                    f"{r['ms_fit']:7.1f} {r['ms_fit_ci']:9.1f} "
+                    f"{r['mle_bias']:+8.3f} {r['mle_rmse']:8.3f} {r['rmse'] / r['mle_rmse']:8.3f}")
             if with_ps:
                 line += f" {r['psignifit_rmse']:9.3f} {r['psignifit_bias']:+9.3f}"
             if r["no_fit"]:

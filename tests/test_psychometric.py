@@ -100,6 +100,31 @@ def test_analytic_gradient(family, fixed):
     assert np.allclose(g, num, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("fixed", [{}, {"gamma": 0.0}, {"lam": 0.02}])
+def test_exact_hessian(family, fixed):
+    x = LEVELS0 if family == "weibull" else LEVELS0 - 2.0
+    k = np.array([0, 2, 4, 6, 9, 10, 11], float)
+    n = np.full(7, 11.0)
+    m = P._Model(x, FitOptions(family=family, **fixed))
+    th = m.starts(k, n)[:5] + np.random.default_rng(4).normal(0, 0.3, (5, 4))
+    K, N = np.broadcast_to(k, (5, 7)), np.broadcast_to(n, (5, 7))
+    _, _, H = m.evaluate(th, K, N)
+    num = np.zeros_like(H)
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = 1e-5
+        num[:, :, j] = (m.evaluate(th + e, K, N)[1] - m.evaluate(th - e, K, N)[1]) / 2e-5
+    fr = m.free
+    scale = 1 + np.abs(H[:, fr][:, :, fr])
+    assert np.all(np.abs((num - H)[:, fr][:, :, fr]) / scale < 1e-5)
+    # Newton on the exact Hessian does at least as well as Fisher scoring, which stalls.
+    mf = P._Model(x, FitOptions(family=family, **fixed), hessian="fisher")
+    a, conv = m.lm(th, K, N, max_iter=500)[1:]
+    b = mf.lm(th, K, N, max_iter=500)[1]
+    assert np.all(a <= b + 1e-6) and conv.all()
+
+
 def test_log_space_likelihood_far_tails():
     """Levels 10⁶ and 10⁻⁶ times the scale: no −inf, the same optimum as a direct sum."""
     m = P._Model(np.array([1e-6, 1.0, 1e6]), FitOptions())
@@ -291,3 +316,25 @@ def test_import_is_light():
             "print(','.join(bad))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+@pytest.mark.parametrize("k", [
+    [1, 0, 0, 0, 0, 0, 0],          # one false alarm, nothing else
+    [0, 0, 0, 0, 0, 0, 1],          # one hit at the top
+    [11, 11, 11, 11, 11, 11, 10],   # everything seen but one
+    [11, 0, 0, 0, 0, 0, 0],         # only the catch trials seen: falling
+    [0, 11, 11, 11, 11, 11, 11],    # a step below the first positive level
+    [5, 6, 5, 6, 5, 6, 5],          # flat at one half
+])
+@pytest.mark.parametrize("family", FAMILIES)
+def test_extreme_data_are_fitted_finitely(k, family):
+    x = LEVELS0 if family == "weibull" else LEVELS0 + 1.0
+    f = fit(x, np.array(k), np.full(7, 11), family=family)
+    assert f.ok and f.converged
+    assert np.isfinite([f.alpha, f.beta, f.gamma, f.lam, f.loglik, f.deviance]).all()
+    for p in (0.25, 0.5, 0.75):
+        t = f.threshold(p)
+        assert t.status in ("ok", "below", "above", "extrapolated")
+        assert not math.isnan(t.value)
+    if k[0] == 11:
+        assert "non_monotonic" in f.flags
