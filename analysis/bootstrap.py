@@ -17,8 +17,28 @@ interval that reaches "below" or "above" is visible as such.
 Speed: every refit of a bootstrap runs in one vectorised Levenberg–Marquardt
 iteration (:meth:`analysis.psychometric._Model.lm`) started from the
 estimate and from three other starts (:func:`extra_starts`), keeping the best;
-1000 refits of a 7-level data set take about 0.5 s on one core (bench/fit.py).
+1000 refits of a 7-level data set take about 0.2 s on one core (bench/fit.py).
 Results are deterministic for a given seed (``numpy.random.default_rng``).
+
+Recovery and coverage (bench/fit.py, seed 0: 500 simulated 11-observer data
+sets per row, 1000 refits each, default options; ε̂ at ψ = 0.25, "below"
+entering as 0; times on a shared 2-core machine)::
+
+    true Weibull (α, β, γ, λ)   design        ε̂25   bias   RMSE  cov95  cov68  ms/fit  ms/fit+CI
+    10, 2.5, .05, .03          ε = 3…18      5.70  +0.00  1.79  0.934  0.688   13.8    212
+    10, 2.5, .05, .03          ε = 0, 3…18   5.70  +0.35  1.32  0.922  0.610   15.1    240
+     6, 2,   .10, .02          ε = 3…18      2.59  −0.78  1.89  0.984  0.680   17.5    235
+     6, 2,   .10, .02          ε = 0, 3…18   2.59  +0.13  1.22  0.936  0.692   16.6    258
+    10, 6,   .05, .03          ε = 3…18      7.91  −0.02  0.77  0.942  0.720   13.1    207
+    10, 6,   .05, .03          ε = 0, 3…18   7.91  −0.13  0.84  0.944  0.668   15.7    236
+
+The bounded MLE without priors has RMSE 0.99–2.08 on the same data (ratio
+0.73–0.92).  With catch trials ε̂ runs high by about a third of an ε unit
+(the small-sample steepening of the fitted slope pulls the 25 % point toward
+the 50 % one) and the 95 % coverage sits at the low end of the band (0.92);
+when the true ε̂ lies below the smallest tested ε and there are no catch
+trials, intervals reach 0 ("below") and over-cover (0.98).  Monte Carlo
+standard error of a coverage here: about 0.011.
 """
 from __future__ import annotations
 

@@ -43,11 +43,19 @@ Why bounds and priors:
   u = −∞ where an optimiser drifts without end;
 * with 11 observers the likelihood alone is multimodal and biased: steep
   "step" fits (β → ∞) explain noise, put the 25 % point at the step, and
-  inflate ε̂ and its spread; the weak slope and lapse priors cut the RMSE of
-  ε̂ by 10–15 % and bring the 95 % bootstrap coverage from 0.88–0.93 to
-  0.93–0.97 in bench/fit.py's scenarios, with the generating β from 2 to 6.
-  ``FitOptions(lam_prior=(1, 1), slope_prior=None, gamma_prior=(1, 1))``
+  inflate ε̂ and its spread.  The weak slope and lapse priors cut the RMSE of
+  ε̂ at 0.25 by 8–27 % against the bounded MLE (bench/fit.py, 500 sets per
+  scenario, generating β from 2 to 6) and, in 150–200-set pilot runs, lifted
+  the 95 % bootstrap coverage from 0.88–0.93 (flat γ/λ priors, no slope
+  prior) into the 0.92–0.98 band.
+  ``FitOptions(gamma_prior=(1, 1), lam_prior=(1, 1), slope_prior=None)``
   gives the bounded MLE instead.
+
+Recovery (bench/fit.py, 11 observers, 500 simulated sets per scenario):
+the bias of ε̂ at 0.25 is between −0.8 and +0.35 (ε units; true ε̂ 2.6–7.9),
+its RMSE 0.8–1.9, and the 95 % percentile intervals of
+:mod:`analysis.bootstrap` cover the true value 0.922–0.984 of the time
+(table and discussion in :mod:`analysis.bootstrap`).
 
 The slope and location live on wide boxes in a stable parameterisation:
 log α and log β for the Weibull (positive, scale-free), α and log β for the

@@ -19,6 +19,9 @@ its threshold at 0.25 from the same data (error only; its own intervals are
 unreliable at 0.25, DESIGN.md), fitted with default options except fixed η.
 
     .venv/bin/python bench/fit.py [--sets 500] [--boot 1000] [--quick] [--seed 0]
+
+The default run (500 sets × 6 scenarios × 1000 refits) took 797 s on a
+shared 2-core machine; its table is reproduced in analysis/bootstrap.py.
 """
 from __future__ import annotations
 
