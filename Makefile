@@ -29,10 +29,11 @@ stimuli: setup
 test: setup
 	$(PY) -m pytest -q
 
+# Each benchmark prints time, peak memory and error beside a baseline run in the same process.
+BENCHES := stats similarity substitution interp envlights fit
+
 bench: setup
-	$(PY) bench/stats.py
-	$(PY) bench/similarity.py
-	$(PY) bench/substitution.py
+	@for b in $(BENCHES); do echo "== bench/$$b.py"; $(PY) bench/$$b.py || exit 1; done
 
 clean:
 	rm -rf out cache .pytest_cache
