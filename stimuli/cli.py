@@ -22,6 +22,7 @@ from pathlib import Path
 from .btf import BTFError
 from .config import ConfigError, load_config
 from .materials import MaterialError, resolve_material
+from .quantize import material_name
 
 log = logging.getLogger("stimuli")
 
@@ -35,10 +36,6 @@ def _config(args):
     if overrides:
         cfg = dataclasses.replace(cfg, materials=dataclasses.replace(cfg.materials, **overrides))
     return cfg
-
-
-def _label(name: str) -> str:
-    return Path(name).stem if Path(name).exists() else name
 
 
 def _statistics_of(cfg, name, btf, progress=True):
@@ -71,7 +68,8 @@ def _statistics(cfg, names, progress=True):
     rows, extra = {}, {}
     for name in names:
         btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir), progress)
-        rows[_label(name)], extra[_label(name)] = _statistics_of(cfg, name, btf, progress)
+        label = material_name(name)
+        rows[label], extra[label] = _statistics_of(cfg, name, btf, progress)
     return rows, extra
 
 
@@ -107,7 +105,7 @@ def cmd_make(args) -> int:
              cfg.materials.size, out)
     rows, extra, results = {}, {}, {}
     for name in names:
-        label = _label(name)
+        label = material_name(name)
         btf = resolve_material(name, cfg.materials, cache)
         rows[label], extra[label] = _statistics_of(cfg, name, btf)
         res = quantize.quantize_btf(btf, cfg.quantize.eps, cfg.quantize.eta, cache)
