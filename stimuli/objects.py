@@ -431,8 +431,8 @@ def bunny(uv_scale: float = DEFAULT_UV_SCALE, flow_steps: int = 12, flow_dt: flo
     centres and scales it to unit size and parameterises it:
 
     1. conformalised mean curvature flow maps the surface onto the unit sphere;
-    2. a Möbius map sends the topmost and bottommost vertices (of that spherical
-       image) to the poles; ``(longitude, latitude)`` is the chart;
+    2. a Möbius map sends the bunny's topmost vertex (the tip of an ear) and its
+       bottommost vertex to the poles; ``(longitude, latitude)`` is the chart;
     3. longitude 0 is turned to the area-weighted mean longitude of the faces
        that look away from the camera (normal · −z > 0.5), so the seam — the
        cut meridian, plus the two pole vertices — lies at the back; triangles
@@ -453,13 +453,19 @@ def bunny(uv_scale: float = DEFAULT_UV_SCALE, flow_steps: int = 12, flow_dt: flo
         equals surface area.  The chart is conformal up to the discretisation
         (tiles stay square) but not equiareal: ``info['area_stretch']`` gives
         quantiles of (3-D area / UV area) per triangle, 1 meaning the sphere's
-        texel density.  Normals are shared across the seam, so shading is smooth.
+        texel density.  The body is within a factor of about 4 of it; the ears,
+        long tubes that any conformal map shrinks exponentially, are magnified
+        (the ear at the north pole moderately, the other one by up to 10²–10³ in
+        area, i.e. its texture looks 10–30 times coarser).  Normals are shared across the seam, so shading is smooth.
     """
     raw, faces0 = load_bunny_asset()
     pos0, _ = _normalise(raw)
     n0 = vertex_normals(pos0, faces0)
     q = _spherical_image(pos0, faces0, flow_steps, flow_dt)
-    north, south = int(np.argmax(q[:, 1])), int(np.argmin(q[:, 1]))
+    # Poles at the highest (an ear tip) and lowest vertex of the *object*: the
+    # conformal flow shrinks the ears to tiny caps, and a cap at a pole gets
+    # far more UV area (the chart widens near the poles) than one elsewhere.
+    north, south = int(np.argmax(pos0[:, 1])), int(np.argmin(pos0[:, 1]))
     lon, lat = _pole_chart(q, north, south)
 
     # Orientation: east must be s with s × t = n outward; flip if the chart came out mirrored.
