@@ -270,9 +270,9 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
     the rim is arc length along a quarter-circle over the rounded table edge
     and then down a slightly flared skirt, so lengths along the drop are kept.
     The ring of cloth at ``r`` is longer (2πr) than the skirt's circle (2πρ0):
-    the excess becomes radial folds ``ρ = ρ0 + A(d) g(φ)`` with ``A`` chosen so
-    that the folded ring has about the flat ring's length, capped at a quarter of
-    ``ρ0`` so folds never cross the axis.  ``g`` is a sum of three integer
+    the excess becomes radial folds ``ρ = ρ0 + A(d) (1 + g(φ))`` (``|g| ≤ 1``, so
+    the cloth never enters the table) with ``A`` chosen so that the folded ring
+    has about the flat ring's length, capped at 0.15 ``ρ0``.  ``g`` is a sum of three integer
     harmonics whose frequencies, phases and weights come from ``seed``.  The
     skirt is a graph over (φ, height), so the cloth never intersects itself.
 
@@ -296,7 +296,9 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
         Distortion: none on the table top; on the skirt, lengths along the drop
         are kept and horizontal lengths are compressed by roughly ``ρ/r`` where
         the folds cannot take up the excess cloth (the corners).
-        ``info['table_top_y']`` is the height of the table top.
+        ``info['table_centre']`` is the centre of the table top (its y is
+        ``info['table_top_y']``), ``info['table_radius']`` its radius.  The UV
+        scale follows the normalisation, so it differs slightly between seeds.
     """
     if resolution < 4:
         raise ValueError("tablecloth needs resolution >= 4")
@@ -324,21 +326,23 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
     rho0 = np.where(d > 0, R + b * np.sin(beta) + flare * drop, r)
     y = -b * (1.0 - np.cos(beta)) - drop * np.sqrt(max(1.0 - flare ** 2, 0.0))
     g = np.sin(phi[..., None] * k + ph) @ w
-    amp = np.minimum(np.sqrt(np.maximum(r ** 2 - rho0 ** 2, 0.0)) / rms_dg, 0.25 * rho0)
-    rho = np.where(d > 0, rho0 + amp * g, r)
+    amp = np.minimum(np.sqrt(np.maximum(r ** 2 - rho0 ** 2, 0.0)) / rms_dg, 0.15 * rho0)
+    rho = np.where(d > 0, rho0 + amp * (1.0 + g), r)        # folds bulge out: never into the table
     pos = np.stack([rho * np.cos(phi), y, rho * np.sin(phi)], -1).reshape(-1, 3)
     uvs = np.stack([uu, vv], -1).reshape(-1, 2)
     faces = _grid_faces(n, n).astype(np.int32)
 
+    lo, hi = pos.min(0), pos.max(0)
     pos, scale = _normalise(pos)
     uvs = uvs * scale                                       # UV stays a length
-    top_y = float(pos[np.argmin(r.ravel()), 1])
+    centre = -0.5 * (lo + hi) * scale                       # where the table's centre went
     normals = vertex_normals(pos, faces)
     tangents = vertex_tangents(pos, normals, uvs, faces)
     return Mesh("tablecloth", pos, normals, uvs, tangents, faces, float(uv_scale), {
         "layout": "flat cloth coordinates: u along +x, v along -z on the table top",
         "seam": "none (open sheet)",
-        "table_top_y": top_y,
+        "table_top_y": float(centre[1]),
+        "table_centre": centre,
         "table_radius": R * scale,
         "fold_frequencies": k.astype(int).tolist(),
         "seed": int(seed),
@@ -522,6 +526,7 @@ def bunny(uv_scale: float = DEFAULT_UV_SCALE, flow_steps: int = 12, flow_dt: flo
                   "scaled so that UV area = surface area",
         "seam": "meridian u = 0 = 2pi at the back (-z) plus the two pole vertices",
         "seam_vertices": seam_vertices,
+        "uv_per_radian": float(k_area),
         "source_vertex": src,
         "area_stretch": dict(zip(("p5", "p25", "p50", "p75", "p95"),
                                  np.quantile(stretch, [0.05, 0.25, 0.5, 0.75, 0.95]).round(3).tolist())),
