@@ -60,6 +60,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg.blas import dsyrk
 from scipy.sparse.linalg import eigsh
 
 #: Clusters up to this many rows take a dense eigendecomposition; larger ones Lanczos.
@@ -239,14 +240,25 @@ class _CovBackend:
         Xs = self.X[rows]
         mu = Xs.mean(axis=0)
         Xc = Xs - mu
+        if rows.size < Xc.shape[1]:
+            # fewer rows than dims: eigenvectors from the cluster's small Gram matrix,
+            # re-orthonormalised (QR keeps their span) against rounding at small λ
+            w, u = _leading_eig(Xc @ Xc.T, c, seed)
+            if w.size == 0:
+                return mu, np.zeros((0, Xc.shape[1]))
+            q, _ = np.linalg.qr(Xc.T @ (u / np.sqrt(w)))
+            return mu, q.T
         w, u = _leading_eig(Xc.T @ Xc, c, seed)
         return mu, u.T  # (k, d) orthonormal rows
 
     def errors(self, model):
+        # ||x − μ||² − ||E(x − μ)||² by expansion: one (n × d) product instead of a
+        # centred copy; the float64 cancellation costs a few digits of 16
         mu, E = model
-        Xc = self.X - mu
-        P = Xc @ E.T
-        return np.maximum(np.einsum("ij,ij->i", Xc, Xc) - np.einsum("ij,ij->i", P, P), 0.0)
+        M = self.X @ np.concatenate([mu[None, :], E]).T
+        xmu, P = M[:, 0], M[:, 1:] - E @ mu
+        xc2 = self.sq - 2.0 * xmu + mu @ mu
+        return np.maximum(xc2 - np.einsum("ij,ij->i", P, P), 0.0)
 
     def materialise(self, model, d):
         return model
@@ -259,10 +271,12 @@ class _GramBackend:
     def __init__(self, X):
         self.X = X
         n, d = X.shape
-        G = np.zeros((n, n))
+        G = np.zeros((n, n), order="F")
         for j in range(0, d, COL_BLOCK):
             blk = np.asarray(X[:, j:j + COL_BLOCK], dtype=np.float64)
-            G += blk @ blk.T
+            # syrk fills one triangle at about half the flops of a general product
+            G = dsyrk(1.0, blk, beta=1.0, c=G, overwrite_c=True)
+        G = np.triu(G) + np.triu(G, 1).T
         self.G = G
         self.diag = np.diag(G).copy()
 
@@ -355,8 +369,9 @@ def lpca_fit(X, r: int = 5, c: int = 10, max_iter: int = 50, seed: int = 0,
     rng = np.random.default_rng(seed)
     labels = _initial_labels(be.sqdist_to, n, r, rng)
     models, E = [None] * r, np.zeros((n, r))
+    fitted = [np.flatnonzero(labels == l) for l in range(r)]
     for l in range(r):
-        models[l] = be.fit(np.flatnonzero(labels == l), c, seed + l)
+        models[l] = be.fit(fitted[l], c, seed + l)
         E[:, l] = be.errors(models[l])
     cur = E[np.arange(n), labels]
     errors = [_total(cur)]
@@ -367,7 +382,10 @@ def lpca_fit(X, r: int = 5, c: int = 10, max_iter: int = 50, seed: int = 0,
             rows = np.flatnonzero(labels == l)
             if rows.size == 0:
                 continue  # an empty cluster keeps its last model
-            cand = be.fit(rows, c, seed + 1000 * it + l)
+            if np.array_equal(rows, fitted[l]):
+                continue  # same rows, same (deterministic) fit: nothing to gain
+            fitted[l] = rows
+            cand = be.fit(rows, c, seed + l)
             e_new = be.errors(cand)
             if _accept(e_new[rows], E[rows, l]):
                 models[l], E[:, l] = cand, e_new
