@@ -397,7 +397,7 @@ def _spherical_image(pos: np.ndarray, faces: np.ndarray, steps: int, dt: float) 
     L0 = _cotan_laplacian(pos, faces)
     x = pos.copy()
     for _ in range(steps):
-        M, m = _mass(x, faces)
+        m = _mass(x, faces)[1]
         x = x - (m[:, None] * x).sum(0) / m.sum()
         x = x / np.sqrt(m.sum())                 # unit area keeps dt meaningful
         M, m = _mass(x, faces)
@@ -457,10 +457,12 @@ def bunny(uv_scale: float = DEFAULT_UV_SCALE, flow_steps: int = 12, flow_dt: flo
         equals surface area.  The chart is conformal up to the discretisation
         (tiles stay square) but not equiareal: ``info['area_stretch']`` gives
         quantiles of (3-D area / UV area) per triangle, 1 meaning the sphere's
-        texel density.  The body is within a factor of about 4 of it; the ears,
-        long tubes that any conformal map shrinks exponentially, are magnified
-        (the ear at the north pole moderately, the other one by up to 10²–10³ in
-        area, i.e. its texture looks 10–30 times coarser).  Normals are shared across the seam, so shading is smooth.
+        texel density.  The body stays within about 0.35–4 of it (texture scale
+        varies by about 2 in length between the back and the head); the ears,
+        long tubes that any conformal map shrinks exponentially, are not
+        usable for texture detail: the ear at the north pole gets its few
+        tiles wrapped as stripes around it, the other ear is magnified 10²–10⁵
+        in area (almost one texel over the whole ear).  Normals are shared across the seam, so shading is smooth.
     """
     raw, faces0 = load_bunny_asset()
     pos0, _ = _normalise(raw)
@@ -513,7 +515,6 @@ def bunny(uv_scale: float = DEFAULT_UV_SCALE, flow_steps: int = 12, flow_dt: flo
     uvs = np.stack([np.asarray(new_u), v[src]], -1)
     normals = n0[src]
 
-    _, _, ngf = face_frames(pos, uvs, faces)
     uv_area = np.abs(face_frames(np.column_stack([uvs, np.zeros(len(uvs))]), uvs, faces)[2][:, 2]) / 2
     k_area = np.sqrt(area.sum() / uv_area.sum())
     uvs = uvs * k_area

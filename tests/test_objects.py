@@ -23,7 +23,7 @@ def _weld(mesh):
 
 def _assert_closed_oriented(faces):
     e = _edges(faces)
-    und, cnt = np.unique(np.sort(e, 1), axis=0, return_counts=True)
+    _, cnt = np.unique(np.sort(e, 1), axis=0, return_counts=True)
     assert np.all(cnt == 2), "every edge is shared by exactly two triangles"
     _, dcnt = np.unique(e, axis=0, return_counts=True)
     assert np.all(dcnt == 1), "neighbours traverse a shared edge in opposite directions"
