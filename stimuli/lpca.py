@@ -39,6 +39,11 @@ Cost model (n rows, d dims, r clusters, c components, T iterations):
   above :data:`DENSE_EIGH_MAX`).  Eigenvectors in data space are made once at
   the end, ``O(n d c)``.  Memory: X (float32) + ``8 n²`` bytes.
 
+A cluster whose rows did not change since its last fit is not refitted (the
+fit is deterministic, so the result would be the same).  For clusters with
+fewer rows than dims the covariance path, too, takes the eigenvectors from the
+cluster's small Gram matrix.
+
 Everything that can cancel (errors, Gram entries) is accumulated in float64;
 the stored model is float32 (weights optionally float16).
 
@@ -276,7 +281,12 @@ class _GramBackend:
             blk = np.asarray(X[:, j:j + COL_BLOCK], dtype=np.float64)
             # syrk fills one triangle at about half the flops of a general product
             G = dsyrk(1.0, blk, beta=1.0, c=G, overwrite_c=True)
-        G = np.triu(G) + np.triu(G, 1).T
+        G = np.ascontiguousarray(G)
+        for s in range(0, n, 512):  # mirror the upper triangle in place, block-wise
+            e = min(s + 512, n)
+            G[s:e, :s] = G[:s, s:e].T
+            blk = G[s:e, s:e]
+            blk[...] = np.triu(blk) + np.triu(blk, 1).T
         self.G = G
         self.diag = np.diag(G).copy()
 
@@ -330,9 +340,13 @@ def _finish(X, labels, models, r, c, weight_dtype):
         ncomp[l] = k
         rows = np.flatnonzero(labels == l)
         if rows.size and k:
-            # weights for the stored (float32) basis, so reconstruction uses what is kept
-            Xc = np.asarray(X[rows], dtype=np.float64) - means[l].astype(np.float64)
-            weights[rows, :k] = Xc @ eig[l, :k].T.astype(np.float64)
+            # weights for the stored (float32) basis, so reconstruction uses what is kept;
+            # row blocks bound the float64 temporaries
+            Et = eig[l, :k].T.astype(np.float64)
+            for s in range(0, rows.size, 256):
+                rb = rows[s:s + 256]
+                weights[rb, :k] = (np.asarray(X[rb], dtype=np.float64)
+                                   - means[l].astype(np.float64)) @ Et
     lab_dtype = np.uint8 if r <= 256 else np.int32
     return labels.astype(lab_dtype), weights.astype(weight_dtype), means, eig, ncomp
 

@@ -1,0 +1,127 @@
+"""Benchmark: LPCA against LPCA+ (Filip et al. 2008, Section 9.1, Table 4), in one run.
+
+Per material: the local PCA of Müller et al. 2003 (r = 5 clusters, c = 10
+components) on all images (LPCA) and on the k preserved images of the
+substitution index at ε (LPCA+, the rest restored through the index, eq. 2);
+time and traced peak memory of the compression, compression ratios by the
+paper's formula ``M·N + 3·r·k·(1+4c)``, by that formula plus the 4-byte
+per-texel weights, and by every stored byte, and ΔE76 (CIE LAB) against the
+full BTF, mean and 95th percentile.  The last lines give LPCA/LPCA+ time and
+memory ratios (the paper: about 4× and 3×) and the compression ratios (the
+paper: 1:125–1:319 for LPCA+ against 1:48 for LPCA at 100×100 texels).
+
+Materials: the cached synthetic ones (``cache/materials/*.btf``, 64×64 texels,
+81×81 images) when they exist, since synthesising them takes Mitsuba and
+minutes; otherwise a real-like random BTF made here (height-field shading,
+parallax, coloured albedo; 64×64, 81×81).  The substitution index comes from
+:func:`stimuli.quantize.quantize_btf` (cached under ``cache/quantize``).
+
+    .venv/bin/python bench/compress.py [--materials alu wool] [--eps 6] [--r 5] [--c 10]
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.join(HERE, "..")
+sys.path.insert(0, ROOT)
+
+from stimuli import btf as btf_mod  # noqa: E402
+from stimuli.btf import BTF  # noqa: E402
+from stimuli.compress import compare  # noqa: E402
+from stimuli.config import load_config  # noqa: E402
+from stimuli.directions import ubo81  # noqa: E402
+from stimuli.quantize import quantize_btf  # noqa: E402
+
+
+def real_like_btf(size: int = 64, seed: int = 0) -> BTF:
+    """A random BTF with what LPCA sees in measured data: shading by a periodic
+    height field, a glossy lobe, parallax, a coloured albedo texture (81×81)."""
+    rng = np.random.default_rng(seed)
+    lights = views = ubo81()
+    y, x = np.mgrid[0:size, 0:size] * (2 * np.pi / size)
+    h = sum(rng.uniform(0.3, 1.0) * np.sin(kx * x + ky * y + rng.uniform(0, 2 * np.pi))
+            for kx, ky in rng.integers(1, 6, (6, 2)))
+    h /= np.abs(h).max()
+    gy, gx = np.gradient(h * size / 20.0, axis=(0, 1))
+    nrm = np.stack([-gx, -gy, np.ones_like(h)], -1)
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    f = np.fft.rfft2(rng.standard_normal((size, size)))
+    k = np.hypot(*np.meshgrid(np.fft.fftfreq(size), np.fft.rfftfreq(size), indexing="ij"))
+    tex = np.fft.irfft2(f / (1 + (k * size / 6) ** 2), s=(size, size))
+    tex = (tex - tex.mean()) / tex.std()
+    alb = 0.3 * np.exp(0.35 * tex[..., None] * np.array([1.0, 0.8, 0.6])) * (0.8 + 0.2 * h[..., None])
+    imgs = np.empty((len(views), len(lights), size, size, 3), np.float32)
+    lv = lights.vectors
+    for v, vd in enumerate(views.vectors):
+        s = np.tan(np.radians(min(views.theta[v], 80.0))) * size / 60.0
+        dy = int(round(s * np.sin(np.radians(views.phi[v]))))
+        dx = int(round(s * np.cos(np.radians(views.phi[v]))))
+        a = np.roll(alb, (dy, dx), axis=(0, 1))
+        n_ = np.roll(nrm, (dy, dx), axis=(0, 1))
+        dif = np.clip(np.einsum("yxc,ic->iyx", n_, lv), 0, None)
+        hv = lv + vd
+        hv /= np.linalg.norm(hv, axis=-1, keepdims=True)
+        spec = 0.4 * np.clip(np.einsum("yxc,ic->iyx", n_, hv), 0, None) ** 30
+        imgs[v] = a[None] * (0.03 + dif[..., None]) + spec[..., None]
+    return BTF(imgs, lights, views, {"source": "bench/compress real_like_btf", "seed": seed})
+
+
+def materials(names, cache_dir):
+    found = sorted(glob.glob(os.path.join(cache_dir, "materials", "*.btf")))
+    if not found:
+        print("no cached materials: using a real-like random BTF (64x64, 81x81)")
+        yield "real_like", real_like_btf()
+        return
+    for p in found:
+        name = os.path.basename(p).split("-")[0]
+        if not names or name in names:
+            yield name, btf_mod.load(p)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--materials", nargs="*", default=None, help="names (default: all cached)")
+    ap.add_argument("--eps", type=float, default=6.0, help="threshold of the index (default 6)")
+    ap.add_argument("--r", type=int, default=5)
+    ap.add_argument("--c", type=int, default=10)
+    ap.add_argument("--max-iter", type=int, default=50)
+    ap.add_argument("--float16-weights", action="store_true")
+    ap.add_argument("--synthetic", action="store_true", help="use the real-like random BTF only")
+    args = ap.parse_args()
+    cfg = load_config(os.path.join(ROOT, "config", "default.toml"))
+    cache_dir = os.path.join(ROOT, "cache")
+    eps_list = sorted(set(cfg.quantize.eps) | {args.eps})  # the config's list hits the cache
+    wdt = np.float16 if args.float16_weights else np.float32
+    gen = [("real_like", real_like_btf())] if args.synthetic else materials(args.materials, cache_dir)
+    summary = []
+    for name, btf in gen:
+        t0 = time.perf_counter()
+        q = quantize_btf(btf, eps_list, cfg.quantize.eta, cache_dir=cache_dir)
+        I = q.index_for(args.eps)
+        tq = time.perf_counter() - t0
+        H, W = btf.shape_xy
+        print(f"\n=== {name}: {H}x{W} texels, {btf.ni}x{btf.nv} images, eps = {args.eps:g}, "
+              f"eta = {cfg.quantize.eta:g}, r = {args.r}, c = {args.c} "
+              f"(index {'cached' if q.from_cache else 'computed'} in {tq:.1f} s)")
+        text, rows = compare(btf, I, args.r, args.c, weight_dtype=wdt, max_iter=args.max_iter)
+        print(text, flush=True)
+        summary.append((name, rows))
+    print("\nsummary: material, k, time LPCA/LPCA+, memory LPCA/LPCA+, C.R. LPCA | LPCA+ "
+          "(formula, formula+weights, bytes), dE mean LPCA | LPCA+")
+    for name, rows in summary:
+        a, b, rt = rows["LPCA"], rows["LPCA+"], rows["ratio"]
+        print(f"{name:14s} k={b['k']:5d}  time x{rt['time']:.2f}  mem x{rt['memory']:.2f}  "
+              f"1:{a['ratio_paper']:.0f} 1:{a['ratio_paper_weights']:.0f} 1:{a['ratio_bytes']:.0f} | "
+              f"1:{b['ratio_paper']:.0f} 1:{b['ratio_paper_weights']:.0f} 1:{b['ratio_bytes']:.0f}  "
+              f"dE {a['dE_mean']:.2f} | {b['dE_mean']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
