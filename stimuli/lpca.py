@@ -69,7 +69,7 @@ from scipy.linalg.blas import dsyrk
 from scipy.sparse.linalg import eigsh
 
 #: Clusters up to this many rows take a dense eigendecomposition; larger ones Lanczos.
-DENSE_EIGH_MAX = 600
+DENSE_EIGH_MAX = 1000
 #: Eigenvalues below this fraction of the largest are treated as zero (rank deficiency).
 RANK_TOL = 1e-10
 #: Blocks of columns (dims) when X is converted to float64 piecewise.
@@ -174,7 +174,7 @@ def _leading_eig(S: np.ndarray, c: int, seed: int):
     if c == 0:
         return np.zeros(0), np.zeros((n, 0))
     if n <= DENSE_EIGH_MAX or c >= n - 1:
-        w, u = sla.eigh(S, subset_by_index=[n - c, n - 1])
+        w, u = sla.eigh(S, subset_by_index=[n - c, n - 1], driver="evx")  # evr: 10x slower here
     else:
         v0 = np.random.default_rng(seed).standard_normal(n)
         w, u = eigsh(S, k=c, which="LA", v0=v0, tol=0.0)
