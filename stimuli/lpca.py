@@ -351,6 +351,22 @@ def _finish(X, labels, models, r, c, weight_dtype):
     return labels.astype(lab_dtype), weights.astype(weight_dtype), means, eig, ncomp
 
 
+#: Iterations assumed by :func:`choose_path` (the BTFs here converge in 20–30).
+TYPICAL_ITERATIONS = 25
+
+
+def choose_path(n: int, d: int, r: int, c: int, iterations: int = TYPICAL_ITERATIONS) -> str:
+    """The cheaper formulation by the cost model of the module docstring.
+
+    Covariance path: ``T · n · d · min(d, n/r)`` (per iteration, every cluster's
+    scatter matrix in its smaller form); Gram path: ``n² d`` once plus
+    ``T · r · n² · c``.  The Gram path holds ``8 n²`` more bytes.
+    """
+    cov = iterations * n * d * min(d, n / r)
+    gram = n * n * d + iterations * r * n * n * max(c, 1)
+    return "cov" if cov <= gram else "gram"
+
+
 def lpca_fit(X, r: int = 5, c: int = 10, max_iter: int = 50, seed: int = 0,
              weight_dtype=np.float32, path: str = "auto") -> LPCAModel:
     """Local PCA of the rows of X (Müller et al. 2003; Filip et al. 2008, Section 9.1).
@@ -369,7 +385,7 @@ def lpca_fit(X, r: int = 5, c: int = 10, max_iter: int = 50, seed: int = 0,
         Storage type of the weights (float32 or float16).
     path : {"auto", "cov", "gram"}
         Data-space covariance or Gram-space formulation; "auto" takes the
-        cheaper one (``cov`` when d <= n).
+        cheaper one by :func:`choose_path`.
 
     Returns
     -------
@@ -378,7 +394,7 @@ def lpca_fit(X, r: int = 5, c: int = 10, max_iter: int = 50, seed: int = 0,
     X = _check(X, r, c)
     n, d = X.shape
     if path == "auto":
-        path = "cov" if d <= n else "gram"
+        path = choose_path(n, d, r, c)
     be = {"cov": _CovBackend, "gram": _GramBackend}[path](X)
     rng = np.random.default_rng(seed)
     labels = _initial_labels(be.sqdist_to, n, r, rng)

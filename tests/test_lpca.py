@@ -90,3 +90,10 @@ def test_bad_arguments():
         lpca_fit(X, r=11)
     with pytest.raises(ValueError):
         lpca_fit(X[0], r=1)
+
+
+def test_choose_path_follows_cost_model():
+    from stimuli.lpca import choose_path
+    assert choose_path(4096, 19683, 5, 10) == "gram"   # LPCA of a 64x64, 81x81 BTF
+    assert choose_path(4096, 198, 5, 10) == "cov"      # few images: d x d covariances
+    assert choose_path(50, 30, 5, 4) == "cov"
