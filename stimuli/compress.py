@@ -21,7 +21,9 @@ Storage, both ways (DESIGN.md, Clarifications, "Storage accounting"):
   smallest signed integer type that holds it (int16 for 6561 images).
 
 Ratios are against the raw data as the paper counts it, 8-bit RGB:
-``3·M·N·ni·nv`` bytes.
+``3·M·N·ni·nv`` bytes.  The model's eigenvectors do not shrink with the
+texel count, so at the project's 64×64 texels the same formula gives LPCA
+1:20, not 1:48 (raw 80.6 MB against 4.04 MB of model).
 
 ΔE is CIE 1976 ΔE*ab of the reconstructed against the full BTF, per texel and
 image, computed one view at a time (so the full reconstruction is never held);
