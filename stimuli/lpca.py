@@ -351,20 +351,19 @@ def _finish(X, labels, models, r, c, weight_dtype):
     return labels.astype(lab_dtype), weights.astype(weight_dtype), means, eig, ncomp
 
 
-#: Iterations assumed by :func:`choose_path` (the BTFs here converge in 20–30).
-TYPICAL_ITERATIONS = 25
+def choose_path(n: int, d: int, r: int, c: int) -> str:
+    """``"cov"`` when ``d <= n``, else ``"gram"``.
 
-
-def choose_path(n: int, d: int, r: int, c: int, iterations: int = TYPICAL_ITERATIONS) -> str:
-    """The cheaper formulation by the cost model of the module docstring.
-
-    Covariance path: ``T · n · d · min(d, n/r)`` (per iteration, every cluster's
-    scatter matrix in its smaller form); Gram path: ``n² d`` once plus
-    ``T · r · n² · c``.  The Gram path holds ``8 n²`` more bytes.
+    By the operation counts of the module docstring the Gram path would already
+    pay off for ``d`` above a few hundred (its ``n² d`` is paid once), but
+    measured on the 64×64-texel materials (2 cores) its per-iteration gathers
+    of ``G[:, S]`` and eigenproblems of size ``n_l`` cost more than assumed:
+    LPCA+ with k = 426 images (d = 1278) took 11.3 s and 103 MB on the
+    covariance path against 13.7 s and 316 MB on the Gram path.  So the Gram
+    path is kept for ``d > n``, where the covariance path cannot work at all
+    (``d × d`` matrices of 19683²).
     """
-    cov = iterations * n * d * min(d, n / r)
-    gram = n * n * d + iterations * r * n * n * max(c, 1)
-    return "cov" if cov <= gram else "gram"
+    return "cov" if d <= n else "gram"
 
 
 def lpca_fit(X, r: int = 5, c: int = 10, max_iter: int = 50, seed: int = 0,
