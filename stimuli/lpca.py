@@ -295,7 +295,6 @@ class _GramBackend:
 
     def fit(self, rows, c, seed):
         G_SS = self.G[np.ix_(rows, rows)]
-        n = rows.size
         rm = G_SS.mean(axis=0)
         Gc = G_SS - rm[None, :] - rm[:, None] + rm.mean()
         Gc = 0.5 * (Gc + Gc.T)
