@@ -96,7 +96,7 @@ def cmd_synth(args) -> int:
 def cmd_make(args) -> int:
     """The main job: every configured material → statistics, substitution indices, k(ε), maps."""
     from . import quantize
-    from .stats_table import format_table, write_csv
+    from .stats_table import format_table, plot_statistics, write_csv
 
     cfg = _config(args)
     names = list(cfg.materials.names) + list(cfg.materials.validation)
@@ -119,7 +119,9 @@ def cmd_make(args) -> int:
     quantize.write_summary(results, out)
     print(format_table(rows))
     write_csv(rows, out / "statistics.csv", extra)
-    log.info("wrote %s and %s", out / "statistics.csv", out / "quantize")
+    plot_statistics(rows, out / "statistics.png")
+    log.info("wrote %s, %s and %s", out / "statistics.csv", out / "statistics.png",
+             out / "quantize")
     return 0
 
 

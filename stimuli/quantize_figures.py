@@ -23,7 +23,7 @@ PRESERVED_RGB = (0.0, 0.0, 0.0)
 SUBSTITUTED_RGB = (0.0, 0.75, 0.0)
 
 
-def _figure(figsize):
+def new_figure(figsize):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     fig = Figure(figsize=figsize, dpi=100)
@@ -31,7 +31,7 @@ def _figure(figsize):
     return fig
 
 
-def _save(fig, path) -> Path:
+def save_figure(fig, path) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     return Path(path)
@@ -60,12 +60,12 @@ def _draw_map(ax, index, ni, nv, title):
 
 def plot_substitution_map(index, ni: int, nv: int, path, title: str | None = None) -> Path:
     """One substitution map (Figure 15) as PNG; returns the path."""
-    fig = _figure((4.2, 4.2 * max(ni / nv, 0.3) + 0.6))
+    fig = new_figure((4.2, 4.2 * max(ni / nv, 0.3) + 0.6))
     ax = fig.add_subplot(1, 1, 1)
     k = int(np.count_nonzero(np.asarray(index) < 0))
     _draw_map(ax, index, ni, nv, title if title is not None else f"k = {k} of {ni * nv}")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_substitution_maps(indices, eps_list, ni: int, nv: int, path,
@@ -73,7 +73,7 @@ def plot_substitution_maps(indices, eps_list, ni: int, nv: int, path,
     """Maps for several ε side by side (Figure 5, bottom row) as PNG."""
     indices = np.asarray(indices)
     n = len(eps_list)
-    fig = _figure((2.4 * n + 0.4, 2.4 * max(ni / nv, 0.3) + 0.9))
+    fig = new_figure((2.4 * n + 0.4, 2.4 * max(ni / nv, 0.3) + 0.9))
     for c, (e, I) in enumerate(zip(eps_list, indices)):
         ax = fig.add_subplot(1, n, c + 1)
         k = int(np.count_nonzero(I < 0))
@@ -83,7 +83,7 @@ def plot_substitution_maps(indices, eps_list, ni: int, nv: int, path,
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_k_vs_eps(curves, path, n_images: int | None = None, log: bool = False) -> Path:
@@ -98,7 +98,7 @@ def plot_k_vs_eps(curves, path, n_images: int | None = None, log: bool = False) 
     log : bool
         Logarithmic k axis.
     """
-    fig = _figure((5.0, 3.6))
+    fig = new_figure((5.0, 3.6))
     ax = fig.add_subplot(1, 1, 1)
     for name, (eps, k) in curves.items():
         order = np.argsort(np.asarray(eps, dtype=float))
@@ -114,4 +114,4 @@ def plot_k_vs_eps(curves, path, n_images: int | None = None, log: bool = False) 
     if curves:
         ax.legend(fontsize=8)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)

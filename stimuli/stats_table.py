@@ -36,3 +36,25 @@ def write_csv(rows: dict[str, BTFStatistics], path, extra: dict[str, dict] | Non
     for name, st in rows.items():
         w.writerow({"material": name, **st.as_row(), **extra.get(name, {})})
     return atomic_write_text(path, buf.getvalue())
+
+
+def plot_statistics(rows: dict[str, BTFStatistics], path) -> Path:
+    """Bar chart of sd σ1, σ2, σ3 per material (L*), the paper's Table 1 at a glance."""
+    import numpy as np
+
+    from .quantize_figures import new_figure, save_figure
+
+    names = list(rows)
+    fig = new_figure((max(5.0, 0.9 * len(names) + 2), 3.6))
+    ax = fig.add_subplot(1, 1, 1)
+    x = np.arange(len(names))
+    for j, f in enumerate(("sigma1", "sigma2", "sigma3")):
+        ax.bar(x + (j - 1) * 0.27, [rows[n].sd()[f] for n in names], 0.27,
+               label=f"sd σ{j + 1}")
+    ax.set_xticks(x, names, rotation=30, ha="right")
+    ax.set_ylabel("standard deviation [L*]")
+    ax.set_title("BTF variance metrics (Table 1)")
+    ax.legend(frameon=False, fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -42,6 +42,7 @@ def test_make_writes_statistics_indices_and_figures(tiny_config, caplog, capsys)
         for f in ("index_eps3.npy", "index_eps9.npy", "k.csv", "maps.png", "k_vs_eps.png"):
             assert (q / name / f).stat().st_size > 0
     assert (q / "k_vs_eps.png").stat().st_size > 0
+    assert (root / "out" / "statistics.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "sigma3" in capsys.readouterr().out
 
     # a second run re-uses both the synthesised BTFs and the indices, and says so
