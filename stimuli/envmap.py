@@ -363,9 +363,8 @@ def read_rgbe(path) -> np.ndarray:
 
 def write_rgbe(path, img, rle: bool = True) -> Path:
     """Write float linear RGB ``(H, W, 3)`` as a Radiance ``.hdr`` file; returns the path."""
-    path = Path(path)
-    path.write_bytes(encode_rgbe(img, rle=rle))
-    return path
+    from .atomic import atomic_write_bytes  # a half-written probe must never look complete
+    return atomic_write_bytes(path, encode_rgbe(img, rle=rle))
 
 
 def read_exr(path) -> np.ndarray:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import threading
 import zipfile
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -197,6 +198,22 @@ def decode_pillow_srgb(data: bytes, formats=None) -> np.ndarray:
 def fmt_angles(a) -> str:
     """``(θi, φi, θv, φv) = (…)`` for messages, in degrees."""
     return "(θi, φi, θv, φv) = (" + ", ".join(f"{float(x):g}" for x in a) + ")"
+
+
+#: A per-view folder name ``tvTTT_pvPPP``, shared by both database layouts.
+VIEW_FOLDER = re.compile(r"^tv(\d+)_pv(\d+)$", re.IGNORECASE)
+
+
+def check_view_folder(folder: str, tv: float, pv: float) -> None:
+    """Raise if a file named for view (tv, pv) sits in a ``tvTTT_pvPPP`` folder of another
+    view: a copied file in the wrong folder would otherwise silently take its name's place.
+    Folders that do not follow the pattern, and the pole (any φ), are not checked."""
+    f = VIEW_FOLDER.match(folder)
+    if not f:
+        return
+    ftv, fpv = (float(g) for g in f.groups())
+    if (ftv, fpv) != (tv, pv) and not (ftv == tv == 0.0):
+        raise ValueError(f"its view (tv{tv:03.0f} pv{pv:03.0f}) is not its folder's ({folder})")
 
 
 def _listing(items: list[str], what: str) -> str:

@@ -31,10 +31,10 @@ import numpy as np
 
 from ..btf import BTF
 from ..directions import Directions
-from . import assemble, decode_pillow_srgb, open_source
+from . import VIEW_FOLDER as _FOLDER
+from . import assemble, check_view_folder, decode_pillow_srgb, open_source
 
 _FILE = re.compile(r"^(\d+)\s+tl(\d+)\s+pl(\d+)\s+tv(\d+)\s+pv(\d+)\.jpe?g$", re.IGNORECASE)
-_FOLDER = re.compile(r"^tv(\d+)_pv(\d+)$", re.IGNORECASE)
 _IMAGE_EXT = (".jpg", ".jpeg")
 
 
@@ -64,11 +64,7 @@ def parse_name(name: str):
     if not f:
         raise ValueError("not inside a per-view folder 'tvTTT_pvPPP'")
     tl, pl, tv, pv = (float(g) for g in m.groups()[1:])
-    ftv, fpv = (float(g) for g in f.groups())
-    # A copied file in the wrong folder would otherwise silently take its name's place.
-    if (ftv, fpv) != (tv, pv) and not (ftv == tv == 0.0):
-        raise ValueError(f"its view (tv{tv:03.0f} pv{pv:03.0f}) is not its folder's "
-                         f"({p.parent.name})")
+    check_view_folder(p.parent.name, tv, pv)
     return tl, pl, tv, pv
 
 

@@ -38,10 +38,9 @@ import numpy as np
 
 from ..btf import BTF, BTFError
 from ..directions import Directions
-from . import assemble, decode_pillow_srgb, lut16, open_source
+from . import assemble, check_view_folder, decode_pillow_srgb, lut16, open_source
 
 _FILE = re.compile(r"^tl(\d+)_pl(\d+)_tv(\d+)_pv(\d+)\.(png|exr)$", re.IGNORECASE)
-_FOLDER = re.compile(r"^tv(\d+)_pv(\d+)$", re.IGNORECASE)
 _IMAGE_EXT = (".png", ".exr")
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -65,12 +64,7 @@ def parse_name(name: str):
     if not m:
         raise ValueError("name does not parse as 'tlTTT_plPPP_tvTTT_pvPPP.png' (or .exr)")
     tl, pl, tv, pv = (float(g) for g in m.groups()[:4])
-    f = _FOLDER.match(p.parent.name)
-    if f:
-        ftv, fpv = (float(g) for g in f.groups())
-        if (ftv, fpv) != (tv, pv) and not (ftv == tv == 0.0):
-            raise ValueError(f"its view (tv{tv:03.0f} pv{pv:03.0f}) is not its folder's "
-                             f"({p.parent.name})")
+    check_view_folder(p.parent.name, tv, pv)
     return tl, pl, tv, pv
 
 
