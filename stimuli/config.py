@@ -178,9 +178,14 @@ def _build(cls, table: dict, where: str):
     return cls(**kwargs)
 
 
-def load_config(path=None) -> Config:
-    """Read and validate a TOML configuration (the default one if ``path`` is None)."""
-    path = Path(path) if path is not None else DEFAULT_CONFIG
+def load_toml(cls, path):
+    """Read ``path`` as TOML and build the frozen dataclass ``cls`` from it, validated.
+
+    The same rules as :func:`load_config` (unknown keys, types, ranges, NaN), for
+    the other parts' configuration roots (``experiment``, ``analysis``).  If
+    ``cls`` has a ``source`` field it is set to ``str(path)``.
+    """
+    path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
@@ -190,7 +195,14 @@ def load_config(path=None) -> Config:
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML ({e})") from None
     try:
-        cfg = _build(Config, table, "")
+        obj = _build(cls, table, "")
     except ConfigError as e:
         raise ConfigError(f"{path}: {e}") from None
-    return dataclasses.replace(cfg, source=str(path))
+    if any(f.name == "source" for f in dataclasses.fields(cls)):
+        obj = dataclasses.replace(obj, source=str(path))
+    return obj
+
+
+def load_config(path=None) -> Config:
+    """Read and validate a TOML configuration (the default one if ``path`` is None)."""
+    return load_toml(Config, Path(path) if path is not None else DEFAULT_CONFIG)
