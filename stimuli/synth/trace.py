@@ -68,12 +68,23 @@ GRID_OFFSET = (0.3183, 0.1416)
 _modules = None
 
 
+def auto_variant(mi, dr) -> str:
+    """``cuda_ad_rgb`` when drjit sees a CUDA device (and the wheel has it), else
+    ``llvm_ad_rgb``: the same kernels run on either (DESIGN.md, "Rendering")."""
+    try:
+        if "cuda_ad_rgb" in mi.variants() and dr.has_backend(dr.JitBackend.CUDA):
+            return "cuda_ad_rgb"
+    except Exception:  # pragma: no cover - no driver: has_backend may raise on odd setups
+        pass
+    return DEFAULT_VARIANT
+
+
 def mitsuba():
     """Import Mitsuba and drjit and select a JIT variant, once.
 
-    ``$STIMULI_VARIANT`` picks the variant (e.g. ``cuda_ad_rgb``); without it an
-    already active ``llvm_*``/``cuda_*`` RGB variant is kept, else ``llvm_ad_rgb``
-    is set.  Raises ``RuntimeError`` with a remedy when the backend is missing.
+    ``$STIMULI_VARIANT`` picks the variant (e.g. ``cuda_ad_rgb``; ``auto`` = unset);
+    without it an already active ``llvm_*``/``cuda_*`` RGB variant is kept, else
+    :func:`auto_variant` chooses (CUDA when a GPU is present, LLVM otherwise).  Raises ``RuntimeError`` with a remedy when the backend is missing.
     """
     global _modules
     if _modules is not None:
@@ -89,9 +100,11 @@ def mitsuba():
         raise RuntimeError("stimuli.synth needs the 'mitsuba' and 'drjit' packages "
                            f"(pip install 'mitsuba>=3.9,<3.10'): {e}") from e
     want = os.environ.get(VARIANT_ENV, "").strip()
+    if want == "auto":
+        want = ""
     current = mi.variant()
     usable = bool(current) and current.split("_")[0] in ("llvm", "cuda") and current.endswith("_rgb")
-    target = want or (current if usable else DEFAULT_VARIANT)
+    target = want or (current if usable else auto_variant(mi, dr))
     try:
         if current != target:
             mi.set_variant(target)

@@ -1,0 +1,262 @@
+"""The BTF lookup of :mod:`stimuli.interp` written in drjit, for the renderers.
+
+Both the deferred shader (:mod:`stimuli.render.shade`) and the Mitsuba BSDF
+plugin (:mod:`stimuli.render.plugin`) read the BTF through these functions, so
+the two renderers differ only in how they integrate over lights and pixels.
+The numpy functions of :mod:`stimuli.interp` are the reference they are tested
+against (``tests/test_drlookup.py``).
+
+* :class:`DrTriangulation` — barycentric weights of a direction inside one fixed
+  triangulation of the measured directions (DESIGN.md, "Rendering"): the
+  point is projected onto the unit disk, a precomputed grid cell lists the
+  candidate triangles (no Qhull walk: the layout a GPU can use), the candidate
+  in which the point is deepest is taken, and outside the hull the point is
+  clamped to the nearest boundary edge.
+* :func:`texel_weights` — periodic bilinear weights between texel centres.
+* :class:`DrBTF` — the images in one flat buffer plus the substitution index
+  (eq. 2), and the 3 × 3 × 4-tap lookup.
+
+Everything runs in float32 (the renderers' precision): weights agree with the
+float64 reference to ~1e-6, and directions exactly on a triangle edge may pick
+either neighbour, which is harmless because the weights are continuous there.
+Integer ``%`` is avoided on purpose: on masked lanes it can see gathered zeros
+and trap (DESIGN.md, "Rendering", pitfalls).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..interp import DirectionTriangulation, triangulation
+
+#: float32 tolerance: below this (in disk units) a point counts as inside a
+#: triangle, and a weight is dropped.
+TOL = 1e-6
+
+
+def _mi():
+    from ..synth.trace import mitsuba
+    return mitsuba()
+
+
+class DrTriangulation:
+    """A :class:`~stimuli.interp.DirectionTriangulation` uploaded for drjit.
+
+    Parameters
+    ----------
+    tri : DirectionTriangulation
+        A 2-D triangulation (``dim == 2``); a 0-/1-D direction set (a single
+        direction, or collinear ones in tests) is handled by a tiny fallback.
+    """
+
+    def __init__(self, tri: DirectionTriangulation):
+        mi, dr = _mi()
+        self.tri = tri
+        self.projection = tri.projection
+        self.dim = tri.dim
+        self.n = tri.n
+        if tri.dim < 2:
+            if tri.dim == 1:
+                self._line = (tri._line_origin, tri._line_dir, tri._line_t, tri._line_idx)
+            return
+        table, cell = tri.grid_table()
+        self.res = table.shape[0]
+        self.K = table.shape[2]
+        self.cell = float(cell)
+        self._table = mi.Int32(table.astype(np.int32).ravel())
+        S = tri.simplices
+        self._simp = [mi.UInt32(S[:, k].astype(np.uint32)) for k in range(3)]
+        org, minv = tri._tri_origin, tri._tri_minv
+        self._org = [mi.Float(org[:, k].astype(np.float32)) for k in range(2)]
+        self._minv = [mi.Float(minv[:, i, j].astype(np.float32)) for i in range(2) for j in range(2)]
+        # Hull edges as plain numbers: there are few (24 for the 81 directions),
+        # so the clamp is unrolled over them in the kernel.
+        self._edges = [(int(a), int(b), tri.points[a].astype(float), tri.points[b].astype(float))
+                       for a, b in tri.hull_edges]
+
+    @classmethod
+    def of(cls, dirs, projection: str = "equidistant") -> "DrTriangulation":
+        return cls(triangulation(dirs, projection))
+
+    # --- projection ------------------------------------------------------
+    def project(self, d):
+        """Disk coordinates (x, y) of local directions ``d`` (mi.Vector3f)."""
+        mi, dr = _mi()
+        s = dr.sqrt(dr.fma(d.x, d.x, d.y * d.y))
+        theta = dr.minimum(dr.atan2(s, d.z), math.pi / 2)   # z < 0 → the horizon
+        if self.projection == "equidistant":
+            r = theta * (2 / math.pi)
+        elif self.projection == "equal_area":
+            r = math.sqrt(2.0) * dr.sin(theta * 0.5)
+        else:
+            r = dr.sin(theta)
+        scale = dr.select(s > 0, r / dr.select(s > 0, s, 1.0), 0.0)
+        return d.x * scale, d.y * scale
+
+    # --- location --------------------------------------------------------
+    def locate(self, d, active=True):
+        """Vertex indices ``(i0, i1, i2)`` (mi.UInt32) and weights ``(w0, w1, w2)``."""
+        mi, dr = _mi()
+        if self.dim < 2:
+            return self._locate_low(d)
+        x, y = self.project(d)
+        col = dr.clip(mi.Int32(dr.floor((x + 1) / self.cell)), 0, self.res - 1)
+        row = dr.clip(mi.Int32(dr.floor((y + 1) / self.cell)), 0, self.res - 1)
+        base = (row * self.res + col) * self.K
+        best = dr.full(mi.Float, -1e30, dr.width(x))
+        best_t = dr.zeros(mi.UInt32, dr.width(x))
+        l1 = dr.zeros(mi.Float, dr.width(x))
+        l2 = dr.zeros(mi.Float, dr.width(x))
+        for k in range(self.K):
+            t = dr.gather(mi.Int32, self._table, mi.UInt32(base + k), active)
+            ok = active & (t >= 0)
+            tu = mi.UInt32(dr.select(ok, t, 0))
+            dx = x - dr.gather(mi.Float, self._org[0], tu, ok)
+            dy = y - dr.gather(mi.Float, self._org[1], tu, ok)
+            a = dr.fma(dr.gather(mi.Float, self._minv[0], tu, ok), dx,
+                       dr.gather(mi.Float, self._minv[1], tu, ok) * dy)
+            b = dr.fma(dr.gather(mi.Float, self._minv[2], tu, ok), dx,
+                       dr.gather(mi.Float, self._minv[3], tu, ok) * dy)
+            score = dr.minimum(dr.minimum(1 - a - b, a), b)
+            better = ok & (score > best)
+            best = dr.select(better, score, best)
+            best_t = dr.select(better, tu, best_t)
+            l1 = dr.select(better, a, l1)
+            l2 = dr.select(better, b, l2)
+        inside = best >= -TOL
+        i = [dr.gather(mi.UInt32, self._simp[k], best_t, active) for k in range(3)]
+        w = [1 - l1 - l2, l1, l2]
+        # Outside the hull: the nearest point of the boundary, weights on the
+        # edge's two vertices (continuous with the inside on the boundary).
+        dist = dr.full(mi.Float, 1e30, dr.width(x))
+        ea = dr.zeros(mi.UInt32, dr.width(x))
+        eb = dr.zeros(mi.UInt32, dr.width(x))
+        ef = dr.zeros(mi.Float, dr.width(x))
+        for a, b, pa, pb in self._edges:
+            ex, ey = float(pb[0] - pa[0]), float(pb[1] - pa[1])
+            inv = 1.0 / (ex * ex + ey * ey)
+            rx, ry = x - float(pa[0]), y - float(pa[1])
+            f = dr.clip(dr.fma(rx, ex, ry * ey) * inv, 0.0, 1.0)
+            qx, qy = rx - f * ex, ry - f * ey
+            d2 = dr.fma(qx, qx, qy * qy)
+            closer = d2 < dist
+            dist = dr.select(closer, d2, dist)
+            ea = dr.select(closer, a, ea)
+            eb = dr.select(closer, b, eb)
+            ef = dr.select(closer, f, ef)
+        i = [dr.select(inside, i[0], ea), dr.select(inside, i[1], eb), dr.select(inside, i[2], eb)]
+        w = [dr.select(inside, w[0], 1 - ef), dr.select(inside, w[1], ef), dr.select(inside, w[2], 0.0)]
+        return i, _snap(w)
+
+    def _locate_low(self, d):
+        mi, dr = _mi()
+        width = dr.width(d.x)
+        if self.dim == 0:
+            k = int(self.tri.simplices[0, 0])
+            return ([dr.full(mi.UInt32, k, width)] * 3,
+                    [dr.full(mi.Float, 1.0, width), dr.zeros(mi.Float, width), dr.zeros(mi.Float, width)])
+        origin, direction, ts, idx = self._line
+        x, y = self.project(d)
+        t = dr.clip((x - float(origin[0])) * float(direction[0]) + (y - float(origin[1])) * float(direction[1]),
+                    float(ts[0]), float(ts[-1]))
+        i0 = dr.zeros(mi.UInt32, width)
+        i1 = dr.zeros(mi.UInt32, width)
+        f = dr.zeros(mi.Float, width)
+        for k in range(len(ts) - 1):
+            inseg = (t >= float(ts[k])) if k > 0 else dr.full(mi.Bool, True, width)
+            i0 = dr.select(inseg, int(idx[k]), i0)
+            i1 = dr.select(inseg, int(idx[k + 1]), i1)
+            f = dr.select(inseg, (t - float(ts[k])) / float(ts[k + 1] - ts[k]), f)
+        return [i0, i1, i1], _snap([1 - f, f, dr.zeros(mi.Float, width)])
+
+
+def _snap(w):
+    """Drop weights below TOL and renormalise (a measured direction gets exactly its image)."""
+    mi, dr = _mi()
+    w = [dr.select(wk < TOL, 0.0, wk) for wk in w]
+    total = w[0] + w[1] + w[2]
+    return [wk / total for wk in w]
+
+
+def texel_weights(u, v, H: int, W: int):
+    """Periodic bilinear texels: ``(texel numbers y*W + x, weights)``, 4 of each.
+
+    Same definition as :func:`stimuli.interp.bilinear_weights` (texel centres
+    at ``((x + 0.5)/W, (y + 0.5)/H)``, period 1), order (y0,x0),(y0,x1),(y1,x0),(y1,x1).
+    """
+    mi, dr = _mi()
+    fx = (u - dr.floor(u)) * W - 0.5
+    fy = (v - dr.floor(v)) * H - 0.5
+    x0f, y0f = dr.floor(fx), dr.floor(fy)
+    ax, ay = fx - x0f, fy - y0f
+    x0 = mi.Int32(x0f)
+    y0 = mi.Int32(y0f)
+    x0 = dr.select(x0 < 0, x0 + W, dr.select(x0 >= W, x0 - W, x0))
+    y0 = dr.select(y0 < 0, y0 + H, dr.select(y0 >= H, y0 - H, y0))
+    x1 = dr.select(x0 + 1 >= W, 0, x0 + 1)
+    y1 = dr.select(y0 + 1 >= H, 0, y0 + 1)
+    texels = [mi.UInt32(y0 * W + x0), mi.UInt32(y0 * W + x1), mi.UInt32(y1 * W + x0), mi.UInt32(y1 * W + x1)]
+    weights = [(1 - ay) * (1 - ax), (1 - ay) * ax, ay * (1 - ax), ay * ax]
+    return texels, weights
+
+
+class DrBTF:
+    """BTF images in one flat drjit buffer, read through a substitution index.
+
+    Parameters
+    ----------
+    btf : BTF
+        Images ``(nv, ni, H, W, 3)``; uploaded once as float32.
+    index : array of int, shape (ni*nv,), or None
+        Substitution index I (``-1`` = preserved).  :meth:`set_index` swaps it
+        without re-uploading the images (one BTF, many ε).
+    """
+
+    def __init__(self, btf, index=None, projection: str = "equidistant"):
+        mi, dr = _mi()
+        self.ni, self.nv = btf.ni, btf.nv
+        self.H, self.W = btf.shape_xy
+        self.images = mi.Float(np.ascontiguousarray(btf.images, dtype=np.float32).ravel())
+        self.lights = DrTriangulation.of(btf.lights, projection)
+        self.views = DrTriangulation.of(btf.views, projection)
+        self.set_index(index)
+
+    def set_index(self, index):
+        """Use substitution index ``index`` (eq. 2) from now on; None = full data."""
+        mi, dr = _mi()
+        n = self.ni * self.nv
+        src = np.arange(n, dtype=np.int64)
+        if index is not None:
+            index = np.asarray(index, dtype=np.int64).reshape(-1)
+            if index.shape != (n,):
+                raise ValueError(f"substitution index has {index.size} entries, expected ni*nv = {n}")
+            src = np.where(index < 0, src, index)
+        self.src = mi.UInt32(src.astype(np.uint32))
+
+    def texel(self, m, texel, active=True):
+        """Linear RGB of image ``m`` (already substituted) at texel number ``texel``."""
+        mi, dr = _mi()
+        return dr.gather(mi.Color3f, self.images, m * (self.H * self.W) + texel, active)
+
+    def image(self, i, v, active=True):
+        """Stored image number of measured pair (light i, view v) through eq. 2."""
+        mi, dr = _mi()
+        return dr.gather(mi.UInt32, self.src, v * self.ni + i, active)
+
+    def eval(self, wi, wo, uv, active=True):
+        """Interpolated BTF at light ``wi`` and view ``wo`` (local frame) and ``uv``:
+        3 lights × 3 views × 4 texels (the drjit twin of :func:`stimuli.interp.btf_lookup`)."""
+        mi, dr = _mi()
+        li, lw = self.lights.locate(wi, active)
+        vi, vw = self.views.locate(wo, active)
+        texels, tw = texel_weights(uv.x, uv.y, self.H, self.W)
+        out = dr.zeros(mi.Color3f, dr.width(uv.x))
+        for b in range(3):
+            for a in range(3):
+                wab = vw[b] * lw[a]
+                on = active & (wab > 0)
+                m = self.image(li[a], vi[b], on)
+                for t in range(4):
+                    out += (wab * tw[t]) * self.texel(m, texels[t], on)
+        return out

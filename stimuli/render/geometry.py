@@ -1,0 +1,210 @@
+"""The geometry pass: everything about a scene that does not depend on the material.
+
+DESIGN.md, "Rendering": *the geometry of a scene (primary hits, uv, shading
+frame, per-light visibility) does not depend on the material or ε, so trace it
+once and shade every material × ε from it.*  This pass traces with Mitsuba, per
+sub-pixel sample (``supersample²`` stratified samples per pixel):
+
+* the primary hit, its texture coordinates and its shading frame;
+* the view direction in that frame, already located in the view triangulation
+  (3 view indices and weights);
+* for every light above the local horizon and not shadowed, its direction in the
+  frame located in the light triangulation, folded into **light weights**
+  ``W[sample, a] = Σ_l λ_{l,a} · E⊥_l / π`` over the measured light directions a
+  (RGB).  The rendering equation of the Clarifications, ``L_o = Σ_l BTF(x, i_l, v)
+  E⊥_l / π``, with the barycentric light interpolation ``BTF(x, i_l, v) =
+  Σ_a λ_{l,a} BTF(x, a, v)``, is then exactly ``L_o = Σ_a W_a BTF(x, a, v)``: the
+  shading loops over the ni measured directions instead of 144 lights × 3, and
+  lights below the horizon or in shadow cost nothing there;
+* the background (environment radiance seen by the sub-samples that miss the
+  object), summed per pixel.
+
+Cost: one primary pass, plus one shadow ray and one triangulation lookup per
+(hit sample, light).  Memory: ``ni · 3`` float32 light weights per hit sample
+(81 directions: ≈ 1 KB; an 800² sphere at 2×2 has ≈ 1.3 M hits → ≈ 1.3 GB).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .drlookup import DrTriangulation, _mi
+from .scene import Lights, SceneSpec, build, lights_of
+
+#: Hit samples per drjit launch of the light loop (bounds the temporaries).
+CHUNK = 1 << 20
+
+
+@dataclass
+class Geometry:
+    """The result of :func:`trace` for one scene and one pair of direction sets.
+
+    Attributes (hit samples are numbered 0..n-1)
+    ----------
+    spec : SceneSpec
+    pixel : (n,) int64 — flat pixel (row·width + col) of each hit sample
+    uv : (n, 2) float32 — texture coordinates (one unit = one tile)
+    view_index, view_weight : (n, 3) — the view direction in the view triangulation
+    light_weight : drjit Float, n·ni·3 — W (see module docstring), layout [sample][a][rgb]
+    hits : (height, width) int — hit samples per pixel
+    background : (height, width, 3) float64 — sum of background radiance over
+        the pixel's missing samples (zero for the point light)
+    misses : (height, width) int — missing samples per pixel
+    ni : int — light directions of the triangulation used
+    raw : dict or None — per-sample frames and per-light local directions and
+        visibility, for the numpy reference shading (``keep_raw=True``; tests)
+    """
+
+    spec: SceneSpec
+    lights: Lights
+    pixel: np.ndarray
+    uv: np.ndarray
+    view_index: np.ndarray
+    view_weight: np.ndarray
+    light_weight: object
+    hits: np.ndarray
+    background: np.ndarray
+    misses: np.ndarray
+    ni: int
+    raw: dict | None = None
+
+    @property
+    def n(self) -> int:
+        return len(self.pixel)
+
+    @property
+    def spp(self) -> int:
+        return self.spec.supersample ** 2
+
+    def coverage(self) -> np.ndarray:
+        """Fraction of each pixel covered by the object, (height, width)."""
+        return self.hits / self.spp
+
+
+def sample_positions(spec: SceneSpec) -> tuple[np.ndarray, np.ndarray]:
+    """Film positions in [0, 1]² of the stratified sub-pixel samples, and their pixel."""
+    s, W, H = spec.supersample, spec.width, spec.height
+    off = (np.arange(s) + 0.5) / s
+    py, px, sy, sx = np.meshgrid(np.arange(H), np.arange(W), off, off, indexing="ij")
+    pos = np.stack([(px + sx) / W, (py + sy) / H], axis=-1).reshape(-1, 2)
+    pixel = (py * W + px).reshape(-1)
+    return pos, pixel
+
+
+def _rays(mi, sensor, pos):
+    p = mi.Point2f(mi.Float(pos[:, 0].astype(np.float32)), mi.Float(pos[:, 1].astype(np.float32)))
+    ray, _ = sensor.sample_ray(time=0.0, sample1=0.5, sample2=p, sample3=mi.Point2f(0.5, 0.5))
+    return ray
+
+
+def _np(x) -> np.ndarray:
+    return np.array(x)
+
+
+def _vec_np(v) -> np.ndarray:
+    return np.stack([_np(v.x), _np(v.y), _np(v.z)], axis=-1)
+
+
+def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
+          projection: str = "equidistant", keep_raw: bool = False, scene=None) -> Geometry:
+    """The geometry pass of ``spec`` for BTFs measured on ``light_dirs`` × ``view_dirs``.
+
+    Parameters
+    ----------
+    spec : SceneSpec
+    light_dirs, view_dirs : Directions
+        The BTF's direction sets (all materials of one config share them).
+    lights : Lights, optional
+        Default :func:`stimuli.render.scene.lights_of` (``spec.n_lights`` lights).
+    keep_raw : bool
+        Also return per-sample frames and per-light data for the reference shading.
+    """
+    mi, dr = _mi()
+    lights = lights if lights is not None else lights_of(spec)
+    scene = scene if scene is not None else build(spec)
+    sensor = scene.sensors()[0]
+    H, W = spec.height, spec.width
+    pos, pixel = sample_positions(spec)
+
+    # Pass 1: which samples hit, and what the misses see.
+    ray = _rays(mi, sensor, pos)
+    si = scene.ray_intersect(ray)
+    valid = _np(si.is_valid()).astype(bool)
+    background = np.zeros((H * W, 3))
+    env = scene.environment()
+    if env is not None:
+        le = env.eval(si, ~si.is_valid())
+        le = np.stack([_np(le[k]) for k in range(3)], axis=-1)
+        for k in range(3):
+            background[:, k] = np.bincount(pixel[~valid], weights=le[~valid, k], minlength=H * W)
+    hits = np.bincount(pixel[valid], minlength=H * W)
+    misses = np.bincount(pixel[~valid], minlength=H * W)
+    del si, ray
+
+    # Pass 2: the hits only, with their frames.
+    hpos, hpix = pos[valid], pixel[valid]
+    n = len(hpix)
+    lt = DrTriangulation.of(light_dirs, projection)
+    vt = DrTriangulation.of(view_dirs, projection)
+    ni = len(light_dirs)
+    wbuf = dr.zeros(mi.Float, max(1, n) * ni * 3)
+    uv = np.zeros((n, 2), np.float32)
+    vidx = np.zeros((n, 3), np.int64)
+    vw = np.zeros((n, 3), np.float32)
+    raw = ({"frame_s": [], "frame_t": [], "frame_n": [], "wo": [], "wi": [], "visible": [], "r2": []}
+           if keep_raw else None)
+    vectors = [tuple(map(float, v)) for v in lights.vectors]
+    values = [tuple(map(float, e / math.pi)) for e in lights.values]
+    for c0 in range(0, n, CHUNK):
+        c1 = min(n, c0 + CHUNK)
+        si = scene.ray_intersect(_rays(mi, sensor, hpos[c0:c1]))
+        dr.eval(si)
+        uv[c0:c1] = np.stack([_np(si.uv.x), _np(si.uv.y)], axis=-1)
+        wo = si.wi
+        vi, w = vt.locate(wo)
+        vidx[c0:c1] = np.stack([_np(x) for x in vi], axis=-1)
+        vw[c0:c1] = np.stack([_np(x) for x in w], axis=-1)
+        sample = dr.arange(mi.UInt32, c0, c1)
+        if keep_raw:
+            raw["frame_s"].append(_vec_np(si.sh_frame.s))
+            raw["frame_t"].append(_vec_np(si.sh_frame.t))
+            raw["frame_n"].append(_vec_np(si.sh_frame.n))
+            raw["wo"].append(_vec_np(wo))
+            wis, vis, r2s = [], [], []
+        for vec, val in zip(vectors, values):
+            # Opaque: one compiled kernel for all lights, not one per light.
+            vec_o = mi.Vector3f(*[dr.opaque(mi.Float, c) for c in vec])
+            val_o = mi.Color3f(*[dr.opaque(mi.Float, c) for c in val])
+            if lights.kind == "point":
+                to = vec_o - si.p
+                r2 = dr.squared_norm(to)
+                d = to * dr.rsqrt(r2)
+                e = val_o / r2
+                shadow = si.spawn_ray_to(vec_o)
+            else:
+                d = vec_o
+                e = val_o
+                shadow = si.spawn_ray(d)
+            wi = si.to_local(d)
+            up = (wi.z > 0) & (dr.dot(si.n, d) > 0)
+            vis_l = up & ~scene.ray_test(shadow, up)
+            li, lw = lt.locate(wi, vis_l)
+            for k in range(3):
+                on = vis_l & (lw[k] > 0)
+                dr.scatter_add(wbuf, e * lw[k], sample * ni + li[k], on)
+            dr.eval(wbuf)
+            if keep_raw:
+                wis.append(_vec_np(wi))
+                vis.append(_np(vis_l).astype(bool))
+                r2s.append(_np(r2) if lights.kind == "point" else np.ones(c1 - c0))
+        if keep_raw:
+            raw["wi"].append(np.stack(wis, axis=1))
+            raw["visible"].append(np.stack(vis, axis=1))
+            raw["r2"].append(np.stack(r2s, axis=1))
+    if keep_raw:
+        raw = {k: (np.concatenate(v) if v else np.zeros((0,))) for k, v in raw.items()}
+    return Geometry(spec=spec, lights=lights, pixel=hpix.astype(np.int64), uv=uv, view_index=vidx,
+                    view_weight=vw, light_weight=wbuf, hits=hits.reshape(H, W),
+                    background=background.reshape(H, W, 3), misses=misses.reshape(H, W), ni=ni, raw=raw)

@@ -1,0 +1,132 @@
+"""Deferred shading: one material × ε on a traced :class:`~stimuli.render.geometry.Geometry`.
+
+For each hit sample (Clarifications, "Absolute scale", with the light weights
+``W`` of :mod:`stimuli.render.geometry`)::
+
+    L_o = Σ_a  W_a · Σ_{b=1..3} w_b · Σ_{t=1..4} w_t · BTF[I(a, v_b), texel_t]
+
+a deterministic sum: ``a`` over the ni measured light directions (those with
+``W_a = 0`` are masked off and cost no memory traffic), ``v_b`` the 3 view
+directions of the triangle containing the view direction, ``texel_t`` the 4
+bilinear texels, ``I`` the substitution index (eq. 2).  The pixel value is the
+mean over its ``supersample²`` samples, the background filling the missing ones.
+
+:func:`shade` is the drjit kernel (one symbolic loop over ``a``, compiled once
+per direction count and texture size); :func:`shade_reference` is the plain
+per-light numpy version through :func:`stimuli.interp.btf_lookup`, which shares
+none of its code (neither the drjit lookup nor the light weights) and is what
+the tests compare it with.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..interp import btf_lookup
+from .drlookup import DrBTF, _mi, texel_weights
+from .geometry import Geometry
+
+
+def _check(geom: Geometry, btf) -> None:
+    if btf.ni != geom.ni:
+        raise ValueError(f"the geometry was traced for {geom.ni} light directions, the BTF has {btf.ni}")
+
+
+def shade_samples(geom: Geometry, drbtf: DrBTF):
+    """Radiance of every hit sample, (n, 3) float64 (the drjit kernel)."""
+    mi, dr = _mi()
+    n, ni = geom.n, geom.ni
+    if n == 0:
+        return np.zeros((0, 3))
+    sample = dr.arange(mi.UInt32, n)
+    u = mi.Float(geom.uv[:, 0])
+    v = mi.Float(geom.uv[:, 1])
+    texels, tw = texel_weights(u, v, drbtf.H, drbtf.W)
+    vi = [mi.UInt32(geom.view_index[:, b].astype(np.uint32)) for b in range(3)]
+    vw = [mi.Float(geom.view_weight[:, b]) for b in range(3)]
+    wts = [[vw[b] * tw[t] for t in range(4)] for b in range(3)]
+    wbuf = geom.light_weight
+    dr.eval(texels, wts, vi)
+
+    def cond(a, acc):
+        return a < ni
+
+    def body(a, acc):
+        wa = dr.gather(mi.Color3f, wbuf, sample * ni + a)
+        on = (wa.x > 0) | (wa.y > 0) | (wa.z > 0)
+        for b in range(3):
+            m = drbtf.image(a, vi[b], on & (vw[b] > 0))
+            for t in range(4):
+                acc += (wa * wts[b][t]) * drbtf.texel(m, texels[t], on & (vw[b] > 0))
+        return a + 1, acc
+
+    _, acc = dr.while_loop((dr.zeros(mi.UInt32, n), dr.zeros(mi.Color3f, n)), cond, body)
+    return np.stack([np.array(acc[k], dtype=np.float64) for k in range(3)], axis=-1)
+
+
+def to_image(geom: Geometry, samples: np.ndarray) -> np.ndarray:
+    """Pixel means (height, width, 3) of per-sample radiance plus the background."""
+    H, W = geom.spec.height, geom.spec.width
+    img = geom.background.reshape(-1, 3).copy()
+    for k in range(3):
+        img[:, k] += np.bincount(geom.pixel, weights=samples[:, k], minlength=H * W)
+    return (img / geom.spp).reshape(H, W, 3)
+
+
+def object_mean(geom: Geometry, samples: np.ndarray) -> np.ndarray:
+    """Per-pixel mean over the *hit* samples only (NaN where nothing hit), (H, W, 3):
+    the object's own radiance, for the exposure."""
+    H, W = geom.spec.height, geom.spec.width
+    out = np.full((H * W, 3), np.nan)
+    hits = geom.hits.reshape(-1)
+    has = hits > 0
+    for k in range(3):
+        s = np.bincount(geom.pixel, weights=samples[:, k], minlength=H * W)
+        out[has, k] = s[has] / hits[has]
+    return out.reshape(H, W, 3)
+
+
+def shade(geom: Geometry, btf, index=None, drbtf: DrBTF | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Render ``btf`` (reduced by ``index``) on ``geom``.
+
+    Returns ``(image, samples)``: the linear radiance image (height, width, 3)
+    with the background in the missing samples, and the per-sample radiance.
+    Pass a :class:`DrBTF` to reuse its uploaded images across ε (its index is
+    set to ``index``).
+    """
+    _check(geom, btf)
+    if drbtf is None:
+        drbtf = DrBTF(btf, index)
+    else:
+        drbtf.set_index(index)
+    samples = shade_samples(geom, drbtf)
+    return to_image(geom, samples), samples
+
+
+def shade_reference(geom: Geometry, btf, index=None) -> np.ndarray:
+    """The same image by the plain route: per sample, per light, numpy lookup.
+
+    Needs ``geom.raw`` (:func:`~stimuli.render.geometry.trace` with
+    ``keep_raw=True``).  Point lights use the sample's distance to the light.
+    """
+    _check(geom, btf)
+    raw = geom.raw
+    if raw is None:
+        raise ValueError("shade_reference needs a geometry traced with keep_raw=True")
+    n = geom.n
+    samples = np.zeros((n, 3))
+    lights = geom.lights
+    for l in range(len(lights)):
+        vis = raw["visible"][:, l]
+        if not vis.any():
+            continue
+        wi = raw["wi"][vis, l]
+        val = btf_lookup(btf, index, wi, raw["wo"][vis], geom.uv[vis, 0], geom.uv[vis, 1])
+        if lights.kind == "point":
+            # E = I / r²: r from the sample's world position, rebuilt from the frame
+            e = lights.values[l] / raw["r2"][vis, l][:, None]
+        else:
+            e = lights.values[l]
+        samples[vis] += val * e / math.pi
+    return to_image(geom, samples), samples
