@@ -2,7 +2,7 @@
 
 Sub-commands::
 
-    stimuli make     [--config F]            everything `make stimuli` does
+    stimuli make     [--config F]            everything `make stimuli` does (stimuli + manifest.csv)
     stimuli synth    NAME... [--size N]      synthesise recipes into the cache
     stimuli stats    MATERIAL... [--csv F]   Table 1: σ1, σ2, σ3 and L, a, b variances
     stimuli quantize MATERIAL... --eps ...   Section 5: substitution indices, k(ε), maps
@@ -18,6 +18,8 @@ import logging
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 from .btf import BTFError
 from .config import ConfigError, load_config
@@ -103,12 +105,16 @@ def cmd_make(args) -> int:
     out, cache = cfg.resolve(cfg.output.dir), cfg.resolve(cfg.output.cache_dir)
     log.info("config %s: %d materials at %d texels -> %s", cfg.source, len(names),
              cfg.materials.size, out)
-    rows, extra, results = {}, {}, {}
+    if not args.no_render:
+        from .render.pipeline import scene_specs
+        scene_specs(cfg)                      # a bad scene entry fails before any work
+    rows, extra, results, entries = {}, {}, {}, []
     for name in names:
         label = material_name(name)
         btf = resolve_material(name, cfg.materials, cache)
         rows[label], extra[label] = _statistics_of(cfg, name, btf)
         res = quantize.quantize_btf(btf, cfg.quantize.eps, cfg.quantize.eta, cache)
+        entries.append(_material_entry(label, name, btf, rows[label], res))
         quantize.write_outputs(label, res, out)
         extra[label].update({f"k_eps{e:g}": int(k) for e, k in zip(res.eps, res.k)})
         log.info("%s: k(eps) = %s [%s]", label, ", ".join(f"{e:g}:{k}" for e, k in
@@ -122,6 +128,37 @@ def cmd_make(args) -> int:
     plot_statistics(rows, out / "statistics.png")
     log.info("wrote %s, %s and %s", out / "statistics.csv", out / "statistics.png",
              out / "quantize")
+    if args.no_render:
+        log.info("--no-render: stimuli not rendered")
+        return 0
+    return _render(cfg, entries, out, cache)
+
+
+def _material_entry(label, name, btf, stats, res):
+    import hashlib
+
+    from .btf import stored_hash
+    from .render.pipeline import MaterialEntry
+    dirs = hashlib.sha256(np.concatenate([btf.lights.theta, btf.lights.phi, btf.views.theta,
+                                          btf.views.phi]).tobytes()).hexdigest()[:16]
+    return MaterialEntry(label=label, source=name, btf_hash=stored_hash(btf),
+                         sigma=(stats.sigma1, stats.sigma2, stats.sigma3), eps=res.eps,
+                         indices=res.indices, k=res.k, n_images=btf.n_images, directions_key=dirs)
+
+
+def _render(cfg, entries, out, cache) -> int:
+    """Section 6's stimuli: every scene x material x eps, the manifest, the contact sheet."""
+    from .manifest import write_manifest
+    from .render.contact_sheet import contact_sheet
+    from .render.pipeline import render_all
+
+    t0 = time.perf_counter()
+    rows = render_all(cfg, entries, out,
+                      lambda m: resolve_material(m.source, cfg.materials, cache, progress=False))
+    write_manifest(out / "manifest.csv", rows)
+    contact_sheet(rows, out, out / "contact_sheet.png", cfg.render.thumbnail)
+    log.info("wrote %s (%d stimuli) and %s in %.1f s", out / "manifest.csv", len(rows),
+             out / "contact_sheet.png", time.perf_counter() - t0)
     return 0
 
 
@@ -141,9 +178,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("-q", "--quiet", action="store_true", help="warnings only")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    p = sub.add_parser("make", help="synthesise or load every configured material and "
-                                    "write its statistics (what `make stimuli` runs)")
+    p = sub.add_parser("make", help="everything `make stimuli` runs: materials, statistics, "
+                                    "substitution indices, renders of every scene, manifest.csv")
     _add_common(p)
+    p.add_argument("--no-render", action="store_true",
+                   help="stop after statistics and substitution indices")
     p.set_defaults(func=cmd_make)
 
     p = sub.add_parser("synth", help="synthesise recipes into the cache")

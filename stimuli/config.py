@@ -81,11 +81,54 @@ class QuantizeConfig:
 
 
 @dataclass(frozen=True)
+class RenderConfig:
+    """Stimulus rendering (Section 6; :mod:`stimuli.render`)."""
+    #: Mitsuba variant: "auto" (CUDA when a GPU is present, else LLVM) or a name.
+    variant: str = field(default="auto", metadata=_check(choices=(
+        "auto", "llvm_ad_rgb", "cuda_ad_rgb", "llvm_rgb", "cuda_rgb")))
+    #: Scenes as "object/illumination"; the paper's five by default.
+    scenes: tuple[str, ...] = field(default=("sphere/point", "sphere/grace", "sphere/grassplain",
+                                             "tablecloth/grassplain", "bunny/grassplain"),
+                                    metadata=_check(nonempty=True))
+    #: Image size in pixels (the paper: 800 × 800).
+    width: int = field(default=800, metadata=_check(lo=8, hi=8192))
+    height: int = field(default=800, metadata=_check(lo=8, hi=8192))
+    #: Sub-pixels per pixel side (anti-aliasing; 2 → 2×2 samples, box filter).
+    supersample: int = field(default=2, metadata=_check(lo=1, hi=16))
+    #: BTF tiles per unit UV (4/π: 8 tiles around the sphere's equator).
+    uv_scale: float = field(default=1.2732395447351628, metadata=_check(lo=0.0, lo_open=True))
+    #: Fraction of the image width the object's bounding sphere spans.
+    object_fraction: float = field(default=0.7, metadata=_check(lo=0.05, hi=1.0))
+    #: Directional lights per environment (the paper: 144).
+    n_lights: int = field(default=144, metadata=_check(lo=1, hi=100000))
+    #: Height of the procedural environment maps, pixels (width = 2 × height).
+    env_height: int = field(default=128, metadata=_check(lo=4, hi=8192))
+    #: The point light's elevation above the view direction, degrees.
+    point_light_elevation: float = field(default=8.0, metadata=_check(lo=0.0, hi=80.0))
+    #: Display grey (sRGB value in [0, 1]) of the point-light background.
+    background: float = field(default=0.2, metadata=_check(lo=0.0, hi=1.0))
+    #: Exposure: the object's mean luminance maps to ``exposure_key`` unless its
+    #: ``exposure_percentile``-th percentile would then exceed 1 (it maps to 1).
+    exposure_key: float = field(default=0.3, metadata=_check(lo=0.0, lo_open=True))
+    exposure_percentile: float = field(default=99.0, metadata=_check(lo=50.0, hi=100.0))
+    #: Also write the linear render as EXR beside each PNG.
+    exr: bool = True
+    #: Thumbnail size of the contact sheet, pixels.
+    thumbnail: int = field(default=96, metadata=_check(lo=16, hi=800))
+
+
+@dataclass(frozen=True)
 class Config:
     output: OutputConfig = OutputConfig()
     materials: MaterialsConfig = MaterialsConfig()
     statistics: StatisticsConfig = StatisticsConfig()
     quantize: QuantizeConfig = QuantizeConfig()
+    render: RenderConfig = RenderConfig()
+    #: Illumination name → environment map: a procedural map
+    #: (``interior_windows``, ``sky_grass``) or an ``.hdr``/``.exr`` file.
+    #: ``point`` is always the point light.
+    illuminations: dict[str, str] = field(default_factory=lambda: {
+        "grace": "interior_windows", "grassplain": "sky_grass"})
     #: The file this was read from (for messages); not a TOML key.
     source: str = field(default="<defaults>", metadata={"internal": True})
 
@@ -157,6 +200,14 @@ def _build(cls, table: dict, where: str):
         f, tp, key = fields[name], hints[name], f"{where}.{name}".lstrip(".")
         if dataclasses.is_dataclass(tp):
             kwargs[name] = _build(tp, value, key)
+            continue
+        if typing.get_origin(tp) is dict:
+            if not isinstance(value, dict):
+                raise ConfigError(f"{key}: expected a table of strings, got {value!r}")
+            for k, item in value.items():
+                if not isinstance(item, str):
+                    raise ConfigError(f"{key}.{k}: expected a string, got {item!r}")
+            kwargs[name] = dict(value)
             continue
         meta = dict(f.metadata)
         if typing.get_origin(tp) is tuple:

@@ -48,9 +48,9 @@ def make_class():
                 raise ValueError("the 'btf' BSDF needs a 'filename' (a .btf cache folder)")
             btf = load(str(filename))
             index = None
-            if props.has_property("index"):
+            if "index" in props:
                 index = np.load(str(props["index"]))
-            projection = str(props["projection"]) if props.has_property("projection") else "equidistant"
+            projection = str(props["projection"]) if "projection" in props else "equidistant"
             self.data = DrBTF(btf, index, projection)
             self.m_components = [mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
                                  | mi.BSDFFlags.SpatiallyVarying | mi.BSDFFlags.Anisotropic]
