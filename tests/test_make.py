@@ -24,6 +24,14 @@ per_ring = 2
 supersample = 1
 [quantize]
 eps = [3, 9]
+[render]
+scenes = ["sphere/point", "sphere/grace"]
+width = 24
+height = 24
+supersample = 1
+n_lights = 8
+env_height = 16
+thumbnail = 24
 """)
     return p
 
@@ -54,3 +62,61 @@ def test_make_writes_statistics_indices_and_figures(tiny_config, caplog, capsys)
     assert before == {p: p.stat().st_mtime_ns for p in (root / "cache").rglob("images.npy")}
     # no temporary files are left anywhere
     assert not [p for p in root.rglob(".*tmp-*")]
+
+
+def _render_log(caplog):
+    return [r.getMessage() for r in caplog.records if r.name == "stimuli.render"]
+
+
+def test_make_renders_stimuli_incrementally(tiny_config, caplog):
+    """Section 6's stimuli: 2 scenes x 2 materials x 2 eps pairs, a manifest that
+    points at real images, and a second run that renders nothing."""
+    from stimuli.manifest import image_path, read_manifest
+    from stimuli.render.pipeline import file_sha256
+
+    root = tiny_config.parent.parent
+    caplog.set_level(logging.INFO)
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    manifest = root / "out" / "manifest.csv"
+    rows = read_manifest(manifest)
+    assert len(rows) == 2 * 2 * 2
+    assert {(r["object"], r["illumination"]) for r in rows} == {("sphere", "point"), ("sphere", "grace")}
+    for r in rows:
+        for col in ("reference_png", "test_png", "reference_exr", "test_exr"):
+            assert image_path(manifest, r[col]).is_file()
+        assert file_sha256(image_path(manifest, r["test_png"])) == r["test_sha256"]
+        assert r["width"] == r["height"] == 24 and 1 <= r["k"] <= r["n_images"] == 121
+        assert r["sigma3"] > 0 and r["exposure"] > 0
+    from PIL import Image
+    with Image.open(image_path(manifest, rows[0]["reference_png"])) as im:
+        assert im.size == (24, 24) and im.mode == "RGB"
+    assert (root / "out" / "contact_sheet.png").read_bytes()[:4] == b"\x89PNG"
+    # both images of a pair share the full render's exposure
+    assert len({r["exposure"] for r in rows if r["material"] == "impalla" and r["illumination"] == "point"}) == 1
+
+    caplog.clear()
+    pngs = {p: p.stat().st_mtime_ns for p in (root / "out" / "stimuli").rglob("*.png")}
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    assert any("up to date; nothing rendered" in m for m in _render_log(caplog))
+    assert pngs == {p: p.stat().st_mtime_ns for p in (root / "out" / "stimuli").rglob("*.png")}
+
+    # change one material: only its groups are rendered again
+    tiny_config.write_text(tiny_config.read_text().replace('"leather_dark"', '"wood_dark"'))
+    caplog.clear()
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    msgs = _render_log(caplog)
+    assert any("2 of 4 (scene, material) groups to render" in m for m in msgs)
+    rendered = {m.split(":")[0] for m in msgs if "images in" in m}
+    assert rendered == {"sphere-point / wood_dark", "sphere-grace / wood_dark"}
+    assert {r["material"] for r in read_manifest(manifest)} == {"impalla", "wood_dark"}
+    impalla = [p for p in pngs if "impalla" in str(p)]
+    assert all(p.stat().st_mtime_ns == pngs[p] for p in impalla)
+    assert not [p for p in root.rglob(".*tmp-*")]
+
+
+def test_bad_scene_is_a_clear_error_before_any_work(tiny_config, capsys):
+    tiny_config.write_text(tiny_config.read_text().replace('"sphere/grace"', '"teapot/grace"'))
+    assert cli.main(["make", "--config", str(tiny_config)]) == 2
+    err = capsys.readouterr().err
+    assert "render.scenes[1]" in err and "teapot" in err and "Traceback" not in err
+    assert not (tiny_config.parent.parent / "cache").exists()

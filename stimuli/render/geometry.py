@@ -107,6 +107,32 @@ def _vec_np(v) -> np.ndarray:
     return np.stack([_np(v.x), _np(v.y), _np(v.z)], axis=-1)
 
 
+def shadow_origin(mi, dr, mesh, si):
+    """Shadow-ray origins on the smooth surface the shading normals describe.
+
+    Interpolated normals make a coarse mesh look round, but shadow rays from the
+    flat triangles still see the facets: the terminator comes out as a staircase.
+    Hanika's fix ("Hacking the shadow terminator", Ray Tracing Gems II, 2021):
+    move the hit point to the barycentric mean of its projections onto the
+    vertices' tangent planes, where it lies below them, i.e.
+    ``p' = p − Σ_i b_i min(0, (p − p_i)·n_i) n_i``.
+    """
+    f = mesh.face_indices(si.prim_index)
+    pa, pb, pc = (mesh.vertex_position(f[k]) for k in range(3))
+    na, nb, nc = (mesh.vertex_normal(f[k]) for k in range(3))
+    v0, v1, v2 = pb - pa, pc - pa, si.p - pa
+    d00, d01, d11 = dr.dot(v0, v0), dr.dot(v0, v1), dr.dot(v1, v1)
+    d20, d21 = dr.dot(v2, v0), dr.dot(v2, v1)
+    inv = dr.rcp(dr.maximum(d00 * d11 - d01 * d01, 1e-30))
+    bv = (d11 * d20 - d01 * d21) * inv
+    bw = (d00 * d21 - d01 * d20) * inv
+    bu = 1 - bv - bw
+    shift = (bu * dr.minimum(0.0, dr.dot(si.p - pa, na)) * na
+             + bv * dr.minimum(0.0, dr.dot(si.p - pb, nb)) * nb
+             + bw * dr.minimum(0.0, dr.dot(si.p - pc, nc)) * nc)
+    return si.p - shift
+
+
 def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
           projection: str = "equidistant", keep_raw: bool = False, scene=None) -> Geometry:
     """The geometry pass of ``spec`` for BTFs measured on ``light_dirs`` × ``view_dirs``.
@@ -125,6 +151,7 @@ def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
     lights = lights if lights is not None else lights_of(spec)
     scene = scene if scene is not None else build(spec)
     sensor = scene.sensors()[0]
+    mesh = scene.shapes()[0]
     H, W = spec.height, spec.width
     pos, pixel = sample_positions(spec)
 
@@ -167,6 +194,8 @@ def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
         vidx[c0:c1] = np.stack([_np(x) for x in vi], axis=-1)
         vw[c0:c1] = np.stack([_np(x) for x in w], axis=-1)
         sample = dr.arange(mi.UInt32, c0, c1)
+        origin = shadow_origin(mi, dr, mesh, si)
+        dr.eval(origin)
         if keep_raw:
             raw["frame_s"].append(_vec_np(si.sh_frame.s))
             raw["frame_t"].append(_vec_np(si.sh_frame.t))
@@ -187,8 +216,9 @@ def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
                 d = vec_o
                 e = val_o
                 shadow = si.spawn_ray(d)
+            shadow.o = origin + (shadow.o - si.p)       # keep Mitsuba's self-hit offset
             wi = si.to_local(d)
-            up = (wi.z > 0) & (dr.dot(si.n, d) > 0)
+            up = wi.z > 0
             vis_l = up & ~scene.ray_test(shadow, up)
             li, lw = lt.locate(wi, vis_l)
             for k in range(3):

@@ -39,8 +39,23 @@ from .scene import OBJECTS, SceneSpec
 
 log = logging.getLogger("stimuli.render")
 
-#: Bump when the renderer's output changes for the same inputs.
+#: Bump when the renderer's output changes for the same inputs in a way the
+#: code hash below does not see (e.g. a dependency's behaviour).
 RENDER_VERSION = 1
+
+#: The modules whose source decides what a render looks like.
+_RENDER_SOURCES = ("render/drlookup.py", "render/geometry.py", "render/shade.py", "render/scene.py",
+                   "render/tonemap.py", "render/pipeline.py", "objects.py", "envlights.py",
+                   "envmap.py", "interp.py", "colour.py")
+
+
+def render_code_hash() -> str:
+    """Hash of the renderer's source: editing it re-renders, nothing else does."""
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.blake2b(digest_size=8)
+    for rel in _RENDER_SOURCES:
+        h.update((root / rel).read_bytes())
+    return h.hexdigest()
 
 
 @dataclass
@@ -127,11 +142,12 @@ def plan(cfg, materials: list[MaterialEntry], out: Path) -> list[Group]:
     """Every (scene, material) group with the key of each of its images."""
     r = cfg.render
     look = (r.background, r.exposure_key, r.exposure_percentile, r.exr)
+    code = render_code_hash()
     groups = []
     for spec in scene_specs(cfg):
         for m in materials:
             g = Group(spec, m, out / "stimuli" / spec.name / m.label)
-            full = _sha(RENDER_VERSION, spec.key(), m.btf_hash, "full", look)
+            full = _sha(RENDER_VERSION, code, spec.key(), m.btf_hash, "full", look)
             g.keys["full"] = full
             for e, I in zip(m.eps, m.indices):
                 g.keys[eps_tag(e)] = _sha(full, index_hash(I))
