@@ -273,3 +273,19 @@ def test_exposure_and_srgb8_edge_cases():
     img = to_srgb8(np.array([[[np.nan, -1.0, 0.0], [1.0, 2.0, 1e30]]]), 1.0)
     assert img.dtype == np.uint8
     assert img.tolist() == [[[0, 0, 0], [255, 255, 255]]]            # clipped, never wrapped
+
+
+def test_compacted_light_weights_keep_every_nonzero_weight():
+    from stimuli.render.geometry import compact_weights
+    rng = np.random.default_rng(2)
+    W = rng.random((50, 9, 3)) * (rng.random((50, 9, 1)) < 0.4)
+    W[3] = 0                                               # a sample lit by nothing
+    idx, w, K = compact_weights(W.astype(np.float32), chunk=7)
+    assert K == (W > 0).any(-1).sum(1).max()
+    dense = np.zeros_like(W)
+    for k in range(K):
+        np.add.at(dense, (np.arange(50), idx[:, k]), w[:, k])
+    assert np.allclose(dense, W, atol=1e-7)
+    assert compact_weights(np.zeros((4, 9, 3), np.float32))[2] == 1
+    g = trace(_spec(size=12), LIGHTS, VIEWS)                # one point light: 3 directions
+    assert g.K == 3

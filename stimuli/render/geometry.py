@@ -47,7 +47,11 @@ class Geometry:
     pixel : (n,) int64 — flat pixel (row·width + col) of each hit sample
     uv : (n, 2) float32 — texture coordinates (one unit = one tile)
     view_index, view_weight : (n, 3) — the view direction in the view triangulation
-    light_weight : drjit Float, n·ni·3 — W (see module docstring), layout [sample][a][rgb]
+    light_index : drjit UInt32, n·K — for each sample its K measured light
+        directions with nonzero weight (padded with weight 0), K = the most any
+        sample has (3 for one point light, up to ni under an environment)
+    light_weight : drjit Float, n·K·3 — their weights W (module docstring), [sample][k][rgb]
+    K : int
     hits : (height, width) int — hit samples per pixel
     background : (height, width, 3) float64 — sum of background radiance over
         the pixel's missing samples (zero for the point light)
@@ -63,7 +67,9 @@ class Geometry:
     uv: np.ndarray
     view_index: np.ndarray
     view_weight: np.ndarray
+    light_index: object
     light_weight: object
+    K: int
     hits: np.ndarray
     background: np.ndarray
     misses: np.ndarray
@@ -131,6 +137,28 @@ def shadow_origin(mi, dr, mesh, si):
              + bv * dr.minimum(0.0, dr.dot(si.p - pb, nb)) * nb
              + bw * dr.minimum(0.0, dr.dot(si.p - pc, nc)) * nc)
     return si.p - shift
+
+
+def compact_weights(W: np.ndarray, chunk: int = 1 << 17):
+    """Keep, per sample, only the light directions with a nonzero weight.
+
+    ``W`` (n, ni, 3) → ``(index (n, K) uint32, weight (n, K, 3) float32, K)``
+    with K the largest count of nonzero directions over the samples (at least
+    1); shorter rows are padded with index 0 and weight 0.  Under one point
+    light K is 3, so the shading loop runs 3 iterations instead of ni.
+    """
+    n, ni, _ = W.shape
+    nz = (W > 0).any(axis=2)
+    K = max(1, int(nz.sum(axis=1).max(initial=0)))
+    index = np.zeros((n, K), np.uint32)
+    weight = np.zeros((n, K, 3), np.float32)
+    for c0 in range(0, n, chunk):
+        sl = slice(c0, min(n, c0 + chunk))
+        # stable: the nonzero directions first, in index order
+        order = np.argsort(~nz[sl], axis=1, kind="stable")[:, :K]
+        index[sl] = order
+        weight[sl] = np.take_along_axis(W[sl], order[..., None], axis=1)
+    return index, weight, K
 
 
 def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
@@ -235,6 +263,10 @@ def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
             raw["r2"].append(np.stack(r2s, axis=1))
     if keep_raw:
         raw = {k: (np.concatenate(v) if v else np.zeros((0,))) for k, v in raw.items()}
+    light_index, light_weight, K = compact_weights(np.array(wbuf, dtype=np.float32)[: n * ni * 3]
+                                                   .reshape(n, ni, 3))
+    del wbuf
     return Geometry(spec=spec, lights=lights, pixel=hpix.astype(np.int64), uv=uv, view_index=vidx,
-                    view_weight=vw, light_weight=wbuf, hits=hits.reshape(H, W),
+                    view_weight=vw, light_index=mi.UInt32(light_index.ravel()),
+                    light_weight=mi.Float(light_weight.ravel()), K=K, hits=hits.reshape(H, W),
                     background=background.reshape(H, W, 3), misses=misses.reshape(H, W), ni=ni, raw=raw)

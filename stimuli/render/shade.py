@@ -5,14 +5,15 @@ For each hit sample (Clarifications, "Absolute scale", with the light weights
 
     L_o = Σ_a  W_a · Σ_{b=1..3} w_b · Σ_{t=1..4} w_t · BTF[I(a, v_b), texel_t]
 
-a deterministic sum: ``a`` over the ni measured light directions (those with
-``W_a = 0`` are masked off and cost no memory traffic), ``v_b`` the 3 view
+a deterministic sum: ``a`` over the measured light directions with ``W_a ≠ 0``
+(the geometry pass keeps only those, so lights below the horizon or in
+shadow cost nothing), ``v_b`` the 3 view
 directions of the triangle containing the view direction, ``texel_t`` the 4
 bilinear texels, ``I`` the substitution index (eq. 2).  The pixel value is the
 mean over its ``supersample²`` samples, the background filling the missing ones.
 
 :func:`shade` is the drjit kernel (one symbolic loop over ``a``, compiled once
-per direction count and texture size); :func:`shade_reference` is the plain
+per texture size); :func:`shade_reference` is the plain
 per-light numpy version through :func:`stimuli.interp.btf_lookup`, which shares
 none of its code (neither the drjit lookup nor the light weights) and is what
 the tests compare it with.
@@ -36,7 +37,7 @@ def _check(geom: Geometry, btf) -> None:
 def shade_samples(geom: Geometry, drbtf: DrBTF):
     """Radiance of every hit sample, (n, 3) float64 (the drjit kernel)."""
     mi, dr = _mi()
-    n, ni = geom.n, geom.ni
+    n = geom.n
     if n == 0:
         return np.zeros((0, 3))
     sample = dr.arange(mi.UInt32, n)
@@ -46,20 +47,22 @@ def shade_samples(geom: Geometry, drbtf: DrBTF):
     vi = [mi.UInt32(geom.view_index[:, b].astype(np.uint32)) for b in range(3)]
     vw = [mi.Float(geom.view_weight[:, b]) for b in range(3)]
     wts = [[vw[b] * tw[t] for t in range(4)] for b in range(3)]
-    wbuf = geom.light_weight
+    K = geom.K
     dr.eval(texels, wts, vi)
 
-    def cond(a, acc):
-        return a < ni
+    def cond(k, acc):
+        return k < K
 
-    def body(a, acc):
-        wa = dr.gather(mi.Color3f, wbuf, sample * ni + a)
+    def body(k, acc):
+        slot = sample * K + k
+        a = dr.gather(mi.UInt32, geom.light_index, slot)
+        wa = dr.gather(mi.Color3f, geom.light_weight, slot)
         on = (wa.x > 0) | (wa.y > 0) | (wa.z > 0)
         for b in range(3):
             m = drbtf.image(a, vi[b], on & (vw[b] > 0))
             for t in range(4):
                 acc += (wa * wts[b][t]) * drbtf.texel(m, texels[t], on & (vw[b] > 0))
-        return a + 1, acc
+        return k + 1, acc
 
     _, acc = dr.while_loop((dr.zeros(mi.UInt32, n), dr.zeros(mi.Color3f, n)), cond, body)
     return np.stack([np.array(acc[k], dtype=np.float64) for k in range(3)], axis=-1)
