@@ -20,7 +20,11 @@ directions, 64² texels), it prints
    the second run with nothing changed (``--no-make`` skips this part; it takes
    minutes).
 
-    .venv/bin/python bench/render.py [--size 400] [--ref-spp 1024] [--env-spp 512] [--no-make]
+    .venv/bin/python bench/render.py [--size 200] [--ref-spp 4096] [--env-spp 2048] [--no-make]
+
+The Monte Carlo references pick one of the 144 lights at random per sample, so
+their noise (printed) is the floor under every ΔE of part 1; raise ``--ref-spp``
+to lower it (it falls as 1/√spp).
 """
 from __future__ import annotations
 
@@ -68,11 +72,11 @@ def mi_render(mi, dr, scene, spp, seed=0, integrator=None):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--size", type=int, default=400, help="image side in pixels (default 400)")
+    ap.add_argument("--size", type=int, default=200, help="image side in pixels (default 200)")
     ap.add_argument("--material", default="corduroy")
-    ap.add_argument("--ref-spp", type=int, default=1024)
-    ap.add_argument("--env-spp", type=int, default=512)
-    ap.add_argument("--env-size", type=int, default=160, help="image side of the light-count study")
+    ap.add_argument("--ref-spp", type=int, default=4096)
+    ap.add_argument("--env-spp", type=int, default=2048)
+    ap.add_argument("--env-size", type=int, default=64, help="image side of the light-count study")
     ap.add_argument("--no-make", action="store_true", help="skip timing `stimuli make`")
     args = ap.parse_args(argv)
     mi, dr = _mi()
@@ -109,6 +113,7 @@ def main(argv=None) -> int:
                   emitters=lights.mitsuba_emitters(), with_envmap=False)
     direct = mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 0})
     ref, t_ref = mi_render(mi, dr, scene, args.ref_spp, seed=1, integrator=direct)
+    ref2, _ = mi_render(mi, dr, scene, args.ref_spp, seed=4, integrator=direct)
     # equal time: calibrate spp from a short run
     _, t_probe = mi_render(mi, dr, scene, 4, seed=2, integrator=direct)
     spp_eq = max(1, int(4 * t_deferred / max(t_probe, 1e-3)))
@@ -119,7 +124,8 @@ def main(argv=None) -> int:
     print(f"{'renderer':44s} {'seconds':>8s} {'ratio':>7s} {'mean dE':>8s} {'p99 dE':>8s}")
     rows = [("deferred: geometry + first shading", t_deferred, delta_e(img, ref, inner, e)),
             ("deferred: one more shading (per material x eps)", t_shade, delta_e(img, ref, inner, e)),
-            (f"mi.render + plugin, equal time ({spp_eq} spp)", t_eq, delta_e(eq, ref, inner, e))]
+            (f"mi.render + plugin, equal time ({spp_eq} spp)", t_eq, delta_e(eq, ref, inner, e)),
+            ("reference vs itself (other seed): noise floor", t_ref, delta_e(ref2, ref, inner, e))]
     for name, t, (dm, d99) in rows:
         print(f"{name:44s} {t:8.2f} {t / t_deferred:7.2f} {dm:8.3f} {d99:8.3f}")
     print(f"(geometry pass alone {t_geom:.2f} s for {geom.n} hit samples x {len(lights)} lights)")
