@@ -152,6 +152,22 @@ def test_sphere_covers_the_expected_disc():
     assert iou > 0.95
     assert g.misses.sum() + g.hits.sum() == 64 * 64 * 4
     assert 0 < fov_degrees(spec) < 90
+    assert not g.background.any()                      # point light: nothing behind the object
+
+
+def test_environment_is_visible_behind_the_object():
+    """The misses see the map: a camera ray's background radiance is the map's
+    value in that direction (Mitsuba's envmap convention, +y up)."""
+    env = envmap.interior_windows(16)
+    spec = _spec("grace", "interior_windows", size=16, ss=1)
+    g = trace(spec, LIGHTS, VIEWS)
+    corner = g.background[0, 0] / g.misses[0, 0]
+    assert g.misses[0, 0] == 1 and np.all(corner > 0)
+    assert env.min() <= corner.min() and corner.max() <= env.max()
+    # the top of the image looks up (the ceiling), the bottom down (the floor)
+    top = g.background[0].sum(0) / g.misses[0].sum()
+    bottom = g.background[-1].sum(0) / g.misses[-1].sum()
+    assert not np.allclose(top, bottom)
 
 
 @pytest.mark.parametrize("ill, env", [("point", None), ("grace", "interior_windows")])
@@ -289,3 +305,10 @@ def test_compacted_light_weights_keep_every_nonzero_weight():
     assert compact_weights(np.zeros((4, 9, 3), np.float32))[2] == 1
     g = trace(_spec(size=12), LIGHTS, VIEWS)                # one point light: 3 directions
     assert g.K == 3
+
+
+def test_variant_is_chosen_by_the_hardware():
+    from stimuli.synth.trace import auto_variant
+    want = "cuda_ad_rgb" if dr.has_backend(dr.JitBackend.CUDA) else "llvm_ad_rgb"
+    assert auto_variant(mi, dr) == want
+    assert mi.variant() in ("llvm_ad_rgb", "cuda_ad_rgb")
