@@ -217,7 +217,14 @@ class DrBTF:
         mi, dr = _mi()
         self.ni, self.nv = btf.ni, btf.nv
         self.H, self.W = btf.shape_xy
-        self.images = mi.Float(np.ascontiguousarray(btf.images, dtype=np.float32).ravel())
+        # Texel-major layout [texel][image][rgb]: one sample reads up to ni×3
+        # images at the same 4 texels, which then lie within a few tens of KB
+        # (neighbouring pixels share them), instead of one page per image.
+        self.n_images = self.ni * self.nv
+        H, W = self.H, self.W
+        texel_major = np.ascontiguousarray(
+            np.asarray(btf.images, dtype=np.float32).reshape(self.n_images, H * W, 3).transpose(1, 0, 2))
+        self.images = mi.Float(texel_major.ravel())
         self.lights = DrTriangulation.of(btf.lights, projection)
         self.views = DrTriangulation.of(btf.views, projection)
         self.set_index(index)
@@ -237,7 +244,7 @@ class DrBTF:
     def texel(self, m, texel, active=True):
         """Linear RGB of image ``m`` (already substituted) at texel number ``texel``."""
         mi, dr = _mi()
-        return dr.gather(mi.Color3f, self.images, m * (self.H * self.W) + texel, active)
+        return dr.gather(mi.Color3f, self.images, texel * self.n_images + m, active)
 
     def image(self, i, v, active=True):
         """Stored image number of measured pair (light i, view v) through eq. 2."""

@@ -58,7 +58,7 @@ def to_srgb8(linear: np.ndarray, exposure: float) -> np.ndarray:
 def write_png(path, rgb8: np.ndarray):
     from PIL import Image
     with atomic_path(path) as tmp:
-        Image.fromarray(rgb8, "RGB").save(tmp, format="PNG")
+        Image.fromarray(np.ascontiguousarray(rgb8, np.uint8)).save(tmp, format="PNG")
     return path
 
 
