@@ -3,7 +3,7 @@
 
 PY      := .venv/bin/python
 PIP     := .venv/bin/pip
-APT_PKGS := libllvm19
+APT_PKGS := libllvm19 xvfb xauth libjack-jackd2-0 libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1
 CONFIG  ?= config/default.toml
 
 .PHONY: setup stimuli test bench clean

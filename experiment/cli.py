@@ -1,26 +1,160 @@
 """``experiment``: run observers through the yes/no trials of Section 6 in a PsychoPy window.
 
-The session runner (randomised trials, 10 s timeout, 2 s pause, per-trial
-fsynced CSV rows) is the next stage of the project; until it lands this
-command only documents itself and says so.
+  experiment run --config config/experiment.toml --participant P01 --session 1 [--resume]
+  experiment simulate --config config/experiment.toml --participants 11 --model weibull
+  experiment check --config config/experiment.toml [--participant P01 --session 1]
+
+User errors (a bad config, manifest, participant id, a missing image, an
+existing session) print one message and exit with status 2; nothing is written.
 """
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
+
+from stimuli.config import ConfigError
+from stimuli.manifest import ManifestError
+
+from .config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
+from .datafile import DataFileError
+from .simulate import MODELS, ModelError
+
+_USER_ERRORS = (ConfigError, ManifestError, DataFileError, ModelError)
+
+
+def _session_number(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a session number, got {text!r}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="experiment", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--config", metavar="FILE", help="TOML configuration (default: config/default.toml)")
+    ap = argparse.ArgumentParser(prog="experiment", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="Run 'experiment COMMAND --help' for the options of a command.")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    def common(p):
+        p.add_argument("--config", metavar="FILE", default=str(DEFAULT_EXPERIMENT_CONFIG),
+                       help="experiment TOML (default: config/experiment.toml)")
+
+    r = sub.add_parser("run", help="run (or resume) one session with an observer",
+                       description="Run one session: instructions, then every trial of the session "
+                                   "(pair side by side, yes/no keys, timeout, pause), one fsynced row "
+                                   "per trial in results/{participant}_{expName}_{date}.csv. "
+                                   "A start dialog asks for participant, session and (optionally) age, "
+                                   "sex and vision, prefilled from the options; --no-gui skips it.")
+    common(r)
+    r.add_argument("--participant", metavar="ID", help="participant id: letters, digits, '-', '_'")
+    r.add_argument("--session", metavar="N", type=_session_number, help="session number, 1-based")
+    r.add_argument("--resume", action="store_true",
+                   help="continue an interrupted session with exactly its unanswered trials")
+    r.add_argument("--no-gui", action="store_true",
+                   help="no start dialog (then --participant and --session are required)")
+    r.add_argument("--age", help="optional: age in years")
+    r.add_argument("--sex", choices=["female", "male", "other"], help="optional")
+    r.add_argument("--vision", choices=["normal", "corrected"], help="optional")
+    r.add_argument("--screenshots", metavar="DIR",
+                   help="also save a PNG of every trial screen here (to check the setup)")
+
+    s = sub.add_parser("simulate", help="write session files of simulated observers",
+                       description="Simulated observers answer every session of the schedule from known "
+                                   "psychometric functions ([simulate] in the config) and write files in "
+                                   "exactly the format of real sessions (observer = simulated:MODEL).")
+    common(s)
+    s.add_argument("--participants", type=int, metavar="N", help="number of observers (default: config)")
+    s.add_argument("--model", choices=MODELS, help="observer model (default: config)")
+    s.add_argument("--seed", type=int, help="random seed (default: config)")
+    s.add_argument("--out", metavar="DIR", help="output folder (default: simulate.out_dir)")
+    s.add_argument("--prefix", help="participant ids are PREFIX01, PREFIX02, ... (default: config)")
+
+    c = sub.add_parser("check", help="check the config, the manifest and the images without a window",
+                       description="Validate the config and the manifest and check that every image "
+                                   "exists and decodes at its size (the check a session does before "
+                                   "its first trial); with --participant and --session, also the "
+                                   "state of that session.")
+    common(c)
+    c.add_argument("--participant", metavar="ID")
+    c.add_argument("--session", metavar="N", type=_session_number)
     return ap
 
 
+def _run(args) -> int:
+    from .run import SessionError, check_demographics, run_session
+
+    cfg = load_experiment_config(args.config)
+    participant, session = args.participant, args.session
+    demo = dict(age=args.age, sex=args.sex, vision=args.vision)
+    if not args.no_gui:
+        from .window import start_dialog          # opens Qt; needs a display
+        got = start_dialog(dict(participant=participant, session=session, **demo),
+                           cfg.experiment.sessions, f"{cfg.experiment.name}: start a session")
+        if got is None:
+            print("experiment: cancelled in the start dialog; nothing was run", file=sys.stderr)
+            return 2
+        participant, session = got["participant"], int(got["session"])
+        demo = dict(age=got["age"], sex=got["sex"], vision=got["vision"])
+    missing = [f"--{n}" for n, v in (("participant", participant), ("session", session)) if v in (None, "")]
+    if missing:
+        raise SessionError(f"{' and '.join(missing)} required with --no-gui")
+    return run_session(cfg, participant, session, resume=args.resume,
+                       demographics=check_demographics(**demo), screenshot_dir=args.screenshots)
+
+
+def _simulate(args) -> int:
+    from .run import simulate_sessions
+
+    cfg = load_experiment_config(args.config)
+    sim = cfg.simulate
+    n = args.participants if args.participants is not None else sim.participants
+    if n < 1:
+        raise ConfigError(f"--participants: expected at least 1, got {n}")
+    prefix = args.prefix if args.prefix is not None else sim.prefix
+    out = Path(args.out) if args.out else cfg.resolve(sim.out_dir)
+    paths = simulate_sessions(cfg, n, args.model or sim.model,
+                              args.seed if args.seed is not None else sim.seed, out, prefix)
+    print(f"experiment: wrote {len(paths)} session files of {n} simulated observers to {out}")
+    return 0
+
+
+def _check(args) -> int:
+    from .run import check_images, load_stimuli, participant_seed, plan_session, Plan
+    from .schedule import build_schedule
+
+    cfg = load_experiment_config(args.config)
+    if args.participant is not None or args.session is not None:
+        if args.participant is None or args.session is None:
+            raise ConfigError("check: give both --participant and --session, or neither")
+        plan = plan_session(cfg, args.participant, args.session, resume=True, repair=False)
+        check_images(plan)
+        print(f"experiment: {args.participant} session {args.session}: {len(plan.trials)} trials, "
+              f"{len(plan.todo)} not yet answered; its images are fine")
+        return 0
+    manifest, rows = load_stimuli(cfg)
+    trials = build_schedule(rows, "check", cfg.experiment.sessions, 0,
+                            cfg.experiment.catch_per_condition, cfg.experiment.practice_trials)
+    plan = Plan(cfg, "check", 0, manifest, "", 0, trials, trials, None, [])
+    check_images(plan)
+    print(f"experiment: {manifest}: {len(rows)} stimuli, every image present at its size; "
+          f"{cfg.experiment.sessions} session(s) of about {len(trials) // cfg.experiment.sessions} trials")
+    return 0
+
+
 def main(argv=None) -> int:
-    build_parser().parse_args(argv)
-    print("experiment: the session runner is not built yet (see the project's open issues); "
-          "nothing was run", file=sys.stderr)
-    return 2
+    args = build_parser().parse_args(argv)
+    from .run import SessionError
+
+    try:
+        return {"run": _run, "simulate": _simulate, "check": _check}[args.command](args)
+    except (*_USER_ERRORS, SessionError) as e:
+        print(f"experiment: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("experiment: interrupted; every answered trial is saved (continue with --resume)",
+              file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

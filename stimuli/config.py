@@ -158,6 +158,14 @@ def _build(cls, table: dict, where: str):
         if dataclasses.is_dataclass(tp):
             kwargs[name] = _build(tp, value, key)
             continue
+        if typing.get_origin(tp) is dict:
+            # A table of named sub-tables, e.g. per-material overrides
+            # ([simulate.conditions.alu]); every value is one dataclass.
+            if not isinstance(value, dict):
+                raise ConfigError(f"{key}: expected a table of tables, got {value!r}")
+            item_tp = typing.get_args(tp)[1]
+            kwargs[name] = {k: _build(item_tp, v, f"{key}.{k}") for k, v in value.items()}
+            continue
         meta = dict(f.metadata)
         if typing.get_origin(tp) is tuple:
             if not isinstance(value, list):

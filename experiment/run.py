@@ -1,0 +1,413 @@
+"""One session of Section 6's experiment, for a real observer or for simulated ones.
+
+A session (``run_session``):
+
+1. validates the participant id (it becomes a file name) and the session number;
+2. reads the manifest and computes the participant's schedule
+   (:mod:`experiment.schedule`), refusing to go on if the participant's earlier
+   session files were drawn from a different schedule (their sessions would
+   overlap);
+3. finds what is already answered: without ``--resume`` an existing session is
+   an error (a session is never run twice by accident); with ``--resume`` a
+   torn last line is repaired and exactly the unanswered trials remain;
+4. checks every image still to be shown: it exists, decodes, has the manifest's
+   size and fits the display; anything wrong is listed and nothing starts;
+5. opens the window, warns where it differs from the configured display,
+   shows the instructions, and runs the trials: each answered trial is one
+   fsynced row before the next trial starts; Escape aborts the trial on screen
+   and asks whether to stop; going on shows that trial again after the pause.
+
+``simulate_sessions`` runs the same schedules without a window for simulated
+observers (:mod:`experiment.simulate`) and writes files of the same format.
+"""
+from __future__ import annotations
+
+import hashlib
+import platform
+import sys
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from stimuli.manifest import ManifestError, image_path, read_manifest
+
+from . import datafile
+from .config import SAFE_NAME, ExperimentConfig
+from .datafile import DataFileError, SessionFile
+from .schedule import Trial, build_schedule, schedule_seed, session_trials, stimulus_key
+from .simulate import load_model
+
+
+class SessionError(ValueError):
+    """A session that cannot start or continue; the message says why and what to do."""
+
+
+try:
+    from importlib.metadata import version as _pkg_version
+    APP_VERSION = _pkg_version("btf-reduction-lab")
+except Exception:  # pragma: no cover - running from a checkout that was not installed
+    APP_VERSION = "0+unknown"
+
+
+def check_participant(pid: str) -> str:
+    """Refuse ids that could leave the results folder or clash with the file-name pattern."""
+    if not isinstance(pid, str) or not SAFE_NAME.fullmatch(pid):
+        raise SessionError(f"participant id {pid!r} refused: use 1-64 letters, digits, '-' or '_', "
+                           f"starting with a letter or digit (it becomes part of a file name)")
+    return pid
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@dataclass
+class Plan:
+    """Everything a session needs before the window opens."""
+    cfg: ExperimentConfig
+    participant: str
+    session: int
+    manifest: Path
+    manifest_sha256: str
+    seed: int
+    trials: list[Trial]          # all trials of this session
+    todo: list[Trial]            # not yet answered
+    file: Path | None            # existing session file to append to (resume), else None
+    previous: list[dict]         # rows already answered in this session
+
+
+def load_stimuli(cfg: ExperimentConfig):
+    path = cfg.manifest_path
+    rows = read_manifest(path)                   # ManifestError names file, row, column
+    if not rows:
+        raise ManifestError(f"{path}: no stimuli (the manifest has a header only)")
+    return path, rows
+
+
+def participant_seed(cfg: ExperimentConfig, participant: str, rows) -> int:
+    return schedule_seed(participant, cfg.schedule_key(), stimulus_key(rows))
+
+
+def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: bool,
+                 log=print, repair: bool | None = None) -> Plan:
+    """What session ``session`` of ``participant`` still has to show (see the module doc).
+
+    ``repair`` (default: ``resume``) allows cutting a torn last line off a session file.
+    """
+    repair = resume if repair is None else repair
+    check_participant(participant)
+    n = cfg.experiment.sessions
+    if not (isinstance(session, int) and 1 <= session <= n):
+        raise SessionError(f"session {session!r} does not exist: {cfg.source} has "
+                           f"experiment.sessions = {n}")
+    manifest, rows = load_stimuli(cfg)
+    seed = participant_seed(cfg, participant, rows)
+    e = cfg.experiment
+    trials = session_trials(build_schedule(rows, participant, n, seed, e.catch_per_condition,
+                                           e.practice_trials), session)
+
+    mine, previous = [], []
+    for path in datafile.session_files(cfg.results_path, participant, e.name):
+        try:
+            rows_f = datafile.read_rows(path)
+        except DataFileError as e:
+            if not repair:
+                raise SessionError(f"{e}\n(a session killed while writing leaves a torn last line: "
+                                   f"'experiment run ... --resume' moves it aside and continues)") from None
+            datafile.repair_torn_tail(path, log=log)     # a torn last line; anything else raises
+            rows_f = datafile.read_rows(path)
+        rows_f = [r for r in rows_f if r["participant"] == participant]
+        if not rows_f:
+            continue
+        seeds = {r["schedule_seed"] for r in rows_f}
+        if seeds != {seed}:
+            raise SessionError(
+                f"{path} was drawn from another schedule (schedule_seed {sorted(seeds)[0]}, now {seed}): "
+                f"the stimuli, experiment.sessions, seed_salt, catch or practice settings changed "
+                f"since {participant}'s earlier session, and the sessions would overlap. Restore "
+                f"them, or use another experiment.name for a new experiment")
+        if any(r["session"] == session for r in rows_f):
+            mine.append(path)
+            previous += [r for r in rows_f if r["session"] == session]
+
+    by_trial = {t.trial: t for t in trials}
+    for r in previous:
+        t = by_trial.get(r["trial"])
+        if t is None or t.key != (r["trial"], r["trial_type"], r["stimulus_id"], r["full_side"]):
+            raise SessionError(f"trial {r['trial']} of session {session} in {mine[-1]} is not the "
+                               f"trial the schedule has there; the file does not belong to this "
+                               f"configuration")
+    done = {r["trial"] for r in previous}
+    if mine and not resume:
+        raise SessionError(f"{participant} session {session} already has {len(done)} of {len(trials)} "
+                           f"trials answered in {mine[-1]}; use --resume to continue it "
+                           f"(a session is never run twice into new files)")
+    todo = [t for t in trials if t.trial not in done]
+    return Plan(cfg, participant, session, manifest, _sha256(manifest), seed, trials, todo,
+                mine[-1] if mine else None, previous)
+
+
+def check_images(plan: Plan, trials=None) -> None:
+    """Every image of the trials exists, decodes and has the manifest's size; else list them all."""
+    d = plan.cfg.display
+    problems, seen = [], set()
+    for t in plan.todo if trials is None else trials:
+        r = t.row
+        for col in ("reference_png", "test_png"):
+            rel = r[col]
+            if (rel, r["width"], r["height"]) in seen:
+                continue
+            seen.add((rel, r["width"], r["height"]))
+            p = image_path(plan.manifest, rel)
+            what = f"{r['stimulus_id']} {col} {rel}"
+            if not p.is_file():
+                problems.append(f"{what}: missing ({p})")
+                continue
+            try:
+                with Image.open(p) as im:
+                    im.load()
+                    size = im.size
+            except Exception as e:                # any decoder error is a broken file
+                problems.append(f"{what}: cannot be decoded ({type(e).__name__}: {e})")
+                continue
+            if size != (r["width"], r["height"]):
+                problems.append(f"{what}: {size[0]}x{size[1]} px, the manifest says "
+                                f"{r['width']}x{r['height']}")
+        if 2 * r["width"] + d.gap_px > d.width_px or r["height"] > d.height_px:
+            problems.append(f"{r['stimulus_id']}: a pair of {r['width']}x{r['height']} px images does not "
+                            f"fit the {d.width_px}x{d.height_px} display at native size")
+    if problems:
+        shown = problems[:50] + ([f"... and {len(problems) - 50} more"] if len(problems) > 50 else [])
+        raise SessionError(f"{plan.participant} session {plan.session} cannot start: "
+                           f"{len(problems)} problem(s) with the stimuli of {plan.manifest}:\n  "
+                           + "\n  ".join(shown))
+
+
+def _constant_fields(cfg: ExperimentConfig, plan: Plan, date_iso: str, observer: str,
+                     window_size=None, frame_rate=None, psychopy_version=None, demographics=None) -> dict:
+    d, tm = cfg.display, cfg.timing
+    demo = demographics or {}
+    return dict(exp_name=cfg.experiment.name, participant=plan.participant, session=plan.session,
+                schedule_seed=plan.seed, manifest=str(plan.manifest), manifest_sha256=plan.manifest_sha256,
+                date=date_iso, screen_width_px=d.width_px, screen_height_px=d.height_px,
+                refresh_hz=d.refresh_hz, gamma=d.gamma, viewing_distance_m=d.viewing_distance_m,
+                screen_width_cm=d.screen_width_cm, object_deg=d.object_deg,
+                window_width_px=window_size[0] if window_size else None,
+                window_height_px=window_size[1] if window_size else None,
+                measured_refresh_hz=frame_rate, timeout_s=tm.timeout_s, pause_target_s=tm.pause_s,
+                observer=observer, psychopy_version=psychopy_version,
+                python_version=platform.python_version(), app_version=APP_VERSION,
+                age=demo.get("age"), sex=demo.get("sex") or None, vision=demo.get("vision") or None)
+
+
+def _trial_fields(t: Trial) -> dict:
+    r = t.row
+    return dict(trial=t.trial, trial_type=t.trial_type, stimulus_id=t.stimulus_id,
+                pair_kind="identical" if t.trial_type == "catch" else r["pair_kind"],
+                material=r["material"], object=r["object"], illumination=r["illumination"],
+                eps=t.eps, full_side=t.full_side)
+
+
+def check_demographics(age, sex, vision) -> dict:
+    out = {}
+    if age not in (None, ""):
+        try:
+            out["age"] = int(age)
+        except (TypeError, ValueError):
+            raise SessionError(f"age {age!r}: expected a whole number of years") from None
+        if not 0 < out["age"] < 130:
+            raise SessionError(f"age {age!r}: expected a number of years between 1 and 129")
+    if sex not in (None, ""):
+        if sex not in ("female", "male", "other"):
+            raise SessionError(f"sex {sex!r}: expected female, male or other (or leave it out)")
+        out["sex"] = sex
+    if vision not in (None, ""):
+        if vision not in ("normal", "corrected"):
+            raise SessionError(f"vision {vision!r}: expected normal or corrected (or leave it out)")
+        out["vision"] = vision
+    return out
+
+
+class _Log:
+    """Messages to stderr and to ``NAME.log`` beside the session file (appended, never rewritten)."""
+
+    def __init__(self):
+        self.path = None
+        self._pending = []
+
+    def __call__(self, msg: str) -> None:
+        print(f"experiment: {msg}", file=sys.stderr, flush=True)
+        line = f"{datetime.now().astimezone().isoformat(timespec='seconds')} {msg}\n"
+        if self.path is None:
+            self._pending.append(line)
+        else:
+            with open(self.path, "a", encoding="utf-8") as f:
+                f.write(line)
+
+    def attach(self, csv_path: Path) -> None:
+        self.path = csv_path.with_suffix(".log")
+        for line in self._pending:
+            with open(self.path, "a", encoding="utf-8") as f:
+                f.write(line)
+        self._pending = []
+
+
+def run_session(cfg: ExperimentConfig, participant: str, session: int, resume: bool = False,
+                demographics: dict | None = None, screenshot_dir=None) -> int:
+    """Run (or resume) one session with a real observer.  Returns a process exit code."""
+    log = _Log()
+    plan = plan_session(cfg, participant, session, resume, log=log)
+    if not plan.todo:
+        print(f"experiment: {participant} session {session} is already complete "
+              f"({len(plan.trials)} trials in {plan.file}); nothing to do", file=sys.stderr)
+        return 0
+    check_images(plan)
+    demo = dict(demographics or {})
+    if plan.previous:                            # keep what the start dialog recorded the first time
+        last = plan.previous[-1]
+        for key in ("age", "sex", "vision"):
+            if demo.get(key) in (None, "") and last.get(key) not in (None, ""):
+                demo[key] = last[key]
+
+    from .window import PSYCHOPY_VERSION, SessionWindow   # PsychoPy only from here on
+
+    now = datetime.now().astimezone()
+    if plan.file is not None:
+        out = SessionFile.open_append(plan.file)
+        date_iso = plan.previous[0]["date"]      # the session's start, kept across resumes
+        log.attach(out.path)
+        log(f"resuming {participant} session {session} in {out.path.name}: "
+            f"{len(plan.todo)} of {len(plan.trials)} trials left")
+    else:
+        out = SessionFile.create(cfg.results_path, participant, cfg.experiment.name, now)
+        date_iso = now.isoformat(timespec="milliseconds")
+        log.attach(out.path)
+        log(f"{participant} session {session}: {len(plan.todo)} trials, writing {out.path}")
+    # Onsets are seconds since the session's start (its `date`), on the wall clock, so that
+    # they keep increasing across a resume; within a run they follow PsychoPy's clock.
+    session_start = datetime.fromisoformat(date_iso).timestamp()
+
+    win = SessionWindow(cfg, screenshot_dir=screenshot_dir)
+    try:
+        for w in win.check():
+            log(f"display check: {w}")
+        clock_to_epoch = datetime.now().timestamp() - win.now()
+        const = _constant_fields(cfg, plan, date_iso, "human", win.size, win.frame_rate,
+                                 PSYCHOPY_VERSION, demo)
+        return _trial_loop(cfg, plan, win, out, const, clock_to_epoch - session_start, log)
+    finally:
+        win.close()
+        out.close()
+
+
+def _trial_loop(cfg, plan: Plan, win, out: SessionFile, const: dict, to_session_clock: float, log) -> int:
+    k, tm = cfg.keys, cfg.timing
+    todo = list(plan.todo)
+    answered = len(plan.trials) - len(todo)
+
+    def stop() -> int:
+        left = len(plan.trials) - answered
+        log(f"stopped by the operator: {answered} of {len(plan.trials)} trials answered, {left} left; "
+            f"continue with: experiment run --config {cfg.source} --participant {plan.participant} "
+            f"--session {plan.session} --resume")
+        return 0
+
+    while True:
+        got = win.message(cfg.text.instructions, [k.start, k.quit])
+        if got == k.start:
+            break
+        if win.confirm_quit():
+            return stop()
+    practice_left = sum(t.trial_type == "practice" for t in todo)
+    t_blank = win.blank()
+    i = 0
+    while i < len(todo):
+        t = todo[i]
+        win.load(image_path(plan.manifest, t.left_png), image_path(plan.manifest, t.right_png),
+                 shot_name=f"{plan.participant}_s{plan.session}_t{t.trial:03d}")
+        if not win.wait_until(t_blank + tm.pause_s):
+            if win.confirm_quit():
+                return stop()
+            t_blank = win.blank()                # the pause starts again
+            continue
+        res = win.present()
+        if res.aborted:
+            # Escape on a trial: nothing is recorded for it; it is shown again after the pause.
+            log(f"trial {t.trial} ({t.stimulus_id}) aborted by the quit key")
+            if win.confirm_quit():
+                return stop()
+            t_blank = win.blank()
+            continue
+        row = dict(const, **_trial_fields(t), response=res.response, rt=res.rt,
+                   timed_out=int(res.timed_out), onset=res.onset + to_session_clock,
+                   pause_s=res.onset - t_blank)
+        out.append(row)                          # on disk before the next trial starts
+        answered += 1
+        t_blank = res.offset
+        i += 1
+        if t.trial_type == "practice":
+            practice_left -= 1
+            if practice_left == 0 and i < len(todo):
+                while win.message(cfg.text.practice_done, [k.start, k.quit]) != k.start:
+                    if win.confirm_quit():
+                        return stop()
+                t_blank = win.blank()
+    log(f"{plan.participant} session {plan.session} complete: {len(plan.trials)} trials in {out.path}")
+    win.message(cfg.text.done, [], timeout=tm.end_s)
+    return 0
+
+
+# --- simulated observers ----------------------------------------------------------------
+
+def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str, seed: int,
+                      out_dir: Path, prefix: str) -> list[Path]:
+    """Every session of ``participants`` simulated observers, one file per session.
+
+    Responses are Bernoulli(p_yes(row)); response times log-normal
+    (``simulate.rt_median_s``, ``rt_sigma``); an rt beyond the timeout is a
+    timeout, recorded as "no" like the real runner does.  Onsets advance by
+    rt (or the timeout) plus the pause, as in a real session.
+    """
+    manifest, rows = load_stimuli(cfg)
+    model = load_model(model_name, cfg, manifest, rows)
+    label = getattr(model, "observer_label", f"simulated:{model_name}")
+    rng = np.random.default_rng(seed)
+    observers = model.draw_observers(participants, rng)
+    sha = _sha256(manifest)
+    e, tm, sim = cfg.experiment, cfg.timing, cfg.simulate
+    width = max(2, len(str(participants)))
+    start = datetime.now().astimezone().replace(microsecond=0)
+    written = []
+    for k, obs in enumerate(observers, start=1):
+        pid = check_participant(f"{prefix}{k:0{width}d}")
+        pseed = participant_seed(cfg, pid, rows)
+        schedule = build_schedule(rows, pid, e.sessions, pseed, e.catch_per_condition, e.practice_trials)
+        for s in range(1, e.sessions + 1):
+            trials = session_trials(schedule, s)
+            plan = Plan(cfg, pid, s, manifest, sha, pseed, trials, trials, None, [])
+            when = start + timedelta(days=s - 1)   # sessions on separate days, as a lab would
+            const = _constant_fields(cfg, plan, when.isoformat(timespec="milliseconds"), label)
+            clock = 0.0
+            with SessionFile.create(out_dir, pid, e.name, when, durable=False) as f:
+                for t in trials:
+                    p = obs.p_yes(dict(t.row, pair_kind="identical") if t.trial_type == "catch" else t.row)
+                    if not 0.0 <= p <= 1.0:
+                        raise SessionError(f"model {model_name}: p_yes = {p} for {t.stimulus_id}")
+                    rt = float(sim.rt_median_s * np.exp(sim.rt_sigma * rng.standard_normal()))
+                    says_yes = bool(rng.random() < p)
+                    timed_out = rt >= tm.timeout_s
+                    clock += tm.pause_s
+                    f.append(dict(const, **_trial_fields(t),
+                                  response="yes" if says_yes and not timed_out else "no",
+                                  rt=None if timed_out else rt, timed_out=int(timed_out),
+                                  onset=clock, pause_s=tm.pause_s))
+                    clock += tm.timeout_s if timed_out else rt
+            written.append(f.path)
+    return written

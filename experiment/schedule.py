@@ -1,0 +1,150 @@
+"""The trial schedule of Section 6: every stimulus once, in a random order, split into sessions.
+
+The paper showed its 240 stimuli "in a random order", "split into two
+sessions", side by side with the full-data rendering on one side.  Here:
+
+* The order is seeded by the participant id and the configuration
+  (:func:`schedule_seed`), so a participant's sessions are reproducible and
+  recorded (``schedule_seed`` in every row): session 2 is computed from the
+  same permutation as session 1 and therefore never repeats one of its stimuli.
+* One permutation of all main stimuli is cut into ``sessions`` consecutive,
+  near-equal parts: the sessions are disjoint and together complete.
+* The side of the full-data image is balanced inside every session and inside
+  every ε level of it (counts differ by at most one), so that side cannot be
+  confounded with degradation; which side starts is random.
+* Optional catch trials (identical pairs: the reference image twice, ``eps = 0``)
+  are spread over the sessions and mixed into the order; manifest rows of
+  ``pair_kind = identical`` are catch trials too.  Optional practice trials
+  (drawn from the stimuli) open every session.  Both are marked in
+  ``trial_type`` so that the analysis can tell them apart.
+
+Pure: numpy and the manifest rows in, a list of :class:`Trial` out.
+"""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Part of every seed: a change to the algorithm below changes every order, and the
+#: runner then refuses to mix sessions drawn by different versions (see run.py).
+SCHEDULE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Trial:
+    session: int
+    #: 1-based position within the session (practice trials first).
+    trial: int
+    trial_type: str            # main | catch | practice
+    stimulus_id: str
+    full_side: str             # left | right: where the reference (full-data) image is
+    left_png: str              # image paths relative to the manifest
+    right_png: str
+    eps: float                 # 0 for catch trials
+    row: dict = field(compare=False, repr=False)
+
+    @property
+    def key(self) -> tuple:
+        """What must match between a session file row and the schedule on --resume."""
+        return (self.trial, self.trial_type, self.stimulus_id, self.full_side)
+
+
+def stimulus_key(rows) -> str:
+    """Hash of the set of stimuli (ids and conditions, not image bytes).
+
+    Re-rendering the same stimuli (new PNG bytes) keeps every order, so a
+    re-render between session 1 and 2 does not make the sessions overlap; the
+    manifest's own SHA-256 is recorded per row for provenance.
+    """
+    items = sorted(f"{r['stimulus_id']}|{r['pair_kind']}|{r['material']}|{r['object']}|"
+                   f"{r['illumination']}|{r['eps']!r}" for r in rows)
+    return hashlib.sha256("\n".join(items).encode()).hexdigest()
+
+
+def schedule_seed(participant: str, config_key: str, stimuli_key: str) -> int:
+    """63-bit seed from the participant id, the schedule settings and the stimulus set."""
+    blob = f"v{SCHEDULE_VERSION}\n{participant}\n{config_key}\n{stimuli_key}".encode()
+    return int.from_bytes(hashlib.sha256(blob).digest()[:8], "big") >> 1
+
+
+def _sides(n: int, rng) -> list[str]:
+    """n sides alternating from a random start: as balanced as n allows."""
+    first = int(rng.integers(2))
+    return ["left" if (k + first) % 2 == 0 else "right" for k in range(n)]
+
+
+def _assign_sides(items: list[dict], rng) -> None:
+    """Balance the full-data side within the list and within each ε level of it."""
+    by_eps: dict[float, list[dict]] = {}
+    for it in items:
+        by_eps.setdefault(it["eps"], []).append(it)
+    ordered = []
+    for eps in sorted(by_eps):
+        group = by_eps[eps]
+        ordered.extend(group[k] for k in rng.permutation(len(group)))
+    # Alternating along the strata-ordered list balances every stratum (±1) and the whole (±1).
+    for it, side in zip(ordered, _sides(len(ordered), rng)):
+        it["full_side"] = side
+
+
+def _catch_rows(rows, per_condition: int) -> list[dict]:
+    """Catch trials: for each condition, the reference image shown twice."""
+    first: dict[tuple, dict] = {}
+    for r in rows:
+        if r["pair_kind"] == "identical":
+            continue
+        first.setdefault((r["material"], r["object"], r["illumination"]), r)
+    return [r for r in first.values() for _ in range(per_condition)]
+
+
+def build_schedule(rows, participant: str, sessions: int, seed: int,
+                   catch_per_condition: int = 0, practice_trials: int = 0) -> list[Trial]:
+    """All trials of all sessions of one participant, in presentation order.
+
+    ``rows`` are manifest rows (:func:`stimuli.manifest.read_manifest`).  The
+    result is deterministic for (``rows`` as a set, ``sessions``, ``seed``, the
+    two counts); the manifest's row order does not matter.
+    """
+    if sessions < 1:
+        raise ValueError("sessions must be >= 1")
+    rows = sorted(rows, key=lambda r: r["stimulus_id"])       # independent of file order
+    main = [r for r in rows if r["pair_kind"] != "identical"]
+    catch = [r for r in rows if r["pair_kind"] == "identical"] + _catch_rows(rows, catch_per_condition)
+    if len(main) + len(catch) < sessions:
+        raise ValueError(f"{len(main) + len(catch)} stimuli cannot fill {sessions} sessions")
+    rng = np.random.default_rng(seed)
+    main_parts = np.array_split(rng.permutation(len(main)), sessions)
+    # Catch trials are split in the opposite direction so that the remainders of the
+    # two splits do not pile up in the first session.
+    catch_parts = np.array_split(rng.permutation(len(catch)), sessions)[::-1]
+
+    trials: list[Trial] = []
+    for s in range(sessions):
+        items = [dict(row=main[k], trial_type="main", eps=main[k]["eps"]) for k in main_parts[s]]
+        items += [dict(row=catch[k], trial_type="catch", eps=0.0) for k in catch_parts[s]]
+        _assign_sides([it for it in items if it["trial_type"] == "main"], rng)
+        catches = [it for it in items if it["trial_type"] == "catch"]
+        for it, side in zip(catches, _sides(len(catches), rng)):
+            it["full_side"] = side
+        items = [items[k] for k in rng.permutation(len(items))]
+        if practice_trials:
+            pick = rng.choice(len(main), size=min(practice_trials, len(main)), replace=False)
+            practice = [dict(row=main[k], trial_type="practice", eps=main[k]["eps"]) for k in pick]
+            for it, side in zip(practice, _sides(len(practice), rng)):
+                it["full_side"] = side
+            items = practice + items
+        for t, it in enumerate(items, start=1):
+            r = it["row"]
+            identical = it["trial_type"] == "catch"
+            ref, test = r["reference_png"], (r["reference_png"] if identical else r["test_png"])
+            left, right = (ref, test) if it["full_side"] == "left" else (test, ref)
+            trials.append(Trial(session=s + 1, trial=t, trial_type=it["trial_type"],
+                                stimulus_id=r["stimulus_id"], full_side=it["full_side"],
+                                left_png=left, right_png=right, eps=float(it["eps"]), row=r))
+    return trials
+
+
+def session_trials(trials, session: int) -> list[Trial]:
+    return [t for t in trials if t.session == session]

@@ -1,0 +1,86 @@
+"""Simulated observers for Section 6's yes/no task: pilots, analysis tests, recovery benchmarks.
+
+A model turns a manifest row (one stimulus pair and its condition) into the
+probability that an observer answers "yes, I see a difference".  The runner
+(:func:`experiment.run.simulate_sessions`) draws the answers and writes session
+files in exactly the format of real observers, so that the analysis cannot
+tell them apart except by the ``observer`` column.
+
+The interface, for any model::
+
+    model = load_model(name, cfg, manifest_path, rows)
+    observers = model.draw_observers(n, rng)      # list, one per participant
+    p = observers[k].p_yes(row)                   # row: a manifest row dict
+
+``weibull`` follows equations 3–4 of the paper per condition, with the
+parameters of ``[simulate]`` in the config and a between-observer spread of α.
+``image`` (an image-difference observer, ``experiment/image_observer.py``) is
+another engineer's part; until that module exists it is a clear error, not a
+stand-in.
+"""
+from __future__ import annotations
+
+import importlib
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from analysis.psychometric import psi
+
+MODELS = ("weibull", "image")
+
+
+class ModelError(ValueError):
+    """A model that cannot be used (unknown, or not available yet)."""
+
+
+@dataclass(frozen=True)
+class WeibullObserver:
+    """One simulated observer: the condition's ψ with α scaled by ``alpha_scale``."""
+    sim: object                 # the SimulateSection
+    alpha_scale: float
+
+    def params(self, row) -> tuple[float, float, float, float]:
+        a, b, g, lam = self.sim.params_for(row["material"], row["object"], row["illumination"])
+        return a * self.alpha_scale, b, g, lam
+
+    def p_yes(self, row) -> float:
+        a, b, g, lam = self.params(row)
+        # Catch trials (identical pairs) are ε = 0: ψ(0) = γ, the guess rate.
+        eps = 0.0 if row.get("pair_kind") == "identical" else float(row["eps"])
+        return float(psi(eps, a, b, g, lam, "weibull"))
+
+
+@dataclass(frozen=True)
+class WeibullModel:
+    sim: object
+
+    observer_label = "simulated:weibull"
+
+    def draw_observers(self, n: int, rng: np.random.Generator) -> list[WeibullObserver]:
+        spread = self.sim.alpha_spread
+        scales = np.exp(rng.normal(0.0, spread, size=n)) if spread > 0 else np.ones(n)
+        return [WeibullObserver(self.sim, float(s)) for s in scales]
+
+
+def load_model(name: str, cfg, manifest_path, rows):
+    """The model ``name`` for the stimuli ``rows`` of ``manifest_path``; ``cfg`` is the ExperimentConfig."""
+    if name == "weibull":
+        for r in rows:
+            a, b, g, lam = cfg.simulate.params_for(r["material"], r["object"], r["illumination"])
+            if not (a > 0 and b > 0 and 0 <= g and 0 <= lam and g + lam < 1 and math.isfinite(a * b)):
+                raise ModelError(f"{cfg.source}: simulate: invalid Weibull parameters for "
+                                 f"{r['stimulus_id']}: alpha={a}, beta={b}, gamma={g}, lam={lam}")
+        return WeibullModel(cfg.simulate)
+    if name == "image":
+        try:
+            mod = importlib.import_module("experiment.image_observer")
+        except ModuleNotFoundError as e:
+            if e.name != "experiment.image_observer":
+                raise
+            raise ModelError("--model image (an observer that compares the stimulus images) is not "
+                             "available yet: experiment/image_observer.py has not been written; "
+                             "use --model weibull") from None
+        return mod.load_model(cfg, manifest_path, rows)
+    raise ModelError(f"unknown model {name!r}; expected one of {', '.join(MODELS)}")
