@@ -332,6 +332,7 @@ def _trial_loop(cfg, plan: Plan, win, out: SessionFile, const: dict, to_session_
         t = todo[i]
         win.load(image_path(plan.manifest, t.left_png), image_path(plan.manifest, t.right_png),
                  shot_name=f"{plan.participant}_s{plan.session}_t{t.trial:03d}")
+        win.prepare()
         if not win.wait_until(t_blank + tm.pause_s):
             if win.confirm_quit():
                 return stop()

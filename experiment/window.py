@@ -72,6 +72,7 @@ class SessionWindow:
         if self._shot_dir:
             self._shot_dir.mkdir(parents=True, exist_ok=True)
         self.frame_rate = None
+        self._prepared = False
 
     # --- helpers ----------------------------------------------------------------------
 
@@ -131,6 +132,7 @@ class SessionWindow:
 
     def blank(self) -> float:
         """Show the background only; returns the flip time (the start of a pause)."""
+        self._prepared = False
         return self.win.flip()
 
     def wait_until(self, t: float) -> bool:
@@ -145,6 +147,7 @@ class SessionWindow:
     def message(self, text: str, keys: list[str], timeout: float | None = None) -> str | None:
         """Show ``text`` until one of ``keys`` (its name is returned) or ``timeout`` s (None)."""
         stim = self._text_stim(self._fmt(text))
+        self._prepared = False               # the flip below clears a prepared pair
         stim.draw()
         self.kb.clearEvents()
         t0 = self.win.flip()
@@ -191,11 +194,18 @@ class SessionWindow:
             stim.draw()
         self._question.draw()
 
+    def prepare(self) -> None:
+        """Draw the loaded pair into the back buffer now, so that the onset flip is all that is left."""
+        self._draw_trial()
+        self._prepared = True
+
     def present(self) -> Outcome:
         """Show the loaded pair until a yes/no key, the quit key or the timeout."""
         k, timeout = self.keys, self.cfg.timing.timeout_s
         answer_keys = list(k.yes) + list(k.no)
-        self._draw_trial()
+        if not self._prepared:
+            self._draw_trial()
+        self._prepared = False
         self.kb.clearEvents()
         self.win.callOnFlip(self.kb.clock.reset)
         onset = self.win.flip()

@@ -13,6 +13,7 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -134,6 +135,7 @@ class XScreen:
         self._X, self._XK = X, XK
         self.d = display.Display(name)
         self.root = self.d.screen().root
+        self._releases = []
 
     def grab(self, x, y, w, h) -> np.ndarray:
         img = self.root.get_image(x, y, w, h, self._X.ZPixmap, 0xFFFFFFFF)
@@ -143,8 +145,13 @@ class XScreen:
     def pixel(self, x, y) -> tuple[int, int, int]:
         return tuple(int(v) for v in self.grab(x, y, 1, 1)[0, 0])
 
-    def press(self, key: str, hold=0.03) -> float:
-        """Press and release ``key``; returns the time of the press (time.monotonic)."""
+    def press(self, key: str, hold=0.04) -> float:
+        """Press ``key`` now and release it ``hold`` s later; returns the time of the press.
+
+        The release comes from a thread (with its own X connection), so the caller can
+        watch the screen at once: the key being held does not delay the measurement.
+        """
+        from Xlib import display
         from Xlib.ext import xtest
         sym = self._XK.string_to_keysym(self.KEYSYMS.get(key, key))
         code = self.d.keysym_to_keycode(sym)
@@ -152,14 +159,29 @@ class XScreen:
         t = time.monotonic()
         xtest.fake_input(self.d, self._X.KeyPress, code)
         self.d.sync()
-        time.sleep(hold)
-        xtest.fake_input(self.d, self._X.KeyRelease, code)
-        self.d.sync()
+
+        def release():
+            time.sleep(hold)
+            d2 = display.Display(self.d.get_display_name())
+            xtest.fake_input(d2, self._X.KeyRelease, code)
+            d2.sync()
+            d2.close()
+
+        th = threading.Thread(target=release, daemon=True)
+        th.start()
+        self._releases.append(th)
         return t
+
+    def flush(self) -> None:
+        """Wait for pending key releases."""
+        for th in self._releases:
+            th.join()
+        self._releases.clear()
 
     def type(self, text: str) -> None:
         for ch in text:
             self.press(ch)
+            self.flush()
 
     def move_pointer(self, x, y) -> None:
         from Xlib.ext import xtest
