@@ -6,7 +6,7 @@ PIP     := .venv/bin/pip
 APT_PKGS := libllvm19 xvfb xauth libjack-jackd2-0 libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1
 CONFIG  ?= config/default.toml
 
-.PHONY: setup stimuli test bench clean
+.PHONY: setup stimuli test bench clean session simulate
 
 setup: .venv/.installed
 
@@ -28,6 +28,17 @@ stimuli: setup
 
 test: setup
 	$(PY) -m pytest -q
+
+# One observer session (Section 6): `make session P=P01 S=1` (RESUME=1 continues an interrupted one).
+# Without P and S the start dialog asks. EXP_CONFIG defaults to config/experiment.toml.
+EXP_CONFIG ?= config/experiment.toml
+session: setup
+	$(PY) -m experiment.cli run --config $(EXP_CONFIG) $(if $(P),--participant $(P)) \
+	  $(if $(S),--session $(S)) $(if $(RESUME),--resume)
+
+# Simulated observers into results/simulated/: `make simulate N=11`.
+simulate: setup
+	$(PY) -m experiment.cli simulate --config $(EXP_CONFIG) $(if $(N),--participants $(N))
 
 # Each benchmark prints time, peak memory and error beside a baseline run in the same process.
 BENCHES := stats similarity substitution interp envlights fit compress

@@ -88,7 +88,11 @@ def _run(args) -> int:
     participant, session = args.participant, args.session
     demo = dict(age=args.age, sex=args.sex, vision=args.vision)
     if not args.no_gui:
-        from .window import start_dialog          # opens Qt; needs a display
+        try:
+            from .window import start_dialog      # PsychoPy and Qt; needs a display
+        except Exception as e:
+            raise SessionError(f"cannot show the start dialog ({type(e).__name__}: {e}); give "
+                               f"--participant and --session with --no-gui, or run on the lab display") from None
         got = start_dialog(dict(participant=participant, session=session, **demo),
                            cfg.experiment.sessions, f"{cfg.experiment.name}: start a session")
         if got is None:

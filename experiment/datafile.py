@@ -32,7 +32,7 @@ _BY_NAME = {f.name: f for f in FIELDS}
 HEADER = ",".join(NAMES) + "\n"
 #: PsychoPy's data.getDateStr() format, used in the file name.
 FILE_DATE = "%Y-%m-%d_%Hh%M.%S.%f"
-_FILE_DATE_RE = r"\d{4}-\d\d-\d\d_\d\dh\d\d\.\d\d\.\d{3}(?:-\d+)?"
+_FILE_DATE_RE = r"(\d{4}-\d\d-\d\d_\d\dh\d\d\.\d\d\.\d{3})(?:-(\d+))?"
 
 
 class DataFileError(ValueError):
@@ -253,4 +253,9 @@ def session_files(folder, participant: str, exp_name: str) -> list[Path]:
     # result_filename() with a date pattern in place of the date.
     head, _, tail = result_filename(participant, exp_name, "\0").partition("\0")
     pat = re.compile(re.escape(head) + _FILE_DATE_RE + re.escape(tail))
-    return sorted((p for p in folder.iterdir() if pat.fullmatch(p.name)), key=lambda p: p.name)
+    found = []
+    for p in folder.iterdir():
+        m = pat.fullmatch(p.name)
+        if m:                               # by date, then by the -1, -2 ... of a name clash
+            found.append(((m.group(1), int(m.group(2) or 0)), p))
+    return [p for _, p in sorted(found)]

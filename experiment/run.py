@@ -23,6 +23,7 @@ observers (:mod:`experiment.simulate`) and writes files of the same format.
 from __future__ import annotations
 
 import hashlib
+import os
 import platform
 import sys
 from dataclasses import dataclass
@@ -276,35 +277,44 @@ def run_session(cfg: ExperimentConfig, participant: str, session: int, resume: b
             if demo.get(key) in (None, "") and last.get(key) not in (None, ""):
                 demo[key] = last[key]
 
-    from .window import PSYCHOPY_VERSION, SessionWindow   # PsychoPy only from here on
-
-    now = datetime.now().astimezone()
-    if plan.file is not None:
-        out = SessionFile.open_append(plan.file)
-        date_iso = plan.previous[0]["date"]      # the session's start, kept across resumes
-        log.attach(out.path)
-        log(f"resuming {participant} session {session} in {out.path.name}: "
-            f"{len(plan.todo)} of {len(plan.trials)} trials left")
-    else:
-        out = SessionFile.create(cfg.results_path, participant, cfg.experiment.name, now)
-        date_iso = now.isoformat(timespec="milliseconds")
-        log.attach(out.path)
-        log(f"{participant} session {session}: {len(plan.todo)} trials, writing {out.path}")
-    # Onsets are seconds since the session's start (its `date`), on the wall clock, so that
-    # they keep increasing across a resume; within a run they follow PsychoPy's clock.
-    session_start = datetime.fromisoformat(date_iso).timestamp()
-
-    win = SessionWindow(cfg, screenshot_dir=screenshot_dir)
+    win = open_window(cfg, screenshot_dir)       # before any file: a failure leaves nothing behind
     try:
-        for w in win.check():
-            log(f"display check: {w}")
-        clock_to_epoch = datetime.now().timestamp() - win.now()
-        const = _constant_fields(cfg, plan, date_iso, "human", win.size, win.frame_rate,
-                                 PSYCHOPY_VERSION, demo)
-        return _trial_loop(cfg, plan, win, out, const, clock_to_epoch - session_start, log)
+        now = datetime.now().astimezone()
+        if plan.file is not None:
+            out = SessionFile.open_append(plan.file)
+            date_iso = plan.previous[0]["date"]  # the session's start, kept across resumes
+            log.attach(out.path)
+            log(f"resuming {participant} session {session} in {out.path.name}: "
+                f"{len(plan.todo)} of {len(plan.trials)} trials left")
+        else:
+            out = SessionFile.create(cfg.results_path, participant, cfg.experiment.name, now)
+            date_iso = now.isoformat(timespec="milliseconds")
+            log.attach(out.path)
+            log(f"{participant} session {session}: {len(plan.todo)} trials, writing {out.path}")
+        with out:
+            for w in win.check():
+                log(f"display check: {w}")
+            # Onsets are seconds since the session's start (its `date`) on the wall clock, so
+            # they keep increasing across a resume; within a run they follow PsychoPy's clock.
+            session_start = datetime.fromisoformat(date_iso).timestamp()
+            to_session_clock = datetime.now().timestamp() - win.now() - session_start
+            from .window import PSYCHOPY_VERSION
+            const = _constant_fields(cfg, plan, date_iso, "human", win.size, win.frame_rate,
+                                     PSYCHOPY_VERSION, demo)
+            return _trial_loop(cfg, plan, win, out, const, to_session_clock, log)
     finally:
         win.close()
-        out.close()
+
+
+def open_window(cfg: ExperimentConfig, screenshot_dir=None):
+    """The PsychoPy window, or a SessionError that says why there is none."""
+    try:
+        from .window import SessionWindow        # PsychoPy is imported only from here on
+        return SessionWindow(cfg, screenshot_dir=screenshot_dir)
+    except Exception as e:                       # no display, no OpenGL, no keyboard backend
+        raise SessionError(f"cannot open the experiment window ({type(e).__name__}: {e}); run on the "
+                           f"lab display (DISPLAY={os.environ.get('DISPLAY', '')!r}); `make setup` installs "
+                           f"the libraries PsychoPy needs on Debian") from None
 
 
 def _trial_loop(cfg, plan: Plan, win, out: SessionFile, const: dict, to_session_clock: float, log) -> int:

@@ -264,12 +264,15 @@ def test_start_dialog_asks_for_participant(tmp_path, screen, env):
     proc = runner(cfg, env=env)                   # no flags: the Qt dialog asks
     obs = Observer(screen, proc)
     try:
-        # The dialog is centred; with no window manager the keyboard follows the pointer.
-        screen.wait_for(lambda: screen.pixel(SCREEN[0] // 2, SCREEN[1] // 2) != (0, 0, 0), 60,
-                        "the start dialog", proc)
-        time.sleep(1.0)
-        screen.move_pointer(SCREEN[0] // 2, SCREEN[1] // 2)
-        screen.type("P05")
+        def dialog_box():
+            ys, xs = np.nonzero(screen.grab(0, 0, *SCREEN).max(axis=2) > 0)
+            return (xs.min(), ys.min(), xs.max(), ys.max()) if len(xs) else None
+        screen.wait_for(lambda: dialog_box() is not None, 60, "the start dialog", proc, interval=0.1)
+        time.sleep(1.0)                           # let Qt finish laying it out
+        x0, y0, x1, y1 = dialog_box()
+        # With no window manager the keyboard follows the pointer; the first field has the focus.
+        screen.move_pointer((x0 + x1) // 2, (y0 + y1) // 2)
+        screen.type("p05")                   # (XTest sends keycodes: no shift)
         screen.press("return")
         obs.start()
         screen.press("y")
@@ -277,5 +280,5 @@ def test_start_dialog_asks_for_participant(tmp_path, screen, env):
     finally:
         rc, out, err = finish(proc)
     assert rc == 0, err
-    rows = read_rows(session_files(tmp_path / "results", "P05", "test")[0])
-    assert [(r["participant"], r["session"], r["response"]) for r in rows] == [("P05", 1, "yes")]
+    rows = read_rows(session_files(tmp_path / "results", "p05", "test")[0])
+    assert [(r["participant"], r["session"], r["response"]) for r in rows] == [("p05", 1, "yes")]
