@@ -189,11 +189,20 @@ class XScreen:
         self.d.sync()
 
     def wait_for(self, pred, timeout: float, what: str, proc=None, interval=0.002) -> float:
-        """Poll until ``pred()``; returns time.monotonic() of the first success."""
+        """Poll until ``pred()``; returns time.monotonic() right after the first success.
+
+        ``self.last`` is then (lo, hi): the change happened after the previous (failing)
+        poll began and before the successful one ended, whatever the polling latency.
+        """
         end = time.monotonic() + timeout
+        before = time.monotonic()
         while time.monotonic() < end:
+            t0 = time.monotonic()
             if pred():
-                return time.monotonic()
+                t1 = time.monotonic()
+                self.last = (before, t1)
+                return t1
+            before = t0
             if proc is not None and proc.poll() is not None:
                 raise AssertionError(f"the runner exited ({proc.returncode}) while waiting for {what}")
             time.sleep(interval)

@@ -106,30 +106,39 @@ def test_rows_per_trial_real_timeout_and_pause(tmp_path, screen, env):
     proc = runner(cfg, "--participant", "P01", "--session", "1", "--no-gui", env=env)
     obs = Observer(screen, proc)
     try:
-        t_on1 = obs.start()
+        obs.start()
+        on1 = screen.last
         time.sleep(0.2)                           # no one answers within 0.2 s of the onset
         t_key = screen.press("y")
-        t_off1 = obs.wait_gone()
-        t_on2 = obs.wait_pair()
+        obs.wait_gone()
+        off1 = screen.last
+        obs.wait_pair()
+        on2 = screen.last
         # the row of trial 1 is on disk before trial 2 starts, and only that row
         files = session_files(tmp_path / "results", "P01", "test")
         assert len(files) == 1 and len(read_rows(files[0])) == 1
-        t_off2 = obs.wait_gone(timeout=15)    # no key: the timeout ends it
+        obs.wait_gone(timeout=15)             # no key: the timeout ends it
+        off2 = screen.last
     finally:
         rc, out, err = finish(proc)
     assert rc == 0, err
-    pause, shown = t_on2 - t_off1, t_off2 - t_on2
-    print(f"measured on screen: pause {pause:.4f} s (target 2), timeout {shown:.4f} s (target 10)")
-    assert 2.0 - EARLY <= pause <= 2.0 + LATE
-    assert 10.0 - EARLY <= shown <= 10.0 + LATE
+    # Each screen change is bracketed by two polls, so each duration is known to an interval.
+    pause = (on2[0] - off1[1], on2[1] - off1[0])
+    shown = (off2[0] - on2[1], off2[1] - on2[0])
+    print(f"measured on screen: pause {pause[0]:.4f}..{pause[1]:.4f} s (target 2), "
+          f"timeout {shown[0]:.4f}..{shown[1]:.4f} s (target 10)")
+    for (lo, hi), target in ((pause, 2.0), (shown, 10.0)):
+        assert hi - lo < 0.1, "the screen polling was too slow to measure"
+        assert hi >= target - EARLY and lo <= target + LATE
     rows = read_rows(files[0])
     assert [r["trial"] for r in rows] == [1, 2]
     assert rows[0]["response"] == "yes" and rows[0]["timed_out"] == 0
-    assert abs(rows[0]["rt"] - (t_key - t_on1)) < 0.05          # rt from the onset flip
+    # rt is from the onset flip: the press came 0.2 s after the pair appeared on screen
+    assert t_key - on1[1] - 0.02 <= rows[0]["rt"] <= t_key - on1[0] + 0.02
     assert rows[1]["response"] == "no" and rows[1]["timed_out"] == 1 and rows[1]["rt"] is None
     # the runner's own measurements agree with the screen's
     assert 2.0 - EARLY <= rows[1]["pause_s"] <= 2.0 + LATE
-    assert abs(rows[1]["pause_s"] - pause) < 0.1
+    assert pause[0] - 0.05 <= rows[1]["pause_s"] <= pause[1] + 0.05
     assert abs((rows[1]["onset"] - rows[0]["onset"]) - (rows[0]["rt"] + rows[1]["pause_s"])) < 0.1
     for r in rows:
         assert r["observer"] == "human" and r["psychopy_version"].startswith("2026.2")
