@@ -124,7 +124,7 @@ def _simulate(args) -> int:
 
 
 def _check(args) -> int:
-    from .run import check_images, load_stimuli, participant_seed, plan_session, Plan
+    from .run import Plan, check_images, load_stimuli, plan_session
     from .schedule import build_schedule
 
     cfg = load_experiment_config(args.config)

@@ -181,6 +181,13 @@ def check_images(plan: Plan, trials=None) -> None:
             if size != (r["width"], r["height"]):
                 problems.append(f"{what}: {size[0]}x{size[1]} px, the manifest says "
                                 f"{r['width']}x{r['height']}")
+                continue
+            want = r["reference_sha256" if col == "reference_png" else "test_sha256"]
+            if _sha256(p) != want:
+                # Another file than the one the manifest (and so the analysis) describes.
+                problems.append(f"{what}: its SHA-256 differs from the manifest's "
+                                f"({'reference' if col == 'reference_png' else 'test'}_sha256); "
+                                f"re-run `make stimuli` so that manifest and images match")
         if 2 * r["width"] + d.gap_px > d.width_px or r["height"] > d.height_px:
             problems.append(f"{r['stimulus_id']}: a pair of {r['width']}x{r['height']} px images does not "
                             f"fit the {d.width_px}x{d.height_px} display at native size")
@@ -360,6 +367,9 @@ def _trial_loop(cfg, plan: Plan, win, out: SessionFile, const: dict, to_session_
                    timed_out=int(res.timed_out), onset=res.onset + to_session_clock,
                    pause_s=res.onset - t_blank)
         out.append(row)                          # on disk before the next trial starts
+        if row["pause_s"] > tm.pause_s + 0.1:
+            log(f"trial {t.trial}: the pause before it was {row['pause_s']:.3f} s, "
+                f"not {tm.pause_s:g} s (recorded in pause_s)")
         answered += 1
         t_blank = res.offset
         i += 1

@@ -9,6 +9,7 @@
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import subprocess
@@ -55,8 +56,12 @@ def make_stimuli(root, materials=("alu", "wool"), eps=(3.0, 9.0), scenes=(("sphe
                                  reference_png=f"stimuli/{ref}", test_png=f"stimuli/{test}",
                                  width=w, height=h, k=10, n_images=81, sigma1=1.0, sigma2=1.0,
                                  sigma3=0.5, exposure=1.0, btf_hash="b", scene_hash="s",
-                                 reference_sha256="r", test_sha256="t"))
+                                 reference_sha256=_sha(img_dir / ref), test_sha256=_sha(img_dir / test)))
     return write_manifest(root / "manifest.csv", rows)
+
+
+def _sha(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def write_config(root, manifest="manifest.csv", **sections) -> Path:

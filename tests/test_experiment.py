@@ -234,6 +234,7 @@ def test_missing_or_broken_stimuli_are_listed_and_nothing_starts(study, capsys):
     (root / rows[0]["test_png"]).unlink()                                  # missing
     (root / rows[1]["test_png"]).write_bytes(b"\x89PNG\r\n\x1a\n broken")  # undecodable
     Image.new("RGB", (50, 100)).save(root / rows[2]["test_png"])           # wrong size
+    Image.new("RGB", (100, 100), (1, 2, 3)).save(root / rows[3]["test_png"])  # not the manifest's file
     rc = cli.main(["run", "--config", str(cfg), "--participant", "P01", "--session", "1", "--no-gui"])
     err = capsys.readouterr().err
     assert rc == 2 and "Traceback" not in err
@@ -244,9 +245,10 @@ def test_missing_or_broken_stimuli_are_listed_and_nothing_starts(study, capsys):
     assert err.count(f"{rows[0]['test_png']}: missing") == 1
     assert err.count("cannot be decoded") == 1
     assert err.count("50x100 px, the manifest says 100x100") == 1
+    assert err.count("SHA-256 differs from the manifest's (test_sha256)") == 1
     assert not (root / "results").exists()
     assert cli.main(["check", "--config", str(cfg)]) == 2
-    assert "3 problem(s)" in capsys.readouterr().err
+    assert "4 problem(s)" in capsys.readouterr().err
 
 
 def test_user_errors_exit_2_with_one_message(study, capsys, tmp_path):

@@ -101,7 +101,7 @@ def finish(proc, timeout=30):
 
 def test_rows_per_trial_real_timeout_and_pause(tmp_path, screen, env):
     """The paper's 10 s timeout and 2 s pause, measured on the screen; one fsynced row per trial."""
-    manifest = make_stimuli(tmp_path, materials=("alu",), eps=(3.0, 9.0))
+    make_stimuli(tmp_path, materials=("alu",), eps=(3.0, 9.0))
     cfg = write_config(tmp_path, timing={"timeout_s": 10.0, "pause_s": 2.0})
     proc = runner(cfg, "--participant", "P01", "--session", "1", "--no-gui", env=env)
     obs = Observer(screen, proc)
@@ -245,7 +245,7 @@ def test_escape_aborts_the_trial_and_shows_it_again(tmp_path, screen, env):
         obs.wait_gone()                           # the pause screen
         time.sleep(0.2)
         screen.press("space")                     # go on
-        t_back = obs.wait_pair()
+        obs.wait_pair()
         assert obs.pair() == first                # the same trial again
         time.sleep(0.1)
         screen.press("n")
