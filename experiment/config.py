@@ -145,6 +145,8 @@ class KeysSection:
                 raise ConfigError(f"keys.{name}: expected a key name, got ''")
         if self.quit in response:
             raise ConfigError(f"keys.quit: {self.quit!r} is also an answer key")
+        if self.start == self.quit:
+            raise ConfigError(f"keys.start and keys.quit are the same key {self.quit!r}")
         if self.confirm_quit == self.resume:
             raise ConfigError(f"keys.confirm_quit and keys.resume are the same key {self.resume!r}")
 
