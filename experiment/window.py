@@ -211,10 +211,10 @@ class SessionWindow:
         onset = self.win.flip()
         while True:
             for key in self.kb.getKeys(keyList=answer_keys + [k.quit], waitRelease=False):
-                if key.tDown < onset:          # pressed before the pair was on screen
-                    continue
-                if key.name == k.quit:
+                if key.name == k.quit:         # any time after clearEvents(), even during the flip
                     return Outcome(None, None, False, True, onset, None)
+                if key.tDown < onset:          # an answer pressed before the pair was on screen
+                    continue
                 response = "yes" if key.name in k.yes else "no"
                 rt = float(key.tDown - onset)
                 return Outcome(response, rt, False, False, onset, self.blank())

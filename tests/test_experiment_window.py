@@ -87,6 +87,7 @@ class Observer:
         raise AssertionError("the session did not start")
 
     def answer(self, key, delay=0.15):
+        """Wait for the pair, answer ``delay`` s later (answers before the onset flip do not count)."""
         t_on = self.wait_pair()
         time.sleep(delay)
         t_key = self.s.press(key)
@@ -157,6 +158,7 @@ def test_screenshot_shows_both_images_at_their_positions(tmp_path, screen, env):
         obs.left, obs.right = pair_probe_points((120, 80), gap=20)
         obs.start()
         front = screen.grab(0, 0, *SCREEN)        # what is on the screen now
+        time.sleep(0.15)
         screen.press("n")
         obs.wait_gone()
     finally:
@@ -190,7 +192,7 @@ def test_kill_mid_session_then_resume_continues_exactly_the_unanswered(tmp_path,
     try:
         obs.start()
         for key in ("y", "n", "y"):
-            obs.answer(key, delay=0.05)
+            obs.answer(key)
         obs.wait_pair()                          # trial 4 on screen
     finally:
         proc.kill()                              # SIGKILL: no cleanup runs
@@ -213,8 +215,8 @@ def test_kill_mid_session_then_resume_continues_exactly_the_unanswered(tmp_path,
     try:
         obs.start()
         for key in ("n", "y"):
-            obs.answer(key, delay=0.05)
-        obs.answer("n", delay=0.05)
+            obs.answer(key)
+        obs.answer("n")
     finally:
         rc, out, err = finish(proc)
     assert rc == 0, err
@@ -284,6 +286,7 @@ def test_start_dialog_asks_for_participant(tmp_path, screen, env):
         screen.type("p05")                   # (XTest sends keycodes: no shift)
         screen.press("return")
         obs.start()
+        time.sleep(0.2)                           # answers before the onset flip are not taken
         screen.press("y")
         obs.wait_gone()
     finally:
