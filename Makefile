@@ -3,7 +3,10 @@
 
 PY      := .venv/bin/python
 PIP     := .venv/bin/pip
-APT_PKGS := libllvm19 xvfb xauth libjack-jackd2-0 libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1
+# libllvm19: Mitsuba's LLVM back-end. The rest is the PsychoPy session runner's: xvfb (the window
+# tests' virtual display), libjack-jackd2-0 (ptb keyboard backend), libxcb-* (Qt start dialog),
+# Mesa GL (pyglet's OpenGL without a GPU).
+APT_PKGS := libllvm19 xvfb libjack-jackd2-0 libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libgl1-mesa-dri libglu1-mesa
 CONFIG  ?= config/default.toml
 
 .PHONY: setup stimuli test bench clean session simulate

@@ -294,3 +294,34 @@ def test_start_dialog_asks_for_participant(tmp_path, screen, env):
     assert rc == 0, err
     rows = read_rows(session_files(tmp_path / "results", "p05", "test")[0])
     assert [(r["participant"], r["session"], r["response"]) for r in rows] == [("p05", 1, "yes")]
+
+
+def test_practice_then_catch_trials_are_shown_and_marked(tmp_path, screen, env):
+    make_stimuli(tmp_path, materials=("alu",), eps=(3.0,))
+    cfg = write_config(tmp_path, experiment={"practice_trials": 1, "catch_per_condition": 1})
+    proc = runner(cfg, "--participant", "P06", "--session", "1", "--no-gui", env=env)
+    obs = Observer(screen, proc)
+    seen = []
+    try:
+        obs.start()
+        seen.append(obs.pair())
+        time.sleep(0.15)
+        screen.press("y")                         # the practice trial
+        obs.wait_gone()
+        time.sleep(0.3)                           # "the practice is over": start key
+        screen.press("space")
+        for key in ("n", "y"):
+            obs.wait_pair()
+            seen.append(obs.pair())
+            obs.answer(key)
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    rows = read_rows(session_files(tmp_path / "results", "P06", "test")[0])
+    assert [r["trial_type"] for r in rows[:1]] == ["practice"]
+    assert sorted(r["trial_type"] for r in rows[1:]) == ["catch", "main"]
+    for r, (left, right) in zip(rows, seen):
+        if r["trial_type"] == "catch":          # the reference on both sides
+            assert left == right == colour("ref", 0) and r["eps"] == 0.0 and r["pair_kind"] == "identical"
+        else:
+            assert {left, right} == {colour("ref", 0), colour("test", 0)}
