@@ -44,7 +44,7 @@ class ExperimentSection:
     #: expName of the result files (``results/{participant}_{name}_{date}.csv``).
     name: str = "btf_reduction"
     #: The stimuli manifest (written by ``make stimuli``), relative to the project root.
-    manifest: str = "out/stimuli/manifest.csv"
+    manifest: str = "out/default/manifest.csv"
     #: Sessions the stimuli are split into (the paper: two); no stimulus is in two sessions.
     sessions: int = field(default=2, metadata=_check(lo=1, hi=100))
     #: Mixed into the seed of every participant's order; change it to draw new orders
@@ -84,7 +84,7 @@ class DisplaySection:
     #: Screen index for multi-monitor setups (0 = the first).
     screen: int = field(default=0, metadata=_check(lo=0))
     #: Background ("dark gray" in the paper), 8-bit sRGB, the same as the stimuli's.
-    background_rgb255: tuple[int, ...] = field(default=(64, 64, 64), metadata=_check(lo=0, hi=255))
+    background_rgb255: tuple[int, ...] = field(default=(51, 51, 51), metadata=_check(lo=0, hi=255))
     text_rgb255: tuple[int, ...] = field(default=(220, 220, 220), metadata=_check(lo=0, hi=255))
     text_height_px: int = field(default=28, metadata=_check(lo=4, hi=400))
     #: Horizontal gap between the two images, px (two 800 px images fill 1600 px).
