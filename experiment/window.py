@@ -57,8 +57,13 @@ class SessionWindow:
         d, self.keys, self.text = cfg.display, cfg.keys, cfg.text
         # A monitor without calibration: PsychoPy then keeps the OS gamma table.  Its geometry
         # is the config's, so PsychoPy's own logs report the paper's 0.9 m and 40.6 cm.
-        mon = monitors.Monitor("btf_lab_uncalibrated", width=d.screen_width_cm,
-                               distance=d.viewing_distance_m * 100.0, autoLog=False)
+        level = logging.console.level
+        logging.console.setLevel(logging.ERROR)   # not "Monitor specification not found": intended
+        try:
+            mon = monitors.Monitor("btf_lab_uncalibrated", width=d.screen_width_cm,
+                                   distance=d.viewing_distance_m * 100.0, autoLog=False)
+        finally:
+            logging.console.setLevel(level)
         mon.setSizePix((d.width_px, d.height_px))
         self.win = visual.Window(size=(d.width_px, d.height_px), fullscr=d.fullscreen, screen=d.screen,
                                  monitor=mon, units="pix", color=list(d.background_rgb255),
