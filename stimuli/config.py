@@ -202,6 +202,14 @@ def _build(cls, table: dict, where: str):
             kwargs[name] = _build(tp, value, key)
             continue
         if typing.get_origin(tp) is dict:
+            item_tp = typing.get_args(tp)[1]
+            if dataclasses.is_dataclass(item_tp):
+                # A table of named sub-tables, e.g. per-material overrides
+                # ([simulate.conditions.alu] of config/experiment.toml): one dataclass each.
+                if not isinstance(value, dict):
+                    raise ConfigError(f"{key}: expected a table of tables, got {value!r}")
+                kwargs[name] = {k: _build(item_tp, v, f"{key}.{k}") for k, v in value.items()}
+                continue
             if not isinstance(value, dict):
                 raise ConfigError(f"{key}: expected a table of strings, got {value!r}")
             for k, item in value.items():
