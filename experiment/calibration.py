@@ -39,8 +39,9 @@ Least squares of predicted minus published ε̂ (L* units) over the conditions
 present in both, as Table 3 prints them: "below" enters as 0.0 and
 extrapolated values as they are (DESIGN.md, Clarifications: scaling inputs);
 a prediction that never reaches 0.25 counts as 3 × the largest tested ε.
-Coordinates log α_median and log p (p in [0.5, 64]); starts on a grid of p
-with the best α_median for each by a 1-D search, then a joint
+Coordinates log α_median and log p (p in [0.5, 64]; logit q/100 for a
+percentile); the objective is multimodal in the pooling parameter, so it starts
+on a grid of p (or q) with the best α_median for each by a 1-D search, then a joint
 ``scipy.optimize.least_squares`` from each; the best is kept.  Approximate
 standard errors of the log constants come from the Jacobian
 (s² (JᵀJ)⁻¹), with s² the residual variance.
@@ -69,6 +70,7 @@ import numpy as np
 from scipy import optimize
 
 from analysis.psychometric import P_THRESHOLD, psi
+from stimuli.image_difference import percentile_from_bins
 
 TABLE3_PATH = Path(__file__).resolve().parent / "data" / "filip2008_table3.csv"
 
@@ -164,11 +166,7 @@ def _pool_log(lv, lc, log_area, n_below, pooling, p, q) -> float:
         a = lc + p * lv
         m = a.max()
         return float(math.exp((m + math.log(np.exp(a - m).sum()) + log_area) / p))
-    c = n_below + np.cumsum(np.exp(lc))
-    rank = q / 100.0 * c[-1]
-    if rank <= n_below:
-        return 0.0
-    return float(math.exp(lv[min(int(np.searchsorted(c, rank)), lv.size - 1)]))
+    return percentile_from_bins(lv, np.exp(lc), n_below, q)
 
 
 def condition_curves(rows, summaries) -> dict[Condition, Curve]:
@@ -365,7 +363,8 @@ def _theta(c: Constants, free) -> np.ndarray:
 
 def calibrate(curves: dict[Condition, Curve], targets: dict[Condition, tuple[float, str]], start: Constants,
               free=("alpha_median", "p"), drop=(), cap_factor: float = 3.0,
-              p_starts=(1.5, 2.0, 3.0, 4.0, 6.0, 10.0)) -> Calibration:
+              p_starts=(1.5, 2.0, 3.0, 4.0, 6.0, 10.0),
+              q_starts=(50.0, 80.0, 90.0, 95.0, 98.0, 99.5)) -> Calibration:
     """Fit the ``free`` constants so that predicted ε̂ match ``targets`` in least squares.
 
     ``drop`` lists target statuses to leave out (e.g. ``("below", "extrapolated")``).
@@ -410,10 +409,16 @@ def calibrate(curves: dict[Condition, Curve], targets: dict[Condition, tuple[flo
             lo.append(-8.0), hi.append(8.0)
     lo, hi = np.asarray(lo), np.asarray(hi)
 
+    # The objective is multimodal in the pooling parameter: start from a grid of it, each with
+    # the best alpha_median for that start by a 1-D search.
     starts = []
-    grid = p_starts if p_free else (start.p,)
-    for pv in grid:
-        s = replace(start, p=pv) if p_free else start
+    if p_free:
+        grid = [replace(start, p=v) for v in p_starts]
+    elif q_free:
+        grid = [replace(start, percentile=v) for v in q_starts]
+    else:
+        grid = [start]
+    for s in grid:
         th = _theta(s, free)
         if "alpha_median" in free:
             ia = free.index("alpha_median")
@@ -426,8 +431,6 @@ def calibrate(curves: dict[Condition, Curve], targets: dict[Condition, tuple[flo
                                          options={"xatol": 1e-4})
             th[ia] = r.x
         starts.append(np.clip(th, lo + 1e-9, hi - 1e-9))
-        if q_free:
-            break
     best = None
     for th in starts:
         r = optimize.least_squares(residuals, th, bounds=(lo, hi), x_scale=1.0, diff_step=1e-4,

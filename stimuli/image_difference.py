@@ -86,7 +86,8 @@ decides), p = 1 the integrated difference; the calibration
 (:mod:`experiment.calibration`) fits p.  A large, faint difference spread over
 the object and a strong local one can thus be equally visible, and a larger
 object shows a uniform degradation more easily.  ``pooling="percentile"``
-(default q = 99: the difference that the worst 1 % of the object exceeds) is
+(default q = 99: the difference that the worst 1 % of the object exceeds; linear
+interpolation between order statistics) is
 offered as the robust alternative: it ignores the area that differs.
 
 Pooling from a summary
@@ -459,7 +460,7 @@ class DifferenceSummary:
     counts: tuple[int, ...]          # their counts
     max: float
     mean: float
-    seconds: float = 0.0
+    seconds: float = field(default=0.0, compare=False)   # time the comparison took (not part of equality)
     extra: dict = field(default_factory=dict)
 
     @classmethod
@@ -515,18 +516,26 @@ def minkowski(values, weights, p: float, ppd: float) -> float:
     return float(np.exp((_logsumexp(np.log(w[keep]) + p * np.log(v[keep])) - 2.0 * math.log(ppd)) / p))
 
 
-def _percentile_weighted(values, weights, n_zero: float, q: float) -> float:
-    """The q-th percentile of a sample given as sorted (value, count) plus n_zero zeros (lower interpolation)."""
-    v, w = np.asarray(values, np.float64), np.asarray(weights, np.float64)
+#: Half the width of a summary bin in natural-log units (a bin spans centre · e^(±this)).
+LOG_BIN_HALF = math.log(10.0) / (2 * _BINS_PER_DECADE)
+
+
+def percentile_from_bins(log_centres, counts, n_zero: float, q: float) -> float:
+    """The q-th percentile of a sample held as log-bins (centres, counts) plus n_zero zeros.
+
+    Within the bin that holds the rank, log d is interpolated linearly in the
+    cumulative count across the bin, so the value moves smoothly with q (the
+    calibration differentiates it).
+    """
+    lv, w = np.asarray(log_centres, np.float64), np.asarray(counts, np.float64)
     n = w.sum() + n_zero
-    if n == 0:
-        return 0.0
     rank = q / 100.0 * n
-    if rank <= n_zero or v.size == 0:
+    if n == 0 or lv.size == 0 or rank <= n_zero:
         return 0.0
     c = n_zero + np.cumsum(w)
-    i = int(np.searchsorted(c, rank, side="left"))
-    return float(v[min(i, v.size - 1)])
+    i = min(int(np.searchsorted(c, rank, side="left")), lv.size - 1)
+    frac = (rank - (c[i] - w[i])) / w[i]
+    return float(math.exp(lv[i] - LOG_BIN_HALF + 2 * LOG_BIN_HALF * min(max(frac, 0.0), 1.0)))
 
 
 def pool(summary: DifferenceSummary, pooling: str = "minkowski", p: float = 4.0, q: float = 99.0) -> float:
@@ -537,7 +546,7 @@ def pool(summary: DifferenceSummary, pooling: str = "minkowski", p: float = 4.0,
     if pooling == "minkowski":
         return minkowski(v, w, p, summary.ppd)
     if pooling == "percentile":
-        return _percentile_weighted(v, w, summary.n_below, q)
+        return percentile_from_bins(np.log(v), w, summary.n_below, q)
     raise ValueError(f"pooling must be one of {POOLINGS}, got {pooling!r}")
 
 
@@ -549,7 +558,7 @@ def pool_map(dmap, mask, ppd: float, pooling: str = "minkowski", p: float = 4.0,
     if pooling == "minkowski":
         return minkowski(d, np.ones_like(d), p, ppd)
     if pooling == "percentile":
-        return _percentile_weighted(d, np.ones_like(d), 0, q)
+        return float(np.percentile(d, q))
     raise ValueError(f"pooling must be one of {POOLINGS}, got {pooling!r}")
 
 
