@@ -30,7 +30,7 @@ test: setup
 	$(PY) -m pytest -q
 
 # Each benchmark prints time, peak memory and error beside a baseline run in the same process.
-BENCHES := stats similarity substitution interp envlights fit compress
+BENCHES := stats similarity substitution interp envlights fit compress observer
 
 bench: setup
 	@for b in $(BENCHES); do echo "== bench/$$b.py"; $(PY) bench/$$b.py || exit 1; done
