@@ -130,11 +130,11 @@ def synthetic_run_manifest(root: Path, n_pairs: int, size=800) -> Path:
         key = (mat, seed)
         if key not in refs:
             rel = f"{mat}{seed}/reference.png"
-            refs[key] = (rel, F._png(root / rel, F.to_png_array(F.render_disc(size, **kw))))
+            refs[key] = (rel, F.write_png(root / rel, F.to_png_array(F.render_disc(size, **kw))))
         ref_rel, ref_sha = refs[key]
         test_rel = f"{mat}{seed}/{obj}_eps{e:04.1f}.png"
         off = F.degradation(size, mat, obj, e, seed)
-        sha = F._png(root / test_rel, F.to_png_array(F.render_disc(size, texture_offset=off, **kw)))
+        sha = F.write_png(root / test_rel, F.to_png_array(F.render_disc(size, texture_offset=off, **kw)))
         rows.append(dict(stimulus_id=f"{obj}-point-{mat}{seed}-eps{e:04.1f}", pair_kind="reduction",
                          material=f"{mat}{seed}", object=obj, illumination="point", eps=e,
                          reference_png=ref_rel, test_png=test_rel, width=size, height=size, k=0,

@@ -256,6 +256,15 @@ class ImageObserverModel:
                                       p.guess, p.lapse, nodes))
 
 
+    def predicted_thresholds(self, method: str = "inverse") -> dict:
+        """``{(material, object, illumination): (ε̂, status)}``: the 25 % thresholds this population predicts
+        for the manifest's conditions (:func:`experiment.calibration.predict_thresholds`), e.g. for the
+        analysis report of a simulated run beside σ3·s."""
+        from experiment.calibration import Constants, condition_curves, predict_thresholds
+        rows = [r for sid, r in self.rows.items() if sid in self.summaries]
+        return predict_thresholds(condition_curves(rows, self.summaries), Constants.from_config(self.cfg), method)
+
+
 def ppd_of(cfg=None) -> float:
     """Pixels per degree of the configured display (61.9 for the paper's)."""
     return observer_config(cfg).display.display().ppd()

@@ -58,7 +58,8 @@ kernel's transfer function built from its separable 1-D factors; float32 by
 default).  Cost of the fast one: two real FFT pairs per plane and image on
 ``(H + 2R)²`` with R = 2 · 4.336° · ppd for luminance (537 px at 62 px/deg)
 and R ≈ 0.99° · ppd for the chromatic planes, i.e. O(N log N) in
-``(H + 2R)²``; about 0.3 s per 800×800 pair on two cores (bench/observer.py).
+``(H + 2R)²``; 0.35–0.7 s per 800×800 pair on the shared two-core machine,
+where FLIP took 0.4–1.5 s in the same runs (bench/observer.py).
 
 Where to look: the object mask
 ------------------------------
@@ -112,8 +113,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 import scipy.fft as sfft
@@ -566,8 +567,7 @@ def pool_map(dmap, mask, ppd: float, pooling: str = "minkowski", p: float = 4.0,
 
 
 def compare_images(reference, test, params: MetricParams, mask=None, implementation: str = "fast"):
-    """``(map, mask)`` of one pair of displayed images (uint8 or [0, 1] floats)."""
-    import time
+    """``(map, mask, seconds)`` of one pair of displayed images (uint8 or [0, 1] floats)."""
     t0 = time.perf_counter()
     if mask is None:
         mask = object_mask(reference, test, margin_pixels(params))

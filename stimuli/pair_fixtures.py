@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from .atomic import atomic_path
 from .colour import to_uint8
 from .manifest import write_manifest
 
@@ -137,11 +138,12 @@ def degradation(size: int, material: str, obj: str, eps: float, seed: int = 0,
     return m.sensitivity * (eps / eps_max) ** 1.3 * pattern * region
 
 
-def _png(path: Path, img8: np.ndarray) -> str:
+def write_png(path: Path, img8: np.ndarray) -> str:
+    """Write an 8-bit PNG atomically; its SHA-256 (as the manifest records it)."""
     from PIL import Image
-    path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(img8).save(path, optimize=False)
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    with atomic_path(path) as tmp:
+        Image.fromarray(img8).save(tmp, format="PNG", optimize=False)
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def write_synthetic_manifest(out_dir, size: int = 64, eps=(3.0, 6.0, 9.0, 12.0, 15.0, 18.0),
@@ -159,7 +161,7 @@ def write_synthetic_manifest(out_dir, size: int = 64, eps=(3.0, 6.0, 9.0, 12.0, 
             kw = dict(seed=seed, contrast=m.contrast, grain_px=m.grain_px, tint=m.tint, **look)
             ref = to_png_array(render_disc(size, **kw))
             ref_rel = f"{mat}/{ill}/reference.png"
-            ref_sha = _png(out_dir / ref_rel, ref)
+            ref_sha = write_png(out_dir / ref_rel, ref)
             for obj in objects:
                 levels = ([0.0] if catch else []) + [float(e) for e in eps]
                 for e in levels:
@@ -169,7 +171,7 @@ def write_synthetic_manifest(out_dir, size: int = 64, eps=(3.0, 6.0, 9.0, 12.0, 
                     else:
                         off = degradation(size, mat, obj, e, seed)
                         test_rel = f"{mat}/{ill}/{obj}_eps{e:04.1f}.png"
-                        test_sha = _png(out_dir / test_rel, to_png_array(render_disc(size, texture_offset=off, **kw)))
+                        test_sha = write_png(out_dir / test_rel, to_png_array(render_disc(size, texture_offset=off, **kw)))
                         kind = "reduction"
                     rows.append(dict(stimulus_id=sid, pair_kind=kind, material=mat, object=obj, illumination=ill,
                                      eps=e, reference_png=ref_rel, test_png=test_rel, width=size, height=size,

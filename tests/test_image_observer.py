@@ -128,3 +128,14 @@ def test_flip_metric_option(manifest, cfg):
     model = ImageObserverModel(c, manifest, rows)
     d = [model.difference(r) for r in sorted(rows, key=lambda r: r["eps"])]
     assert d[0] == 0.0 and np.all(np.diff(d) > 0)
+
+
+def test_predicted_thresholds_per_condition(manifest, cfg):
+    rows = read_manifest(manifest)
+    model = ImageObserverModel(cfg.with_constants(alpha_median=1.0), manifest, rows)
+    pred = model.predicted_thresholds()
+    assert set(pred) == {(r["material"], r["object"], r["illumination"]) for r in rows}
+    assert all(v > 0 and s in ("ok", "extrapolated", "above") for v, s in pred.values())
+    # a less sensitive population needs more degradation
+    dull = ImageObserverModel(cfg.with_constants(alpha_median=2.0), manifest, rows).predicted_thresholds()
+    assert all(dull[k][0] > pred[k][0] for k in pred)
