@@ -44,7 +44,7 @@ simulate: setup
 	$(PY) -m experiment.cli simulate --config $(EXP_CONFIG) $(if $(N),--participants $(N))
 
 # Each benchmark prints time, peak memory and error beside a baseline run in the same process.
-BENCHES := stats similarity substitution interp envlights render fit compress
+BENCHES := stats similarity substitution interp envlights render fit compress observer
 
 bench: setup
 	@for b in $(BENCHES); do echo "== bench/$$b.py"; $(PY) bench/$$b.py || exit 1; done
