@@ -180,8 +180,12 @@ class SimulateSection:
     participants: int = field(default=11, metadata=_check(lo=1, hi=10000))
     #: Seed of the responses and of the observers' parameters.
     seed: int = field(default=1, metadata=_check(lo=0))
-    #: weibull (parameters below) or image (looks at the stimuli; not available yet).
+    #: weibull (parameters below) or image (an S-CIELAB observer that looks at the
+    #: stimulus images, experiment/image_observer.py, configured in ``observer_config``).
     model: str = "weibull"
+    #: The image observer's own settings (metric, population, cache), relative to the
+    #: project root; its display geometry is taken from [display] here.
+    observer_config: str = "config/observer.toml"
     #: Participant ids are PREFIX01, PREFIX02, ...
     prefix: str = "sim"
     #: Where simulated session files go (kept apart from real observers' results).

@@ -20,8 +20,8 @@ stand-in.
 """
 from __future__ import annotations
 
-import importlib
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,13 +74,38 @@ def load_model(name: str, cfg, manifest_path, rows):
                                  f"{r['stimulus_id']}: alpha={a}, beta={b}, gamma={g}, lam={lam}")
         return WeibullModel(cfg.simulate)
     if name == "image":
-        try:
-            mod = importlib.import_module("experiment.image_observer")
-        except ModuleNotFoundError as e:
-            if e.name != "experiment.image_observer":
-                raise
-            raise ModelError("--model image (an observer that compares the stimulus images) is not "
-                             "available yet: experiment/image_observer.py has not been written; "
-                             "use --model weibull") from None
-        return mod.load_model(cfg, manifest_path, rows)
+        return _image_model(cfg, manifest_path, rows)
     raise ModelError(f"unknown model {name!r}; expected one of {', '.join(MODELS)}")
+
+
+def _image_model(cfg, manifest_path, rows):
+    """The image observer (issue 8) with this experiment's display geometry."""
+    import dataclasses
+
+    from stimuli.config import ConfigError, load_toml
+
+    from .image_observer import ImageObserverModel, ObserverConfig
+    path = cfg.resolve(cfg.simulate.observer_config)
+    try:
+        ocfg = load_toml(ObserverConfig, path)
+    except ConfigError as e:
+        raise ModelError(str(e)) from None
+    d = cfg.display
+    ocfg = dataclasses.replace(ocfg, display=dataclasses.replace(
+        ocfg.display, viewing_distance_m=d.viewing_distance_m, screen_width_cm=d.screen_width_cm,
+        screen_width_px=d.width_px, gamma=d.gamma))
+    from tqdm import tqdm
+    bar = tqdm(total=len(rows), desc="image observer: pair differences", unit="pair", leave=False)
+
+    def progress(done, total):
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+    try:
+        model = ImageObserverModel(ocfg, manifest_path, rows, jobs=os.cpu_count() or 1, progress=progress)
+    except FileNotFoundError as e:
+        raise ModelError(f"--model image: {e}") from None
+    finally:
+        bar.close()
+    model.observer_label = model.label
+    return model

@@ -13,6 +13,8 @@ from collections import Counter
 from datetime import datetime
 
 import numpy as np
+from pathlib import Path
+
 import pytest
 from PIL import Image
 
@@ -257,7 +259,6 @@ def test_user_errors_exit_2_with_one_message(study, capsys, tmp_path):
         (["run", "--config", str(cfg), "--participant", "P01", "--session", "3", "--no-gui"], "session 3"),
         (["run", "--config", str(cfg), "--no-gui"], "--participant and --session required"),
         (["run", "--config", str(root / "nope.toml"), "--no-gui"], "cannot read configuration"),
-        (["simulate", "--config", str(cfg), "--model", "image"], "not available yet"),
     ]
     for argv, needle in cases:
         assert cli.main(argv) == 2, argv
@@ -340,3 +341,24 @@ def test_help_of_every_command():
         r = subprocess.run([sys.executable, "-m", "experiment.cli", *argv], capture_output=True, text=True,
                            env=dict(os.environ, DISPLAY=""))
         assert r.returncode == 0 and "usage:" in r.stdout, argv
+
+
+def test_image_observers_write_the_same_files_and_compare_each_pair_once(study, tmp_path):
+    """``--model image`` (issue 8): answers come from the pair's images."""
+    root, _ = study
+    obs = root / "config" / "observer.toml"
+    text = (Path(__file__).resolve().parents[1] / "config" / "observer.toml").read_text()
+    obs.write_text(text.replace('cache_dir = "cache/difference"', f'cache_dir = "{root / "diffcache"}"'))
+    cfg = write_config(root, experiment={"sessions": 2}, simulate={"observer_config": str(obs)})
+    assert cli.main(["simulate", "--config", str(cfg), "--model", "image", "--participants", "2"]) == 0
+    files = sorted((root / "results" / "simulated").glob("*.csv"))
+    assert len(files) == 4
+    rows = [r for f in files for r in read_rows(f)]
+    assert {r["observer"] for r in rows} == {"simulated:image"}
+    assert len(rows) == 2 * len(read_manifest(root / "manifest.csv"))
+    cached = sorted(p for p in (root / "diffcache").rglob("*") if p.is_file())
+    assert len(cached) == len(read_manifest(root / "manifest.csv"))      # one comparison per pair
+    mtimes = [p.stat().st_mtime_ns for p in cached]
+    assert cli.main(["simulate", "--config", str(cfg), "--model", "image", "--participants", "2",
+                     "--out", str(root / "again")]) == 0
+    assert [p.stat().st_mtime_ns for p in cached] == mtimes
