@@ -22,7 +22,6 @@ observers (:mod:`experiment.simulate`) and writes files of the same format.
 """
 from __future__ import annotations
 
-import hashlib
 import os
 import platform
 import sys
@@ -33,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from stimuli.manifest import ManifestError, image_path, read_manifest
+from stimuli.manifest import ManifestError, file_sha256, image_path, read_manifest
 
 from . import datafile
 from .config import SAFE_NAME, ExperimentConfig
@@ -59,14 +58,6 @@ def check_participant(pid: str) -> str:
         raise SessionError(f"participant id {pid!r} refused: use 1-64 letters, digits, '-' or '_', "
                            f"starting with a letter or digit (it becomes part of a file name)")
     return pid
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 @dataclass
@@ -151,7 +142,7 @@ def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: 
                            f"trials answered in {mine[-1]}; use --resume to continue it "
                            f"(a session is never run twice into new files)")
     todo = [t for t in trials if t.trial not in done]
-    return Plan(cfg, participant, session, manifest, _sha256(manifest), seed, trials, todo,
+    return Plan(cfg, participant, session, manifest, file_sha256(manifest), seed, trials, todo,
                 mine[-1] if mine else None, previous)
 
 
@@ -183,7 +174,7 @@ def check_images(plan: Plan, trials=None) -> None:
                                 f"{r['width']}x{r['height']}")
                 continue
             want = r["reference_sha256" if col == "reference_png" else "test_sha256"]
-            if _sha256(p) != want:
+            if file_sha256(p) != want:
                 # Another file than the one the manifest (and so the analysis) describes.
                 problems.append(f"{what}: its SHA-256 differs from the manifest's "
                                 f"({'reference' if col == 'reference_png' else 'test'}_sha256); "
@@ -401,7 +392,7 @@ def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str,
     label = getattr(model, "observer_label", f"simulated:{model_name}")
     rng = np.random.default_rng(seed)
     observers = model.draw_observers(participants, rng)
-    sha = _sha256(manifest)
+    sha = file_sha256(manifest)
     e, tm, sim = cfg.experiment, cfg.timing, cfg.simulate
     width = max(2, len(str(participants)))
     start = datetime.now().astimezone().replace(microsecond=0)

@@ -33,7 +33,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from .atomic import atomic_write_text
-from .image_difference import DifferenceSummary, MetricParams, compare_files, sha256_file
+from .image_difference import DifferenceSummary, MetricParams, compare_files
+from .manifest import file_sha256 as sha256_file
 from .manifest import image_path
 
 

@@ -110,7 +110,6 @@ tests compare the two (rank correlation over a set of distortions).
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time
@@ -212,14 +211,6 @@ def read_png(path) -> np.ndarray:
     with Image.open(path) as im:
         a = np.asarray(im.convert("RGB"))
     return a
-
-
-def sha256_file(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _as_unit(img) -> np.ndarray:

@@ -15,6 +15,7 @@ This module is pure Python (csv); importing it pulls in no renderer.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import math
 from dataclasses import dataclass
@@ -164,3 +165,12 @@ def read_manifest(path) -> list[dict]:
 def image_path(manifest_path, relative: str) -> Path:
     """The absolute path of an image named in the manifest at ``manifest_path``."""
     return Path(manifest_path).resolve().parent / relative
+
+
+def file_sha256(path) -> str:
+    """SHA-256 of a file's bytes (the ``*_sha256`` columns), read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
