@@ -35,18 +35,21 @@ import numpy as np
 
 from ..atomic import atomic_write_text
 from ..config import ConfigError
+from ..manifest import file_sha256
 from .scene import OBJECTS, SceneSpec
 
 log = logging.getLogger("stimuli.render")
 
 #: Bump when the renderer's output changes for the same inputs in a way the
-#: code hash below does not see (e.g. a dependency's behaviour).
+#: code hash below does not see: a dependency's behaviour, or a change in what
+#: :func:`render_group` does with pixels (this module is left out of the hash so
+#: that editing the job logic does not re-render everything).
 RENDER_VERSION = 1
 
 #: The modules whose source decides what a render looks like.
 _RENDER_SOURCES = ("render/drlookup.py", "render/geometry.py", "render/shade.py", "render/scene.py",
-                   "render/tonemap.py", "render/pipeline.py", "objects.py", "envlights.py",
-                   "envmap.py", "interp.py", "colour.py")
+                   "render/tonemap.py", "objects.py", "envlights.py", "envmap.py", "interp.py",
+                   "colour.py")
 
 
 def render_code_hash() -> str:
@@ -130,14 +133,6 @@ def index_hash(index) -> str:
     return hashlib.sha256(np.ascontiguousarray(index, np.int32).tobytes()).hexdigest()[:16]
 
 
-def file_sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def plan(cfg, materials: list[MaterialEntry], out: Path) -> list[Group]:
     """Every (scene, material) group with the key of each of its images."""
     r = cfg.render
@@ -183,30 +178,26 @@ def up_to_date(g: Group, exr: bool) -> dict | None:
 
 def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, progress=None) -> dict:
     """Shade one material on one traced scene: full data, then each ε, one exposure."""
-    from ..colour import srgb_to_linear
     from .drlookup import DrBTF
     from .shade import object_mean, shade
-    from .tonemap import exposure_of
+    from .tonemap import add_grey_background, exposure_of
 
     r = cfg.render
     g.folder.mkdir(parents=True, exist_ok=True)
     drbtf = DrBTF(btf)
     futures = []
     state = {"keys": g.keys, "scene": g.scene.name, "material": g.material.label, "sha256": {},
-             "k": {}, "index_hash": {}}
+             "index_hash": {}}
     exposure = None
     versions = [("full", None)] + [(eps_tag(e), I) for e, I in zip(g.material.eps, g.material.indices)]
     for name, index in versions:
         img, samples = shade(geom, btf, index, drbtf)
-        if exposure is None:
-            full_cover = geom.hits == geom.spp
-            exposure = exposure_of(object_mean(geom, samples), full_cover, r.exposure_key,
+        if exposure is None:       # the full-data render comes first and sets the pair's exposure
+            exposure = exposure_of(object_mean(geom, samples), geom.hits == geom.spp, r.exposure_key,
                                    1.0, r.exposure_percentile)
             state["exposure"] = exposure
         if g.scene.illumination == "point" or g.scene.envmap is None:
-            # The display grey, as the radiance the exposure maps onto it.
-            grey = float(srgb_to_linear(r.background)) / exposure
-            img = img + (geom.misses / geom.spp)[..., None] * grey
+            img = add_grey_background(img, geom.misses / geom.spp, r.background, exposure)
         if index is not None:
             state["index_hash"][name] = index_hash(index)
         futures.append(writer.submit(_write, g, name, img, exposure, r.exr))

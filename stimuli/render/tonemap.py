@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..atomic import atomic_path
-from ..colour import linear_to_srgb, luminance_y
+from ..colour import linear_to_srgb, luminance_y, srgb_to_linear
 
 KEY = 0.30
 WHITE = 1.0
@@ -46,6 +46,14 @@ def exposure_of(object_radiance: np.ndarray, full_cover: np.ndarray, key: float 
     if top * e > white:
         e = white / top
     return float(e)
+
+
+def add_grey_background(img: np.ndarray, miss_fraction: np.ndarray, grey_srgb: float,
+                        exposure: float) -> np.ndarray:
+    """Fill the uncovered part of each pixel with the display grey ``grey_srgb``,
+    stored as the radiance that ``exposure`` maps onto it (module docstring)."""
+    grey = float(srgb_to_linear(grey_srgb)) / exposure
+    return img + np.asarray(miss_fraction)[..., None] * grey
 
 
 def to_srgb8(linear: np.ndarray, exposure: float) -> np.ndarray:
