@@ -6,6 +6,8 @@ Sub-commands::
     stimuli synth    NAME... [--size N]      synthesise recipes into the cache
     stimuli stats    MATERIAL... [--csv F]   Table 1: σ1, σ2, σ3 and L, a, b variances
     stimuli quantize MATERIAL... --eps ...   Section 5: substitution indices, k(ε), maps
+    stimuli compress MATERIAL... --eps E | --scaling F   Section 9: LPCA vs LPCA+, Figures 13-15
+    stimuli sampling MATERIAL... --eps E | --scaling F   Section 9.2: Figure 15 maps and summary
 
 A user's mistake (a bad config key, a missing file, an unknown recipe) is one
 line on stderr naming what is wrong, and exit status 2; never a traceback.
@@ -22,13 +24,16 @@ from pathlib import Path
 import numpy as np
 
 from .btf import BTFError
+from .compress_cli import CompressError
 from .config import ConfigError, load_config
 from .materials import MaterialError, resolve_material
 from .quantize import material_name
+from .scaling_file import ScalingFileError
 
 log = logging.getLogger("stimuli")
 
-USER_ERRORS = (ConfigError, BTFError, MaterialError, FileNotFoundError)
+USER_ERRORS = (ConfigError, BTFError, MaterialError, FileNotFoundError, ScalingFileError,
+               CompressError)
 
 
 def _config(args):
@@ -201,6 +206,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("quantize", help="Section 5: substitution indices I(eps), k(eps), maps")
     quantize.add_arguments(p)
     p.set_defaults(func=quantize.run)
+
+    from . import compress_cli
+    p = sub.add_parser("compress", help="Section 9: LPCA vs LPCA+ compression (Table 4), Figure 14 "
+                                        "renders, Figure 13 manifest, Figure 15 sampling maps")
+    compress_cli.add_arguments(p)
+    p.set_defaults(func=compress_cli.run)
+    p = sub.add_parser("sampling", help="Section 9.2: preserved (i, v) pairs at each material's threshold "
+                                        "(Figure 15) and where they concentrate")
+    compress_cli.add_arguments(p, render=False)
+    p.set_defaults(func=compress_cli.run_sampling)
     return ap
 
 

@@ -165,8 +165,6 @@ def compress_btf(btf: BTF, r: int = 5, c: int = 10, index=None, max_iter: int = 
         With the compression time and the tracemalloc peak (building the data
         matrix and the fit; the memory-mapped BTF itself is not counted).
     """
-    nv, ni = btf.nv, btf.ni
-    H, W = btf.shape_xy
     if index is not None:
         index = _check_index(btf, np.asarray(index))
         kept = np.flatnonzero(index < 0)
@@ -185,13 +183,27 @@ def compress_btf(btf: BTF, r: int = 5, c: int = 10, index=None, max_iter: int = 
     peak = tracemalloc.get_traced_memory()[1] - base
     if not was_tracing:
         tracemalloc.stop()
+    return assemble(btf, model, index, seconds, int(peak))
+
+
+def assemble(btf: BTF, model: LPCAModel, index=None, seconds: float = 0.0, peak_bytes: int = 0
+             ) -> CompressionResult:
+    """A :class:`CompressionResult` of a fitted model, with its storage counted both ways.
+
+    ``index`` None: LPCA of all images; else LPCA+ of the images with ``index < 0``.
+    """
+    H, W = btf.shape_xy
+    kept = np.arange(btf.n_images) if index is None else np.flatnonzero(np.asarray(index) < 0)
+    if model.d != 3 * kept.size or model.n != H * W:
+        raise ValueError(f"model of {model.n} rows x {model.d} dims does not fit {H * W} texels x "
+                         f"{kept.size} images x 3")
     storage = dict(model.storage_bytes())
     if index is not None:
         storage["substitution_index"] = int(index.size * np.dtype(index_dtype(index.size)).itemsize)
         storage["total"] += storage["substitution_index"]
-    return CompressionResult("LPCA+" if index is not None else "LPCA", model, (nv, ni, H, W), kept,
-                             None if index is None else index.copy(), seconds, int(peak),
-                             raw_bytes(btf), storage, paper_storage(H * W, r, kept.size, c))
+    return CompressionResult("LPCA+" if index is not None else "LPCA", model, (btf.nv, btf.ni, H, W), kept,
+                             None if index is None else np.array(index), seconds, int(peak_bytes),
+                             raw_bytes(btf), storage, paper_storage(H * W, model.r, kept.size, model.c))
 
 
 def delta_e(btf: BTF, results, clip: bool = True) -> list[dict]:
@@ -227,6 +239,39 @@ def delta_e(btf: BTF, results, clip: bool = True) -> list[dict]:
     return out
 
 
+def result_row(res: CompressionResult, de: dict) -> dict:
+    """The Table 4 numbers of one result (plus time, memory, bytes) as a flat dict."""
+    return {"k": res.k, "seconds": res.seconds, "peak_MB": res.peak_bytes / 2**20,
+            "iters": res.model.n_iter, "ratio_paper": res.ratio_paper,
+            "ratio_paper_weights": res.ratio_paper_weights,
+            "ratio_bytes": res.ratio_bytes, "bytes": res.storage["total"],
+            "paper_bytes": res.paper_bytes, "dE_mean": de["mean"], "dE_p95": de["p95"]}
+
+
+def side_by_side(a: dict, b: dict, extra_lines=()) -> tuple[str, dict]:
+    """LPCA row ``a`` and LPCA+ row ``b`` (:func:`result_row`) as a table, plus their ratios."""
+    ratio = {"time": a["seconds"] / b["seconds"] if b["seconds"] > 0 else float("nan"),
+             "memory": a["peak_MB"] / b["peak_MB"] if b["peak_MB"] > 0 else float("nan"),
+             "compression_bytes": b["ratio_bytes"] / a["ratio_bytes"]}
+    lines = [f"{'':24s}{'LPCA':>14s}{'LPCA+':>14s}",
+             f"{'images k':24s}{a['k']:14d}{b['k']:14d}",
+             f"{'iterations':24s}{a['iters']:14d}{b['iters']:14d}",
+             f"{'time [s]':24s}{a['seconds']:14.2f}{b['seconds']:14.2f}",
+             f"{'peak memory [MB]':24s}{a['peak_MB']:14.1f}{b['peak_MB']:14.1f}",
+             f"{'C.R. paper formula':24s}{'1:%.0f' % a['ratio_paper']:>14s}{'1:%.0f' % b['ratio_paper']:>14s}",
+             f"{'C.R. formula+weights':24s}{'1:%.0f' % a['ratio_paper_weights']:>14s}"
+             f"{'1:%.0f' % b['ratio_paper_weights']:>14s}",
+             f"{'C.R. actual bytes':24s}{'1:%.0f' % a['ratio_bytes']:>14s}{'1:%.0f' % b['ratio_bytes']:>14s}",
+             f"{'stored bytes':24s}{a['bytes']:14d}{b['bytes']:14d}",
+             f"{'paper formula bytes':24s}{a['paper_bytes']:14d}{b['paper_bytes']:14d}",
+             f"{'dE76 mean (BTF)':24s}{a['dE_mean']:14.2f}{b['dE_mean']:14.2f}",
+             f"{'dE76 p95 (BTF)':24s}{a['dE_p95']:14.2f}{b['dE_p95']:14.2f}",
+             *extra_lines,
+             f"LPCA/LPCA+: time x{ratio['time']:.2f}, memory x{ratio['memory']:.2f}, "
+             f"LPCA+/LPCA compression (bytes) x{ratio['compression_bytes']:.2f}"]
+    return "\n".join(lines), ratio
+
+
 def compare(btf: BTF, index, r: int = 5, c: int = 10, seed: int = 0, weight_dtype=np.float32,
             max_iter: int = 50):
     """LPCA and LPCA+ side by side (Table 4 columns plus time and memory).
@@ -239,28 +284,6 @@ def compare(btf: BTF, index, r: int = 5, c: int = 10, seed: int = 0, weight_dtyp
     full = compress_btf(btf, r, c, None, max_iter, seed, weight_dtype)
     plus = compress_btf(btf, r, c, index, max_iter, seed, weight_dtype)
     des = delta_e(btf, [full, plus])
-    rows = {}
-    for res, de in zip((full, plus), des):
-        rows[res.method] = {"k": res.k, "seconds": res.seconds, "peak_MB": res.peak_bytes / 2**20,
-                            "iters": res.model.n_iter, "ratio_paper": res.ratio_paper,
-                            "ratio_paper_weights": res.ratio_paper_weights,
-                            "ratio_bytes": res.ratio_bytes, "bytes": res.storage["total"],
-                            "dE_mean": de["mean"], "dE_p95": de["p95"]}
-    a, b = rows["LPCA"], rows["LPCA+"]
-    rows["ratio"] = {"time": a["seconds"] / b["seconds"], "memory": a["peak_MB"] / b["peak_MB"],
-                     "compression_bytes": b["ratio_bytes"] / a["ratio_bytes"]}
-    lines = [f"{'':24s}{'LPCA':>14s}{'LPCA+':>14s}",
-             f"{'images k':24s}{a['k']:14d}{b['k']:14d}",
-             f"{'iterations':24s}{a['iters']:14d}{b['iters']:14d}",
-             f"{'time [s]':24s}{a['seconds']:14.2f}{b['seconds']:14.2f}",
-             f"{'peak memory [MB]':24s}{a['peak_MB']:14.1f}{b['peak_MB']:14.1f}",
-             f"{'C.R. paper formula':24s}{'1:%.0f' % a['ratio_paper']:>14s}{'1:%.0f' % b['ratio_paper']:>14s}",
-             f"{'C.R. formula+weights':24s}{'1:%.0f' % a['ratio_paper_weights']:>14s}"
-             f"{'1:%.0f' % b['ratio_paper_weights']:>14s}",
-             f"{'C.R. actual bytes':24s}{'1:%.0f' % a['ratio_bytes']:>14s}{'1:%.0f' % b['ratio_bytes']:>14s}",
-             f"{'stored bytes':24s}{a['bytes']:14d}{b['bytes']:14d}",
-             f"{'dE76 mean':24s}{a['dE_mean']:14.2f}{b['dE_mean']:14.2f}",
-             f"{'dE76 p95':24s}{a['dE_p95']:14.2f}{b['dE_p95']:14.2f}",
-             f"LPCA/LPCA+: time x{rows['ratio']['time']:.2f}, memory x{rows['ratio']['memory']:.2f}, "
-             f"LPCA+/LPCA compression (bytes) x{rows['ratio']['compression_bytes']:.2f}"]
-    return "\n".join(lines), rows
+    rows = {res.method: result_row(res, de) for res, de in zip((full, plus), des)}
+    text, rows["ratio"] = side_by_side(rows["LPCA"], rows["LPCA+"])
+    return text, rows

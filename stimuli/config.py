@@ -118,12 +118,39 @@ class RenderConfig:
 
 
 @dataclass(frozen=True)
+class CompressConfig:
+    """``stimuli compress`` (Section 9: LPCA vs LPCA+, Table 4, Figures 13-15)."""
+    #: Clusters and PCA components per cluster (the paper: 5 and 10).
+    r: int = field(default=5, metadata=_check(lo=1, hi=256))
+    c: int = field(default=10, metadata=_check(lo=0))
+    #: Upper bound on refit-and-reassign iterations of the local PCA.
+    max_iter: int = field(default=50, metadata=_check(lo=0))
+    #: Seed of the k-means++ initialisation.
+    seed: int = field(default=0, metadata=_check(lo=0))
+    #: Storage type of the per-texel PCA weights.
+    weights: str = field(default="float32", metadata=_check(choices=("float32", "float16")))
+    #: Threshold ε (L*) when neither --eps nor --scaling nor ``scaling`` is given.
+    eps: float = field(default=6.0, metadata=_check(lo=0.0))
+    #: Scaling file of the analysis (εσ = s·σ3, capped); "" = use ``eps``.
+    scaling: str = ""
+    #: Illumination of the scaling file to use; "" = the mean over its illuminations.
+    illumination: str = ""
+    #: Scene of the Figure 14 panel and of the ΔE on rendered stimuli.
+    scene: str = "tablecloth/point"
+    #: Scenes of the LPCA-vs-LPCA+ pairs in the manifest (Figure 13's experiment).
+    experiment_scenes: tuple[str, ...] = ("sphere/point", "sphere/grace", "sphere/grassplain")
+    #: Half-angle around the specular direction of the sampling summary (Figure 15), degrees.
+    near_specular_deg: float = field(default=30.0, metadata=_check(lo=0.0, lo_open=True, hi=180.0))
+
+
+@dataclass(frozen=True)
 class Config:
     output: OutputConfig = OutputConfig()
     materials: MaterialsConfig = MaterialsConfig()
     statistics: StatisticsConfig = StatisticsConfig()
     quantize: QuantizeConfig = QuantizeConfig()
     render: RenderConfig = RenderConfig()
+    compress: CompressConfig = CompressConfig()
     #: Illumination name → environment map: a procedural map
     #: (``interior_windows``, ``sky_grass``) or an ``.hdr``/``.exr`` file.
     #: ``point`` is always the point light.
