@@ -117,3 +117,70 @@ def test_compare_and_delta_e():
     got = delta_e(b, [res])[0]
     assert got["mean"] == pytest.approx(de.mean(), rel=1e-9)
     assert abs(got["p95"] - np.percentile(de, 95)) <= 2.0 / 256
+
+
+def test_clustering_never_does_worse_than_one_cluster():
+    # each cluster's PCA is the best affine c-subspace for its rows, so any partition
+    # reconstructs at least as well as the one global PCA: r clusters <= 1 cluster
+    b = _btf(H=8, W=8, seed=3)
+    X = data_matrix(b)
+    from stimuli.lpca import lpca_fit
+    one = lpca_fit(X, r=1, c=3)
+    for r in (2, 3, 5):
+        m = lpca_fit(X, r=r, c=3, seed=r)
+        assert m.errors[0] <= one.errors[-1] * (1 + 1e-9)
+        assert m.errors[-1] <= m.errors[0] and np.all(np.diff(m.errors) <= 0)
+    # on this data (3 BRDF groups x a per-texel albedo scale: rank 1 per group) three
+    # clusters of one component leave only the noise, one cluster does not
+    one_c1 = lpca_fit(X, r=1, c=1)
+    three = min(lpca_fit(X, r=3, c=1, seed=s).errors[-1] for s in range(3))
+    assert three < 0.1 * one_c1.errors[-1]
+
+
+def test_assemble_recounts_storage_and_rejects_a_foreign_model():
+    from stimuli.compress import assemble
+    b = _btf()
+    I = _index(b)
+    plus = compress_btf(b, 2, 4, index=I)
+    again = assemble(b, plus.model, I, plus.seconds, plus.peak_bytes)
+    assert again.storage == plus.storage and again.paper_bytes == plus.paper_bytes
+    assert np.array_equal(again.kept, plus.kept) and again.method == "LPCA+"
+    with pytest.raises(ValueError, match="does not fit"):
+        assemble(b, plus.model, None)
+
+
+def test_compression_cache_round_trip(tmp_path):
+    from stimuli.compress_cache import cached_compress, compression_key
+    b = _btf()
+    I = _index(b)
+    res, de, hit = cached_compress(b, I, r=2, c=4, cache_dir=tmp_path)
+    assert not hit and list((tmp_path / "compress").glob("*.npz"))
+    res2, de2, hit2 = cached_compress(b, I, r=2, c=4, cache_dir=tmp_path)
+    assert hit2 and de2 == de and res2.seconds == res.seconds and res2.peak_bytes == res.peak_bytes
+    assert res2.storage == res.storage and res2.ratio_paper == res.ratio_paper
+    for v in range(b.nv):
+        assert np.array_equal(res2.reconstruct_view(v), res.reconstruct_view(v))
+    # every input is in the key: r, the index, LPCA vs LPCA+
+    keys = {compression_key("h", I, 2, 4, 50, 0, np.float32), compression_key("h", I, 3, 4, 50, 0, np.float32),
+            compression_key("h", None, 2, 4, 50, 0, np.float32),
+            compression_key("h", np.where(I == I.max(), -1, I), 2, 4, 50, 0, np.float32),
+            compression_key("h", I, 2, 4, 50, 0, np.float16)}
+    assert len(keys) == 5
+    # a damaged entry is recomputed, not trusted
+    for f in (tmp_path / "compress").glob("*.npz"):
+        f.write_bytes(b"junk")
+    res3, _, hit3 = cached_compress(b, I, r=2, c=4, cache_dir=tmp_path)
+    assert not hit3 and res3.k == res.k
+
+
+def test_reconstructed_btf_restores_through_the_index():
+    from stimuli.render.compression import reconstructed_btf
+    b = _btf()
+    I = _index(b)
+    plus = compress_btf(b, 2, 4, index=I)
+    rb = reconstructed_btf(b, plus)
+    assert rb.images.shape == b.images.shape and rb.images.dtype == np.float32
+    assert rb.images.min() >= 0
+    flat = rb.flat_images()
+    for m in np.flatnonzero(I >= 0):
+        assert np.array_equal(flat[m], flat[I[m]])
