@@ -10,21 +10,28 @@ full BTF, mean and 95th percentile.  The last lines give LPCA/LPCA+ time and
 memory ratios (the paper: about 4× and 3×) and the compression ratios (the
 paper: 1:125–1:319 for LPCA+ against 1:48 for LPCA at 100×100 texels).
 
-Materials: the cached synthetic ones (``cache/materials/*.btf``, 64×64 texels,
-81×81 images) when they exist, since synthesising them takes Mitsuba and
-minutes; otherwise a real-like random BTF made here (height-field shading,
-parallax, coloured albedo; 64×64, 81×81).  The substitution index comes from
-:func:`stimuli.quantize.quantize_btf` (cached under ``cache/quantize``).
+Materials: by default two of the eight, ``impalla`` and ``wood_dark`` (the
+largest and the smallest σ3, so the largest and the smallest k at their
+threshold), which keeps one run at a few minutes on two cores (one LPCA of
+4096 texels × 19 683 values takes 1–3 minutes); ``--all`` runs the eight
+default materials of ``config/default.toml``.  They are resolved like
+``stimuli`` does (cache ``cache/materials``, synthesised when missing; point
+``--cache-dir`` at another project's cache to reuse its materials);
+``--synthetic`` uses a real-like random BTF made here instead.  The threshold
+is ``--eps`` for every material, or εσ = s·σ3 of ``--scaling FILE`` (the
+analysis' scaling.json, mean over its illuminations), as Section 9 uses the
+thresholds.  The index comes from :func:`stimuli.quantize.quantize_btf`
+(cached); the compressions are always recomputed (this is their timing).
 
-    .venv/bin/python bench/compress.py [--materials alu wool] [--eps 6] [--r 5] [--c 10]
+    .venv/bin/python bench/compress.py [--materials alu wool | --all] [--eps 6 | --scaling F] [--r 5] [--c 10]
 """
 from __future__ import annotations
 
 import argparse
-import glob
 import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -32,7 +39,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.join(HERE, "..")
 sys.path.insert(0, ROOT)
 
-from stimuli import btf as btf_mod  # noqa: E402
 from stimuli.btf import BTF  # noqa: E402
 from stimuli.compress import compare  # noqa: E402
 from stimuli.config import load_config  # noqa: E402
@@ -73,54 +79,72 @@ def real_like_btf(size: int = 64, seed: int = 0) -> BTF:
     return BTF(imgs, lights, views, {"source": "bench/compress real_like_btf", "seed": seed})
 
 
-def materials(names, cache_dir):
-    found = sorted(glob.glob(os.path.join(cache_dir, "materials", "*.btf")))
-    if not found:
-        print("no cached materials: using a real-like random BTF (64x64, 81x81)")
-        yield "real_like", real_like_btf()
-        return
-    for p in found:
-        name = os.path.basename(p).split("-")[0]
-        if not names or name in names:
-            yield name, btf_mod.load(p)
+DEFAULT_SUBSET = ("impalla", "wood_dark")
+
+
+def materials(names, cfg, cache_dir):
+    from stimuli.materials import resolve_material
+    for name in names:
+        yield name, resolve_material(name, cfg.materials, cache_dir, progress=False)
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--materials", nargs="*", default=None, help="names (default: all cached)")
-    ap.add_argument("--eps", type=float, default=6.0, help="threshold of the index (default 6)")
+    ap.add_argument("--materials", nargs="*", default=None,
+                    help=f"names (default: {' '.join(DEFAULT_SUBSET)})")
+    ap.add_argument("--all", action="store_true", help="the eight default materials of the config")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--eps", type=float, default=6.0, help="threshold of the index (default 6)")
+    g.add_argument("--scaling", default=None, help="scaling.json: each material at its eps_sigma")
     ap.add_argument("--r", type=int, default=5)
     ap.add_argument("--c", type=int, default=10)
     ap.add_argument("--max-iter", type=int, default=50)
     ap.add_argument("--float16-weights", action="store_true")
     ap.add_argument("--synthetic", action="store_true", help="use the real-like random BTF only")
+    ap.add_argument("--cache-dir", default=os.path.join(ROOT, "cache"))
     args = ap.parse_args()
     cfg = load_config(os.path.join(ROOT, "config", "default.toml"))
-    cache_dir = os.path.join(ROOT, "cache")
-    eps_list = sorted(set(cfg.quantize.eps) | {args.eps})  # the config's list hits the cache
+    cache_dir = Path(args.cache_dir)
+    scaling = None
+    if args.scaling:
+        from stimuli.scaling_file import load_scaling
+        scaling = load_scaling(args.scaling)
     wdt = np.float16 if args.float16_weights else np.float32
-    gen = [("real_like", real_like_btf())] if args.synthetic else materials(args.materials, cache_dir)
+    names = list(cfg.materials.names) if args.all else (args.materials or list(DEFAULT_SUBSET))
+    gen = [("real_like", real_like_btf())] if args.synthetic else materials(names, cfg, cache_dir)
     summary = []
     for name, btf in gen:
         t0 = time.perf_counter()
+        eps = args.eps
+        if scaling is not None:
+            from stimuli.statistics import btf_statistics
+            eps = scaling.eps_sigma(btf_statistics(btf.images).sigma3)
+        # the config's list hits the cache of `make stimuli`
+        eps_list = sorted(set(cfg.quantize.eps)) if eps in cfg.quantize.eps else [eps]
         q = quantize_btf(btf, eps_list, cfg.quantize.eta, cache_dir=cache_dir)
-        I = q.index_for(args.eps)
+        I = q.index_for(eps)
         tq = time.perf_counter() - t0
         H, W = btf.shape_xy
-        print(f"\n=== {name}: {H}x{W} texels, {btf.ni}x{btf.nv} images, eps = {args.eps:g}, "
+        print(f"\n=== {name}: {H}x{W} texels, {btf.ni}x{btf.nv} images, eps = {eps:.3g}, "
               f"eta = {cfg.quantize.eta:g}, r = {args.r}, c = {args.c} "
               f"(index {'cached' if q.from_cache else 'computed'} in {tq:.1f} s)")
         text, rows = compare(btf, I, args.r, args.c, weight_dtype=wdt, max_iter=args.max_iter)
         print(text, flush=True)
-        summary.append((name, rows))
-    print("\nsummary: material, k, time LPCA/LPCA+, memory LPCA/LPCA+, C.R. LPCA | LPCA+ "
+        summary.append((name, eps, rows))
+    print("\nsummary: material, eps, k, time LPCA/LPCA+, memory LPCA/LPCA+, C.R. LPCA | LPCA+ "
           "(formula, formula+weights, bytes), dE mean LPCA | LPCA+")
-    for name, rows in summary:
+    for name, eps, rows in summary:
         a, b, rt = rows["LPCA"], rows["LPCA+"], rows["ratio"]
-        print(f"{name:14s} k={b['k']:5d}  time x{rt['time']:.2f}  mem x{rt['memory']:.2f}  "
+        print(f"{name:14s} eps={eps:4.2f} k={b['k']:5d}  time x{rt['time']:.2f}  mem x{rt['memory']:.2f}  "
               f"1:{a['ratio_paper']:.0f} 1:{a['ratio_paper_weights']:.0f} 1:{a['ratio_bytes']:.0f} | "
               f"1:{b['ratio_paper']:.0f} 1:{b['ratio_paper_weights']:.0f} 1:{b['ratio_bytes']:.0f}  "
               f"dE {a['dE_mean']:.2f} | {b['dE_mean']:.2f}")
+    if summary:
+        tr = [r["ratio"]["time"] for _, _, r in summary]
+        mr = [r["ratio"]["memory"] for _, _, r in summary]
+        print(f"geometric mean over {len(summary)}: time x{np.exp(np.mean(np.log(tr))):.2f}, "
+              f"memory x{np.exp(np.mean(np.log(mr))):.2f} (the paper: about 4x and 3x; "
+              f"C.R. 1:125-1:319 against 1:48 at 100x100 texels)")
 
 
 if __name__ == "__main__":

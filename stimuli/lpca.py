@@ -69,7 +69,11 @@ from scipy.linalg.blas import dsyrk
 from scipy.sparse.linalg import eigsh
 
 #: Clusters up to this many rows take a dense eigendecomposition; larger ones Lanczos.
-DENSE_EIGH_MAX = 1000
+#: Only c = 10 eigenpairs are needed, and the dense route pays a full tridiagonal
+#: reduction: measured on the LPCA+ of a 64×64-texel material (4096 × 1656, clusters
+#: of 500–1500 rows, 2 loaded cores) 0.77 s per dense solve against ~0.15 s Lanczos,
+#: 77 s → 25 s for the whole fit, with identical labels (it was 1000 before).
+DENSE_EIGH_MAX = 64
 #: Eigenvalues below this fraction of the largest are treated as zero (rank deficiency).
 RANK_TOL = 1e-10
 #: Blocks of columns (dims) when X is converted to float64 piecewise.
@@ -291,10 +295,10 @@ class _GramBackend:
         self.diag = np.diag(G).copy()
 
     def sqdist_to(self, s):
-        return np.maximum(self.diag + self.diag[s] - 2.0 * self.G[:, s], 0.0)
+        return np.maximum(self.diag + self.diag[s] - 2.0 * self.G[s], 0.0)  # G symmetric: row s
 
     def fit(self, rows, c, seed):
-        G_SS = self.G[np.ix_(rows, rows)]
+        G_SS = self.G[rows][:, rows]
         rm = G_SS.mean(axis=0)
         Gc = G_SS - rm[None, :] - rm[:, None] + rm.mean()
         Gc = 0.5 * (Gc + Gc.T)
@@ -305,10 +309,12 @@ class _GramBackend:
 
     def errors(self, model):
         rows, B = model
-        h = self.G[:, rows]                     # X X_Sᵀ
-        xmu = h.mean(axis=1)                    # X μ
+        # G is exactly symmetric, so X X_Sᵀ = G[:, S] = G[S]ᵀ; gathering whole rows
+        # is a memcpy per row, the column gather was the fit's largest cost (0.19 s a call)
+        hT = self.G[rows]                       # (X X_Sᵀ)ᵀ
+        xmu = hT.mean(axis=0)                   # X μ
         mumu = xmu[rows].mean()                 # μ·μ
-        P = h @ B                               # X E
+        P = hT.T @ B                            # X E
         muE = P[rows].mean(axis=0)              # μᵀ E
         P -= muE
         xc2 = self.diag - 2.0 * xmu + mumu

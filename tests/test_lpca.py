@@ -97,3 +97,17 @@ def test_choose_path_follows_cost_model():
     assert choose_path(4096, 19683, 5, 10) == "gram"   # LPCA of a 64x64, 81x81 BTF
     assert choose_path(4096, 198, 5, 10) == "cov"      # few images: d x d covariances
     assert choose_path(50, 30, 5, 4) == "cov"
+
+
+@pytest.mark.parametrize("path", ["cov", "gram"])
+def test_lanczos_and_dense_eigensolvers_give_the_same_fit(path, monkeypatch):
+    # DENSE_EIGH_MAX only picks the solver of the c leading eigenpairs: the fit must not change
+    from stimuli import lpca
+    X = _clustered(n=150, d=60 if path == "cov" else 200, groups=3, seed=5, noise=1.0)
+    monkeypatch.setattr(lpca, "DENSE_EIGH_MAX", 10_000)
+    dense = lpca_fit(X, r=3, c=4, seed=2, path=path)
+    monkeypatch.setattr(lpca, "DENSE_EIGH_MAX", 8)
+    lanczos = lpca_fit(X, r=3, c=4, seed=2, path=path)
+    assert np.array_equal(dense.labels, lanczos.labels) and dense.n_iter == lanczos.n_iter
+    assert np.allclose(dense.errors, lanczos.errors, rtol=1e-9)
+    assert np.allclose(dense.reconstruct(), lanczos.reconstruct(), atol=1e-4)
