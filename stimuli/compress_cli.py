@@ -328,13 +328,15 @@ def run(args) -> int:
         a, b = result_row(full, de_f), result_row(plus, de_p)
         extra = []
         if rd:
-            extra = [f"{'dE76 mean (' + fig_scene + ')':24s}{rd['LPCA']['mean']:14.2f}{rd['LPCA+']['mean']:14.2f}",
+            extra = [f"{'dE76 mean (render)':24s}{rd['LPCA']['mean']:14.2f}{rd['LPCA+']['mean']:14.2f}",
                      f"{'  LPCA+ vs LPCA':24s}{'':14s}{rd['LPCA+ vs LPCA']['mean']:14.2f}"]
         text, ratio = side_by_side(a, b, extra)
         cached = " (compressions from cache: time and memory as measured then)" if (c_f and c_p) else ""
         H, W = p.btf.shape_xy
         texts.append(f"=== {p.label}: {H}x{W} texels, {p.btf.ni}x{p.btf.nv} images, eps = {p.eps:.3g} "
-                     f"[{p.eps_source}], r = {cc.r}, c = {cc.c}{cached}\n{text}")
+                     f"[{p.eps_source}], r = {cc.r}, c = {cc.c}{cached}"
+                     + (f"\n(render: the {fig_scene} stimuli, displayed sRGB, object pixels)" if rd else "")
+                     + f"\n{text}")
         summary.append(f"{p.label:16s} eps {p.eps:5.2f} k {plus.k:5d}  time x{ratio['time']:.2f}  "
                        f"mem x{ratio['memory']:.2f}  C.R. 1:{full.ratio_paper:.0f} | 1:{plus.ratio_paper:.0f} "
                        f"(formula), 1:{full.ratio_bytes:.0f} | 1:{plus.ratio_bytes:.0f} (bytes)  "

@@ -141,12 +141,12 @@ def summary_csv(summaries: dict, eps: dict) -> tuple[str, str]:
 def format_summary(summaries: dict, eps: dict) -> str:
     """A plain-text table: one line per material."""
     lines = [f"{'material':16s}{'eps':>7s}{'k':>7s}{'near spec.':>12s}{'uniform':>9s}{'enrich.':>9s}"
-             f"{'p':>10s}  label   preserved density by view ring (theta 0..75, relative)"]
+             f"{'p':>10s}  label    preserved density by view ring (theta 0..75, relative)"]
     for name, s in summaries.items():
         rings = " ".join(f"{r['relative']:.2f}" for r in s["rings"]["view"])
         lines.append(f"{name:16s}{float(eps[name]):7.2f}{s['k']:7d}{s['frac_near_preserved']:12.3f}"
                      f"{s['frac_near_uniform']:9.3f}{s['enrichment']:9.2f}{s['p_value']:10.2g}  "
-                     f"{s['label']:8s}{rings}")
+                     f"{s['label']:9s}{rings}")
     return "\n".join(lines)
 
 
@@ -170,7 +170,7 @@ def plot_sampling(indices: dict, summaries: dict, eps: dict, ni: int, nv: int, m
         ax.imshow(map_image(indices[name], ni, nv), interpolation="nearest",
                   extent=(-0.5, nv - 0.5, ni - 0.5, -0.5))
         ax.set_title(f"{name}\nε = {float(eps[name]):.2g}, k = {summaries[name]['k']}", fontsize=8)
-        ax.set_xlabel("view v", fontsize=7)
+        ax.set_xlabel("view v" if j >= n - cols else "", fontsize=7)
         ax.set_ylabel("illumination i" if j % cols == 0 else "", fontsize=7)
         ax.tick_params(labelsize=6)
     fig.suptitle("Preserved (i, v) pairs (black) at each material's threshold (Figure 15)", fontsize=9)
