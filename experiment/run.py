@@ -422,4 +422,24 @@ def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str,
                                   onset=clock, pause_s=tm.pause_s))
                     clock += tm.timeout_s if timed_out else rt
             written.append(f.path)
+    _write_predictions(out_dir, model, model_name, rows)
     return written
+
+
+def _write_predictions(out_dir: Path, model, model_name: str, rows) -> Path | None:
+    """``predicted_thresholds.csv`` beside simulated session files: the 25 % threshold
+    each condition's model predicts, which ``analyze`` shows beside the fitted ones."""
+    if not hasattr(model, "predicted_thresholds"):
+        return None
+    from .simulate import WeibullModel
+    # the image model knows its rows (and their image differences) already
+    pred = model.predicted_thresholds(rows) if isinstance(model, WeibullModel) else model.predicted_thresholds()
+    from stimuli.atomic import atomic_write_text
+    lines = ["material,object,illumination,eps_hat,status,model"]
+    for (m, o, i), (value, status) in sorted(pred.items()):
+        lines.append(f"{m},{o},{i},{float(value)!r},{status},{model_name}")
+    return atomic_write_text(Path(out_dir) / PREDICTIONS_FILE, "\n".join(lines) + "\n")
+
+
+#: Written by ``experiment simulate`` beside its session files, read by ``analyze``.
+PREDICTIONS_FILE = "predicted_thresholds.csv"

@@ -63,6 +63,20 @@ class WeibullModel:
         scales = np.exp(rng.normal(0.0, spread, size=n)) if spread > 0 else np.ones(n)
         return [WeibullObserver(self.sim, float(s)) for s in scales]
 
+    def predicted_thresholds(self, rows) -> dict:
+        """``{(material, object, illumination): (ε̂, status)}``: the 25 % threshold
+        (equation 5) of the median observer's ψ per condition, what a pilot's
+        analysis should recover."""
+        from analysis.psychometric import threshold
+        x_max = max((float(r["eps"]) for r in rows), default=None)
+        out = {}
+        for r in rows:
+            key = (r["material"], r["object"], r["illumination"])
+            if key not in out:
+                t = threshold(0.25, *self.sim.params_for(*key), x_max=x_max)
+                out[key] = (float(t.value), t.status)
+        return out
+
 
 def load_model(name: str, cfg, manifest_path, rows):
     """The model ``name`` for the stimuli ``rows`` of ``manifest_path``; ``cfg`` is the ExperimentConfig."""
