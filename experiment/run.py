@@ -427,7 +427,7 @@ def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str,
 
 
 def _write_predictions(out_dir: Path, model, model_name: str, rows) -> Path | None:
-    """``predicted_thresholds.csv`` beside simulated session files: the 25 % threshold
+    """``model/predicted_thresholds.csv`` beside simulated session files: the 25 % threshold
     each condition's model predicts, which ``analyze`` shows beside the fitted ones."""
     if not hasattr(model, "predicted_thresholds"):
         return None
@@ -441,5 +441,6 @@ def _write_predictions(out_dir: Path, model, model_name: str, rows) -> Path | No
     return atomic_write_text(Path(out_dir) / PREDICTIONS_FILE, "\n".join(lines) + "\n")
 
 
-#: Written by ``experiment simulate`` beside its session files, read by ``analyze``.
-PREDICTIONS_FILE = "predicted_thresholds.csv"
+#: Written by ``experiment simulate`` in a sub-folder of its output (so that a
+#: glob ``*.csv`` of the session files does not take it in), read by ``analyze``.
+PREDICTIONS_FILE = "model/predicted_thresholds.csv"

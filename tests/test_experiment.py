@@ -305,7 +305,7 @@ def test_simulated_sessions_have_the_session_file_format(study, capsys):
     assert {r["observer"] for r in all_rows} == {"simulated:weibull"}
     # the thresholds the observers' psychometric functions imply, for the analysis report
     from analysis.psychometric import threshold
-    pred = (root / "results" / "simulated" / "predicted_thresholds.csv").read_text().splitlines()[1:]
+    pred = (root / "results" / "simulated" / "model" / "predicted_thresholds.csv").read_text().splitlines()[1:]
     m, o, i, value, status, model = pred[0].split(",")
     from experiment.config import load_experiment_config
     sim = load_experiment_config(cfg).simulate
@@ -363,7 +363,7 @@ def test_image_observers_write_the_same_files_and_compare_each_pair_once(study, 
     assert len(files) == 4
     rows = [r for f in files for r in read_rows(f)]
     assert {r["observer"] for r in rows} == {"simulated:image"}
-    pred = (root / "results" / "simulated" / "predicted_thresholds.csv").read_text().splitlines()
+    pred = (root / "results" / "simulated" / "model" / "predicted_thresholds.csv").read_text().splitlines()
     assert pred[0] == "material,object,illumination,eps_hat,status,model"
     assert len(pred) == 1 + 2 and all(line.endswith(",image") for line in pred[1:])   # 2 conditions
     assert len(rows) == 2 * len(read_manifest(root / "manifest.csv"))
