@@ -1,25 +1,75 @@
 """``analyze``: Weibull fits, 25 % thresholds, correlations and the scaling s (Sections 6–8).
 
-The analysis stage is built after the experiment runner; until it lands this
-command only documents itself and says so.
+    analyze results/*.csv [--manifest M] [--out DIR] [--skip-bad] [--config F] [--scaling FILE]
+
+Reads and validates the session files, fits a psychometric function to every
+material × object × illumination (and the pooled ones of Figures 7 and 8),
+bootstraps ε̂ at ψ = 0.25, 0.5, 0.75, correlates σ1–σ3 of the manifest with
+ε̂, fits the scaling s and εσ = s·σ3 (or, with ``--scaling``, validates a saved
+one), and writes tables, figures and ``report.html`` to the output folder
+(see :mod:`analysis.pipeline`).  A bad input file stops everything with its
+name, row and column unless ``--skip-bad`` is given.  Exit status 2 on user
+errors, without a traceback.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import logging
 import sys
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="analyze", description=__doc__.split("\n\n")[0])
-    ap.add_argument("results", nargs="*", metavar="CSV", help="results/*.csv files of the experiment")
+    ap = argparse.ArgumentParser(prog="analyze", description=__doc__.split("\n\n")[0],
+                                 epilog="Settings: the [analysis] table of --config (default config/analysis.toml).")
+    ap.add_argument("results", nargs="+", metavar="CSV", help="session files of the experiment (results/*.csv)")
+    ap.add_argument("--manifest", metavar="M", help="stimuli manifest (default: the one named in the files)")
+    ap.add_argument("--out", metavar="DIR", default="results/analysis", help="output folder (default: %(default)s)")
+    ap.add_argument("--skip-bad", action="store_true", help="analyse the good files when some are bad")
+    ap.add_argument("--config", metavar="F", help="TOML file with an [analysis] table")
+    ap.add_argument("--scaling", metavar="FILE",
+                    help="validate against this saved scaling.json instead of fitting s (Section 8)")
+    ap.add_argument("--n-boot", type=int, metavar="B", help="bootstrap refits per fit (overrides the config)")
+    ap.add_argument("--workers", type=int, metavar="N", help="worker processes (0 = one per core)")
+    ap.add_argument("--no-figures", action="store_true", help="tables and report without figures")
+    ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar, warnings only")
     return ap
 
 
 def main(argv=None) -> int:
-    build_parser().parse_args(argv)
-    print("analyze: the analysis stage is not built yet (see the project's open issues); "
-          "nothing was analysed", file=sys.stderr)
-    return 2
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, format="analyze: %(message)s",
+                        stream=sys.stderr, force=True)
+    from stimuli.config import ConfigError
+
+    from .config import load_analysis_config
+    from .data import DataError
+    from .pipeline import AnalysisError, analyze
+    from .scalingfile import ScalingFileError, load_scaling
+    try:
+        cfg = load_analysis_config(args.config)
+        over = {}
+        if args.n_boot is not None:
+            if args.n_boot < 0:
+                raise AnalysisError("--n-boot must be >= 0")
+            over["n_boot"] = args.n_boot
+        if args.workers is not None:
+            if args.workers < 0:
+                raise AnalysisError("--workers must be >= 0")
+            over["workers"] = args.workers
+        cfg = dataclasses.replace(cfg, **over)
+        saved = load_scaling(args.scaling) if args.scaling else None
+        res = analyze(args.results, args.out, cfg, manifest=args.manifest, skip_bad=args.skip_bad,
+                      saved_scaling=saved, progress=not args.quiet and sys.stderr.isatty(),
+                      figures=not args.no_figures)
+    except (DataError, AnalysisError, ConfigError, ScalingFileError) as e:
+        print(f"analyze: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("analyze: interrupted", file=sys.stderr)
+        return 130
+    print(f"analyze: wrote {len(res.written)} files to {res.out_dir}; report: {res.report}")
+    return 0
 
 
 if __name__ == "__main__":

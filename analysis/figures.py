@@ -1,0 +1,275 @@
+"""The figures of ``analyze`` as PNG bytes (matplotlib, Agg backend: no display needed).
+
+* :func:`fig_conditions` — psychometric curves with data points and 95 % CI
+  bars at ψ = 0.25 per material, one curve per illumination, the pooled fit in
+  black (Figure 8);
+* :func:`fig_pooled` — the fits pooled over materials per scene, with 68 %
+  intervals at ψ = 0.25, 0.5, 0.75 (Figure 7);
+* :func:`fig_thresholds` — ε̂ at 0.25 per material and scene with 95 % bars;
+* :func:`fig_scaling` — measured ε̂ beside εσ = s·σ3 per illumination and on
+  average, with kA and σ3 (Figures 9 and 11);
+* :func:`fig_compression` — mean response ± 2 SE per material and
+  illumination against the 25 % criterion (Figure 13);
+* :func:`fig_observers` — per-observer ε̂ at 0.25 per scene.
+
+matplotlib is imported inside each function, so ``import analysis`` stays light.
+"""
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+
+from .psychometric import psi
+
+_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    _plt().close(fig)
+    return buf.getvalue()
+
+
+def _curve(ax, rec, x_max, colour, label, lw=1.5, ls="-", ci_levels=(0.25,), coverage="ci95", points=True):
+    g = rec.group
+    if points and len(g.x):
+        p = g.k / np.maximum(g.n, 1)
+        ax.scatter(g.x, p, s=12 + 60 * g.n / max(g.n.max(), 1), color=colour, alpha=0.6, edgecolor="none")
+    if rec.ok:
+        xs = np.linspace(0.0, x_max, 300)
+        ax.plot(xs, psi(xs, rec.alpha, rec.beta, rec.gamma, rec.lam, rec.family), color=colour, lw=lw, ls=ls,
+                label=label)
+        for pl in ci_levels:
+            t = rec.threshold(pl)
+            lo, hi = t[coverage]
+            if t["status"] in ("ok", "extrapolated", "below") and math.isfinite(t["value"]):
+                if math.isfinite(lo):
+                    ax.plot([lo, min(hi, x_max) if math.isfinite(hi) else x_max], [pl, pl], color=colour, lw=3,
+                            alpha=0.45, solid_capstyle="butt")
+                ax.plot([t["value"]], [pl], marker="|", color=colour, ms=10)
+    else:
+        ax.plot([], [], color=colour, ls=":", label=f"{label} (no fit)")
+
+
+def _x_max(recs):
+    xm = [float(r.group.x.max()) for r in recs if len(r.group.x)]
+    return 1.1 * max(xm) if xm else 1.0
+
+
+def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "") -> bytes:
+    """One panel per material: data, fit and 95 % bar at ψ = 0.25 per illumination (Figure 8)."""
+    plt = _plt()
+    cond = [r for r in records if r.group.level == "condition" and r.group.object == obj]
+    mats = sorted({r.group.material for r in cond})
+    illums = sorted({r.group.illumination for r in cond})
+    ncol = min(4, len(mats)) or 1
+    nrow = math.ceil(len(mats) / ncol) or 1
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False, sharey=True)
+    x_max = _x_max(cond)
+    for ax, m in zip(axes.flat, mats):
+        for j, ill in enumerate(illums):
+            for r in cond:
+                if r.group.material == m and r.group.illumination == ill:
+                    _curve(ax, r, x_max, _COLOURS[j % len(_COLOURS)], ill)
+        if pooled and m in pooled:
+            _curve(ax, pooled[m], x_max, "black", "all (pooled)", lw=2.0, points=False)
+        ax.axhline(0.25, color="grey", lw=0.6, ls="--")
+        ax.set_title(m, fontsize=9)
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_xlim(0, x_max)
+    for ax in axes.flat[len(mats):]:
+        ax.axis("off")
+    for ax in axes[-1]:
+        ax.set_xlabel("ε")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("P(yes)")
+    axes.flat[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(title or f"{obj}: psychometric functions per material (bars: 95 % CI of ε̂ at 0.25)", fontsize=10)
+    return _png(fig)
+
+
+def fig_pooled(records, scaling_object: str = "sphere") -> bytes:
+    """Fits pooled over materials: per illumination on the scaling object, per object under the
+    illumination that most objects share (Figure 7); bars: 68 % CIs at 0.25, 0.5, 0.75."""
+    plt = _plt()
+    scenes = [r for r in records if r.group.level == "scene"]
+    panels = []
+    on_obj = [r for r in scenes if r.group.object == scaling_object]
+    if on_obj:
+        panels.append((f"{scaling_object}: illuminations", on_obj, lambda r: r.group.illumination))
+    counts = {}
+    for r in scenes:
+        counts.setdefault(r.group.illumination, set()).add(r.group.object)
+    if counts:
+        ill = max(sorted(counts), key=lambda i: len(counts[i]))
+        if len(counts[ill]) > 1:
+            panels.append((f"{ill}: objects", [r for r in scenes if r.group.illumination == ill],
+                           lambda r: r.group.object))
+    if not panels:
+        panels.append(("scenes", scenes, lambda r: f"{r.group.object}/{r.group.illumination}"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.8), squeeze=False, sharey=True)
+    x_max = _x_max(scenes)
+    for ax, (title, recs, lab) in zip(axes[0], panels):
+        for j, r in enumerate(sorted(recs, key=lab)):
+            _curve(ax, r, x_max, _COLOURS[j % len(_COLOURS)], lab(r), ci_levels=(0.25, 0.5, 0.75), coverage="ci68")
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("ε")
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_xlim(0, x_max)
+        ax.legend(fontsize=8, loc="lower right")
+    axes[0, 0].set_ylabel("P(yes), all materials")
+    fig.suptitle("Psychometric functions pooled over materials (bars: 68 % CIs)", fontsize=10)
+    return _png(fig)
+
+
+def _bar_value(t):
+    """Height and marker of a threshold in bar charts: below → 0, above/undefined → none."""
+    st = t["status"]
+    if st == "below":
+        return 0.0, "below"
+    if st in ("ok", "extrapolated") and math.isfinite(t["value"]):
+        return t["value"], st
+    return float("nan"), st
+
+
+def fig_thresholds(records, scenes) -> bytes:
+    """ε̂ at 0.25 per material (groups) and scene (bars), 95 % bootstrap bars."""
+    plt = _plt()
+    cond = {(r.group.material, r.group.object, r.group.illumination): r for r in records if r.group.level == "condition"}
+    mats = sorted({m for m, _, _ in cond})
+    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(mats) * max(1, len(scenes)) / 3), 3.8))
+    w = 0.8 / max(len(scenes), 1)
+    for j, (o, i) in enumerate(scenes):
+        xs, hs, lo, hi, marks = [], [], [], [], []
+        for a, m in enumerate(mats):
+            r = cond.get((m, o, i))
+            if r is None:
+                continue
+            t = r.threshold(0.25)
+            h, st = _bar_value(t)
+            xs.append(a + (j - (len(scenes) - 1) / 2) * w)
+            hs.append(h)
+            l_, u_ = t["ci95"]
+            lo.append(h - l_ if math.isfinite(l_) and math.isfinite(h) else 0.0)
+            hi.append((min(u_, 1e3) - h) if math.isfinite(h) and not math.isnan(u_) else 0.0)
+            marks.append(st)
+        hs_arr = np.nan_to_num(np.array(hs, float))
+        bars = ax.bar(xs, hs_arr, w, color=_COLOURS[j % len(_COLOURS)], label=f"{o}/{i}",
+                      yerr=[np.maximum(lo, 0), np.maximum(hi, 0)], capsize=2, error_kw={"lw": 0.8})
+        for b, st in zip(bars, marks):
+            if st == "extrapolated":
+                b.set_hatch("//")
+            if st in ("below", "above", "undefined"):
+                ax.text(b.get_x() + b.get_width() / 2, 0.2, {"below": "b", "above": "a", "undefined": "–"}[st],
+                        ha="center", fontsize=7)
+    ax.set_xticks(range(len(mats)))
+    ax.set_xticklabels(mats, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("ε̂ (ψ = 0.25)")
+    ax.legend(fontsize=7, ncol=3)
+    top = [r.group.x.max() for r in cond.values() if len(r.group.x)]
+    if top:
+        ax.set_ylim(0, 1.6 * max(top))
+    ax.set_title("Thresholds per condition (hatched: extrapolated; b: below the tested range; a: above)", fontsize=9)
+    return _png(fig)
+
+
+def fig_scaling(rows, s: dict, title: str) -> bytes:
+    """Measured ε̂ (95 % bars) beside εσ per material, per illumination and on average (Figures 9, 11)."""
+    plt = _plt()
+    illums = [i for i in dict.fromkeys(r["illumination"] for r in rows) if i != "average"] + ["average"]
+    mats = list(dict.fromkeys(r["material"] for r in rows))
+    by = {(r["material"], r["illumination"]): r for r in rows}
+    fig, axes = plt.subplots(1, len(illums), figsize=(max(3.0, 0.55 * len(mats)) * len(illums), 3.6),
+                             squeeze=False, sharey=True)
+    for ax, ill in zip(axes[0], illums):
+        for a, m in enumerate(mats):
+            r = by.get((m, ill))
+            if r is None:
+                continue
+            e = r["eps_hat_input"]
+            h = e if math.isfinite(e) else 0.0
+            yerr = None
+            if math.isfinite(r["ci95_lo"]) and math.isfinite(e):
+                yerr = [[max(e - r["ci95_lo"], 0)], [max(min(r["ci95_hi"], 1e3) - e, 0)]]
+            ax.bar(a - 0.2, h, 0.4, color="#1f77b4" if ill != "average" else "#444444", yerr=yerr, capsize=2,
+                   error_kw={"lw": 0.8}, label="ε̂ measured" if a == 0 else None)
+            es = r["eps_sigma"]
+            ax.bar(a + 0.2, es if math.isfinite(es) else 0.0, 0.4, color="#ffbf00" if ill == "average" else "#ff7f0e",
+                   label="εσ = s·σ3" if a == 0 else None)
+            if r["conservative"] is False:
+                ax.text(a + 0.2, (es if math.isfinite(es) else 0) + 0.2, "!", ha="center", color="red", fontsize=9)
+        labels = list(mats)
+        if ill == "average":          # Figure 9's bottom rows: sd σ3 and kA at the average εσ
+            for a, m in enumerate(mats):
+                r = by.get((m, ill))
+                if r is not None:
+                    ka = r.get("kA")
+                    labels[a] = (f"{m} (σ3 {r['sigma3_sd']:.1f}"
+                                 + (f", kA {ka:.0f})" if ka is not None and math.isfinite(ka) else ")"))
+        ax.set_xticks(range(len(mats)))
+        ax.set_xticklabels(labels, rotation=40, ha="right", fontsize=7)
+        sv = s.get(ill)
+        ax.set_title(f"{ill}" + (f" (s={sv:.3g})" if sv is not None and math.isfinite(sv) else ""), fontsize=9)
+    axes[0, 0].set_ylabel("ε")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(title + "  (!: εσ above the measured ε̂, not conservative)", fontsize=9)
+    return _png(fig)
+
+
+def fig_compression(rows, criterion: float = 0.25) -> bytes:
+    """Mean response ± 2 SE per material, one panel per illumination (Figure 13)."""
+    plt = _plt()
+    illums = sorted({(r["object"], r["illumination"]) for r in rows})
+    mats = sorted({r["material"] for r in rows})
+    fig, axes = plt.subplots(1, len(illums), figsize=(max(3.0, 0.5 * len(mats)) * len(illums), 3.4),
+                             squeeze=False, sharey=True)
+    for ax, (o, i) in zip(axes[0], illums):
+        for a, m in enumerate(mats):
+            for r in rows:
+                if r["material"] == m and r["object"] == o and r["illumination"] == i:
+                    ax.bar(a, r["mean"], 0.6, color="#1f77b4", yerr=2 * r["se"], capsize=2)
+        ax.axhline(criterion, color="red", lw=0.8, ls="--")
+        ax.set_xticks(range(len(mats)))
+        ax.set_xticklabels(mats, rotation=40, ha="right", fontsize=7)
+        ax.set_title(f"{o}/{i}", fontsize=9)
+        ax.set_ylim(0, 1)
+    axes[0, 0].set_ylabel("mean response ± 2 SE")
+    fig.suptitle(f"Compression pairs (LPCA vs LPCA+): dashed line = the {criterion:.0%} criterion", fontsize=9)
+    return _png(fig)
+
+
+def fig_observers(records) -> bytes:
+    """Each observer's ε̂ at 0.25 per scene (pooled over materials); 'below' at 0."""
+    plt = _plt()
+    obs = [r for r in records if r.group.level == "observer-scene"]
+    scenes = sorted({(r.group.object, r.group.illumination) for r in obs})
+    fig, ax = plt.subplots(figsize=(max(4, 1.3 * len(scenes)), 3.4))
+    rng = np.random.default_rng(0)
+    for j, sc in enumerate(scenes):
+        vals = []
+        for r in obs:
+            if (r.group.object, r.group.illumination) == sc:
+                h, st = _bar_value(r.threshold(0.25))
+                if math.isfinite(h):
+                    vals.append(h)
+        if vals:
+            ax.scatter(j + rng.uniform(-0.15, 0.15, len(vals)), vals, s=14, color=_COLOURS[j % len(_COLOURS)])
+            ax.plot([j - 0.25, j + 0.25], [np.median(vals)] * 2, color="black", lw=1.5)
+    ax.set_xticks(range(len(scenes)))
+    ax.set_xticklabels([f"{o}/{i}" for o, i in scenes], rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("observer's ε̂ (ψ = 0.25)")
+    ax.set_title("Per-observer thresholds, pooled over materials (line: median)", fontsize=9)
+    return _png(fig)
+
+
+__all__ = ["fig_conditions", "fig_pooled", "fig_thresholds", "fig_scaling", "fig_compression", "fig_observers"]

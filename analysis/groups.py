@@ -1,0 +1,94 @@
+"""Which trials make a psychometric function: conditions and the pooled fits of the paper.
+
+* ``condition``: one material × object × illumination (Table 3, one cell);
+* ``scene``: one object × illumination pooled over all materials (Figure 7,
+  "averaged psychometric functions for all tested BTF samples");
+* ``material``: one material on the scaling object pooled over its
+  illuminations (Table 3's AVG column, Figure 8's black curves);
+* ``observer-scene`` / ``observer-condition``: the same for one participant.
+
+Trials of reduction pairs (``pair_kind`` "reduction") and identical catch
+pairs ("identical", ε = 0) enter; practice trials and compression pairs (see
+:mod:`analysis.compression`) do not.  Counts come from
+:func:`analysis.psychometric.tally` (missing answers dropped and counted).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .data import Trials
+from .psychometric import tally
+
+ALL = "*"
+LEVELS = ("condition", "scene", "material", "observer-scene", "observer-condition")
+
+
+@dataclass(frozen=True)
+class Group:
+    """The counts of one psychometric function and what they pool."""
+
+    level: str
+    material: str
+    object: str
+    illumination: str
+    participant: str
+    x: np.ndarray
+    k: np.ndarray
+    n: np.ndarray
+    n_missing: int = 0
+
+    @property
+    def key(self) -> str:
+        return "|".join((self.level, self.material, self.object, self.illumination, self.participant))
+
+    @property
+    def label(self) -> str:
+        parts = [p for p in (self.material, self.object, self.illumination) if p != ALL]
+        if self.participant != ALL:
+            parts.insert(0, self.participant)
+        return " / ".join(parts) + ("" if self.level == "condition" else f" ({self.level})")
+
+
+def psychometric_trials(trials: Trials) -> Trials:
+    """The trials that enter psychometric functions: reduction and catch pairs, no practice."""
+    m = np.isin(trials.pair_kind, ["reduction", "identical"]) & (trials.trial_type != "practice")
+    return trials.select(m)
+
+
+def _groups_by(trials: Trials, keys, level, fixed=None):
+    cols = [getattr(trials, k) for k in keys]
+    out = []
+    if not len(trials):
+        return out
+    combos = sorted(set(zip(*cols)))
+    for combo in combos:
+        m = np.ones(len(trials), bool)
+        for c, v in zip(cols, combo):
+            m &= c == v
+        x, k, n, miss = tally(trials.eps[m], trials.yes[m])
+        d = {"material": ALL, "object": ALL, "illumination": ALL, "participant": ALL}
+        d.update(dict(zip(keys, combo)))
+        if fixed:
+            d.update(fixed)
+        out.append(Group(level, d["material"], d["object"], d["illumination"], d["participant"], x, k, n, miss))
+    return out
+
+
+def build_groups(trials: Trials, scaling_object: str = "sphere", observer_fits: str = "scene") -> list[Group]:
+    """Every group to fit, in a stable order: conditions, scenes, materials, observers."""
+    t = psychometric_trials(trials)
+    groups = _groups_by(t, ("material", "object", "illumination"), "condition")
+    groups += _groups_by(t, ("object", "illumination"), "scene")
+    so = t.select(t.object == scaling_object)
+    if len(set(so.illumination)) > 1:
+        groups += _groups_by(so, ("material",), "material", {"object": scaling_object})
+    if observer_fits in ("scene", "both"):
+        groups += _groups_by(t, ("participant", "object", "illumination"), "observer-scene")
+    if observer_fits in ("condition", "both"):
+        groups += _groups_by(t, ("participant", "material", "object", "illumination"), "observer-condition")
+    return groups
+
+
+__all__ = ["ALL", "LEVELS", "Group", "psychometric_trials", "build_groups"]

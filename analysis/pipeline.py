@@ -1,0 +1,302 @@
+"""``analyze`` end to end: session files → fits → Sections 7–8 → tables, figures, report.
+
+Everything is computed in memory first and written only when every step has
+succeeded, each file atomically (:mod:`stimuli.atomic`), so a failed run
+leaves the previous outputs as they were.  Files written into ``out_dir``:
+
+=========================  ==================================================================
+``thresholds.csv``         ε̂ at ψ = 0.25, 0.5, 0.75 of every fit, status, 68 %/95 % intervals
+``fits.csv``               parameters, deviance, bootstrap p, AIC per family, best, flags, reason
+``table3.csv``             ε̂ at 0.25 in the layout of Table 3 (materials × scenes, AVG)
+``observers.csv``          per participant: trials, yes and false-alarm rates, timeouts, RT
+``observer_spread.csv``    spread of per-observer ε̂ at 0.25 per scene / condition
+``correlations.csv``       R of σ1–σ3 (as sd and variance) with ε̂ (Section 7)
+``scaling.csv``            σ3, ε̂, εσ, conservative?, kA per material and illumination (Fig. 9)
+``scaling.json``           the fitted s, for ``stimuli`` (:mod:`analysis.scalingfile`)
+``validation.csv``         εσ against measured ε̂ for validation samples (Figure 11)
+``compression.csv``        mean response ± 2 SE of compression pairs (Figure 13)
+``*.png``, ``report.html`` the figures and one self-contained report
+``analysis.log``           what was read, skipped and why
+=========================  ==================================================================
+"""
+from __future__ import annotations
+
+import datetime
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from stimuli.atomic import atomic_write_bytes, atomic_write_text
+
+from . import data as D
+from . import figures as F
+from . import report as H
+from . import tables as T
+from .compression import compression_summary
+from .config import AnalysisConfig
+from .fitting import fit_all
+from .groups import build_groups
+from .observers import observer_spread, observer_summary
+from .scalingfile import Scaling, dumps
+from .section7 import run as run_section7
+
+log = logging.getLogger("analysis")
+
+
+class AnalysisError(ValueError):
+    """A user error of ``analyze`` (bad inputs); the message says what and where."""
+
+
+@dataclass
+class Result:
+    out_dir: Path
+    dataset: D.Dataset
+    records: list
+    section7: object
+    compression: list
+    observers: list
+    spread: list
+    written: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+
+    @property
+    def report(self) -> Path:
+        return self.out_dir / "report.html"
+
+    def record(self, level, material="*", object="*", illumination="*", participant="*"):
+        for r in self.records:
+            g = r.group
+            if (g.level, g.material, g.object, g.illumination, g.participant) == (level, material, object,
+                                                                                   illumination, participant):
+                return r
+        raise KeyError((level, material, object, illumination, participant))
+
+
+def _version():
+    try:
+        from importlib.metadata import version
+        return version("btf-reduction-lab")
+    except Exception:  # noqa: BLE001
+        return ""
+
+
+def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, skip_bad: bool = False,
+            saved_scaling: Scaling | None = None, progress: bool = False, figures: bool = True) -> Result:
+    """Run the whole analysis and write its outputs into ``out_dir``; see the module docstring.
+
+    Raises :class:`analysis.data.DataError` or :class:`AnalysisError` (nothing written) on bad inputs.
+    """
+    cfg = cfg or AnalysisConfig()
+    out_dir = Path(out_dir)
+    notes: list[str] = []
+
+    def note(msg, level=logging.INFO):
+        notes.append(msg)
+        log.log(level, msg)
+
+    ds = D.load(paths, manifest, skip_bad, cfg.timeouts)
+    for rep in ds.skipped:
+        note(f"skipped bad file {rep.path}:\n  " + rep.message().replace("\n", "\n  "), logging.WARNING)
+    t = ds.trials
+    note(f"read {len(ds.files)} session file(s): {len(t)} trials of {len(ds.participants)} participant(s); "
+         f"manifest {ds.manifest_path}")
+    n_prac = int((t.trial_type == "practice").sum())
+    if n_prac:
+        note(f"left out {n_prac} practice trial(s)")
+    n_to = int(t.timed_out.sum())
+    if n_to:
+        note(f"{n_to} timed-out trial(s) counted as " + ("'no'" if cfg.timeouts == "no" else "missing"))
+
+    groups = build_groups(t, cfg.scaling_object, cfg.observer_fits)
+    comp = compression_summary(t)
+    if not groups and not comp:
+        raise AnalysisError("no reduction, catch or compression trials in the session files")
+    n_main = sum(1 for g in groups if not g.level.startswith("observer"))
+    note(f"fitting {n_main} psychometric function(s) with {cfg.n_boot} bootstrap refits each"
+         + (f", and {len(groups) - n_main} per-observer fit(s)" if len(groups) > n_main else ""))
+    records = fit_all(groups, cfg, progress=progress)
+    for r in records:
+        if r.group.level.startswith("observer"):
+            continue
+        if not r.ok:
+            note(f"no fit for {r.group.label}: {r.reason}", logging.WARNING)
+        elif r.flags:
+            note(f"fit of {r.group.label} flagged: {' '.join(r.flags)}")
+    n_obs_nofit = sum(1 for r in records if r.group.level.startswith("observer") and not r.ok)
+    if n_obs_nofit:
+        note(f"{n_obs_nofit} per-observer fit(s) without a fit (all 'no', all 'yes' or too few levels)")
+
+    sha = D.sha256_file(ds.manifest_path)
+    try:
+        sec = run_section7(records, ds.manifest, cfg, saved_scaling, sha, _version())
+    except ValueError as e:
+        raise AnalysisError(str(e)) from None
+    for n_ in sec.notes:
+        note(n_, logging.WARNING)
+    obs = observer_summary(t, ds.participants)
+    spread = observer_spread(records)
+
+    # ---- everything in memory, then written
+    files: dict[str, bytes | str] = {}
+    fams = tuple(dict.fromkeys(((cfg.family,) if cfg.family != "best" else ()) + tuple(cfg.families)))
+    main_recs = [r for r in records if not r.group.level.startswith("observer")]
+    obs_recs = [r for r in records if r.group.level.startswith("observer")]
+    files["thresholds.csv"] = T.to_csv(T.threshold_rows(main_recs))
+    files["fits.csv"] = T.to_csv(T.fit_rows(main_recs, fams))
+    files["table3.csv"] = T.to_csv(T.table3_rows(main_recs, cfg.scaling_object))
+    files["observers.csv"] = T.to_csv(obs)
+    if obs_recs:
+        files["observer_fits.csv"] = T.to_csv(T.fit_rows(obs_recs, fams))
+        files["observer_spread.csv"] = T.to_csv(spread)
+    if sec.scaling is not None or sec.rows:
+        files["correlations.csv"] = T.to_csv(sec.correlations, ["metric", "units", "samples", "R", "n", "best",
+                                                                "used_for_s"])
+        files["scaling.csv"] = T.to_csv(sec.rows)
+    if sec.scaling is not None and saved_scaling is None:
+        files["scaling.json"] = dumps(Scaling(sec.scaling.s, sec.scaling.metric_units, sec.scaling.cap,
+                                              sec.scaling.metric, sec.scaling.criterion_p, sec.scaling.object,
+                                              {**sec.scaling.extra,
+                                               "created": datetime.datetime.now().isoformat(timespec="seconds")}))
+    if sec.validation:
+        files["validation.csv"] = T.to_csv(sec.validation)
+    if comp:
+        files["compression.csv"] = T.to_csv(comp)
+
+    figs: list[tuple[str, str, bytes]] = []
+    if figures:
+        figs = _figures(main_recs, obs_recs, sec, comp, cfg)
+        for name, _, png in figs:
+            files[name] = png
+    res = Result(out_dir, ds, records, sec, comp, obs, spread, notes=notes)
+    files["report.html"] = _report(res, cfg, figs, main_recs)
+    files["analysis.log"] = _logtext(res, cfg, paths)
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name, content in files.items():
+        p = out_dir / name
+        if isinstance(content, bytes):
+            atomic_write_bytes(p, content)
+        else:
+            atomic_write_text(p, content)
+        res.written.append(p)
+    return res
+
+
+def _figures(main_recs, obs_recs, sec, comp, cfg):
+    figs = []
+    objects = sorted({r.group.object for r in main_recs if r.group.level == "condition"},
+                     key=lambda o: (o != cfg.scaling_object, o))
+    pooled = {r.group.material: r for r in main_recs if r.group.level == "material"}
+    for o in objects:
+        figs.append((f"curves_{_safe(o)}.png", f"Psychometric functions on the {o} per material (Figure 8)",
+                     F.fig_conditions(main_recs, o, pooled if o == cfg.scaling_object else None)))
+    if any(r.group.level == "scene" for r in main_recs):
+        figs.append(("pooled.png", "Psychometric functions pooled over materials (Figure 7)",
+                     F.fig_pooled(main_recs, cfg.scaling_object)))
+    if objects:
+        figs.append(("thresholds.png", "Thresholds ε̂ at ψ = 0.25 per material and scene (Table 3)",
+                     F.fig_thresholds(main_recs, T.scene_order(main_recs, cfg.scaling_object))))
+    if sec.rows:
+        s = sec.scaling.s if sec.scaling is not None else {}
+        fit_rows = [r for r in sec.rows if r["role"] != "validation"]
+        val_rows = [r for r in sec.rows if r["role"] == "validation"]
+        if fit_rows:
+            figs.append(("scaling.png", "Measured ε̂ beside εσ = s·σ3 for the scaling samples (Figure 9)",
+                         F.fig_scaling(fit_rows, s, "Scaling samples: measured ε̂ and εσ")))
+        if val_rows:
+            figs.append(("validation.png", "Measured ε̂ beside predicted εσ for the validation samples (Figure 11)",
+                         F.fig_scaling(val_rows, s, "Validation samples: measured ε̂ and predicted εσ")))
+    if comp:
+        figs.append(("compression.png", "Compression pairs: mean response ± 2 SE (Figure 13)",
+                     F.fig_compression(comp)))
+    if any(r.group.level == "observer-scene" for r in obs_recs):
+        figs.append(("observers.png", "Per-observer thresholds pooled over materials", F.fig_observers(obs_recs)))
+    return figs
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+
+
+def _report(res: Result, cfg, figs, main_recs) -> str:
+    ds, sec = res.dataset, res.section7
+    t = ds.trials
+    fig = {name: (cap, png) for name, cap, png in figs}
+    S = []
+    S.append(("Inputs", [
+        H.para(f"{len(ds.files)} session file(s), {len(ds.participants)} participant(s), {len(t)} trials; "
+               f"manifest {ds.manifest_path} (SHA-256 {D.sha256_file(ds.manifest_path)[:16]}…)."),
+        H.para(f"Fits: family {cfg.family} (families compared by AIC: {', '.join(cfg.families)}), "
+               f"{cfg.n_boot} parametric-bootstrap refits, seed {cfg.seed}; timeouts count as "
+               f"{'no' if cfg.timeouts == 'no' else 'missing'}."),
+        H.table([{"file": str(r.path), "problems": r.message()} for r in ds.skipped]) if ds.skipped else
+        H.para("No file was skipped."),
+        H.pre("\n".join(res.notes))]))
+    t3 = T.table3_rows(main_recs, cfg.scaling_object)
+    cols = ["material"] + [c for c in (t3[0] if t3 else {}) if c != "material" and not c.endswith("status")]
+    t3f = [{c: _thr_cell(r, c) for c in cols} for r in t3]
+    S.append(("Thresholds ε̂ at ψ = 0.25 (Table 3)", [
+        H.para("b: below the tested range (γ ≥ 0.25, printed 0 as in the paper); e: extrapolated beyond the largest "
+               "tested ε; a: above (ψ never reaches 0.25); –: no fit."),
+        H.table(t3f, cols)] + ([H.image(fig["thresholds.png"][1], fig["thresholds.png"][0])]
+                              if "thresholds.png" in fig else [])))
+    thr = [r for r in T.threshold_rows(main_recs) if r["level"] in ("scene", "material") or r["p"] == 0.25]
+    S.append(("Thresholds with 68 % and 95 % bootstrap intervals", [H.table(thr, [
+        "level", "material", "object", "illumination", "family", "p", "eps", "status", "ci68_lo", "ci68_hi",
+        "ci95_lo", "ci95_hi", "frac_below", "frac_extrapolated", "reason"])]))
+    figs_curves = [H.image(png, cap) for name, (cap, png) in fig.items() if name.startswith("curves_")
+                   or name == "pooled.png"]
+    fams = tuple(cfg.families)
+    S.append(("Psychometric functions", figs_curves + [H.table(T.fit_rows(main_recs, fams), [
+        "level", "material", "object", "illumination", "family", "alpha", "beta", "gamma", "lambda", "deviance",
+        "p_deviance", "best_family"] + [f"aic_{f}" for f in fams] + ["n_trials", "flags", "reason"])]))
+    if sec is not None and sec.rows:
+        frag = [H.para(f"Scaling object {sec.object}; σ used as {'standard deviation √σ (L*)' if (sec.scaling and sec.scaling.metric_units == 'sd') else 'variance (L*²)'}; "
+                       f"cap {cfg.cap}; leave out: {', '.join(cfg.leave_out) or 'none'}; "
+                       f"validation samples: {', '.join(cfg.validation) or 'none'}. kA is interpolated in ε between "
+                       "the manifest's k at the tested levels.")]
+        if sec.scaling is not None:
+            frag.append(H.table([{"illumination": k, "s": v} for k, v in sec.scaling.s.items()]))
+        frag.append(H.table(sec.correlations, ["metric", "units", "samples", "R", "n", "best", "used_for_s"]))
+        frag.append(H.table(sec.rows, ["material", "role", "illumination", "sigma3", "sigma3_sd", "s", "eps_hat",
+                                       "status", "ci95_lo", "ci95_hi", "eps_sigma", "conservative", "kA"]))
+        for name in ("scaling.png", "validation.png"):
+            if name in fig:
+                frag.append(H.image(fig[name][1], fig[name][0]))
+        if sec.validation:
+            frag.append(H.table(sec.validation, ["sample", "illumination", "s", "eps_sigma", "eps_hat", "status",
+                                                 "conservative", "margin"]))
+        S.append(("Scaling (Section 7) and validation (Section 8)", frag))
+    if res.compression:
+        frag = [H.table(res.compression)]
+        if "compression.png" in fig:
+            frag.append(H.image(fig["compression.png"][1], fig["compression.png"][0]))
+        S.append(("Compression pairs (Figure 13)", frag))
+    frag = [H.table(res.observers)]
+    if res.spread:
+        frag.append(H.table(res.spread))
+    if "observers.png" in fig:
+        frag.append(H.image(fig["observers.png"][1], fig["observers.png"][0]))
+    S.append(("Observers: response times, timeouts, spread", frag))
+    return H.render("BTF data reduction: analysis of the psychophysical experiment", S)
+
+
+def _thr_cell(row, col):
+    v = row.get(col)
+    st = row.get(f"{col} status")
+    if st is None or col == "material":
+        return v
+    mark = {"below": " b", "extrapolated": " e", "above": " a", "undefined": " –"}.get(st, "")
+    if st in ("above", "undefined"):
+        return mark.strip()
+    return f"{H.fmt(v, 3)}{mark}"
+
+
+def _logtext(res: Result, cfg, paths) -> str:
+    lines = [f"analyze {datetime.datetime.now().isoformat(timespec='seconds')}",
+             f"files given: {len(paths)}", f"config: {cfg}", ""]
+    lines += res.notes
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["AnalysisError", "Result", "analyze"]
