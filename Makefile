@@ -6,7 +6,7 @@ PIP     := .venv/bin/pip
 APT_PKGS := libllvm19
 CONFIG  ?= config/default.toml
 
-.PHONY: setup stimuli test bench clean
+.PHONY: setup stimuli test bench pilot clean
 
 setup: .venv/.installed
 
@@ -28,6 +28,10 @@ stimuli: setup
 
 test: setup
 	$(PY) -m pytest -q
+
+# The analysis chain on simulated observers (analysis/pilot.py); prints where the report is.
+pilot: setup
+	$(PY) -m analysis.pilot --config $(CONFIG)
 
 # Each benchmark prints time, peak memory and error beside a baseline run in the same process.
 BENCHES := stats similarity substitution interp envlights fit compress

@@ -31,6 +31,8 @@ from .groups import Group
 from .psychometric import compare_families
 
 _NAN = float("nan")
+#: A process pool pays once the jobs hold this many bootstrap refits (or this many jobs, /100).
+PARALLEL_MIN_REFITS = 20000
 
 
 @dataclass
@@ -125,7 +127,7 @@ def fit_all(groups, cfg: AnalysisConfig, progress: bool = True) -> list[FitRecor
     bar = tqdm(total=len(jobs), desc="fits + bootstrap", unit="fit", disable=not progress, leave=False)
     out = [None] * len(jobs)
     try:
-        if workers > 1 and len(jobs) >= 4 and (heavy >= 20000 or len(jobs) >= 200):
+        if workers > 1 and len(jobs) >= 4 and (heavy >= PARALLEL_MIN_REFITS or len(jobs) >= PARALLEL_MIN_REFITS // 100):
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
             ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None

@@ -1,0 +1,122 @@
+"""``make pilot``: the whole analysis chain on simulated observers; prints where the report is.
+
+    python -m analysis.pilot [--config config/default.toml] [--out out/pilot] [--observers 11]
+
+1. The stimuli: the manifest of ``make stimuli`` (``<output.dir>/manifest.csv``)
+   when it exists *and* ``experiment simulate`` is available; otherwise a
+   synthetic manifest of the config's materials (the paper's five scenes,
+   the config's ε, one catch pair per condition) whose σ1–σ3 come from
+   ``<output.dir>/statistics.csv`` when ``make stimuli`` has run, else from
+   the nominal values of :data:`analysis.synthetic.NOMINAL_SD`.
+2. The observers: ``experiment simulate`` on the real manifest, or
+   :func:`analysis.synthetic.simulate` in the world of
+   :func:`analysis.synthetic.pilot_world` (11 observers, spread 0.2).
+3. ``analyze`` on the session files, into ``<out>/analysis``; the true s of
+   the synthetic world is printed beside the fitted one.
+
+Nothing is opened; the report's path is printed.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import sys
+from pathlib import Path
+
+
+def experiment_simulate_available() -> bool:
+    """True when ``experiment`` has a ``simulate`` subcommand (the runner's simulated observers)."""
+    try:
+        from experiment import cli as ecli
+        ap = ecli.build_parser()
+    except Exception:  # noqa: BLE001
+        return False
+    for a in ap._actions:                                  # argparse keeps subcommands here
+        if isinstance(a, argparse._SubParsersAction) and "simulate" in a.choices:
+            return True
+    return False
+
+
+def run_experiment_simulate(manifest: Path, results: Path, observers: int, seed: int) -> list[Path]:
+    """``experiment simulate`` on the real manifest (its options are wired by the runner's author)."""
+    from experiment import cli as ecli
+    rc = ecli.main(["simulate", "--manifest", str(manifest), "--out", str(results), "--observers", str(observers),
+                    "--seed", str(seed), "--model", "weibull"])
+    if rc:
+        raise SystemExit(f"pilot: experiment simulate failed ({rc})")
+    return sorted(results.glob("*.csv"))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="pilot", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", default=None, help="stimuli config (default config/default.toml)")
+    ap.add_argument("--out", default=None, help="pilot folder (default <output.dir>/pilot)")
+    ap.add_argument("--observers", type=int, default=11)
+    ap.add_argument("--seed", type=int, default=2008)
+    ap.add_argument("--n-boot", type=int, default=None, help="bootstrap refits (default: the analysis config)")
+    ap.add_argument("--synthetic", action="store_true", help="always use the synthetic manifest and observers")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="pilot: %(message)s", stream=sys.stderr, force=True)
+
+    from stimuli.config import ConfigError, load_config
+
+    from . import synthetic as Y
+    from .config import load_analysis_config
+    from .pipeline import analyze
+    try:
+        scfg = load_config(args.config)
+    except ConfigError as e:
+        print(f"pilot: error: {e}", file=sys.stderr)
+        return 2
+    out_root = scfg.resolve(scfg.output.dir)
+    out = Path(args.out) if args.out else out_root / "pilot"
+    results = out / "results"
+    if results.exists():                                  # a pilot's simulated sessions are redone each time
+        for p in results.glob("*.csv"):
+            p.unlink()
+    real_manifest = out_root / "manifest.csv"
+    truth_s = None
+    if real_manifest.exists() and experiment_simulate_available() and not args.synthetic:
+        print(f"pilot: experiment simulate on {real_manifest}")
+        paths = run_experiment_simulate(real_manifest, results, args.observers, args.seed)
+    else:
+        mats = tuple(scfg.materials.names) + tuple(scfg.materials.validation)
+        stats = out_root / "statistics.csv"
+        if stats.exists():
+            known = Y.read_statistics(stats)
+            src = str(stats)
+        else:
+            known = Y.sigmas_from_sd(Y.NOMINAL_SD)
+            src = "nominal values (make stimuli has not written statistics.csv)"
+        missing = [m for m in mats if m not in known]
+        if missing:
+            print(f"pilot: error: no sigma for material(s) {', '.join(missing)} in {src}", file=sys.stderr)
+            return 2
+        sig = {m: known[m] for m in mats}
+        manifest = out / "manifest.csv"
+        Y.make_manifest(manifest, sig, Y.PAPER_SCENES, tuple(scfg.quantize.eps), catch=True,
+                        compression=[(m, "sphere", ill) for m in scfg.materials.names for ill in ("point", "grace")])
+        world = Y.pilot_world(sig)
+        conds = [(m, o, i) for m in sig for o, i in Y.PAPER_SCENES]
+        Y.write_truth(out / "truth.json", world, conds, sig, "pilot_world")
+        paths = Y.simulate(manifest, results, world, n_observers=args.observers, seed=args.seed, spread=0.2)
+        truth_s = Y.PILOT_S
+        print(f"pilot: synthetic manifest of {len(sig)} materials (sigma from {src}), "
+              f"{args.observers} simulated observers, {len(paths)} session files")
+    acfg = load_analysis_config(None)
+    acfg = dataclasses.replace(acfg, validation=tuple(m for m in scfg.materials.validation))
+    if args.n_boot is not None:
+        acfg = dataclasses.replace(acfg, n_boot=args.n_boot)
+    res = analyze(paths, out / "analysis", acfg, progress=sys.stderr.isatty())
+    if res.section7 is not None and res.section7.scaling is not None:
+        s = res.section7.scaling.s
+        line = ", ".join(f"{k} {v:.3f}" + (f" (true {truth_s[k]:.2f})" if truth_s and k in truth_s else "")
+                         for k, v in s.items())
+        print(f"pilot: fitted s per illumination: {line}")
+    print(f"pilot: report: {res.report.resolve()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
