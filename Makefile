@@ -37,6 +37,8 @@ pilot: setup
 BENCHES := stats similarity substitution interp envlights fit compress
 
 bench: setup
+	@[ -d bench/.psignifit/psignifit ] || $(PIP) install -q --target bench/.psignifit --no-deps psignifit==4.3 \
+	  || echo "bench: psignifit 4.3 not installed; bench/fit.py skips the comparison"
 	@for b in $(BENCHES); do echo "== bench/$$b.py"; $(PY) bench/$$b.py || exit 1; done
 
 clean:

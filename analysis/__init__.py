@@ -1,9 +1,31 @@
 """Analysis of the experiment (Sections 6–8 of Filip et al. 2008).
 
-* equation 3 and 5 (psychometric function, 25 % threshold ε̂): :mod:`analysis.psychometric`;
-* confidence intervals by parametric bootstrap: :mod:`analysis.bootstrap`;
+The computational core (pure functions of arrays):
+
+* equations 3–5 (psychometric function, 25 % threshold ε̂), the Weibull,
+  Gumbel and logistic families and their fit: :mod:`analysis.psychometric`;
+* confidence intervals and the deviance p-value by parametric bootstrap:
+  :mod:`analysis.bootstrap`;
 * Section 7 (correlation R of σ1–σ3 with ε̂, scaling s, εσ = s·σ3) and the
   validation of Section 8: :mod:`analysis.scaling`.
 
-Imports stay light (numpy; scipy only when a fit runs): no renderer, no display.
+``analyze results/*.csv`` around it:
+
+* session files and manifest read and validated: :mod:`analysis.data`;
+* conditions and the pooled fits of Figures 7–8: :mod:`analysis.groups`;
+* every fit, bootstrapped, in parallel: :mod:`analysis.fitting`;
+* Sections 7–8 on the fitted thresholds and the manifest's σ, kA:
+  :mod:`analysis.section7`; the saved scaling: :mod:`analysis.scalingfile`;
+* per-observer response times, timeouts and threshold spread:
+  :mod:`analysis.observers`; the compression pairs of Figure 13:
+  :mod:`analysis.compression`;
+* tables, figures, HTML report, the run itself and the command:
+  :mod:`analysis.tables`, :mod:`analysis.figures`, :mod:`analysis.report`,
+  :mod:`analysis.pipeline`, :mod:`analysis.cli`; settings:
+  :mod:`analysis.config`;
+* simulated observers writing real session files (tests, benchmarks,
+  ``make pilot``): :mod:`analysis.synthetic`, :mod:`analysis.pilot`.
+
+Imports stay light (numpy; scipy only when a fit runs, matplotlib only when a
+figure is drawn): no renderer, no display.
 """

@@ -117,6 +117,10 @@ class BootstrapResult:
         Wall time of simulation and refits.
     reason : str or None
         Set when the fit had no estimate to bootstrap.
+    generator : str
+        The ψ the samples were drawn from ("predictive" or "fit").
+    ess : float
+        Effective sample size of the predictive importance sampling (NaN for "fit").
     """
 
     fit: Fit
@@ -132,6 +136,8 @@ class BootstrapResult:
     n_not_converged: int = 0
     seconds: float = 0.0
     reason: str | None = None
+    generator: str = "fit"
+    ess: float = float("nan")
 
     def __getitem__(self, p: float) -> ThresholdCI:
         return self.thresholds[p]
@@ -210,8 +216,92 @@ def extra_starts(model: _Model, fit: Fit) -> np.ndarray:
     return np.clip(np.array(out), model.lo, model.hi)
 
 
+def predictive_psi(model: _Model, fit: Fit, rng, n_draws: int = 16000, dof: float = 3.0,
+                   natural_scale: Sequence[str] = ("gamma",)):
+    """ψ̄ at the tested levels: the posterior mean of ψ(x; θ) given the data, and its effective sample size.
+
+    Why: with 11 observers the guess rate's estimate γ̂ sits near 0 in most
+    data sets (no false alarm in 11 catch trials happens 57 % of the time at
+    γ = 0.05), and a bootstrap from ψ̂ then simulates observers who never
+    guess: its refits cannot reach the lower thresholds a true γ of a few %
+    gives, and the 95 % interval misses low (coverage 0.90–0.91 at 500 sets,
+    bench/fit.py).  Drawing the bootstrap data from the posterior mean of ψ
+    keeps the rates the data cannot exclude; where the data pin ψ down it is
+    ψ̂ itself.
+
+    The posterior is the fit's objective (likelihood × the priors of
+    :class:`~analysis.psychometric.FitOptions`) in its internal coordinates,
+    except that the parameters named in ``natural_scale`` take their prior
+    on their own scale (Beta on γ/γ_max, i.e. with the Jacobian of the
+    logit): the fit's logit-scale prior piles γ's mass at 0 exactly where the
+    data say nothing, the stated Beta(1.2, 1.2) does not.  λ keeps the
+    logit-scale prior by default: taking it on its own scale too lifts the
+    lapse rate of ψ̄ and over-covers (0.94–0.99, against 0.947–0.98 for
+    γ alone; 300-set runs, DESIGN.md's band is 0.92–0.98).
+
+    Computed by importance sampling from a multivariate t (``dof`` degrees
+    of freedom) centred on the estimate in θ, scaled by the inverse of the
+    exact Hessian of the objective (eigenvalues floored at 0.01, so a flat
+    direction gets a wide but finite proposal); draws outside the box get
+    weight 0.
+
+    Returns
+    -------
+    pbar : (L,) ndarray
+    ess : float
+        Kish effective sample size of the weights (small: the proposal fits badly).
+    """
+    th = np.asarray(fit.theta, float)
+    free = model.free
+    d = int(free.sum())
+    K, N = fit.k[None, :], fit.n[None, :]
+    _, _, H = model.evaluate(th[None, :], K, N)
+    Hf = H[0][np.ix_(free, free)]
+    ev, V = np.linalg.eigh(0.5 * (Hf + Hf.T))
+    C = (V / np.sqrt(np.maximum(ev, 1e-2))) @ V.T           # proposal scale: H^(-1/2)
+    z = rng.standard_normal((n_draws, d))
+    chi = rng.chisquare(dof, n_draws) / dof
+    zt = z / np.sqrt(chi)[:, None]                          # standard multivariate t
+    draws = np.broadcast_to(th, (n_draws, 4)).copy()
+    draws[:, free] += zt @ C.T
+    inside = np.all((draws >= model.lo) & (draws <= model.hi), axis=1)
+    logq = -0.5 * (dof + d) * np.log1p(np.sum(zt * zt, axis=1) / dof)
+    draws = np.where(inside[:, None], draws, th)             # outside the box: weight 0, no overflow
+    obj, _, _ = model.evaluate(draws, np.broadcast_to(K, (n_draws, K.shape[1])),
+                               np.broadcast_to(N, (n_draws, N.shape[1])), need_fisher=False)
+    # the priors named in natural_scale hold on γ/γ_max (λ/λ_max): their logit carries expit(t)·expit(−t)
+    logjac = np.zeros(n_draws)
+    for j in [{"gamma": 2, "lambda": 3}[name] for name in natural_scale]:
+        if free[j]:
+            t = draws[:, j]
+            logjac += -np.logaddexp(0.0, -t) - np.logaddexp(0.0, t)
+    logw = np.where(inside & np.isfinite(obj), -obj + logjac - logq, -np.inf)
+    if not np.any(np.isfinite(logw)):
+        return np.clip(fit.psi(fit.x), 0.0, 1.0), 0.0
+    w = np.exp(logw - np.max(logw))
+    w /= w.sum()
+    a, b, g, l = model.natural(draws)
+    P = np.empty((n_draws, len(fit.x)))
+    keep = w > 0
+    P[keep] = _psi_rows(fit.x, a[keep], b[keep], g[keep], l[keep], fit.family)
+    P[~keep] = 0.0
+    pbar = np.clip(np.sum(w[:, None] * P, axis=0), 0.0, 1.0)
+    return pbar, float(1.0 / np.sum(w * w))
+
+
+def _psi_rows(x, a, b, g, l, family):
+    from .psychometric import psi
+    return psi(x[None, :], a[:, None], b[:, None], g[:, None], l[:, None], family)
+
+
+#: Below this effective sample size the predictive generator falls back to ψ̂.
+MIN_ESS = 50.0
+GENERATORS = ("predictive", "fit")
+
+
 def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LEVELS,
-              coverages: Sequence[float] = COVERAGES, generic_start: bool = True) -> BootstrapResult:
+              coverages: Sequence[float] = COVERAGES, generic_start: bool = True,
+              generator: str = "predictive") -> BootstrapResult:
     """Parametric bootstrap of ``fit``: threshold intervals and the deviance p-value.
 
     Parameters
@@ -231,6 +321,13 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
         Also refit every sample from the :func:`extra_starts` (4× the cost of
         a warm start alone; protects against the warm start converging to the
         poorer of two modes, which it does for a few % of samples).
+    generator : {"predictive", "fit"}
+        The ψ the samples are drawn from: ``"fit"`` is ψ̂ itself (Wichmann
+        and Hill's parametric bootstrap); ``"predictive"`` (default) is the
+        posterior mean ψ̄ of :func:`predictive_psi`, equal to ψ̂ where the
+        data determine ψ and kept away from the bounds where they do not
+        (ψ̂ again if the importance sampling is poor, ESS < 50).  The
+        refits and the reported estimate are the same in both.
 
     Returns
     -------
@@ -245,10 +342,17 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
         e = np.empty((0, len(levels)))
         return BootstrapResult(fit, n_boot, seed, ths, nan, nan, e, e.astype(int), np.empty(0),
                                np.empty((0, 4)), 0, 0.0, fit.reason)
+    if generator not in GENERATORS:
+        raise ValueError(f"generator must be one of {GENERATORS}")
     t0 = time.perf_counter()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     model = _Model(fit.x, fit.options)
     p_hat = np.clip(fit.psi(fit.x), 0.0, 1.0)
+    ess, used = float("nan"), "fit"
+    if generator == "predictive":
+        p_bar, ess = predictive_psi(model, fit, rng)
+        if ess >= MIN_ESS:
+            p_hat, used = p_bar, "predictive"
     N = fit.n.astype(np.int64)
     K = rng.binomial(N, p_hat, size=(n_boot, len(N))).astype(float)
     Nf = np.broadcast_to(fit.n, K.shape).astype(float)
@@ -279,8 +383,8 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
                              float(np.mean(c == _EXTRAP)))
     secs = time.perf_counter() - t0
     return BootstrapResult(fit, n_boot, seed, ths, fit.deviance, p_dev, samples, codes, devs,
-                           np.stack([alpha, beta, gamma, lam], axis=1), int(np.sum(~conv)), secs, None)
+                           np.stack([alpha, beta, gamma, lam], axis=1), int(np.sum(~conv)), secs, None, used, ess)
 
 
-__all__ = ["LEVELS", "COVERAGES", "ThresholdCI", "BootstrapResult", "bootstrap", "refit",
-           "extra_starts", "percentile_interval"]
+__all__ = ["LEVELS", "COVERAGES", "GENERATORS", "ThresholdCI", "BootstrapResult", "bootstrap", "refit",
+           "extra_starts", "percentile_interval", "predictive_psi"]

@@ -65,6 +65,9 @@ def main(argv=None) -> int:
     except (DataError, AnalysisError, ConfigError, ScalingFileError) as e:
         print(f"analyze: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:                     # e.g. an output folder that cannot be written
+        print(f"analyze: error: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("analyze: interrupted", file=sys.stderr)
         return 130

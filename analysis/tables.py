@@ -119,9 +119,4 @@ def table3_rows(records, scaling_object="sphere") -> list[dict]:
     return rows
 
 
-def pooled_rows(records):
-    """The scene-pooled fits (Figure 7) in threshold_rows form."""
-    return [r for r in threshold_rows([x for x in records if x.group.level == "scene"])]
-
-
 __all__ = ["to_csv", "write_csv", "threshold_rows", "fit_rows", "table3_rows", "scene_order", "ALL"]

@@ -1,27 +1,37 @@
-"""Benchmark: parameter recovery and bootstrap coverage of the psychometric fit (Sections 6–7).
+"""Benchmark: parameter recovery and interval coverage of the psychometric fit, against psignifit 4.3.
 
-For known Weibull ψ (equation 3/4) it simulates the paper's design, 11 observers
-answering once per level, fits each data set (analysis.psychometric.fit), runs
-the parametric bootstrap (analysis.bootstrap.bootstrap), and prints, per
-scenario, the bias and RMSE of ε̂ at ψ = 0.25 (equation 5), the coverage of
-the nominal 95 % and 68 % percentile intervals (target 0.92–0.98 for 95 %,
-DESIGN.md Clarifications), the median interval width, and the time per fit
-with and without intervals.  "below" estimates enter as 0.0, as in the paper.
+For known Weibull ψ (equations 3–4) it simulates the paper's design, 11
+observers answering once per level, and on the *same* simulated data sets:
 
-Scenarios: three true functions (a mid-range threshold, a low one close to
-the smallest tested ε, a steep one) × two designs (the paper's ε = 3…18, and
-the same with ε = 0 catch trials, which identify γ).  The baseline column is
-the bounded MLE without the weak priors (``MLE`` below) on the same data: its
-bias and RMSE, and the ratio RMSE(default) / RMSE(MLE).
+A. the coverage study of our fit (analysis.psychometric.fit + the parametric
+   bootstrap of analysis.bootstrap, 1000 refits): bias and RMSE of ε̂ at
+   ψ = 0.25 (equation 5), coverage of the nominal 95 % and 68 % percentile
+   intervals (target 0.92–0.98 for 95 %, DESIGN.md Clarifications; Monte
+   Carlo SE ≈ 0.01 at 500 sets), the median 95 % width, time per fit with and
+   without intervals, and two baselines on the same sets: the bounded MLE
+   without our weak priors (bias, RMSE), and the classic parametric bootstrap
+   that draws from ψ̂ instead of the predictive ψ̄ (``cov95 psi^``);
+B. ours against psignifit 4.3 (PyPI ``psignifit``, Schütt et al. 2016) on the
+   first ``--psignifit-sets`` sets of each scenario: bias, RMSE, 95 %/68 %
+   coverage and time per fit for both, and the time ratio.
 
-If ``psignifit`` (PyPI psignifit 4.3) imports, a comparison column is added:
-its threshold at 0.25 from the same data (error only; its own intervals are
-unreliable at 0.25, DESIGN.md), fitted with default options except fixed η.
+psignifit is set up as a lab would for this yes/no design: sigmoid
+"weibull" (its Weibull is the Gumbel of log ε, so levels are passed as log ε;
+an ε = 0 catch level goes to log(ε_min) − 5, where F ≈ 0), experiment type
+"yes/no", stimulus range the tested positive ε, η (overdispersion) fixed at 0
+(≈0.5 s per fit instead of ≈15 s; DESIGN.md).  Its point estimate is the MAP;
+its interval is the equal-tailed credible interval of ε̂25 from 2000
+posterior samples (its own ``threshold(…, return_ci=True)`` at 0.25 comes
+out inverted or raises, DESIGN.md); a sample with γ ≥ 0.25 counts as 0
+("below"), as for ours.  psignifit always computes the full posterior grid, so
+its "fit" time already holds most of the interval's cost.
 
-    .venv/bin/python bench/fit.py [--sets 500] [--boot 1000] [--quick] [--seed 0]
+psignifit is not a dependency of this package.  ``make bench`` installs it into
+``bench/.psignifit`` (``pip install --target bench/.psignifit --no-deps
+psignifit==4.3``; its own dependencies, numpy/scipy/matplotlib, are ours
+already); without it part B is skipped with a message.
 
-The default run (500 sets × 6 scenarios × 1000 refits) took 797 s on a
-shared 2-core machine; its table is reproduced in analysis/bootstrap.py.
+    .venv/bin/python bench/fit.py [--sets 500] [--boot 1000] [--psignifit-sets 100] [--quick] [--seed 0]
 """
 from __future__ import annotations
 
@@ -29,10 +39,12 @@ import argparse
 import os
 import sys
 import time
+import warnings
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, ".."))
 
 from analysis.bootstrap import bootstrap  # noqa: E402
 from analysis.psychometric import fit, psi, threshold  # noqa: E402
@@ -43,8 +55,7 @@ TRUTHS = (
     ("low   (a=6,  b=2,   g=.10, l=.02)", 6.0, 2.0, 0.10, 0.02),
     ("steep (a=10, b=6,   g=.05, l=.03)", 10.0, 6.0, 0.05, 0.03),
 )
-#: The baseline: the bounded maximum-likelihood fit without the weak priors
-#: (Wichmann–Hill style), point estimates on the same data.
+#: The baseline: the bounded maximum-likelihood fit without the weak priors (Wichmann–Hill style).
 MLE = dict(gamma_prior=(1.0, 1.0), lam_prior=(1.0, 1.0), slope_prior=None)
 #: (name, levels) of the experimental designs.
 DESIGNS = (
@@ -53,111 +64,173 @@ DESIGNS = (
 )
 
 
-_PS_ERRORS: list = []
-
-
-def _psignifit_threshold(x, k, n):
-    """ε at ψ = 0.25 from psignifit 4 (yes/no, Weibull, η fixed for speed), or NaN."""
-    import psignifit as ps  # noqa: F401  (only when installed)
-    data = np.column_stack([x, k, n]).astype(float)
+def import_psignifit():
+    """psignifit from the environment or from bench/.psignifit; None (with the reason printed) if absent."""
+    local = os.path.join(HERE, ".psignifit")
+    if os.path.isdir(local) and local not in sys.path:
+        sys.path.insert(0, local)
     try:
-        res = ps.psignifit(data, sigmoid="weibull", experiment_type="yes/no", fixed_parameters={"eta": 0.0})
-        return float(np.asarray(res.threshold(0.25, return_ci=False)))
-    except Exception as e:  # noqa: BLE001  (psignifit raises on some data; count as missing)
-        if not _PS_ERRORS:
-            print(f"psignifit failed once ({type(e).__name__}: {e}); such sets count as missing")
-        _PS_ERRORS.append(e)
-        return float("nan")
+        import psignifit
+        return psignifit
+    except ImportError as e:
+        print(f"psignifit 4.3 not available ({e}): part B skipped. Install it for the benchmark only with\n"
+              f"  .venv/bin/pip install --target bench/.psignifit --no-deps psignifit==4.3   (make bench does this)")
+        return None
 
 
-def run_scenario(truth, levels, n_sets, n_boot, rng, observers=11, with_psignifit=False):
+# ----------------------------------------------------------------------------- the two methods
+
+
+def ours(levels, k, n, n_boot, rng):
+    """(ε̂25, (lo95, hi95), (lo68, hi68), seconds fit, seconds fit + bootstrap, ε̂25 of the bounded MLE,
+    (lo95, hi95) of the classic bootstrap from ψ̂)."""
+    t0 = time.perf_counter()
+    f = fit(levels, k, n)
+    t1 = time.perf_counter()
+    if not f.ok:
+        return None
+    bs = bootstrap(f, n_boot, seed=rng)
+    t2 = time.perf_counter()
+    c = bs[0.25]
+    classic = bootstrap(f, n_boot, seed=rng, generator="fit")[0.25].ci95
+    return c.value, c.ci95, c.ci68, t1 - t0, t2 - t0, fit(levels, k, n, **MLE).threshold().value, classic
+
+
+def psignifit_fit(ps, levels, k, n, rng, n_samples=2000):
+    """psignifit 4.3 as the module docstring says: (ε̂25, ci95, ci68, seconds fit, seconds fit + interval)."""
+    pos = levels > 0
+    lx = np.log(np.where(pos, levels, levels[pos].min() * np.exp(-5.0)))
+    data = np.column_stack([lx, k, n]).astype(float)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = ps.psignifit(data, sigmoid="weibull", experiment_type="yes/no", fixed_parameters={"eta": 0.0},
+                           stimulus_range=(float(lx[pos].min()), float(lx.max())), debug=True, verbose=False)
+    t1 = time.perf_counter()
+    sig = res.configuration.make_sigmoid()
+    e = res.parameter_estimate
+
+    def eps25(thr, width, g, l):
+        thr, width, g, l = (np.atleast_1d(np.asarray(v, float)) for v in (thr, width, g, l))
+        out = np.full(thr.shape, np.nan)
+        below, above = g >= 0.25, (1 - l) <= 0.25
+        ok = ~below & ~above
+        pu = (0.25 - g[ok]) / (1 - g[ok] - l[ok])
+        with np.errstate(all="ignore"):
+            out[ok] = np.exp(np.asarray(sig.inverse(pu, thr[ok], width[ok]), float))
+        out[below], out[above] = 0.0, np.inf
+        return out
+
+    est = float(eps25(e["threshold"], e["width"], e["gamma"], e["lambda"])[0])
+    s = res.posterior_samples(n_samples, rng)
+    v = eps25(s["threshold"], s["width"], s["gamma"], s["lambda"])
+    v = np.where(np.isinf(v), 1e300, v)
+    q = np.quantile(v, [0.025, 0.975, 0.16, 0.84])
+    q = np.where(q > 1e299, np.inf, q)
+    t2 = time.perf_counter()
+    return est, (q[0], q[1]), (q[2], q[3]), t1 - t0, t2 - t0
+
+
+# ----------------------------------------------------------------------------- summaries
+
+
+def summarise(true, est, ci95, ci68, t_fit, t_ci):
+    est = np.asarray(est, float)
+    lo95, hi95 = np.asarray(ci95, float).T
+    lo68, hi68 = np.asarray(ci68, float).T
+    return {"n": len(est), "bias": float(np.mean(est - true)), "median_err": float(np.median(est - true)),
+            "rmse": float(np.sqrt(np.mean((est - true) ** 2))),
+            "cov95": float(np.mean((lo95 <= true) & (true <= hi95))),
+            "cov68": float(np.mean((lo68 <= true) & (true <= hi68))),
+            "width95": float(np.median(hi95 - lo95)),
+            "ms_fit": 1e3 * float(np.mean(t_fit)), "ms_ci": 1e3 * float(np.mean(t_ci))}
+
+
+def run_scenario(truth, levels, n_sets, n_boot, n_ps, rng, ps=None, observers=11, data_seed=0):
     _, a, b, g, l = truth
     true = threshold(0.25, a, b, g, l).value
     n = np.full(len(levels), observers)
-    est, lo95, hi95, lo68, hi68, ps_est, mle = [], [], [], [], [], [], []
-    t_fit = t_boot = 0.0
-    n_nofit = 0
-    for _ in range(n_sets):
-        k = rng.binomial(n, psi(levels, a, b, g, l))
-        t0 = time.perf_counter()
-        f = fit(levels, k, n)
-        t1 = time.perf_counter()
-        t_fit += t1 - t0
-        if not f.ok:
-            n_nofit += 1
-            continue
-        bs = bootstrap(f, n_boot, seed=rng)
-        t_boot += time.perf_counter() - t1
-        c = bs[0.25]
-        est.append(c.value)
-        fm = fit(levels, k, n, **MLE)
-        mle.append(fm.threshold().value)
-        lo95.append(c.ci95[0]); hi95.append(c.ci95[1])
-        lo68.append(c.ci68[0]); hi68.append(c.ci68[1])
-        if with_psignifit:
-            ps_est.append(_psignifit_threshold(levels, k, n))
-    est, lo95, hi95, lo68, hi68 = map(np.asarray, (est, lo95, hi95, lo68, hi68))
-    fitted = len(est)
-    out = {
-        "true": true,
-        "sets": n_sets,
-        "no_fit": n_nofit,
-        "bias": float(np.mean(est - true)),
-        "median_err": float(np.median(est - true)),
-        "rmse": float(np.sqrt(np.mean((est - true) ** 2))),
-        "cov95": float(np.mean((lo95 <= true) & (true <= hi95))),
-        "cov68": float(np.mean((lo68 <= true) & (true <= hi68))),
-        "width95": float(np.median(hi95 - lo95)),
-        "ms_fit": 1e3 * t_fit / n_sets,
-        "ms_fit_ci": 1e3 * (t_fit + t_boot) / max(fitted, 1),
-        "mle_bias": float(np.mean(np.asarray(mle) - true)),
-        "mle_rmse": float(np.sqrt(np.mean((np.asarray(mle) - true) ** 2))),
-    }
-    if with_psignifit:
-        pe = np.asarray(ps_est)
-        good = np.isfinite(pe)
-        out["psignifit_rmse"] = float(np.sqrt(np.mean((pe[good] - true) ** 2))) if good.any() else float("nan")
-        out["psignifit_bias"] = float(np.mean(pe[good] - true)) if good.any() else float("nan")
-    return out
+    drng = np.random.default_rng(data_seed)          # the data sets do not depend on how the fits draw
+    data = [drng.binomial(n, psi(levels, a, b, g, l)) for _ in range(n_sets)]
+    mine, nofit = [], 0
+    for k in data:
+        r = ours(levels, k, n, n_boot, rng)
+        if r is None:
+            nofit += 1
+        mine.append(r)
+    ok = [r for r in mine if r is not None]
+    A = summarise(true, [r[0] for r in ok], [r[1] for r in ok], [r[2] for r in ok], [r[3] for r in ok],
+                  [r[4] for r in ok])
+    mle = np.array([r[5] for r in ok])
+    cl = np.array([r[6] for r in ok], float)
+    A.update(true=true, no_fit=nofit, mle_bias=float(np.mean(mle - true)),
+             mle_rmse=float(np.sqrt(np.mean((mle - true) ** 2))),
+             cov95_classic=float(np.mean((cl[:, 0] <= true) & (true <= cl[:, 1]))))
+    B = None
+    if ps is not None and n_ps:
+        # sets where our fit is undefined (all "no"/all "yes") count as misses for both
+        sub = [(k, r) for k, r in zip(data[:n_ps], mine[:n_ps])]
+        pr = [psignifit_fit(ps, levels, k, n, rng) for k, _ in sub]
+        both = [(r, p) for (_, r), p in zip(sub, pr) if r is not None]
+        B = {"ours": summarise(true, [r[0] for r, _ in both], [r[1] for r, _ in both], [r[2] for r, _ in both],
+                               [r[3] for r, _ in both], [r[4] for r, _ in both]),
+             "psignifit": summarise(true, [p[0] for _, p in both], [p[1] for _, p in both], [p[2] for _, p in both],
+                                    [p[3] for _, p in both], [p[4] for _, p in both])}
+    return A, B
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sets", type=int, default=500, help="simulated data sets per scenario (>= 500 for the study)")
     ap.add_argument("--boot", type=int, default=1000, help="bootstrap refits per data set")
+    ap.add_argument("--psignifit-sets", type=int, default=100, help="of those, how many psignifit fits too")
     ap.add_argument("--observers", type=int, default=11)
-    ap.add_argument("--quick", action="store_true", help="100 sets, 300 refits: a smoke run, not the study")
+    ap.add_argument("--quick", action="store_true", help="60 sets, 300 refits, 20 psignifit sets: a smoke run")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     if args.quick:
-        args.sets, args.boot = 100, 300
-    try:
-        import psignifit  # noqa: F401
-        with_ps = True
-    except ImportError:
-        with_ps = False
-        print("psignifit not installed: skipped")
+        args.sets, args.boot, args.psignifit_sets = 60, 300, 20
+    args.psignifit_sets = min(args.psignifit_sets, args.sets)
+    ps = import_psignifit()
     rng = np.random.default_rng(args.seed)
-    print(f"{args.sets} sets per scenario, {args.boot} bootstrap refits, {args.observers} observers, seed {args.seed}")
+    print(f"{args.sets} sets per scenario, {args.boot} bootstrap refits, {args.observers} observers, seed {args.seed}"
+          + (f"; psignifit {getattr(ps, '__version__', '4.3')} on the first {args.psignifit_sets}" if ps else ""))
+    print("A. our fit: recovery of eps25 and coverage of its bootstrap intervals")
     head = (f"{'truth':34s} {'design':17s} {'eps25':>6s} {'bias':>7s} {'med.err':>7s} {'RMSE':>6s} "
             f"{'cov95':>6s} {'cov68':>6s} {'w95':>6s} {'ms/fit':>7s} {'ms/fit+CI':>9s} "
-            f"{'MLE bias':>8s} {'MLE RMSE':>8s} {'RMSE/MLE':>8s}")
-    if with_ps:
-        head += f" {'psig RMSE':>9s} {'psig bias':>9s}"
+            f"{'MLE bias':>8s} {'MLE RMSE':>8s} {'RMSE/MLE':>8s} {'cov95 psi^':>10s}")
     print(head)
     t_all = time.perf_counter()
-    for truth in TRUTHS:
-        for dname, levels in DESIGNS:
-            r = run_scenario(truth, levels, args.sets, args.boot, rng, args.observers, with_ps)
-            line = (f"{truth[0]:34s} {dname:17s} {r['true']:6.2f} {r['bias']:+7.3f} {r['median_err']:+7.3f} "
-                    f"{r['rmse']:6.3f} {r['cov95']:6.3f} {r['cov68']:6.3f} {r['width95']:6.2f} "
-                    f"{r['ms_fit']:7.1f} {r['ms_fit_ci']:9.1f} "
-                    f"{r['mle_bias']:+8.3f} {r['mle_rmse']:8.3f} {r['rmse'] / r['mle_rmse']:8.3f}")
-            if with_ps:
-                line += f" {r['psignifit_rmse']:9.3f} {r['psignifit_bias']:+9.3f}"
-            if r["no_fit"]:
-                line += f"  ({r['no_fit']} sets without a fit)"
+    part_b = []
+    for i, truth in enumerate(TRUTHS):
+        for j, (dname, levels) in enumerate(DESIGNS):
+            A, B = run_scenario(truth, levels, args.sets, args.boot, args.psignifit_sets, rng, ps, args.observers,
+                                data_seed=(args.seed, i, j))
+            line = (f"{truth[0]:34s} {dname:17s} {A['true']:6.2f} {A['bias']:+7.3f} {A['median_err']:+7.3f} "
+                    f"{A['rmse']:6.3f} {A['cov95']:6.3f} {A['cov68']:6.3f} {A['width95']:6.2f} "
+                    f"{A['ms_fit']:7.1f} {A['ms_ci']:9.1f} "
+                    f"{A['mle_bias']:+8.3f} {A['mle_rmse']:8.3f} {A['rmse'] / A['mle_rmse']:8.3f} "
+                    f"{A['cov95_classic']:10.3f}")
+            if A["no_fit"]:
+                line += f"  ({A['no_fit']} sets without a fit)"
             print(line, flush=True)
+            if B:
+                part_b.append((truth[0], dname, A["true"], B))
+    if part_b:
+        print(f"\nB. ours vs psignifit 4.3 on the same {args.psignifit_sets} sets per scenario "
+              "(interval: ours bootstrap percentile, psignifit posterior credible)")
+        print(f"{'truth':34s} {'design':17s} {'method':9s} {'bias':>7s} {'RMSE':>6s} {'cov95':>6s} {'cov68':>6s} "
+              f"{'w95':>6s} {'ms/fit':>8s} {'ms/fit+CI':>9s}")
+        ratios = []
+        for name, dname, true, B in part_b:
+            for meth in ("ours", "psignifit"):
+                r = B[meth]
+                print(f"{name if meth == 'ours' else '':34s} {dname if meth == 'ours' else '':17s} {meth:9s} "
+                      f"{r['bias']:+7.3f} {r['rmse']:6.3f} {r['cov95']:6.3f} {r['cov68']:6.3f} {r['width95']:6.2f} "
+                      f"{r['ms_fit']:8.1f} {r['ms_ci']:9.1f}")
+            ratios.append((B["psignifit"]["ms_fit"] / B["ours"]["ms_fit"], B["psignifit"]["ms_ci"] / B["ours"]["ms_ci"]))
+        rf, rc = np.mean(ratios, axis=0)
+        print(f"time psignifit / ours: {rf:.1f}x per point fit, {rc:.1f}x per fit with interval")
     print(f"total {time.perf_counter() - t_all:.1f} s")
 
 

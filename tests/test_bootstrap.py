@@ -145,3 +145,27 @@ def test_recovery_and_coverage_loose_band():
     assert abs(np.mean(est) - true) < 1.0
     assert np.sqrt(np.mean((est - true) ** 2)) < 2.5
     assert 0.85 <= np.mean(hit) <= 1.0
+
+
+def test_predictive_generator_is_psi_hat_when_determined_and_leaves_the_bound_when_not():
+    from analysis.bootstrap import predictive_psi
+    from analysis.psychometric import _Model
+    rng = np.random.default_rng(3)
+    # 1100 observers: the posterior is narrow, ψ̄ = ψ̂ to well under 1 %
+    x = LEVELS0
+    n = np.full(len(x), 1100)
+    k = np.round(n * psi(x, *TRUE))
+    f = fit(x, k, n)
+    pbar, ess = predictive_psi(_Model(f.x, f.options), f, rng)
+    assert ess > 500 and np.max(np.abs(pbar - f.psi(x))) < 0.005
+    # 11 observers, no false alarm at ε = 0: γ̂ sits near 0, ψ̄(0) keeps the rates the data allow
+    n = np.full(len(x), 11)
+    k = np.array([0, 1, 3, 6, 8, 10, 11])
+    f = fit(x, k, n)
+    pbar, ess = predictive_psi(_Model(f.x, f.options), f, rng)
+    assert ess >= 50 and f.gamma < 0.03 and pbar[0] > f.gamma + 0.005
+    assert np.all(np.diff(pbar) > 0) and 0 < pbar[0] < pbar[-1] < 1
+    r = bootstrap(f, 300, seed=1)
+    assert r.generator in ("predictive", "fit") and bootstrap(f, 300, seed=1, generator="fit").generator == "fit"
+    with pytest.raises(ValueError, match="generator"):
+        bootstrap(f, 10, generator="other")
