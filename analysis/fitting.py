@@ -20,6 +20,7 @@ them to pay for it; a tqdm bar shows progress on a terminal.
 from __future__ import annotations
 
 import os
+import time
 import zlib
 from dataclasses import dataclass, field
 
@@ -81,7 +82,6 @@ def _seed(cfg_seed: int, key: str) -> np.random.Generator:
 
 def fit_group(group: Group, cfg: AnalysisConfig, n_boot: int | None = None) -> FitRecord:
     """Fit one group as the module docstring says; ``n_boot`` overrides the config (0: no bootstrap)."""
-    import time
     t0 = time.perf_counter()
     fams = tuple(cfg.families)
     if cfg.family != "best" and cfg.family not in fams:

@@ -42,6 +42,12 @@ from .section7 import run as run_section7
 
 log = logging.getLogger("analysis")
 
+#: Every file name an analysis may write (besides curves_OBJECT.png).
+OUTPUTS = ("thresholds.csv", "fits.csv", "table3.csv", "observers.csv", "observer_fits.csv", "observer_spread.csv",
+           "correlations.csv", "scaling.csv", "scaling.json", "validation.csv", "compression.csv", "pooled.png",
+           "thresholds.png", "scaling.png", "validation.png", "compression.png", "observers.png", "report.html",
+           "analysis.log")
+
 
 class AnalysisError(ValueError):
     """A user error of ``analyze`` (bad inputs); the message says what and where."""
@@ -179,6 +185,11 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
         else:
             atomic_write_text(p, content)
         res.written.append(p)
+    # outputs of an earlier run that this one does not produce would contradict it
+    for p in sorted(out_dir.iterdir()):
+        if p.name not in files and (p.name in OUTPUTS or (p.name.startswith("curves_") and p.suffix == ".png")):
+            p.unlink()
+            log.info(f"removed {p} of an earlier run (not produced by this one)")
     return res
 
 

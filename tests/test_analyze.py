@@ -283,3 +283,15 @@ def test_pilot_runs_on_synthetic_observers(tmp_path, capsys):
     assert "report:" in out and (tmp_path / "out" / "pilot" / "analysis" / "report.html").exists()
     truth = json.loads((tmp_path / "out" / "pilot" / "truth.json").read_text())
     assert len(truth["conditions"]) == 3 * 5
+
+
+def test_rerun_removes_stale_outputs(run, tmp_path):
+    root, m, files, res = run
+    out = tmp_path / "o"
+    analyze(files, out, dataclasses.replace(CFG, n_boot=0), figures=False)
+    (out / "keep.txt").write_text("mine")
+    assert (out / "scaling.json").exists()
+    cfg = dataclasses.replace(CFG, n_boot=0, scaling_object="teapot", observer_fits="none")   # no scaling now
+    analyze(files, out, cfg, figures=False)
+    assert not (out / "scaling.json").exists() and not (out / "observer_fits.csv").exists()
+    assert (out / "keep.txt").read_text() == "mine" and (out / "fits.csv").exists()
