@@ -3,8 +3,8 @@
 The paper shows "confidence intervals for individual functions at response
 levels (0.25, 0.5, and 0.75)" (Figure 7) and at 0.25 (Figures 8 and 9),
 computed, as psignifit 2 does (Wichmann and Hill 2001, parts I and II), by a
-parametric bootstrap: new counts k* ~ Binomial(n, ψ̂(x)) are drawn from the
-fitted function at the tested levels, each set is refitted with the same
+parametric bootstrap: new counts k* ~ Binomial(n, ψ(x)) are drawn from the
+fitted function (or its posterior mean, below) at the tested levels, each set is refitted with the same
 options and priors, and the thresholds of the refits give percentile
 intervals.  The deviance of each refit against its own data gives the
 reference distribution for the observed deviance (its bootstrap p-value).
@@ -14,31 +14,42 @@ Conventions for thresholds of refits (:func:`analysis.psychometric.threshold`):
 its value; the fractions of each are reported beside the interval, so that an
 interval that reaches "below" or "above" is visible as such.
 
+Which ψ the samples come from (``generator``): the classic parametric
+bootstrap draws them from the fit ψ̂; the default draws them from the
+posterior mean ψ̄ of :func:`predictive_psi`, which equals ψ̂ where the data
+determine ψ and keeps the guess rates that 11 observers cannot exclude where
+γ̂ sits near 0 (why the classic intervals miss low, see there).
+
 Speed: every refit of a bootstrap runs in one vectorised Levenberg–Marquardt
 iteration (:meth:`analysis.psychometric._Model.lm`) started from the
 estimate and from three other starts (:func:`extra_starts`), keeping the best;
-1000 refits of a 7-level data set take about 0.2 s on one core (bench/fit.py).
-Results are deterministic for a given seed (``numpy.random.default_rng``).
+1000 refits of a 7-level data set take about 0.2 s on one core, ψ̄ about
+25 ms (bench/fit.py).  Results are deterministic for a given seed
+(``numpy.random.default_rng``).
 
 Recovery and coverage (bench/fit.py, seed 0: 500 simulated 11-observer data
 sets per row, 1000 refits each, default options; ε̂ at ψ = 0.25, "below"
-entering as 0; times on a shared 2-core machine)::
+entering as 0; times on a shared 2-core machine; ``cov95 ψ̂``: the classic
+bootstrap from ψ̂ on the same sets)::
 
-    true Weibull (α, β, γ, λ)   design        ε̂25   bias   RMSE  cov95  cov68  ms/fit  ms/fit+CI
-    10, 2.5, .05, .03          ε = 3…18      5.70  +0.00  1.79  0.934  0.688   13.8    212
-    10, 2.5, .05, .03          ε = 0, 3…18   5.70  +0.35  1.32  0.922  0.610   15.1    240
-     6, 2,   .10, .02          ε = 3…18      2.59  −0.78  1.89  0.984  0.680   17.5    235
-     6, 2,   .10, .02          ε = 0, 3…18   2.59  +0.13  1.22  0.936  0.692   16.6    258
-    10, 6,   .05, .03          ε = 3…18      7.91  −0.02  0.77  0.942  0.720   13.1    207
-    10, 6,   .05, .03          ε = 0, 3…18   7.91  −0.13  0.84  0.944  0.668   15.7    236
+    true Weibull (α, β, γ, λ)   design        ε̂25   bias   RMSE  cov95  cov68  cov95 ψ̂  ms/fit  ms/fit+CI
+    10, 2.5, .05, .03          ε = 3…18      5.70  +0.17  1.67  0.980  0.748   0.910     12.8    244
+    10, 2.5, .05, .03          ε = 0, 3…18   5.70  +0.28  1.28  0.974  0.764   0.912     14.7    231
+     6, 2,   .10, .02          ε = 3…18      2.59  −0.79  1.89  0.978  0.656   0.982     17.9    235
+     6, 2,   .10, .02          ε = 0, 3…18   2.59  +0.15  1.23  0.966  0.766   0.926     15.4    241
+    10, 6,   .05, .03          ε = 3…18      7.91  −0.08  0.76  0.960  0.706   0.964     11.4    189
+    10, 6,   .05, .03          ε = 0, 3…18   7.91  −0.10  0.76  0.968  0.710   0.956     13.1    202
 
-The bounded MLE without priors has RMSE 0.99–2.08 on the same data (ratio
-0.73–0.92).  With catch trials ε̂ runs high by about a third of an ε unit
-(the small-sample steepening of the fitted slope pulls the 25 % point toward
-the 50 % one) and the 95 % coverage sits at the low end of the band (0.92);
-when the true ε̂ lies below the smallest tested ε and there are no catch
-trials, intervals reach 0 ("below") and over-cover (0.98).  Monte Carlo
-standard error of a coverage here: about 0.011.
+The bounded MLE without priors has RMSE 0.92–2.02 on the same data (ratio
+0.74–0.94).  Every row's 95 % coverage lies in DESIGN.md's band 0.92–0.98
+(Monte Carlo SE about 0.007 at 0.97); the classic bootstrap falls to 0.91
+for the mid-range threshold.  When the true ε̂ lies below the smallest
+tested ε and there are no catch trials, estimates often come out "below"
+(bias −0.8) and intervals reach 0.  psignifit 4.3 on the first 100 sets of
+each row: RMSE 0.75–1.41 (better than ours for the mid and low thresholds,
+worse for the steep one), 95 % coverage of its credible intervals 0.94–1.00,
+narrower intervals, 27× our time per point fit and 2× per fit with interval
+(bench/fit.py, part B).
 """
 from __future__ import annotations
 

@@ -52,9 +52,9 @@ Why bounds and priors:
   gives the bounded MLE instead.
 
 Recovery (bench/fit.py, 11 observers, 500 simulated sets per scenario):
-the bias of ε̂ at 0.25 is between −0.8 and +0.35 (ε units; true ε̂ 2.6–7.9),
-its RMSE 0.8–1.9, and the 95 % percentile intervals of
-:mod:`analysis.bootstrap` cover the true value 0.922–0.984 of the time
+the bias of ε̂ at 0.25 is between −0.8 and +0.3 (ε units; true ε̂ 2.6–7.9),
+its RMSE 0.76–1.9, and the 95 % percentile intervals of
+:mod:`analysis.bootstrap` cover the true value 0.960–0.980 of the time
 (table and discussion in :mod:`analysis.bootstrap`).
 
 The slope and location live on wide boxes in a stable parameterisation:
