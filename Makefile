@@ -9,7 +9,7 @@ PIP     := .venv/bin/pip
 APT_PKGS := libllvm19 xvfb libjack-jackd2-0 libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libgl1-mesa-dri libglu1-mesa
 CONFIG  ?= config/default.toml
 
-.PHONY: setup stimuli test bench clean session simulate
+.PHONY: setup stimuli test bench pilot clean session simulate
 
 setup: .venv/.installed
 
@@ -43,10 +43,16 @@ session: setup
 simulate: setup
 	$(PY) -m experiment.cli simulate --config $(EXP_CONFIG) $(if $(N),--participants $(N))
 
+# The analysis chain on simulated observers (analysis/pilot.py); prints where the report is.
+pilot: setup
+	$(PY) -m analysis.pilot --config $(CONFIG)
+
 # Each benchmark prints time, peak memory and error beside a baseline run in the same process.
 BENCHES := stats similarity substitution interp envlights render fit compress observer
 
 bench: setup
+	@[ -d bench/.psignifit/psignifit ] || $(PIP) install -q --target bench/.psignifit --no-deps psignifit==4.3 \
+	  || echo "bench: psignifit 4.3 not installed; bench/fit.py skips the comparison"
 	@for b in $(BENCHES); do echo "== bench/$$b.py"; $(PY) bench/$$b.py || exit 1; done
 
 clean:

@@ -3,8 +3,8 @@
 The paper shows "confidence intervals for individual functions at response
 levels (0.25, 0.5, and 0.75)" (Figure 7) and at 0.25 (Figures 8 and 9),
 computed, as psignifit 2 does (Wichmann and Hill 2001, parts I and II), by a
-parametric bootstrap: new counts k* ~ Binomial(n, ψ̂(x)) are drawn from the
-fitted function at the tested levels, each set is refitted with the same
+parametric bootstrap: new counts k* ~ Binomial(n, ψ(x)) are drawn from the
+fitted function (or its posterior mean, below) at the tested levels, each set is refitted with the same
 options and priors, and the thresholds of the refits give percentile
 intervals.  The deviance of each refit against its own data gives the
 reference distribution for the observed deviance (its bootstrap p-value).
@@ -14,31 +14,42 @@ Conventions for thresholds of refits (:func:`analysis.psychometric.threshold`):
 its value; the fractions of each are reported beside the interval, so that an
 interval that reaches "below" or "above" is visible as such.
 
+Which ψ the samples come from (``generator``): the classic parametric
+bootstrap draws them from the fit ψ̂; the default draws them from the
+posterior mean ψ̄ of :func:`predictive_psi`, which equals ψ̂ where the data
+determine ψ and keeps the guess rates that 11 observers cannot exclude where
+γ̂ sits near 0 (why the classic intervals miss low, see there).
+
 Speed: every refit of a bootstrap runs in one vectorised Levenberg–Marquardt
 iteration (:meth:`analysis.psychometric._Model.lm`) started from the
 estimate and from three other starts (:func:`extra_starts`), keeping the best;
-1000 refits of a 7-level data set take about 0.2 s on one core (bench/fit.py).
-Results are deterministic for a given seed (``numpy.random.default_rng``).
+1000 refits of a 7-level data set take about 0.2 s on one core, ψ̄ about
+25 ms (bench/fit.py).  Results are deterministic for a given seed
+(``numpy.random.default_rng``).
 
 Recovery and coverage (bench/fit.py, seed 0: 500 simulated 11-observer data
 sets per row, 1000 refits each, default options; ε̂ at ψ = 0.25, "below"
-entering as 0; times on a shared 2-core machine)::
+entering as 0; times on a shared 2-core machine; ``cov95 ψ̂``: the classic
+bootstrap from ψ̂ on the same sets)::
 
-    true Weibull (α, β, γ, λ)   design        ε̂25   bias   RMSE  cov95  cov68  ms/fit  ms/fit+CI
-    10, 2.5, .05, .03          ε = 3…18      5.70  +0.00  1.79  0.934  0.688   13.8    212
-    10, 2.5, .05, .03          ε = 0, 3…18   5.70  +0.35  1.32  0.922  0.610   15.1    240
-     6, 2,   .10, .02          ε = 3…18      2.59  −0.78  1.89  0.984  0.680   17.5    235
-     6, 2,   .10, .02          ε = 0, 3…18   2.59  +0.13  1.22  0.936  0.692   16.6    258
-    10, 6,   .05, .03          ε = 3…18      7.91  −0.02  0.77  0.942  0.720   13.1    207
-    10, 6,   .05, .03          ε = 0, 3…18   7.91  −0.13  0.84  0.944  0.668   15.7    236
+    true Weibull (α, β, γ, λ)   design        ε̂25   bias   RMSE  cov95  cov68  cov95 ψ̂  ms/fit  ms/fit+CI
+    10, 2.5, .05, .03          ε = 3…18      5.70  +0.17  1.67  0.980  0.748   0.910     12.8    244
+    10, 2.5, .05, .03          ε = 0, 3…18   5.70  +0.28  1.28  0.974  0.764   0.912     14.7    231
+     6, 2,   .10, .02          ε = 3…18      2.59  −0.79  1.89  0.978  0.656   0.982     17.9    235
+     6, 2,   .10, .02          ε = 0, 3…18   2.59  +0.15  1.23  0.966  0.766   0.926     15.4    241
+    10, 6,   .05, .03          ε = 3…18      7.91  −0.08  0.76  0.960  0.706   0.964     11.4    189
+    10, 6,   .05, .03          ε = 0, 3…18   7.91  −0.10  0.76  0.968  0.710   0.956     13.1    202
 
-The bounded MLE without priors has RMSE 0.99–2.08 on the same data (ratio
-0.73–0.92).  With catch trials ε̂ runs high by about a third of an ε unit
-(the small-sample steepening of the fitted slope pulls the 25 % point toward
-the 50 % one) and the 95 % coverage sits at the low end of the band (0.92);
-when the true ε̂ lies below the smallest tested ε and there are no catch
-trials, intervals reach 0 ("below") and over-cover (0.98).  Monte Carlo
-standard error of a coverage here: about 0.011.
+The bounded MLE without priors has RMSE 0.92–2.02 on the same data (ratio
+0.74–0.94).  Every row's 95 % coverage lies in DESIGN.md's band 0.92–0.98
+(Monte Carlo SE about 0.007 at 0.97); the classic bootstrap falls to 0.91
+for the mid-range threshold.  When the true ε̂ lies below the smallest
+tested ε and there are no catch trials, estimates often come out "below"
+(bias −0.8) and intervals reach 0.  psignifit 4.3 on the first 100 sets of
+each row: RMSE 0.75–1.41 (better than ours for the mid and low thresholds,
+worse for the steep one), 95 % coverage of its credible intervals 0.94–1.00,
+narrower intervals, 27× our time per point fit and 2× per fit with interval
+(bench/fit.py, part B).
 """
 from __future__ import annotations
 
@@ -117,6 +128,10 @@ class BootstrapResult:
         Wall time of simulation and refits.
     reason : str or None
         Set when the fit had no estimate to bootstrap.
+    generator : str
+        The ψ the samples were drawn from ("predictive" or "fit").
+    ess : float
+        Effective sample size of the predictive importance sampling (NaN for "fit").
     """
 
     fit: Fit
@@ -132,6 +147,8 @@ class BootstrapResult:
     n_not_converged: int = 0
     seconds: float = 0.0
     reason: str | None = None
+    generator: str = "fit"
+    ess: float = float("nan")
 
     def __getitem__(self, p: float) -> ThresholdCI:
         return self.thresholds[p]
@@ -210,8 +227,92 @@ def extra_starts(model: _Model, fit: Fit) -> np.ndarray:
     return np.clip(np.array(out), model.lo, model.hi)
 
 
+def predictive_psi(model: _Model, fit: Fit, rng, n_draws: int = 16000, dof: float = 3.0,
+                   natural_scale: Sequence[str] = ("gamma",)):
+    """ψ̄ at the tested levels: the posterior mean of ψ(x; θ) given the data, and its effective sample size.
+
+    Why: with 11 observers the guess rate's estimate γ̂ sits near 0 in most
+    data sets (no false alarm in 11 catch trials happens 57 % of the time at
+    γ = 0.05), and a bootstrap from ψ̂ then simulates observers who never
+    guess: its refits cannot reach the lower thresholds a true γ of a few %
+    gives, and the 95 % interval misses low (coverage 0.90–0.91 at 500 sets,
+    bench/fit.py).  Drawing the bootstrap data from the posterior mean of ψ
+    keeps the rates the data cannot exclude; where the data pin ψ down it is
+    ψ̂ itself.
+
+    The posterior is the fit's objective (likelihood × the priors of
+    :class:`~analysis.psychometric.FitOptions`) in its internal coordinates,
+    except that the parameters named in ``natural_scale`` take their prior
+    on their own scale (Beta on γ/γ_max, i.e. with the Jacobian of the
+    logit): the fit's logit-scale prior piles γ's mass at 0 exactly where the
+    data say nothing, the stated Beta(1.2, 1.2) does not.  λ keeps the
+    logit-scale prior by default: taking it on its own scale too lifts the
+    lapse rate of ψ̄ and over-covers (0.94–0.99, against 0.947–0.98 for
+    γ alone; 300-set runs, DESIGN.md's band is 0.92–0.98).
+
+    Computed by importance sampling from a multivariate t (``dof`` degrees
+    of freedom) centred on the estimate in θ, scaled by the inverse of the
+    exact Hessian of the objective (eigenvalues floored at 0.01, so a flat
+    direction gets a wide but finite proposal); draws outside the box get
+    weight 0.
+
+    Returns
+    -------
+    pbar : (L,) ndarray
+    ess : float
+        Kish effective sample size of the weights (small: the proposal fits badly).
+    """
+    th = np.asarray(fit.theta, float)
+    free = model.free
+    d = int(free.sum())
+    K, N = fit.k[None, :], fit.n[None, :]
+    _, _, H = model.evaluate(th[None, :], K, N)
+    Hf = H[0][np.ix_(free, free)]
+    ev, V = np.linalg.eigh(0.5 * (Hf + Hf.T))
+    C = (V / np.sqrt(np.maximum(ev, 1e-2))) @ V.T           # proposal scale: H^(-1/2)
+    z = rng.standard_normal((n_draws, d))
+    chi = rng.chisquare(dof, n_draws) / dof
+    zt = z / np.sqrt(chi)[:, None]                          # standard multivariate t
+    draws = np.broadcast_to(th, (n_draws, 4)).copy()
+    draws[:, free] += zt @ C.T
+    inside = np.all((draws >= model.lo) & (draws <= model.hi), axis=1)
+    logq = -0.5 * (dof + d) * np.log1p(np.sum(zt * zt, axis=1) / dof)
+    draws = np.where(inside[:, None], draws, th)             # outside the box: weight 0, no overflow
+    obj, _, _ = model.evaluate(draws, np.broadcast_to(K, (n_draws, K.shape[1])),
+                               np.broadcast_to(N, (n_draws, N.shape[1])), need_fisher=False)
+    # the priors named in natural_scale hold on γ/γ_max (λ/λ_max): their logit carries expit(t)·expit(−t)
+    logjac = np.zeros(n_draws)
+    for j in [{"gamma": 2, "lambda": 3}[name] for name in natural_scale]:
+        if free[j]:
+            t = draws[:, j]
+            logjac += -np.logaddexp(0.0, -t) - np.logaddexp(0.0, t)
+    logw = np.where(inside & np.isfinite(obj), -obj + logjac - logq, -np.inf)
+    if not np.any(np.isfinite(logw)):
+        return np.clip(fit.psi(fit.x), 0.0, 1.0), 0.0
+    w = np.exp(logw - np.max(logw))
+    w /= w.sum()
+    a, b, g, l = model.natural(draws)
+    P = np.empty((n_draws, len(fit.x)))
+    keep = w > 0
+    P[keep] = _psi_rows(fit.x, a[keep], b[keep], g[keep], l[keep], fit.family)
+    P[~keep] = 0.0
+    pbar = np.clip(np.sum(w[:, None] * P, axis=0), 0.0, 1.0)
+    return pbar, float(1.0 / np.sum(w * w))
+
+
+def _psi_rows(x, a, b, g, l, family):
+    from .psychometric import psi
+    return psi(x[None, :], a[:, None], b[:, None], g[:, None], l[:, None], family)
+
+
+#: Below this effective sample size the predictive generator falls back to ψ̂.
+MIN_ESS = 50.0
+GENERATORS = ("predictive", "fit")
+
+
 def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LEVELS,
-              coverages: Sequence[float] = COVERAGES, generic_start: bool = True) -> BootstrapResult:
+              coverages: Sequence[float] = COVERAGES, generic_start: bool = True,
+              generator: str = "predictive") -> BootstrapResult:
     """Parametric bootstrap of ``fit``: threshold intervals and the deviance p-value.
 
     Parameters
@@ -231,6 +332,13 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
         Also refit every sample from the :func:`extra_starts` (4× the cost of
         a warm start alone; protects against the warm start converging to the
         poorer of two modes, which it does for a few % of samples).
+    generator : {"predictive", "fit"}
+        The ψ the samples are drawn from: ``"fit"`` is ψ̂ itself (Wichmann
+        and Hill's parametric bootstrap); ``"predictive"`` (default) is the
+        posterior mean ψ̄ of :func:`predictive_psi`, equal to ψ̂ where the
+        data determine ψ and kept away from the bounds where they do not
+        (ψ̂ again if the importance sampling is poor, ESS < 50).  The
+        refits and the reported estimate are the same in both.
 
     Returns
     -------
@@ -245,10 +353,17 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
         e = np.empty((0, len(levels)))
         return BootstrapResult(fit, n_boot, seed, ths, nan, nan, e, e.astype(int), np.empty(0),
                                np.empty((0, 4)), 0, 0.0, fit.reason)
+    if generator not in GENERATORS:
+        raise ValueError(f"generator must be one of {GENERATORS}")
     t0 = time.perf_counter()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     model = _Model(fit.x, fit.options)
     p_hat = np.clip(fit.psi(fit.x), 0.0, 1.0)
+    ess, used = float("nan"), "fit"
+    if generator == "predictive":
+        p_bar, ess = predictive_psi(model, fit, rng)
+        if ess >= MIN_ESS:
+            p_hat, used = p_bar, "predictive"
     N = fit.n.astype(np.int64)
     K = rng.binomial(N, p_hat, size=(n_boot, len(N))).astype(float)
     Nf = np.broadcast_to(fit.n, K.shape).astype(float)
@@ -279,8 +394,8 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
                              float(np.mean(c == _EXTRAP)))
     secs = time.perf_counter() - t0
     return BootstrapResult(fit, n_boot, seed, ths, fit.deviance, p_dev, samples, codes, devs,
-                           np.stack([alpha, beta, gamma, lam], axis=1), int(np.sum(~conv)), secs, None)
+                           np.stack([alpha, beta, gamma, lam], axis=1), int(np.sum(~conv)), secs, None, used, ess)
 
 
-__all__ = ["LEVELS", "COVERAGES", "ThresholdCI", "BootstrapResult", "bootstrap", "refit",
-           "extra_starts", "percentile_interval"]
+__all__ = ["LEVELS", "COVERAGES", "GENERATORS", "ThresholdCI", "BootstrapResult", "bootstrap", "refit",
+           "extra_starts", "percentile_interval", "predictive_psi"]
