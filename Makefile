@@ -43,9 +43,11 @@ session: setup
 simulate: setup
 	$(PY) -m experiment.cli simulate --config $(EXP_CONFIG) $(if $(N),--participants $(N))
 
-# The analysis chain on simulated observers (analysis/pilot.py); prints where the report is.
-pilot: setup
-	$(PY) -m analysis.pilot --config $(CONFIG)
+# The whole chain on the default stimuli (made or brought up to date first) with simulated
+# observers: `make pilot` (psychometric functions from config/experiment.toml) or
+# `make pilot MODEL=image` (observers that look at the renders, config/observer.toml).
+pilot: stimuli
+	$(PY) -m analysis.pilot --config $(CONFIG) $(if $(MODEL),--model $(MODEL))
 
 # Each benchmark prints time, peak memory and error beside a baseline run in the same process.
 BENCHES := stats similarity substitution interp envlights render fit compress observer

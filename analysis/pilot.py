@@ -38,14 +38,19 @@ def experiment_simulate_available() -> bool:
     return False
 
 
-def run_experiment_simulate(manifest: Path, results: Path, observers: int, seed: int) -> list[Path]:
-    """``experiment simulate`` on the real manifest (its options are wired by the runner's author)."""
-    from experiment import cli as ecli
-    rc = ecli.main(["simulate", "--manifest", str(manifest), "--out", str(results), "--observers", str(observers),
-                    "--seed", str(seed), "--model", "weibull"])
-    if rc:
-        raise SystemExit(f"pilot: experiment simulate failed ({rc})")
-    return sorted(results.glob("*.csv"))
+def run_experiment_simulate(manifest: Path, results: Path, observers: int, seed: int,
+                            model: str = "weibull") -> list[Path]:
+    """``experiment simulate`` (the runner's simulated observers, ``model`` weibull or
+    image) on ``manifest``, with the default experiment config otherwise."""
+    from experiment.config import load_experiment_config
+    from experiment.run import simulate_sessions
+    from experiment.simulate import ModelError
+    cfg = load_experiment_config(None)
+    cfg = dataclasses.replace(cfg, experiment=dataclasses.replace(cfg.experiment, manifest=str(manifest)))
+    try:
+        return sorted(simulate_sessions(cfg, observers, model, seed, results, cfg.simulate.prefix))
+    except ModelError as e:
+        raise SystemExit(f"pilot: error: {e}") from None
 
 
 def main(argv=None) -> int:
@@ -56,6 +61,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=2008)
     ap.add_argument("--n-boot", type=int, default=None, help="bootstrap refits (default: the analysis config)")
     ap.add_argument("--synthetic", action="store_true", help="always use the synthetic manifest and observers")
+    ap.add_argument("--model", choices=("weibull", "image"), default="weibull",
+                    help="observer model of experiment simulate on the real stimuli (default weibull; "
+                         "image: the S-CIELAB observer that looks at the renders)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="pilot: %(message)s", stream=sys.stderr, force=True)
 
@@ -73,13 +81,13 @@ def main(argv=None) -> int:
     out = Path(args.out) if args.out else out_root / "pilot"
     results = out / "results"
     if results.exists():                                  # a pilot's simulated sessions are redone each time
-        for p in results.glob("*.csv"):
+        for p in [*results.glob("*.csv"), *results.glob("model/*.csv")]:
             p.unlink()
     real_manifest = out_root / "manifest.csv"
     truth_s = None
     if real_manifest.exists() and experiment_simulate_available() and not args.synthetic:
-        print(f"pilot: experiment simulate on {real_manifest}")
-        paths = run_experiment_simulate(real_manifest, results, args.observers, args.seed)
+        print(f"pilot: experiment simulate --model {args.model} on {real_manifest}")
+        paths = run_experiment_simulate(real_manifest, results, args.observers, args.seed, args.model)
     else:
         mats = tuple(scfg.materials.names) + tuple(scfg.materials.validation)
         stats = out_root / "statistics.csv"

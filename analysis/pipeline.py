@@ -37,6 +37,7 @@ from .config import AnalysisConfig
 from .fitting import fit_all
 from .groups import build_groups
 from .observers import observer_spread, observer_summary
+from .predictions import correlation, find_predictions, prediction_rows
 from .scalingfile import Scaling, dumps
 from .section7 import run as run_section7
 
@@ -46,7 +47,7 @@ log = logging.getLogger("analysis")
 OUTPUTS = ("thresholds.csv", "fits.csv", "table3.csv", "observers.csv", "observer_fits.csv", "observer_spread.csv",
            "correlations.csv", "scaling.csv", "scaling.json", "validation.csv", "compression.csv", "pooled.png",
            "thresholds.png", "scaling.png", "validation.png", "compression.png", "observers.png", "report.html",
-           "analysis.log")
+           "analysis.log", "predictions.csv")
 
 
 class AnalysisError(ValueError):
@@ -64,6 +65,8 @@ class Result:
     spread: list
     written: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    #: A simulated run's model thresholds beside the fitted ones (analysis.predictions).
+    predictions: list = field(default_factory=list)
 
     @property
     def report(self) -> Path:
@@ -167,13 +170,20 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
         files["validation.csv"] = T.to_csv(sec.validation)
     if comp:
         files["compression.csv"] = T.to_csv(comp)
+    predicted = find_predictions(paths)
+    pred_rows = prediction_rows(T.threshold_rows(main_recs, (0.25,)), predicted, ds.manifest,
+                                sec.scaling if sec is not None else None) if predicted else []
+    if pred_rows:
+        files["predictions.csv"] = T.to_csv(pred_rows)
+        note(f"simulated run: the model's predicted thresholds for {len(pred_rows)} condition(s) are in "
+             "predictions.csv and the report")
 
     figs: list[tuple[str, str, bytes]] = []
     if figures:
         figs = _figures(main_recs, obs_recs, sec, comp, cfg)
         for name, _, png in figs:
             files[name] = png
-    res = Result(out_dir, ds, records, sec, comp, obs, spread, notes=notes)
+    res = Result(out_dir, ds, records, sec, comp, obs, spread, notes=notes, predictions=pred_rows)
     files["report.html"] = _report(res, cfg, figs, main_recs)
     files["analysis.log"] = _logtext(res, cfg, paths)
 
@@ -278,6 +288,15 @@ def _report(res: Result, cfg, figs, main_recs) -> str:
             frag.append(H.table(sec.validation, ["sample", "illumination", "s", "eps_sigma", "eps_hat", "status",
                                                  "conservative", "margin"]))
         S.append(("Scaling (Section 7) and validation (Section 8)", frag))
+    if res.predictions:
+        pr = res.predictions
+        S.append(("Simulated run: the model's thresholds beside the fitted ones and εσ = s·σ3", [
+            H.para(f"Observer model {pr[0]['model']}. Pearson r over the conditions: measured ε̂ against the "
+                   f"model's {H.fmt(correlation(pr, 'eps_hat', 'model_eps_hat'))}, against εσ "
+                   f"{H.fmt(correlation(pr, 'eps_hat', 'eps_sigma'))}; model against εσ "
+                   f"{H.fmt(correlation(pr, 'model_eps_hat', 'eps_sigma'))}."),
+            H.table(pr, ["material", "object", "illumination", "eps_hat", "status", "model_eps_hat",
+                         "model_status", "eps_sigma"])]))
     if res.compression:
         frag = [H.table(res.compression)]
         if "compression.png" in fig:

@@ -295,3 +295,31 @@ def test_rerun_removes_stale_outputs(run, tmp_path):
     analyze(files, out, cfg, figures=False)
     assert not (out / "scaling.json").exists() and not (out / "observer_fits.csv").exists()
     assert (out / "keep.txt").read_text() == "mine" and (out / "fits.csv").exists()
+
+
+def test_simulated_run_shows_model_thresholds_beside_fits_and_eps_sigma(tmp_path):
+    """A predictions file of ``experiment simulate`` next to the session files (issue 8):
+    the report puts the model's ε̂ beside the fitted ε̂ and εσ = s·σ3."""
+    m, files = make_study(tmp_path, observers=4)
+    pred = tmp_path / "results" / "model" / "predicted_thresholds.csv"
+    pred.parent.mkdir()
+    conds = sorted({(r["material"], r["object"], r["illumination"]) for r in read_rows(m)
+                    if r["pair_kind"] == "reduction"})
+    pred.write_text("material,object,illumination,eps_hat,status,model\n"
+                    + "".join(f"{a},{b},{c},{5.0 + k},ok,image\n" for k, (a, b, c) in enumerate(conds)))
+    res = analyze(files, tmp_path / "out", CFG)
+    rows = read_rows(tmp_path / "out" / "predictions.csv")
+    assert len(rows) == len(conds)
+    by = {(r["material"], r["object"], r["illumination"]): r for r in rows}
+    for k, c in enumerate(conds):
+        assert float(by[c]["model_eps_hat"]) == 5.0 + k
+        fitted = res.record("condition", *c).threshold(0.25)["value"]
+        assert float(by[c]["eps_hat"]) == pytest.approx(fitted)
+    sphere_point = by[("alu", "sphere", "point")]
+    assert float(sphere_point["eps_sigma"]) == pytest.approx(
+        load_scaling(tmp_path / "out" / "scaling.json").eps_sigma(SIG["alu"][2], "point"))
+    assert "Simulated run:" in (tmp_path / "out" / "report.html").read_text()
+    # without the file, nothing of it
+    pred.unlink()
+    res2 = analyze(files, tmp_path / "out2", CFG, figures=False)
+    assert not res2.predictions and not (tmp_path / "out2" / "predictions.csv").exists()
