@@ -3,10 +3,13 @@
 
 PY      := .venv/bin/python
 PIP     := .venv/bin/pip
-APT_PKGS := libllvm19
+# libllvm19: Mitsuba's LLVM back-end. The rest is the PsychoPy session runner's: xvfb (the window
+# tests' virtual display), libjack-jackd2-0 (ptb keyboard backend), libxcb-* (Qt start dialog),
+# Mesa GL (pyglet's OpenGL without a GPU).
+APT_PKGS := libllvm19 xvfb libjack-jackd2-0 libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libgl1-mesa-dri libglu1-mesa
 CONFIG  ?= config/default.toml
 
-.PHONY: setup stimuli test bench pilot clean
+.PHONY: setup stimuli test bench pilot clean session simulate
 
 setup: .venv/.installed
 
@@ -29,12 +32,23 @@ stimuli: setup
 test: setup
 	$(PY) -m pytest -q
 
+# One observer session (Section 6): `make session P=P01 S=1` (RESUME=1 continues an interrupted one).
+# Without P and S the start dialog asks. EXP_CONFIG defaults to config/experiment.toml.
+EXP_CONFIG ?= config/experiment.toml
+session: setup
+	$(PY) -m experiment.cli run --config $(EXP_CONFIG) $(if $(P),--participant $(P)) \
+	  $(if $(S),--session $(S)) $(if $(RESUME),--resume)
+
+# Simulated observers into results/simulated/: `make simulate N=11`.
+simulate: setup
+	$(PY) -m experiment.cli simulate --config $(EXP_CONFIG) $(if $(N),--participants $(N))
+
 # The analysis chain on simulated observers (analysis/pilot.py); prints where the report is.
 pilot: setup
 	$(PY) -m analysis.pilot --config $(CONFIG)
 
 # Each benchmark prints time, peak memory and error beside a baseline run in the same process.
-BENCHES := stats similarity substitution interp envlights fit compress
+BENCHES := stats similarity substitution interp envlights render fit compress observer
 
 bench: setup
 	@[ -d bench/.psignifit/psignifit ] || $(PIP) install -q --target bench/.psignifit --no-deps psignifit==4.3 \
