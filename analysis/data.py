@@ -14,7 +14,8 @@ and by the simulated observers alike.  :func:`load` checks, file by file:
   session) that another file already holds;
 * unknown stimuli: every ``stimulus_id`` is a row of the manifest, and the
   condition columns (pair_kind, material, object, illumination, ε) agree
-  with that row;
+  with that row — except that a catch trial (``trial_type`` "catch", the
+  row's reference image shown twice) is "identical" at ε = 0;
 * mixed configurations: every file names the same manifest (by SHA-256), the
   same experiment and the same display/protocol settings; the files in the
   minority are the bad ones;
@@ -374,7 +375,15 @@ def load(paths: Sequence, manifest=None, skip_bad: bool = False, timeouts: str =
                 if m is None:
                     rep.add(f"row {row['_row']}, column 'stimulus_id': {row['stimulus_id']!r} is not in {mpath}")
                     continue
+                catch = row["trial_type"] == "catch"
                 for col in CONDITION_COLUMNS:
+                    # the runner's catch trials show a row's reference image twice: identical, ε = 0
+                    if catch and col in ("pair_kind", "eps"):
+                        ok = row["pair_kind"] == "identical" and row["eps"] == 0 if col == "pair_kind" else True
+                        if not ok:
+                            rep.add(f"row {row['_row']}, column 'pair_kind': a catch trial must be 'identical' "
+                                    f"with eps 0, got {row['pair_kind']!r} at eps {row['eps']!r}")
+                        continue
                     if row[col] != m[col]:
                         rep.add(f"row {row['_row']}, column {col!r}: {row[col]!r}, but {mpath} has {m[col]!r} for "
                                 f"{row['stimulus_id']!r}")

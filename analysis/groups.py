@@ -7,9 +7,9 @@
   illuminations (Table 3's AVG column, Figure 8's black curves);
 * ``observer-scene`` / ``observer-condition``: the same for one participant.
 
-Trials of reduction pairs (``pair_kind`` "reduction") and identical catch
-pairs ("identical", ε = 0) enter; practice trials and compression pairs (see
-:mod:`analysis.compression`) do not.  Counts come from
+Trials of reduction pairs (``pair_kind`` "reduction") and the identical catch
+pairs ("identical", ε = 0) of the same conditions enter; practice trials and
+compression pairs (see :mod:`analysis.compression`) do not.  Counts come from
 :func:`analysis.psychometric.tally` (missing answers dropped and counted).
 """
 from __future__ import annotations
@@ -52,9 +52,13 @@ class Group:
 
 
 def psychometric_trials(trials: Trials) -> Trials:
-    """The trials that enter psychometric functions: reduction and catch pairs, no practice."""
-    m = np.isin(trials.pair_kind, ["reduction", "identical"]) & (trials.trial_type != "practice")
-    return trials.select(m)
+    """The trials that enter psychometric functions: reduction pairs, and the catch (identical) pairs of
+    conditions that have reduction pairs; no practice trials."""
+    m = (trials.pair_kind == "reduction") & (trials.trial_type != "practice")
+    conds = set(zip(trials.material[m], trials.object[m], trials.illumination[m]))
+    ident = (trials.pair_kind == "identical") & (trials.trial_type != "practice")
+    ident &= np.array([c in conds for c in zip(trials.material, trials.object, trials.illumination)], bool)
+    return trials.select(m | ident)
 
 
 def _groups_by(trials: Trials, keys, level, fixed=None):

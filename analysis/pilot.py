@@ -2,17 +2,20 @@
 
     python -m analysis.pilot [--config config/default.toml] [--out out/pilot] [--observers 11]
 
-1. The stimuli: the manifest of ``make stimuli`` (``<output.dir>/manifest.csv``)
-   when it exists *and* ``experiment simulate`` is available; otherwise a
+1. The stimuli: the manifest of ``make stimuli`` that the experiment config
+   names (``[experiment] manifest``, ``out/default/manifest.csv``) when it
+   exists *and* ``experiment simulate`` is available; otherwise a
    synthetic manifest of the config's materials (the paper's five scenes,
    the config's ε, one catch pair per condition) whose σ1–σ3 come from
    ``<output.dir>/statistics.csv`` when ``make stimuli`` has run, else from
    the nominal values of :data:`analysis.synthetic.NOMINAL_SD`.
-2. The observers: ``experiment simulate`` on the real manifest, or
+2. The observers: ``experiment simulate`` (the Weibull observers of
+   ``[simulate]`` in the experiment config) on the real manifest, or
    :func:`analysis.synthetic.simulate` in the world of
    :func:`analysis.synthetic.pilot_world` (11 observers, spread 0.2).
-3. ``analyze`` on the session files, into ``<out>/analysis``; the true s of
-   the synthetic world is printed beside the fitted one.
+3. ``analyze`` on the session files, into ``<out>/analysis``; the report
+   puts the simulators' predicted thresholds beside the fitted ones, and for
+   the synthetic world the true s is printed beside the fitted one.
 
 Nothing is opened; the report's path is printed.
 """
@@ -38,11 +41,24 @@ def experiment_simulate_available() -> bool:
     return False
 
 
-def run_experiment_simulate(manifest: Path, results: Path, observers: int, seed: int) -> list[Path]:
-    """``experiment simulate`` on the real manifest (its options are wired by the runner's author)."""
+def experiment_manifest(exp_config=None) -> Path | None:
+    """The stimuli manifest the experiment config points at, if it exists."""
+    try:
+        from experiment.config import load_experiment_config
+        cfg = load_experiment_config(exp_config)
+    except Exception:  # noqa: BLE001  (no runner, or a config it rejects: the synthetic path)
+        return None
+    p = cfg.resolve(cfg.experiment.manifest)
+    return p if p.is_file() else None
+
+
+def run_experiment_simulate(results: Path, observers: int, seed: int, exp_config=None) -> list[Path]:
+    """``experiment simulate`` (Weibull observers of the experiment config) into ``results``."""
     from experiment import cli as ecli
-    rc = ecli.main(["simulate", "--manifest", str(manifest), "--out", str(results), "--observers", str(observers),
-                    "--seed", str(seed), "--model", "weibull"])
+    argv = ["simulate", "--participants", str(observers), "--seed", str(seed), "--out", str(results)]
+    if exp_config is not None:
+        argv[1:1] = ["--config", str(exp_config)]
+    rc = ecli.main(argv)
     if rc:
         raise SystemExit(f"pilot: experiment simulate failed ({rc})")
     return sorted(results.glob("*.csv"))
@@ -51,6 +67,7 @@ def run_experiment_simulate(manifest: Path, results: Path, observers: int, seed:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pilot", description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default=None, help="stimuli config (default config/default.toml)")
+    ap.add_argument("--experiment-config", default=None, help="experiment config (default config/experiment.toml)")
     ap.add_argument("--out", default=None, help="pilot folder (default <output.dir>/pilot)")
     ap.add_argument("--observers", type=int, default=11)
     ap.add_argument("--seed", type=int, default=2008)
@@ -75,11 +92,11 @@ def main(argv=None) -> int:
     if results.exists():                                  # a pilot's simulated sessions are redone each time
         for p in results.glob("*.csv"):
             p.unlink()
-    real_manifest = out_root / "manifest.csv"
+    real_manifest = None if args.synthetic else experiment_manifest(args.experiment_config)
     truth_s = None
-    if real_manifest.exists() and experiment_simulate_available() and not args.synthetic:
+    if real_manifest is not None and experiment_simulate_available():
         print(f"pilot: experiment simulate on {real_manifest}")
-        paths = run_experiment_simulate(real_manifest, results, args.observers, args.seed)
+        paths = run_experiment_simulate(results, args.observers, args.seed, args.experiment_config)
     else:
         mats = tuple(scfg.materials.names) + tuple(scfg.materials.validation)
         stats = out_root / "statistics.csv"

@@ -15,6 +15,7 @@ leaves the previous outputs as they were.  Files written into ``out_dir``:
 ``scaling.json``           the fitted s, for ``stimuli`` (:mod:`analysis.scalingfile`)
 ``validation.csv``         εσ against measured ε̂ for validation samples (Figure 11)
 ``compression.csv``        mean response ± 2 SE of compression pairs (Figure 13)
+``predicted.csv``          simulated observers' predicted ε̂ beside the fitted (:mod:`analysis.predictions`)
 ``*.png``, ``report.html`` the figures and one self-contained report
 ``analysis.log``           what was read, skipped and why
 =========================  ==================================================================
@@ -30,6 +31,7 @@ from stimuli.atomic import atomic_write_bytes, atomic_write_text
 
 from . import data as D
 from . import figures as F
+from . import predictions as P
 from . import report as H
 from . import tables as T
 from .compression import compression_summary
@@ -44,7 +46,7 @@ log = logging.getLogger("analysis")
 
 #: Every file name an analysis may write (besides curves_OBJECT.png).
 OUTPUTS = ("thresholds.csv", "fits.csv", "table3.csv", "observers.csv", "observer_fits.csv", "observer_spread.csv",
-           "correlations.csv", "scaling.csv", "scaling.json", "validation.csv", "compression.csv", "pooled.png",
+           "correlations.csv", "scaling.csv", "scaling.json", "validation.csv", "compression.csv", "predicted.csv", "pooled.png",
            "thresholds.png", "scaling.png", "validation.png", "compression.png", "observers.png", "report.html",
            "analysis.log")
 
@@ -64,6 +66,7 @@ class Result:
     spread: list
     written: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    predicted: list = field(default_factory=list)
 
     @property
     def report(self) -> Path:
@@ -141,6 +144,11 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
         note(n_, logging.WARNING)
     obs = observer_summary(t, ds.participants)
     spread = observer_spread(records)
+    pred = {}
+    for f in P.find([rep.path for rep in ds.files]):
+        pred.update(P.read(f))
+        note(f"model predictions read from {f}")
+    pred_rows = P.compare(records, pred) if pred else []
 
     # ---- everything in memory, then written
     files: dict[str, bytes | str] = {}
@@ -167,13 +175,15 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
         files["validation.csv"] = T.to_csv(sec.validation)
     if comp:
         files["compression.csv"] = T.to_csv(comp)
+    if pred_rows:
+        files["predicted.csv"] = T.to_csv(pred_rows)
 
     figs: list[tuple[str, str, bytes]] = []
     if figures:
         figs = _figures(main_recs, obs_recs, sec, comp, cfg)
         for name, _, png in figs:
             files[name] = png
-    res = Result(out_dir, ds, records, sec, comp, obs, spread, notes=notes)
+    res = Result(out_dir, ds, records, sec, comp, obs, spread, notes=notes, predicted=pred_rows)
     files["report.html"] = _report(res, cfg, figs, main_recs)
     files["analysis.log"] = _logtext(res, cfg, paths)
 
@@ -278,6 +288,13 @@ def _report(res: Result, cfg, figs, main_recs) -> str:
             frag.append(H.table(sec.validation, ["sample", "illumination", "s", "eps_sigma", "eps_hat", "status",
                                                  "conservative", "margin"]))
         S.append(("Scaling (Section 7) and validation (Section 8)", frag))
+    if res.predicted:
+        n_in = sum(1 for r in res.predicted if r["inside_ci95"])
+        S.append(("Model predictions beside the fits", [
+            H.para(f"The simulated observers' model predicts ε̂ at ψ = 0.25 per condition; {n_in} of "
+                   f"{len(res.predicted)} predictions lie inside the fitted 95 % interval."),
+            H.table(res.predicted, ["material", "object", "illumination", "model", "predicted", "fitted",
+                                    "fitted_status", "difference", "ci95_lo", "ci95_hi", "inside_ci95"])]))
     if res.compression:
         frag = [H.table(res.compression)]
         if "compression.png" in fig:

@@ -5,7 +5,8 @@ benchmarks and ``make pilot`` analyse: a small stimuli manifest
 (:func:`make_manifest`, the columns of :mod:`stimuli.manifest`; images are not
 rendered, their paths and hashes are placeholders) and, per observer and
 session, a file exactly in the format of :mod:`experiment.records`
-(:func:`simulate`).  Every answer is a Bernoulli draw from the observer's
+(:func:`simulate`), and beside them, like ``experiment simulate``,
+``model/predicted_thresholds.csv`` with each condition's true ε̂25.  Every answer is a Bernoulli draw from the observer's
 ψ(ε) = γ + (1 − γ − λ)(1 − exp(−(ε/α)^β)) (equations 3–4) for the trial's
 condition; catch trials (identical pairs, ε = 0) answer "yes" with
 probability γ.  Response times are log-normal; an answer slower than the
@@ -228,7 +229,20 @@ def simulate(manifest_path, out_dir, truth: Callable, n_observers: int = 11, see
             p = out_dir / records.result_filename(pid, exp_name, f"{date}-s{s}")
             atomic_write_text(p, buf.getvalue())
             paths.append(p)
+    _write_predictions(out_dir, truth, mrows)
     return paths
+
+
+def _write_predictions(out_dir, truth, mrows):
+    """``model/predicted_thresholds.csv`` as ``experiment simulate`` writes it: the population ψ's ε̂25."""
+    from .predictions import PREDICTIONS_FILE
+    conds = sorted({(m["material"], m["object"], m["illumination"]) for m in mrows if m["pair_kind"] == "reduction"})
+    lines = ["material,object,illumination,eps_hat,status,model"]
+    for c in conds:
+        w = truth(*c)
+        t = threshold(0.25, w.alpha, w.beta, w.gamma, w.lam)
+        lines.append(f"{c[0]},{c[1]},{c[2]},{t.value!r},{t.status},synthetic:weibull")
+    return atomic_write_text(Path(out_dir) / PREDICTIONS_FILE, "\n".join(lines) + "\n")
 
 
 def true_thresholds(truth: Callable, conditions, p: float = 0.25) -> dict:

@@ -139,3 +139,19 @@ def test_all_bad_or_none(study):
         f.write_text("x\n")
     with pytest.raises(DataError, match="no usable session file"):
         load(files, skip_bad=True)
+
+
+def test_runner_catch_trials_reuse_a_reduction_row(study):
+    """The runner's catch trials name a reduction row and show its reference twice: identical, ε = 0."""
+    root, m, files = study
+    rows = read_rows(files[0])
+    i = next(j for j, r in enumerate(rows, start=1) if r["pair_kind"] == "reduction")
+    edit_cell(files[0], i, "trial_type", "catch")
+    edit_cell(files[0], i, "pair_kind", "identical")
+    edit_cell(files[0], i, "eps", "0.0")
+    ds = load(files)
+    t = ds.trials
+    assert np.sum((t.trial_type == "catch") & (t.stimulus_id == rows[i - 1]["stimulus_id"])) == 1
+    edit_cell(files[0], i, "eps", "6.0")
+    with pytest.raises(DataError, match=f"row {i}, column 'pair_kind': a catch trial must be 'identical'"):
+        load(files)

@@ -295,3 +295,53 @@ def test_rerun_removes_stale_outputs(run, tmp_path):
     analyze(files, out, cfg, figures=False)
     assert not (out / "scaling.json").exists() and not (out / "observer_fits.csv").exists()
     assert (out / "keep.txt").read_text() == "mine" and (out / "fits.csv").exists()
+
+
+def test_predictions_beside_the_fits(run):
+    from analysis.predictions import PREDICTIONS_FILE
+    from experiment.run import PREDICTIONS_FILE as RUNNER_FILE
+    root, m, files, res = run
+    assert PREDICTIONS_FILE == RUNNER_FILE
+    assert (files[0].parent / PREDICTIONS_FILE).exists()                # written by the generator
+    rows = read_rows(root / "out" / "predicted.csv")
+    assert len(rows) == 9
+    truth = Y.true_thresholds(Y.pilot_world(SIG), [(r["material"], r["object"], r["illumination"]) for r in rows])
+    for r in rows:
+        assert float(r["predicted"]) == pytest.approx(truth[(r["material"], r["object"], r["illumination"])])
+    assert "Model predictions beside the fits" in (root / "out" / "report.html").read_text()
+
+
+def test_files_of_experiment_simulate_are_analysed(tmp_path):
+    """The runner's own simulated observers (catch and practice trials included) through analyze."""
+    from experiment import cli as ecli
+    mpath = tmp_path / "m.csv"
+    Y.make_manifest(mpath, {"alu": SIG["alu"], "wool": SIG["wool"]}, (("sphere", "point"), ("sphere", "grace")),
+                    catch=False)
+    cfg = tmp_path / "exp.toml"
+    cfg.write_text(f'[experiment]\nmanifest = "{mpath}"\ncatch_per_condition = 2\npractice_trials = 2\n'
+                   '[simulate]\nparticipants = 4\n')
+    assert ecli.main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "res")]) == 0
+    files = sorted((tmp_path / "res").glob("*.csv"))
+    res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=20), figures=False)
+    cond = [r for r in res.records if r.group.level == "condition"]
+    assert len(cond) == 4 and all(0.0 in r.group.x for r in cond)     # catch trials are the ε = 0 level
+    assert all(int(r.group.n[r.group.x == 0][0]) == 4 * 2 for r in cond)
+    assert res.predicted and {r["model"] for r in res.predicted} == {"weibull"}
+    obs = {r["participant"]: r for r in res.observers}
+    assert all(obs[p]["practice"] == 2 * 2 for p in obs if p != "*")  # two per session, left out of the fits
+
+
+def test_pilot_calls_experiment_simulate_when_a_manifest_exists(tmp_path, capsys):
+    from analysis import pilot
+    mpath = tmp_path / "m.csv"
+    Y.make_manifest(mpath, {"alu": SIG["alu"], "wool": SIG["wool"]}, (("sphere", "point"), ("sphere", "grace")))
+    exp = tmp_path / "exp.toml"
+    exp.write_text(f'[experiment]\nmanifest = "{mpath}"\n')
+    cfg = tmp_path / "config" / "s.toml"
+    cfg.parent.mkdir()
+    cfg.write_text('[output]\ndir = "out"\n')
+    assert pilot.experiment_simulate_available()
+    assert pilot.main(["--config", str(cfg), "--experiment-config", str(exp), "--observers", "2",
+                       "--n-boot", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "experiment simulate on" in out and (tmp_path / "out" / "pilot" / "analysis" / "report.html").exists()

@@ -1,0 +1,65 @@
+"""Model predictions beside the fits: ``model/predicted_thresholds.csv`` of simulated observers.
+
+``experiment simulate`` (and :func:`analysis.synthetic.simulate`) write, in a
+``model/`` folder beside the session files, the 25 % threshold that each
+condition's observer model predicts (columns material, object, illumination,
+eps_hat, status, model).  When the analysed files have such a file,
+:func:`compare` puts each prediction beside the fitted ε̂ at ψ = 0.25 and its
+95 % interval: a recovery check of the whole chain on simulated data.
+"""
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+#: Where the predictions lie relative to the session files (``experiment.run.PREDICTIONS_FILE``).
+PREDICTIONS_FILE = "model/predicted_thresholds.csv"
+
+
+def find(session_files) -> list[Path]:
+    """The prediction files beside the given session files (one per folder, if any)."""
+    out = []
+    for d in sorted({Path(p).resolve().parent for p in session_files}):
+        f = d / PREDICTIONS_FILE
+        if f.is_file():
+            out.append(f)
+    return out
+
+
+def read(path) -> dict:
+    """(material, object, illumination) → (eps_hat, status, model)."""
+    out = {}
+    with open(path, newline="", encoding="utf-8") as f:
+        for r in csv.DictReader(f):
+            try:
+                v = float(r["eps_hat"])
+            except (KeyError, ValueError):
+                continue
+            out[(r["material"], r["object"], r["illumination"])] = (v, r.get("status", ""), r.get("model", ""))
+    return out
+
+
+def compare(records, predictions: dict) -> list[dict]:
+    """One row per condition with a prediction: predicted and fitted ε̂25, difference, inside the 95 % CI."""
+    rows = []
+    for r in records:
+        g = r.group
+        if g.level != "condition":
+            continue
+        key = (g.material, g.object, g.illumination)
+        if key not in predictions:
+            continue
+        pv, ps, model = predictions[key]
+        t = r.threshold(0.25)
+        fv = 0.0 if t["status"] == "below" else t["value"]
+        lo, hi = t["ci95"]
+        inside = (lo <= pv <= hi) if (math.isfinite(pv) and not math.isnan(lo)) else None
+        rows.append({"material": g.material, "object": g.object, "illumination": g.illumination, "model": model,
+                     "predicted": pv, "predicted_status": ps, "fitted": fv, "fitted_status": t["status"],
+                     "difference": fv - pv if math.isfinite(fv) and math.isfinite(pv) else float("nan"),
+                     "ci95_lo": lo, "ci95_hi": hi, "inside_ci95": inside})
+    return rows
+
+
+__all__ = ["PREDICTIONS_FILE", "find", "read", "compare"]
