@@ -1,12 +1,11 @@
-"""Thresholds a simulated run's model predicts, beside the fitted ones and εσ = s·σ3.
+"""Model predictions beside the fits: ``model/predicted_thresholds.csv`` of simulated observers.
 
-``experiment simulate`` writes ``model/predicted_thresholds.csv`` beside its
-session files (the 25 % threshold of each condition implied by the observer
-model: the median Weibull observer, or the image observer's population, issue 8).
-For such a run the report shows, per condition, the measured ε̂ (the fit), the
-model's ε̂ and what the variance metric predicts, εσ = min(s·σ3, cap) with the
-scaling s of this run (Section 7) for the condition's illumination: how far the
-simple statistic and the image model agree on which materials need which ε.
+``experiment simulate`` (and :func:`analysis.synthetic.simulate`) write, in a
+``model/`` folder beside the session files, the 25 % threshold that each
+condition's observer model predicts (columns material, object, illumination,
+eps_hat, status, model).  When the analysed files have such a file,
+:func:`compare` puts each prediction beside the fitted ε̂ at ψ = 0.25 and its
+95 % interval: a recovery check of the whole chain on simulated data.
 """
 from __future__ import annotations
 
@@ -14,59 +13,53 @@ import csv
 import math
 from pathlib import Path
 
-#: Where ``experiment simulate`` puts the file, relative to its output folder.
-PREDICTIONS_FILE = Path("model") / "predicted_thresholds.csv"
+#: Where the predictions lie relative to the session files (``experiment.run.PREDICTIONS_FILE``).
+PREDICTIONS_FILE = "model/predicted_thresholds.csv"
 
 
-def find_predictions(paths) -> dict:
-    """``{(material, object, illumination): (ε̂, status, model)}`` from the
-    predictions file(s) next to the session files ``paths`` (empty if none)."""
-    out = {}
-    for folder in sorted({Path(p).resolve().parent for p in paths}):
-        f = folder / PREDICTIONS_FILE
-        if not f.is_file():
-            continue
-        with open(f, newline="", encoding="utf-8") as fh:
-            for row in csv.DictReader(fh):
-                try:
-                    value = float(row["eps_hat"])
-                except (KeyError, ValueError):
-                    continue
-                out[(row["material"], row["object"], row["illumination"])] = (value, row.get("status", ""),
-                                                                              row.get("model", ""))
+def find(session_files) -> list[Path]:
+    """The prediction files beside the given session files (one per folder, if any)."""
+    out = []
+    for d in sorted({Path(p).resolve().parent for p in session_files}):
+        f = d / PREDICTIONS_FILE
+        if f.is_file():
+            out.append(f)
     return out
 
 
-def prediction_rows(threshold_rows, predictions: dict, manifest_rows, scaling=None) -> list[dict]:
-    """One row per condition: measured ε̂ (ψ = 0.25), the model's ε̂, εσ from the scaling."""
-    sigma3 = {}
-    for r in manifest_rows:
-        sigma3.setdefault(r["material"], r["sigma3"])
+def read(path) -> dict:
+    """(material, object, illumination) → (eps_hat, status, model)."""
+    out = {}
+    with open(path, newline="", encoding="utf-8") as f:
+        for r in csv.DictReader(f):
+            try:
+                v = float(r["eps_hat"])
+            except (KeyError, ValueError):
+                continue
+            out[(r["material"], r["object"], r["illumination"])] = (v, r.get("status", ""), r.get("model", ""))
+    return out
+
+
+def compare(records, predictions: dict) -> list[dict]:
+    """One row per condition with a prediction: predicted and fitted ε̂25, difference, inside the 95 % CI."""
     rows = []
-    for t in threshold_rows:
-        if t["level"] != "condition" or t["p"] != 0.25:
+    for r in records:
+        g = r.group
+        if g.level != "condition":
             continue
-        key = (t["material"], t["object"], t["illumination"])
+        key = (g.material, g.object, g.illumination)
         if key not in predictions:
             continue
-        value, status, model = predictions[key]
-        eps_sigma = math.nan
-        if scaling is not None and t["illumination"] in scaling.s and t["material"] in sigma3:
-            eps_sigma = scaling.eps_sigma(sigma3[t["material"]], t["illumination"])
-        rows.append({"material": key[0], "object": key[1], "illumination": key[2],
-                     "eps_hat": t["eps"], "status": t["status"], "model": model, "model_eps_hat": value,
-                     "model_status": status, "eps_sigma": eps_sigma})
+        pv, ps, model = predictions[key]
+        t = r.threshold(0.25)
+        fv = 0.0 if t["status"] == "below" else t["value"]
+        lo, hi = t["ci95"]
+        inside = (lo <= pv <= hi) if (math.isfinite(pv) and not math.isnan(lo)) else None
+        rows.append({"material": g.material, "object": g.object, "illumination": g.illumination, "model": model,
+                     "predicted": pv, "predicted_status": ps, "fitted": fv, "fitted_status": t["status"],
+                     "difference": fv - pv if math.isfinite(fv) and math.isfinite(pv) else float("nan"),
+                     "ci95_lo": lo, "ci95_hi": hi, "inside_ci95": inside})
     return rows
 
 
-def correlation(rows, a: str, b: str) -> float:
-    """Pearson r of two columns over the rows where both are finite (NaN below 3 rows)."""
-    pairs = [(r[a], r[b]) for r in rows if all(isinstance(r[k], float) and math.isfinite(r[k]) for k in (a, b))]
-    if len(pairs) < 3:
-        return math.nan
-    xs, ys = zip(*pairs)
-    mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
-    sxy = sum((x - mx) * (y - my) for x, y in pairs)
-    sxx = sum((x - mx) ** 2 for x in xs)
-    syy = sum((y - my) ** 2 for y in ys)
-    return sxy / math.sqrt(sxx * syy) if sxx > 0 and syy > 0 else math.nan
+__all__ = ["PREDICTIONS_FILE", "find", "read", "compare"]
