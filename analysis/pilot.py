@@ -2,17 +2,20 @@
 
     python -m analysis.pilot [--config config/default.toml] [--out out/pilot] [--observers 11]
 
-1. The stimuli: the manifest of ``make stimuli`` (``<output.dir>/manifest.csv``)
-   when it exists *and* ``experiment simulate`` is available; otherwise a
+1. The stimuli: the manifest of ``make stimuli`` that the experiment config
+   names (``[experiment] manifest``, ``out/default/manifest.csv``) when it
+   exists *and* ``experiment simulate`` is available; otherwise a
    synthetic manifest of the config's materials (the paper's five scenes,
    the config's ε, one catch pair per condition) whose σ1–σ3 come from
    ``<output.dir>/statistics.csv`` when ``make stimuli`` has run, else from
    the nominal values of :data:`analysis.synthetic.NOMINAL_SD`.
-2. The observers: ``experiment simulate`` on the real manifest, or
+2. The observers: ``experiment simulate`` (the Weibull observers of
+   ``[simulate]`` in the experiment config) on the real manifest, or
    :func:`analysis.synthetic.simulate` in the world of
    :func:`analysis.synthetic.pilot_world` (11 observers, spread 0.2).
-3. ``analyze`` on the session files, into ``<out>/analysis``; the true s of
-   the synthetic world is printed beside the fitted one.
+3. ``analyze`` on the session files, into ``<out>/analysis``; the report
+   puts the simulators' predicted thresholds beside the fitted ones, and for
+   the synthetic world the true s is printed beside the fitted one.
 
 Nothing is opened; the report's path is printed.
 """
@@ -38,32 +41,44 @@ def experiment_simulate_available() -> bool:
     return False
 
 
-def run_experiment_simulate(manifest: Path, results: Path, observers: int, seed: int,
-                            model: str = "weibull") -> list[Path]:
-    """``experiment simulate`` (the runner's simulated observers, ``model`` weibull or
-    image) on ``manifest``, with the default experiment config otherwise."""
-    from experiment.config import load_experiment_config
-    from experiment.run import simulate_sessions
-    from experiment.simulate import ModelError
-    cfg = load_experiment_config(None)
-    cfg = dataclasses.replace(cfg, experiment=dataclasses.replace(cfg.experiment, manifest=str(manifest)))
+def experiment_manifest(exp_config=None) -> Path | None:
+    """The stimuli manifest the experiment config points at, if it exists."""
     try:
-        return sorted(simulate_sessions(cfg, observers, model, seed, results, cfg.simulate.prefix))
-    except ModelError as e:
-        raise SystemExit(f"pilot: error: {e}") from None
+        from experiment.config import load_experiment_config
+        cfg = load_experiment_config(exp_config)
+    except Exception:  # noqa: BLE001  (no runner, or a config it rejects: the synthetic path)
+        return None
+    p = cfg.resolve(cfg.experiment.manifest)
+    return p if p.is_file() else None
+
+
+def run_experiment_simulate(results: Path, observers: int, seed: int, exp_config=None,
+                            model: str = "weibull") -> list[Path]:
+    """``experiment simulate`` into ``results``: ``model`` weibull (the experiment config's
+    psychometric functions) or image (observers that look at the renders, issue 8)."""
+    from experiment import cli as ecli
+    argv = ["simulate", "--participants", str(observers), "--seed", str(seed), "--out", str(results),
+            "--model", model]
+    if exp_config is not None:
+        argv[1:1] = ["--config", str(exp_config)]
+    rc = ecli.main(argv)
+    if rc:
+        raise SystemExit(f"pilot: experiment simulate failed ({rc})")
+    return sorted(results.glob("*.csv"))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pilot", description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default=None, help="stimuli config (default config/default.toml)")
+    ap.add_argument("--experiment-config", default=None, help="experiment config (default config/experiment.toml)")
     ap.add_argument("--out", default=None, help="pilot folder (default <output.dir>/pilot)")
     ap.add_argument("--observers", type=int, default=11)
     ap.add_argument("--seed", type=int, default=2008)
     ap.add_argument("--n-boot", type=int, default=None, help="bootstrap refits (default: the analysis config)")
     ap.add_argument("--synthetic", action="store_true", help="always use the synthetic manifest and observers")
     ap.add_argument("--model", choices=("weibull", "image"), default="weibull",
-                    help="observer model of experiment simulate on the real stimuli (default weibull; "
-                         "image: the S-CIELAB observer that looks at the renders)")
+                    help="observer model of experiment simulate (image: the S-CIELAB observer of "
+                         "config/observer.toml looks at the renders)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="pilot: %(message)s", stream=sys.stderr, force=True)
 
@@ -81,13 +96,13 @@ def main(argv=None) -> int:
     out = Path(args.out) if args.out else out_root / "pilot"
     results = out / "results"
     if results.exists():                                  # a pilot's simulated sessions are redone each time
-        for p in [*results.glob("*.csv"), *results.glob("model/*.csv")]:
+        for p in results.glob("*.csv"):
             p.unlink()
-    real_manifest = out_root / "manifest.csv"
+    real_manifest = None if args.synthetic else experiment_manifest(args.experiment_config)
     truth_s = None
-    if real_manifest.exists() and experiment_simulate_available() and not args.synthetic:
+    if real_manifest is not None and experiment_simulate_available():
         print(f"pilot: experiment simulate --model {args.model} on {real_manifest}")
-        paths = run_experiment_simulate(real_manifest, results, args.observers, args.seed, args.model)
+        paths = run_experiment_simulate(results, args.observers, args.seed, args.experiment_config, args.model)
     else:
         mats = tuple(scfg.materials.names) + tuple(scfg.materials.validation)
         stats = out_root / "statistics.csv"

@@ -344,4 +344,4 @@ def test_pilot_calls_experiment_simulate_when_a_manifest_exists(tmp_path, capsys
     assert pilot.main(["--config", str(cfg), "--experiment-config", str(exp), "--observers", "2",
                        "--n-boot", "10"]) == 0
     out = capsys.readouterr().out
-    assert "experiment simulate on" in out and (tmp_path / "out" / "pilot" / "analysis" / "report.html").exists()
+    assert "experiment simulate --model weibull on" in out and (tmp_path / "out" / "pilot" / "analysis" / "report.html").exists()
