@@ -148,7 +148,7 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
     for f in P.find([rep.path for rep in ds.files]):
         pred.update(P.read(f))
         note(f"model predictions read from {f}")
-    pred_rows = P.compare(records, pred) if pred else []
+    pred_rows = P.compare(records, pred, ds.manifest, sec.scaling) if pred else []
 
     # ---- everything in memory, then written
     files: dict[str, bytes | str] = {}
@@ -292,9 +292,14 @@ def _report(res: Result, cfg, figs, main_recs) -> str:
         n_in = sum(1 for r in res.predicted if r["inside_ci95"])
         S.append(("Model predictions beside the fits", [
             H.para(f"The simulated observers' model predicts ε̂ at ψ = 0.25 per condition; {n_in} of "
-                   f"{len(res.predicted)} predictions lie inside the fitted 95 % interval."),
+                   f"{len(res.predicted)} predictions lie inside the fitted 95 % interval. εσ = min(s·σ3, cap) "
+                   f"is what the variance metric predicts with this run's scaling. Pearson r over the "
+                   f"conditions: fitted vs model {H.fmt(P.correlation(res.predicted, 'fitted', 'predicted'))}, "
+                   f"fitted vs εσ {H.fmt(P.correlation(res.predicted, 'fitted', 'eps_sigma'))}, model vs εσ "
+                   f"{H.fmt(P.correlation(res.predicted, 'predicted', 'eps_sigma'))}."),
             H.table(res.predicted, ["material", "object", "illumination", "model", "predicted", "fitted",
-                                    "fitted_status", "difference", "ci95_lo", "ci95_hi", "inside_ci95"])]))
+                                    "fitted_status", "difference", "ci95_lo", "ci95_hi", "inside_ci95",
+                                    "eps_sigma"])]))
     if res.compression:
         frag = [H.table(res.compression)]
         if "compression.png" in fig:

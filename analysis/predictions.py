@@ -40,8 +40,13 @@ def read(path) -> dict:
     return out
 
 
-def compare(records, predictions: dict) -> list[dict]:
-    """One row per condition with a prediction: predicted and fitted ε̂25, difference, inside the 95 % CI."""
+def compare(records, predictions: dict, manifest_rows=(), scaling=None) -> list[dict]:
+    """One row per condition with a prediction: predicted and fitted ε̂25, difference, inside the
+    95 % CI, and ``eps_sigma`` = min(s·σ3, cap) of ``scaling`` for the condition's illumination
+    (NaN without one): what the variance metric predicts beside what the image model does."""
+    sigma3 = {}
+    for m in manifest_rows:
+        sigma3.setdefault(m["material"], m["sigma3"])
     rows = []
     for r in records:
         g = r.group
@@ -58,8 +63,25 @@ def compare(records, predictions: dict) -> list[dict]:
         rows.append({"material": g.material, "object": g.object, "illumination": g.illumination, "model": model,
                      "predicted": pv, "predicted_status": ps, "fitted": fv, "fitted_status": t["status"],
                      "difference": fv - pv if math.isfinite(fv) and math.isfinite(pv) else float("nan"),
-                     "ci95_lo": lo, "ci95_hi": hi, "inside_ci95": inside})
+                     "ci95_lo": lo, "ci95_hi": hi, "inside_ci95": inside,
+                     "eps_sigma": (scaling.eps_sigma(sigma3[g.material], g.illumination)
+                                   if scaling is not None and g.illumination in scaling.s
+                                   and g.material in sigma3 else float("nan"))})
     return rows
 
 
-__all__ = ["PREDICTIONS_FILE", "find", "read", "compare"]
+def correlation(rows, a: str, b: str) -> float:
+    """Pearson r of columns ``a`` and ``b`` over the rows where both are finite (NaN below 3)."""
+    pairs = [(float(r[a]), float(r[b])) for r in rows
+             if all(isinstance(r[k], (int, float)) and math.isfinite(r[k]) for k in (a, b))]
+    if len(pairs) < 3:
+        return float("nan")
+    xs, ys = zip(*pairs)
+    mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+    sxx = sum((x - mx) ** 2 for x in xs)
+    syy = sum((y - my) ** 2 for y in ys)
+    sxy = sum((x - mx) * (y - my) for x, y in pairs)
+    return sxy / math.sqrt(sxx * syy) if sxx > 0 and syy > 0 else float("nan")
+
+
+__all__ = ["PREDICTIONS_FILE", "find", "read", "compare", "correlation"]

@@ -309,6 +309,11 @@ def test_predictions_beside_the_fits(run):
     for r in rows:
         assert float(r["predicted"]) == pytest.approx(truth[(r["material"], r["object"], r["illumination"])])
     assert "Model predictions beside the fits" in (root / "out" / "report.html").read_text()
+    # beside them what the variance metric predicts: eps_sigma = min(s·σ3, cap) with this run's s
+    scaling = load_scaling(root / "out" / "scaling.json")
+    for r in rows:
+        if r["illumination"] in scaling.s:
+            assert float(r["eps_sigma"]) == pytest.approx(scaling.eps_sigma(SIG[r["material"]][2], r["illumination"]))
 
 
 def test_files_of_experiment_simulate_are_analysed(tmp_path):
