@@ -167,7 +167,11 @@ def main(argv=None) -> int:
             times = []
             for label in ("from scratch", "nothing changed"):
                 t0 = time.perf_counter()
-                subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+                # progress bars and logs are captured; only a failure shows them
+                done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+                if done.returncode:
+                    sys.stderr.write(done.stderr[-4000:])
+                    raise SystemExit(f"bench/render: stimuli make failed ({done.returncode})")
                 times.append((label, time.perf_counter() - t0))
             print("\n3. make stimuli, default config (8 materials, 5 scenes, 280 renders at "
                   f"{cfg.render.width}^2)")
