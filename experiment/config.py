@@ -20,7 +20,7 @@ import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from stimuli.config import ConfigError, _check, load_toml
+from stimuli.config import ConfigError, _check, load_toml, resolve_path
 
 DEFAULT_EXPERIMENT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "experiment.toml"
 
@@ -242,10 +242,7 @@ class ExperimentConfig:
 
     def resolve(self, path: str) -> Path:
         """A path from the config, relative to the project root (the folder above config/)."""
-        p = Path(path)
-        if p.is_absolute() or self.source == "<defaults>":
-            return p
-        return Path(self.source).resolve().parent.parent / p
+        return resolve_path(self.source, path)
 
     @property
     def manifest_path(self) -> Path:

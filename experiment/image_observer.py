@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.psychometric import psi
-from stimuli.config import ConfigError, _check, load_toml
+from stimuli.config import ConfigError, _check, load_toml, resolve_path
 from stimuli.difference_cache import DifferenceCache
 from stimuli.image_difference import (DECODES, METRICS, POOLINGS, Display, DifferenceSummary,
                                       MetricParams, pool)
@@ -131,12 +131,7 @@ class ObserverConfig:
                             truncate=m.truncate, mask_margin_deg=m.mask_margin_deg)
 
     def resolve(self, path: str) -> Path:
-        p = Path(path)
-        if p.is_absolute():
-            return p
-        if self.source == "<defaults>":
-            return PROJECT_ROOT / p
-        return Path(self.source).resolve().parent.parent / p
+        return resolve_path(self.source, path, defaults_root=PROJECT_ROOT)
 
     def with_constants(self, **kw) -> "ObserverConfig":
         """A copy with population or metric constants replaced (``alpha_median=…, p=…``)."""

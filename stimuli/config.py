@@ -161,10 +161,19 @@ class Config:
 
     def resolve(self, path: str) -> Path:
         """A path from the config, relative to the project root (the folder above config/)."""
-        p = Path(path)
-        if p.is_absolute() or self.source == "<defaults>":
-            return p
-        return Path(self.source).resolve().parent.parent / p
+        return resolve_path(self.source, path)
+
+
+def resolve_path(source: str, path: str, defaults_root: Path | None = None) -> Path:
+    """``path`` from a config read from ``source``: absolute paths as they are, relative
+    ones against the project root (the folder above ``config/``).  For built-in
+    defaults (``source == "<defaults>"``) relative to ``defaults_root``, or as given."""
+    p = Path(path)
+    if p.is_absolute():
+        return p
+    if source == "<defaults>":
+        return defaults_root / p if defaults_root is not None else p
+    return Path(source).resolve().parent.parent / p
 
 
 # --- loading --------------------------------------------------------------

@@ -29,7 +29,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +38,7 @@ import numpy as np
 from ..atomic import atomic_path, atomic_write_text
 from ..btf import BTF
 from .pipeline import (RENDER_VERSION, Group, _sha, _state_path, _write, index_hash, render_code_hash,
-                       up_to_date)
+                       traced, up_to_date)
 
 log = logging.getLogger("stimuli.render")
 
@@ -152,31 +151,20 @@ def render_all(cfg, specs, materials: list[CompressedMaterial], out: Path, load_
 
     ``load_btf(material)`` returns the full BTF of a :class:`CompressedMaterial`.
     """
-    from .geometry import trace
-
     groups = plan(cfg, specs, materials, out)
     todo = [g for g in groups if up_to_date(g, cfg.render.exr) is None]
     log.info("compress: %d of %d (scene, material) groups to render", len(todo), len(groups))
     if bar is not None:
         bar.update(len(groups) - len(todo))
+    label = None if bar is None else (lambda spec: bar.set_postfix_str(f"{spec.name}: geometry"))
     with ThreadPoolExecutor(max_workers=1) as writer:
-        by_scene: dict = {}
-        for g in todo:
-            by_scene.setdefault((g.scene, g.material.directions_key), []).append(g)
-        for (spec, _), gs in by_scene.items():
-            btf0 = load_btf(gs[0].material)
-            t0 = time.perf_counter()
-            if bar is not None:
-                bar.set_postfix_str(f"{spec.name}: geometry")
-            geom = trace(spec, btf0.lights, btf0.views)
-            log.info("%s: geometry pass in %.1f s", spec.name, time.perf_counter() - t0)
+        for geom, gs in traced(todo, load_btf, label):
             for g in gs:
                 if bar is not None:
-                    bar.set_postfix_str(f"{spec.name}: {g.material.label}")
+                    bar.set_postfix_str(f"{g.scene.name}: {g.material.label}")
                 render_group(g, geom, load_btf(g.material), cfg, writer)
                 if bar is not None:
                     bar.update(1)
-            del geom
     return groups
 
 

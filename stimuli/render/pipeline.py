@@ -242,27 +242,37 @@ def render_all(cfg, materials: list[MaterialEntry], out: Path, load_btf, progres
     bar = tqdm(total=n_images, desc="stimuli: rendering", unit="img", disable=not progress or not todo,
                dynamic_ncols=True)
     with ThreadPoolExecutor(max_workers=1) as writer:
-        by_scene: dict = {}
-        for g in todo:
-            by_scene.setdefault((g.scene, g.material.directions_key), []).append(g)
-        for (spec, _), gs in by_scene.items():
-            from .geometry import trace
-            btf0 = load_btf(gs[0].material)
-            t0 = time.perf_counter()
-            bar.set_postfix_str(f"{spec.name}: geometry")
-            geom = trace(spec, btf0.lights, btf0.views)
-            log.info("%s: geometry pass, %d hit samples x %d lights, %.1f s", spec.name, geom.n,
-                     len(geom.lights), time.perf_counter() - t0)
+        for geom, gs in traced(todo, load_btf, lambda spec: bar.set_postfix_str(f"{spec.name}: geometry")):
             for g in gs:
-                bar.set_postfix_str(f"{spec.name}: {g.material.label}")
+                bar.set_postfix_str(f"{g.scene.name}: {g.material.label}")
                 t1 = time.perf_counter()
                 btf = load_btf(g.material)
                 render_group(g, geom, btf, cfg, writer, bar)
-                log.info("%s / %s: %d images in %.1f s", spec.name, g.material.label, len(g.keys),
+                log.info("%s / %s: %d images in %.1f s", g.scene.name, g.material.label, len(g.keys),
                          time.perf_counter() - t1)
-            del geom
     bar.close()
     return manifest_rows(groups, out, cfg.render.exr)
+
+
+def traced(todo, load_btf, on_geometry=None):
+    """Yield ``(geometry, groups)``: one geometry pass per scene and direction set of the
+    groups ``todo`` (materials measured on the same directions share it).  The
+    geometry is dropped before the next scene's is traced, so one is held at a time.
+    ``on_geometry(spec)`` is called before each pass (a progress bar's label)."""
+    from .geometry import trace
+    by_scene: dict = {}
+    for g in todo:
+        by_scene.setdefault((g.scene, g.material.directions_key), []).append(g)
+    for (spec, _), gs in by_scene.items():
+        btf0 = load_btf(gs[0].material)
+        if on_geometry is not None:
+            on_geometry(spec)
+        t0 = time.perf_counter()
+        geom = trace(spec, btf0.lights, btf0.views)
+        log.info("%s: geometry pass, %d hit samples x %d lights, %.1f s", spec.name, geom.n,
+                 len(geom.lights), time.perf_counter() - t0)
+        yield geom, gs
+        del geom
 
 
 def manifest_rows(groups: list[Group], out: Path, exr: bool) -> list[dict]:
