@@ -21,8 +21,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from .btf import BTFError
 from .compress_cli import CompressError
 from .config import ConfigError, load_config
@@ -140,15 +138,12 @@ def cmd_make(args) -> int:
 
 
 def _material_entry(label, name, btf, stats, res):
-    import hashlib
-
     from .btf import stored_hash
-    from .render.pipeline import MaterialEntry
-    dirs = hashlib.sha256(np.concatenate([btf.lights.theta, btf.lights.phi, btf.views.theta,
-                                          btf.views.phi]).tobytes()).hexdigest()[:16]
+    from .render.pipeline import MaterialEntry, directions_key
     return MaterialEntry(label=label, source=name, btf_hash=stored_hash(btf),
                          sigma=(stats.sigma1, stats.sigma2, stats.sigma3), eps=res.eps,
-                         indices=res.indices, k=res.k, n_images=btf.n_images, directions_key=dirs)
+                         indices=res.indices, k=res.k, n_images=btf.n_images,
+                         directions_key=directions_key(btf))
 
 
 def _render(cfg, entries, out, cache) -> int:

@@ -76,12 +76,8 @@ def add_arguments(p: argparse.ArgumentParser, render: bool = True) -> argparse.A
         p.add_argument("--no-render", action="store_true", help="no renders, no manifest, no Figure 14")
     p.add_argument("--out", default=None, help="output folder")
     p.add_argument("--cache-dir", default=None, help="cache folder (default: [output] cache_dir)")
-    p.add_argument("--config", default=None, metavar="FILE",
-                   help="TOML configuration (default: config/default.toml)")
-    p.add_argument("--size", type=int, default=None, help="override materials.size (texels)")
-    p.add_argument("--per-ring", type=int, default=None, dest="per_ring",
-                   help="override materials.per_ring (directions kept per ring, 0 = all 81)")
-    p.add_argument("--seed", type=int, default=None, help="override materials.seed")
+    from .cli import _add_common       # --config and the materials overrides of every sub-command
+    _add_common(p)
     return p
 
 
@@ -161,12 +157,6 @@ def prepare(cfg, name: str, rule: Threshold, eta: float, cache: Path) -> Prepare
     eps_list = list(cfg.quantize.eps) if float(eps) in [float(e) for e in cfg.quantize.eps] else [eps]
     q = quantize_btf(btf, eps_list, eta, cache)
     return Prepared(label, name, btf, stats, float(eps), source, q.index_for(eps))
-
-
-def _directions_key(btf) -> str:
-    import hashlib
-    return hashlib.sha256(np.concatenate([btf.lights.theta, btf.lights.phi, btf.views.theta,
-                                          btf.views.phi]).tobytes()).hexdigest()[:16]
 
 
 # --------------------------------------------------------------------------- outputs
@@ -282,12 +272,13 @@ def run(args) -> int:
         results[p.label] = (full, de_f, c_f, plus, de_p, c_p)
         if not args.no_render:
             from .render.compression import CompressedMaterial
+            from .render.pipeline import directions_key
             h = stored_hash(p.btf)
             st = p.stats
             mats.append(CompressedMaterial(
                 p.label, h, (st.sigma1, st.sigma2, st.sigma3), p.eps, p.index, p.btf.n_images, full,
                 compression_key(h, None, cc.r, cc.c, cc.max_iter, cc.seed, wdt), plus,
-                compression_key(h, p.index, cc.r, cc.c, cc.max_iter, cc.seed, wdt), _directions_key(p.btf)))
+                compression_key(h, p.index, cc.r, cc.c, cc.max_iter, cc.seed, wdt), directions_key(p.btf)))
     bar.close()
 
     render_de, groups = {}, []

@@ -76,6 +76,13 @@ class MaterialEntry:
     directions_key: str       # hash of (lights, views): materials that share it share geometry
 
 
+def directions_key(btf) -> str:
+    """Hash of a BTF's light and view direction sets: materials with the same key share
+    a scene's geometry pass (its view and light weights are located in those sets)."""
+    return hashlib.sha256(np.concatenate([btf.lights.theta, btf.lights.phi, btf.views.theta,
+                                          btf.views.phi]).tobytes()).hexdigest()[:16]
+
+
 @dataclass
 class Group:
     scene: SceneSpec
