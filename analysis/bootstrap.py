@@ -59,7 +59,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .psychometric import STATUSES, Fit, _Model, thresholds_array
+from analysis.psychometric import STATUSES, Fit, _Model, thresholds_array
 
 #: Response levels of the reported thresholds (the paper's Figure 7).
 LEVELS = (0.25, 0.5, 0.75)
@@ -301,7 +301,7 @@ def predictive_psi(model: _Model, fit: Fit, rng, n_draws: int = 16000, dof: floa
 
 
 def _psi_rows(x, a, b, g, l, family):
-    from .psychometric import psi
+    from analysis.psychometric import psi
     return psi(x[None, :], a[:, None], b[:, None], g[:, None], l[:, None], family)
 
 

@@ -42,10 +42,10 @@ def main(argv=None) -> int:
                         stream=sys.stderr, force=True)
     from stimuli.config import ConfigError
 
-    from .config import load_analysis_config
-    from .data import DataError
-    from .pipeline import AnalysisError, analyze
-    from .scalingfile import ScalingFileError, load_scaling
+    from analysis.config import load_analysis_config
+    from analysis.data import DataError
+    from analysis.pipeline import AnalysisError, analyze
+    from analysis.scalingfile import ScalingFileError, load_scaling
     try:
         cfg = load_analysis_config(args.config)
         over = {}

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .data import Trials
+from analysis.data import Trials
 
 CRITERION = 0.25
 

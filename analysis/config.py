@@ -10,9 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from stimuli.config import ConfigError, _check, load_toml
+from stimuli.config import ConfigError, check, load_toml
 
-from .psychometric import FAMILIES
+from analysis.psychometric import FAMILIES
 
 #: The project's analysis configuration file, used when ``--config`` is not given.
 DEFAULT_ANALYSIS_CONFIG = Path(__file__).resolve().parent.parent / "config" / "analysis.toml"
@@ -21,13 +21,13 @@ DEFAULT_ANALYSIS_CONFIG = Path(__file__).resolve().parent.parent / "config" / "a
 @dataclass(frozen=True)
 class AnalysisConfig:
     #: Parametric-bootstrap refits per psychometric function (≥ 1000 for 95 % intervals).
-    n_boot: int = field(default=1000, metadata=_check(lo=0))
+    n_boot: int = field(default=1000, metadata=check(lo=0))
     #: Families fitted to every condition; the best by AIC is reported (Section 6).
-    families: tuple[str, ...] = field(default=FAMILIES, metadata=_check(choices=FAMILIES, nonempty=True))
+    families: tuple[str, ...] = field(default=FAMILIES, metadata=check(choices=FAMILIES, nonempty=True))
     #: Family whose thresholds are reported and bootstrapped; "best" takes the best per condition.
-    family: str = field(default="weibull", metadata=_check(choices=FAMILIES + ("best",)))
+    family: str = field(default="weibull", metadata=check(choices=FAMILIES + ("best",)))
     #: Cap of εσ = s·σ3 (Section 7: 6.0 "to preserve correct shadowing effects").
-    cap: float = field(default=6.0, metadata=_check(lo=0.0, lo_open=True))
+    cap: float = field(default=6.0, metadata=check(lo=0.0, lo_open=True))
     #: Samples left out of R and s (the paper: R = 0.90 without "alu").
     leave_out: tuple[str, ...] = ()
     #: Materials held out of R and s and validated against the fitted scaling (Section 8).
@@ -35,17 +35,17 @@ class AnalysisConfig:
     #: Object whose thresholds enter R and s (the paper: the sphere).
     scaling_object: str = "sphere"
     #: σ in s·σ: "sd" (√ of the manifest's L*² variances, L* units like ε) or "variance".
-    sigma_units: str = field(default="sd", metadata=_check(choices=("sd", "variance")))
+    sigma_units: str = field(default="sd", metadata=check(choices=("sd", "variance")))
     #: Leave thresholds that are not "ok" (below, extrapolated) out of R and s.
     drop_flagged: bool = False
     #: A timed-out trial counts as "no" (the paper) or is left out ("missing").
-    timeouts: str = field(default="no", metadata=_check(choices=("no", "missing")))
+    timeouts: str = field(default="no", metadata=check(choices=("no", "missing")))
     #: Per-observer fits: pooled over materials per scene, per condition, both, or none.
-    observer_fits: str = field(default="scene", metadata=_check(choices=("none", "scene", "condition", "both")))
+    observer_fits: str = field(default="scene", metadata=check(choices=("none", "scene", "condition", "both")))
     #: Seed of every bootstrap (each fit derives its own stream from it and its name).
-    seed: int = field(default=0, metadata=_check(lo=0))
+    seed: int = field(default=0, metadata=check(lo=0))
     #: Worker processes for the fits; 0 = one per CPU core.
-    workers: int = field(default=0, metadata=_check(lo=0))
+    workers: int = field(default=0, metadata=check(lo=0))
 
 
 @dataclass(frozen=True)

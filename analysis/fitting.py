@@ -26,10 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bootstrap import COVERAGES, LEVELS, bootstrap
-from .config import AnalysisConfig
-from .groups import Group
-from .psychometric import compare_families
+from analysis.bootstrap import COVERAGES, LEVELS, bootstrap
+from analysis.config import AnalysisConfig
+from analysis.groups import Group
+from analysis.psychometric import compare_families
 
 _NAN = float("nan")
 #: A process pool pays once the jobs hold this many bootstrap refits (or this many jobs, /100).

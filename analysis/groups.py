@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .data import Trials
-from .psychometric import tally
+from analysis.data import Trials
+from analysis.psychometric import tally
 
 ALL = "*"
 LEVELS = ("condition", "scene", "material", "observer-scene", "observer-condition")

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .data import Trials
-from .groups import ALL
+from analysis.data import Trials
+from analysis.groups import ALL
 
 
 def _rt_stats(rt):

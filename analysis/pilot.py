@@ -84,9 +84,9 @@ def main(argv=None) -> int:
 
     from stimuli.config import ConfigError, load_config
 
-    from . import synthetic as Y
-    from .config import load_analysis_config
-    from .pipeline import analyze
+    from analysis import synthetic as Y
+    from analysis.config import load_analysis_config
+    from analysis.pipeline import analyze
     try:
         scfg = load_config(args.config)
     except ConfigError as e:

@@ -27,20 +27,20 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from stimuli.atomic import atomic_write_bytes, atomic_write_text
+from stimuli.files import atomic_write_bytes, atomic_write_text
 
-from . import data as D
-from . import figures as F
-from . import predictions as P
-from . import report as H
-from . import tables as T
-from .compression import compression_summary
-from .config import AnalysisConfig
-from .fitting import fit_all
-from .groups import build_groups
-from .observers import observer_spread, observer_summary
-from .scalingfile import Scaling, dumps
-from .section7 import run as run_section7
+from analysis import data as D
+from analysis import figures as F
+from analysis import predictions as P
+from analysis import report as H
+from analysis import tables as T
+from analysis.compression import compression_summary
+from analysis.config import AnalysisConfig
+from analysis.fitting import fit_all
+from analysis.groups import build_groups
+from analysis.observers import observer_spread, observer_summary
+from analysis.scalingfile import Scaling, dumps
+from analysis.section7 import run as run_section7
 
 log = logging.getLogger("analysis")
 

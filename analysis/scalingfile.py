@@ -98,7 +98,7 @@ def _json_default(o):
 
 def save_scaling(path, scaling: Scaling) -> Path:
     """Write ``scaling`` to ``path`` atomically."""
-    from stimuli.atomic import atomic_write_text
+    from stimuli.files import atomic_write_text
     return atomic_write_text(path, dumps(scaling))
 
 

@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import scaling as S
-from .config import AnalysisConfig
-from .scalingfile import Scaling
+from analysis import scaling as S
+from analysis.config import AnalysisConfig
+from analysis.scalingfile import Scaling
 
 
 class ScalingInputError(ValueError):

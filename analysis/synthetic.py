@@ -35,10 +35,10 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from experiment import records
-from stimuli.atomic import atomic_write_text
+from stimuli.files import atomic_write_text
 from stimuli.manifest import write_manifest
 
-from .psychometric import psi, threshold
+from analysis.psychometric import psi, threshold
 
 #: The paper's scenes (Section 6): the sphere under three illuminations, two more objects under grassplain.
 PAPER_SCENES = (("sphere", "point"), ("sphere", "grace"), ("sphere", "grassplain"),
@@ -235,7 +235,7 @@ def simulate(manifest_path, out_dir, truth: Callable, n_observers: int = 11, see
 
 def _write_predictions(out_dir, truth, mrows):
     """``model/predicted_thresholds.csv`` as ``experiment simulate`` writes it: the population ψ's ε̂25."""
-    from .predictions import PREDICTIONS_FILE
+    from analysis.predictions import PREDICTIONS_FILE
     conds = sorted({(m["material"], m["object"], m["illumination"]) for m in mrows if m["pair_kind"] == "reduction"})
     lines = ["material,object,illumination,eps_hat,status,model"]
     for c in conds:

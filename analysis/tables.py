@@ -17,9 +17,9 @@ import csv
 import io
 import math
 
-from stimuli.atomic import atomic_write_text
+from stimuli.files import atomic_write_text
 
-from .groups import ALL
+from analysis.groups import ALL
 
 
 def _cell(v):

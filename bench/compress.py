@@ -39,11 +39,11 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.join(HERE, "..")
 sys.path.insert(0, ROOT)
 
-from stimuli.btf import BTF  # noqa: E402
-from stimuli.compress import compare  # noqa: E402
+from stimuli.materials.btf import BTF  # noqa: E402
+from stimuli.compression.lpca_plus import compare  # noqa: E402
 from stimuli.config import load_config  # noqa: E402
-from stimuli.directions import ubo81  # noqa: E402
-from stimuli.quantize import quantize_btf  # noqa: E402
+from stimuli.materials.directions import ubo81  # noqa: E402
+from stimuli.reduction.quantize import quantize_btf  # noqa: E402
 
 
 def real_like_btf(size: int = 64, seed: int = 0) -> BTF:
@@ -83,7 +83,7 @@ DEFAULT_SUBSET = ("impalla", "wood_dark")
 
 
 def materials(names, cfg, cache_dir):
-    from stimuli.materials import resolve_material
+    from stimuli.materials.resolve import resolve_material
     for name in names:
         yield name, resolve_material(name, cfg.materials, cache_dir, progress=False)
 
@@ -117,7 +117,7 @@ def main():
         t0 = time.perf_counter()
         eps = args.eps
         if scaling is not None:
-            from stimuli.statistics import btf_statistics
+            from stimuli.reduction.statistics import btf_statistics
             eps = scaling.eps_sigma(btf_statistics(btf.images).sigma3)
         # the config's list hits the cache of `make stimuli`
         eps_list = sorted(set(cfg.quantize.eps)) if eps in cfg.quantize.eps else [eps]

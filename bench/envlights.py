@@ -28,8 +28,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from stimuli import envlights as L  # noqa: E402
-from stimuli import envmap as E  # noqa: E402
+from stimuli.scenes import lights as L  # noqa: E402
+from stimuli.scenes import envmap as E  # noqa: E402
 
 ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
 

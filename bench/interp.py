@@ -31,9 +31,9 @@ sys.path.insert(0, HERE)
 
 from benchlib import measure  # noqa: E402
 
-from stimuli.btf import BTF  # noqa: E402
-from stimuli.directions import ubo81  # noqa: E402
-from stimuli.interp import DirectionTriangulation, btf_lookup  # noqa: E402
+from stimuli.materials.btf import BTF  # noqa: E402
+from stimuli.materials.directions import ubo81  # noqa: E402
+from stimuli.materials.interp import DirectionTriangulation, btf_lookup  # noqa: E402
 
 
 def hemisphere(n, seed):

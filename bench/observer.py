@@ -35,11 +35,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))  # fixtures.pairs
 
 from benchlib import measure  # noqa: E402
-from experiment.image_observer import ImageObserverModel, ObserverConfig  # noqa: E402
-from stimuli import image_difference as D  # noqa: E402
-from stimuli import pair_fixtures as F  # noqa: E402
+from experiment.observers.image import ImageObserverModel, ObserverConfig  # noqa: E402
+from experiment.observers import difference as D  # noqa: E402
+from fixtures import pairs as F  # noqa: E402
 from stimuli.manifest import read_manifest, write_manifest  # noqa: E402
 
 PPD = D.Display().ppd()

@@ -43,11 +43,11 @@ sys.path.insert(0, str(ROOT))
 
 from stimuli.colour import linear_to_lab  # noqa: E402
 from stimuli.config import load_config  # noqa: E402
-from stimuli.materials import resolve_material  # noqa: E402
-from stimuli.render.drlookup import _mi  # noqa: E402
+from stimuli.materials.resolve import resolve_material  # noqa: E402
+from stimuli.variant import mitsuba as _mi  # noqa: E402
 from stimuli.render.geometry import trace  # noqa: E402
 from stimuli.render.plugin import register  # noqa: E402
-from stimuli.render.scene import Lights, SceneSpec, build, lights_of  # noqa: E402
+from stimuli.render.scene import SceneSpec, build, lights_of  # noqa: E402
 from stimuli.render.shade import shade  # noqa: E402
 from stimuli.render.tonemap import exposure_of  # noqa: E402
 

@@ -37,8 +37,8 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from benchlib import measure  # noqa: E402  (bench/benchlib.py)
-from stimuli import similarity as S  # noqa: E402
-from stimuli.directions import ring_subset, ubo81  # noqa: E402
+from stimuli.reduction import similarity as S  # noqa: E402
+from stimuli.materials.directions import ring_subset, ubo81  # noqa: E402
 
 
 def real_like_lstar(size: int, lights, views, seed: int = 0) -> np.ndarray:

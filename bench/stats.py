@@ -14,8 +14,8 @@ import argparse
 import numpy as np
 
 from benchlib import measure  # bench/benchlib.py
-from stimuli.directions import ubo81
-from stimuli.statistics import FIELDS, btf_statistics, btf_statistics_reference
+from stimuli.materials.directions import ubo81
+from stimuli.reduction.statistics import FIELDS, btf_statistics, btf_statistics_reference
 
 
 def real_like_btf(size: int, n_dirs: int, seed: int = 0) -> np.ndarray:

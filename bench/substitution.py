@@ -31,9 +31,9 @@ sys.path.insert(0, HERE)
 
 from similarity import real_like_lstar  # noqa: E402  (bench/similarity.py)
 
-from stimuli import similarity as S  # noqa: E402
-from stimuli import substitution as U  # noqa: E402
-from stimuli.directions import ring_subset, ubo81  # noqa: E402
+from stimuli.reduction import similarity as S  # noqa: E402
+from stimuli.reduction import substitution as U  # noqa: E402
+from stimuli.materials.directions import ring_subset, ubo81  # noqa: E402
 
 
 def main():

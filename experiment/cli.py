@@ -16,9 +16,9 @@ from pathlib import Path
 from stimuli.config import ConfigError
 from stimuli.manifest import ManifestError
 
-from .config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
-from .datafile import DataFileError
-from .simulate import MODELS, ModelError
+from experiment.config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
+from experiment.datafile import DataFileError
+from experiment.simulate import MODELS, ModelError
 
 _USER_ERRORS = (ConfigError, ManifestError, DataFileError, ModelError)
 
@@ -82,14 +82,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run(args) -> int:
-    from .run import SessionError, check_demographics, run_session
+    from experiment.run import SessionError, check_demographics, run_session
 
     cfg = load_experiment_config(args.config)
     participant, session = args.participant, args.session
     demo = dict(age=args.age, sex=args.sex, vision=args.vision)
     if not args.no_gui:
         try:
-            from .window import start_dialog      # PsychoPy and Qt; needs a display
+            from experiment.window import start_dialog      # PsychoPy and Qt; needs a display
         except Exception as e:
             raise SessionError(f"cannot show the start dialog ({type(e).__name__}: {e}); give "
                                f"--participant and --session with --no-gui, or run on the lab display") from None
@@ -108,7 +108,7 @@ def _run(args) -> int:
 
 
 def _simulate(args) -> int:
-    from .run import simulate_sessions
+    from experiment.run import simulate_sessions
 
     cfg = load_experiment_config(args.config)
     sim = cfg.simulate
@@ -124,8 +124,8 @@ def _simulate(args) -> int:
 
 
 def _check(args) -> int:
-    from .run import Plan, check_images, load_stimuli, plan_session
-    from .schedule import build_schedule
+    from experiment.run import Plan, check_images, load_stimuli, plan_session
+    from experiment.schedule import build_schedule
 
     cfg = load_experiment_config(args.config)
     if args.participant is not None or args.session is not None:
@@ -148,7 +148,7 @@ def _check(args) -> int:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from .run import SessionError
+    from experiment.run import SessionError
 
     try:
         return {"run": _run, "simulate": _simulate, "check": _check}[args.command](args)

@@ -20,7 +20,7 @@ import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from stimuli.config import ConfigError, _check, load_toml, resolve_path
+from stimuli.config import ConfigError, check, load_toml, resolve_path
 
 DEFAULT_EXPERIMENT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "experiment.toml"
 
@@ -46,7 +46,7 @@ class ExperimentSection:
     #: The stimuli manifest (written by ``make stimuli``), relative to the project root.
     manifest: str = "out/default/manifest.csv"
     #: Sessions the stimuli are split into (the paper: two); no stimulus is in two sessions.
-    sessions: int = field(default=2, metadata=_check(lo=1, hi=100))
+    sessions: int = field(default=2, metadata=check(lo=1, hi=100))
     #: Mixed into the seed of every participant's order; change it to draw new orders
     #: for the same participant ids (e.g. a replication).
     seed_salt: str = ""
@@ -55,10 +55,10 @@ class ExperimentSection:
     #: Identical-pair catch trials (the reference image on both sides, recorded with
     #: ``trial_type = catch``, ``eps = 0``) per material/object/illumination condition,
     #: spread over the sessions.  They measure the guess rate γ; off in the paper.
-    catch_per_condition: int = field(default=0, metadata=_check(lo=0, hi=20))
+    catch_per_condition: int = field(default=0, metadata=check(lo=0, hi=20))
     #: Practice trials at the start of every session (``trial_type = practice``),
     #: drawn from the stimuli; analysis leaves them out.  Off in the paper.
-    practice_trials: int = field(default=0, metadata=_check(lo=0, hi=50))
+    practice_trials: int = field(default=0, metadata=check(lo=0, hi=50))
 
     def __post_init__(self):
         if not SAFE_NAME.fullmatch(self.name):
@@ -69,26 +69,26 @@ class ExperimentSection:
 @dataclass(frozen=True)
 class DisplaySection:
     """The display of Section 6.  Recorded in every data file; checked against the window."""
-    width_px: int = field(default=1600, metadata=_check(lo=1, hi=16384))
-    height_px: int = field(default=1200, metadata=_check(lo=1, hi=16384))
-    refresh_hz: float = field(default=60.0, metadata=_check(lo=1.0, hi=1000.0))
+    width_px: int = field(default=1600, metadata=check(lo=1, hi=16384))
+    height_px: int = field(default=1200, metadata=check(lo=1, hi=16384))
+    refresh_hz: float = field(default=60.0, metadata=check(lo=1.0, hi=1000.0))
     #: Gamma of the calibrated display.  Only recorded: the stimuli are sRGB PNGs made
     #: for a gamma-2.2 display, so the runner never calls setGamma (that would linearise).
-    gamma: float = field(default=2.2, metadata=_check(lo=0.1, hi=10.0))
-    viewing_distance_m: float = field(default=0.9, metadata=_check(lo=0.01, lo_open=True))
+    gamma: float = field(default=2.2, metadata=check(lo=0.1, hi=10.0))
+    viewing_distance_m: float = field(default=0.9, metadata=check(lo=0.01, lo_open=True))
     #: Visible width of the screen (a 20.1" 4:3 panel is about 40.6 cm wide).
-    screen_width_cm: float = field(default=40.6, metadata=_check(lo=0.1))
+    screen_width_cm: float = field(default=40.6, metadata=check(lo=0.1))
     #: Visual angle of one object (the paper: about 9°); recorded for the analysis.
-    object_deg: float = field(default=9.0, metadata=_check(lo=0.0, lo_open=True, hi=180.0))
+    object_deg: float = field(default=9.0, metadata=check(lo=0.0, lo_open=True, hi=180.0))
     fullscreen: bool = True
     #: Screen index for multi-monitor setups (0 = the first).
-    screen: int = field(default=0, metadata=_check(lo=0))
+    screen: int = field(default=0, metadata=check(lo=0))
     #: Background ("dark gray" in the paper), 8-bit sRGB, the same as the stimuli's.
-    background_rgb255: tuple[int, ...] = field(default=(51, 51, 51), metadata=_check(lo=0, hi=255))
-    text_rgb255: tuple[int, ...] = field(default=(220, 220, 220), metadata=_check(lo=0, hi=255))
-    text_height_px: int = field(default=28, metadata=_check(lo=4, hi=400))
+    background_rgb255: tuple[int, ...] = field(default=(51, 51, 51), metadata=check(lo=0, hi=255))
+    text_rgb255: tuple[int, ...] = field(default=(220, 220, 220), metadata=check(lo=0, hi=255))
+    text_height_px: int = field(default=28, metadata=check(lo=4, hi=400))
     #: Horizontal gap between the two images, px (two 800 px images fill 1600 px).
-    gap_px: int = field(default=0, metadata=_check(lo=0))
+    gap_px: int = field(default=0, metadata=check(lo=0))
     #: Measure the frame rate when the window opens and warn when it is off by more
     #: than 1 Hz (about 1 s; meaningless under a virtual display such as Xvfb).
     measure_refresh: bool = True
@@ -114,18 +114,18 @@ class DisplaySection:
 @dataclass(frozen=True)
 class TimingSection:
     #: Longest time to answer; then the answer is recorded as "no" with timed_out = 1.
-    timeout_s: float = field(default=10.0, metadata=_check(lo=0.0, lo_open=True))
+    timeout_s: float = field(default=10.0, metadata=check(lo=0.0, lo_open=True))
     #: Blank pause between two stimuli (the next images are loaded meanwhile).
-    pause_s: float = field(default=2.0, metadata=_check(lo=0.0))
+    pause_s: float = field(default=2.0, metadata=check(lo=0.0))
     #: How long the closing "thank you" screen stays.
-    end_s: float = field(default=3.0, metadata=_check(lo=0.0))
+    end_s: float = field(default=3.0, metadata=check(lo=0.0))
 
 
 @dataclass(frozen=True)
 class KeysSection:
     """Key names as PsychoPy's keyboard reports them ("y", "left", "space", "escape")."""
-    yes: tuple[str, ...] = field(default=("y",), metadata=_check(nonempty=True))
-    no: tuple[str, ...] = field(default=("n",), metadata=_check(nonempty=True))
+    yes: tuple[str, ...] = field(default=("y",), metadata=check(nonempty=True))
+    no: tuple[str, ...] = field(default=("n",), metadata=check(nonempty=True))
     #: Pauses the session at any time and asks whether to quit.
     quit: str = "escape"
     #: On the pause screen: confirms quitting (answers so far are saved) ...
@@ -168,18 +168,18 @@ class WeibullParams:
 
     In a per-condition override a key left out inherits the [simulate] default.
     """
-    alpha: float = field(default=float("nan"), metadata=_check(lo=0.0, lo_open=True))
-    beta: float = field(default=float("nan"), metadata=_check(lo=0.0, lo_open=True))
-    gamma: float = field(default=float("nan"), metadata=_check(lo=0.0, hi=1.0))
-    lam: float = field(default=float("nan"), metadata=_check(lo=0.0, hi=1.0))
+    alpha: float = field(default=float("nan"), metadata=check(lo=0.0, lo_open=True))
+    beta: float = field(default=float("nan"), metadata=check(lo=0.0, lo_open=True))
+    gamma: float = field(default=float("nan"), metadata=check(lo=0.0, hi=1.0))
+    lam: float = field(default=float("nan"), metadata=check(lo=0.0, hi=1.0))
 
 
 @dataclass(frozen=True)
 class SimulateSection:
     """Simulated observers (``experiment simulate``): known psychometric functions."""
-    participants: int = field(default=11, metadata=_check(lo=1, hi=10000))
+    participants: int = field(default=11, metadata=check(lo=1, hi=10000))
     #: Seed of the responses and of the observers' parameters.
-    seed: int = field(default=1, metadata=_check(lo=0))
+    seed: int = field(default=1, metadata=check(lo=0))
     #: weibull (parameters below) or image (an S-CIELAB observer that looks at the
     #: stimulus images, experiment/image_observer.py, configured in ``observer_config``).
     model: str = "weibull"
@@ -191,19 +191,19 @@ class SimulateSection:
     #: Where simulated session files go (kept apart from real observers' results).
     out_dir: str = "results/simulated"
     #: Default psychometric function of every condition.
-    alpha: float = field(default=9.0, metadata=_check(lo=0.0, lo_open=True))
-    beta: float = field(default=3.0, metadata=_check(lo=0.0, lo_open=True))
-    gamma: float = field(default=0.05, metadata=_check(lo=0.0, hi=1.0))
-    lam: float = field(default=0.02, metadata=_check(lo=0.0, hi=1.0))
+    alpha: float = field(default=9.0, metadata=check(lo=0.0, lo_open=True))
+    beta: float = field(default=3.0, metadata=check(lo=0.0, lo_open=True))
+    gamma: float = field(default=0.05, metadata=check(lo=0.0, hi=1.0))
+    lam: float = field(default=0.02, metadata=check(lo=0.0, hi=1.0))
     #: Between-observer spread: each observer's α is multiplied by exp(N(0, alpha_spread²)).
-    alpha_spread: float = field(default=0.2, metadata=_check(lo=0.0))
+    alpha_spread: float = field(default=0.2, metadata=check(lo=0.0))
     #: Overrides per condition: a key is a material ("alu") or material/object/illumination
     #: ("alu/sphere/point"); the more specific wins.
     conditions: dict[str, WeibullParams] = field(default_factory=dict)
     #: Response times: log-normal with this median and log-sd; an rt beyond the timeout
     #: is a timeout, recorded as "no" as in the real runner.
-    rt_median_s: float = field(default=1.5, metadata=_check(lo=0.0, lo_open=True))
-    rt_sigma: float = field(default=0.5, metadata=_check(lo=0.0))
+    rt_median_s: float = field(default=1.5, metadata=check(lo=0.0, lo_open=True))
+    rt_sigma: float = field(default=0.5, metadata=check(lo=0.0))
 
     def __post_init__(self):
         if not SAFE_NAME.fullmatch(self.prefix + "01"):

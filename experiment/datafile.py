@@ -26,7 +26,7 @@ import re
 from datetime import datetime
 from pathlib import Path
 
-from .records import FIELDS, NAMES, result_filename
+from experiment.records import FIELDS, NAMES, result_filename
 
 _BY_NAME = {f.name: f for f in FIELDS}
 HEADER = ",".join(NAMES) + "\n"

@@ -34,11 +34,11 @@ from PIL import Image
 
 from stimuli.manifest import ManifestError, file_sha256, image_path, read_manifest
 
-from . import datafile
-from .config import SAFE_NAME, ExperimentConfig
-from .datafile import DataFileError, SessionFile
-from .schedule import Trial, build_schedule, schedule_seed, session_trials, stimulus_key
-from .simulate import load_model
+from experiment import datafile
+from experiment.config import SAFE_NAME, ExperimentConfig
+from experiment.datafile import DataFileError, SessionFile
+from experiment.schedule import Trial, build_schedule, schedule_seed, session_trials, stimulus_key
+from experiment.simulate import load_model
 
 
 class SessionError(ValueError):
@@ -296,7 +296,7 @@ def run_session(cfg: ExperimentConfig, participant: str, session: int, resume: b
             # they keep increasing across a resume; within a run they follow PsychoPy's clock.
             session_start = datetime.fromisoformat(date_iso).timestamp()
             to_session_clock = datetime.now().timestamp() - win.now() - session_start
-            from .window import PSYCHOPY_VERSION
+            from experiment.window import PSYCHOPY_VERSION
             const = _constant_fields(cfg, plan, date_iso, "human", win.size, win.frame_rate,
                                      PSYCHOPY_VERSION, demo)
             return _trial_loop(cfg, plan, win, out, const, to_session_clock, log)
@@ -307,7 +307,7 @@ def run_session(cfg: ExperimentConfig, participant: str, session: int, resume: b
 def open_window(cfg: ExperimentConfig, screenshot_dir=None):
     """The PsychoPy window, or a SessionError that says why there is none."""
     try:
-        from .window import SessionWindow        # PsychoPy is imported only from here on
+        from experiment.window import SessionWindow        # PsychoPy is imported only from here on
         return SessionWindow(cfg, screenshot_dir=screenshot_dir)
     except Exception as e:                       # no display, no OpenGL, no keyboard backend
         raise SessionError(f"cannot open the experiment window ({type(e).__name__}: {e}); run on the "
@@ -431,10 +431,10 @@ def _write_predictions(out_dir: Path, model, model_name: str, rows) -> Path | No
     each condition's model predicts, which ``analyze`` shows beside the fitted ones."""
     if not hasattr(model, "predicted_thresholds"):
         return None
-    from .simulate import WeibullModel
+    from experiment.simulate import WeibullModel
     # the image model knows its rows (and their image differences) already
     pred = model.predicted_thresholds(rows) if isinstance(model, WeibullModel) else model.predicted_thresholds()
-    from stimuli.atomic import atomic_write_text
+    from stimuli.files import atomic_write_text
     lines = ["material,object,illumination,eps_hat,status,model"]
     for (m, o, i), (value, status) in sorted(pred.items()):
         lines.append(f"{m},{o},{i},{float(value)!r},{status},{model_name}")

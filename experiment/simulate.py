@@ -98,7 +98,7 @@ def _image_model(cfg, manifest_path, rows):
 
     from stimuli.config import ConfigError, load_toml
 
-    from .image_observer import ImageObserverModel, ObserverConfig
+    from experiment.observers.image import ImageObserverModel, ObserverConfig
     path = cfg.resolve(cfg.simulate.observer_config)
     try:
         ocfg = load_toml(ObserverConfig, path)

@@ -21,12 +21,12 @@ import sys
 import time
 from pathlib import Path
 
-from .btf import BTFError
-from .compress_cli import CompressError
-from .config import ConfigError, load_config
-from .materials import MaterialError, resolve_material
-from .quantize import material_name
-from .scaling_file import ScalingFileError
+from stimuli.materials.btf import BTFError
+from stimuli.compression.pipeline import CompressError
+from stimuli.config import ConfigError, load_config
+from stimuli.materials.resolve import MaterialError, resolve_material
+from stimuli.reduction.quantize import material_name
+from stimuli.scaling_file import ScalingFileError
 
 log = logging.getLogger("stimuli")
 
@@ -47,9 +47,9 @@ def _statistics_of(cfg, name, btf, progress=True):
     """Table 1 of one material, cached by the BTF's content hash."""
     import json
 
-    from .atomic import atomic_write_text
-    from .btf import stored_hash
-    from .statistics import BTFStatistics, btf_statistics
+    from stimuli.files import atomic_write_text
+    from stimuli.materials.btf import stored_hash
+    from stimuli.reduction.statistics import BTFStatistics, btf_statistics
 
     H, W = btf.shape_xy
     shape = {"ni": btf.ni, "nv": btf.nv, "height": H, "width": W}
@@ -79,7 +79,7 @@ def _statistics(cfg, names, progress=True):
 
 
 def cmd_stats(args) -> int:
-    from .stats_table import format_table, write_csv
+    from stimuli.reduction.statistics_table import format_table, write_csv
 
     cfg = _config(args)
     rows, extra = _statistics(cfg, args.materials)
@@ -100,8 +100,8 @@ def cmd_synth(args) -> int:
 
 def cmd_make(args) -> int:
     """The main job: every configured material → statistics, substitution indices, k(ε), maps."""
-    from . import quantize
-    from .stats_table import format_table, plot_statistics, write_csv
+    from stimuli.reduction import quantize
+    from stimuli.reduction.statistics_table import format_table, plot_statistics, write_csv
 
     cfg = _config(args)
     names = list(cfg.materials.names) + list(cfg.materials.validation)
@@ -109,7 +109,7 @@ def cmd_make(args) -> int:
     log.info("config %s: %d materials at %d texels -> %s", cfg.source, len(names),
              cfg.materials.size, out)
     if not args.no_render:
-        from .render.pipeline import scene_specs
+        from stimuli.render.pipeline import scene_specs
         scene_specs(cfg)                      # a bad scene entry fails before any work
     rows, extra, results, entries = {}, {}, {}, []
     for name in names:
@@ -138,8 +138,8 @@ def cmd_make(args) -> int:
 
 
 def _material_entry(label, name, btf, stats, res):
-    from .btf import stored_hash
-    from .render.pipeline import MaterialEntry, directions_key
+    from stimuli.materials.btf import stored_hash
+    from stimuli.render.pipeline import MaterialEntry, directions_key
     return MaterialEntry(label=label, source=name, btf_hash=stored_hash(btf),
                          sigma=(stats.sigma1, stats.sigma2, stats.sigma3), eps=res.eps,
                          indices=res.indices, k=res.k, n_images=btf.n_images,
@@ -148,9 +148,9 @@ def _material_entry(label, name, btf, stats, res):
 
 def _render(cfg, entries, out, cache) -> int:
     """Section 6's stimuli: every scene x material x eps, the manifest, the contact sheet."""
-    from .manifest import write_manifest
-    from .render.contact_sheet import contact_sheet
-    from .render.pipeline import render_all
+    from stimuli.manifest import write_manifest
+    from stimuli.render.contact_sheet import contact_sheet
+    from stimuli.render.pipeline import render_all
 
     t0 = time.perf_counter()
     rows = render_all(cfg, entries, out,
@@ -197,12 +197,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p)
     p.set_defaults(func=cmd_stats)
 
-    from . import quantize
+    from stimuli.reduction import quantize
     p = sub.add_parser("quantize", help="Section 5: substitution indices I(eps), k(eps), maps")
     quantize.add_arguments(p)
     p.set_defaults(func=quantize.run)
 
-    from . import compress_cli
+    from stimuli.compression import pipeline as compress_cli
     p = sub.add_parser("compress", help="Section 9: LPCA vs LPCA+ compression (Table 4), Figure 14 "
                                         "renders, Figure 13 manifest, Figure 15 sampling maps")
     compress_cli.add_arguments(p)

@@ -31,7 +31,7 @@ class ConfigError(ValueError):
     """A configuration file that cannot be used; the message says where and why."""
 
 
-def _check(lo=None, hi=None, lo_open=False, choices=None, nonempty=False):
+def check(lo=None, hi=None, lo_open=False, choices=None, nonempty=False):
     """Field metadata: bounds (inclusive unless ``lo_open``) or allowed values."""
     return {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "nonempty": nonempty}
 
@@ -50,87 +50,87 @@ class MaterialsConfig:
     #: (a UBO2003 folder/zip, a UTIA folder, or a ``.btf`` cache folder).
     names: tuple[str, ...] = field(default=("alu", "corduroy", "fabric_dark", "leather_dark",
                                             "leather_light", "impalla", "wood_dark", "wool"),
-                                   metadata=_check(nonempty=True))
+                                   metadata=check(nonempty=True))
     #: Validation set (paper, Section 8).
     validation: tuple[str, ...] = ()
     #: Spatial size of synthetic materials, in texels (square).
-    size: int = field(default=64, metadata=_check(lo=1, hi=4096))
+    size: int = field(default=64, metadata=check(lo=1, hi=4096))
     #: Directions per ring kept of the 81 (0 = all 81).  Small values for tests.
-    per_ring: int = field(default=0, metadata=_check(lo=0, hi=24))
+    per_ring: int = field(default=0, metadata=check(lo=0, hi=24))
     #: Supersampling per texel side when synthesising.
-    supersample: int = field(default=2, metadata=_check(lo=1, hi=8))
+    supersample: int = field(default=2, metadata=check(lo=1, hi=8))
     #: Seed of the synthetic micro-geometry; materials are deterministic for it.
-    seed: int = field(default=2008, metadata=_check(lo=0))
+    seed: int = field(default=2008, metadata=check(lo=0))
     #: Storage type of the BTF cache.
-    dtype: str = field(default="float32", metadata=_check(choices=("float32", "float16")))
+    dtype: str = field(default="float32", metadata=check(choices=("float32", "float16")))
 
 
 @dataclass(frozen=True)
 class StatisticsConfig:
     #: Images per streaming chunk (bounds the float64 working memory).
-    chunk_images: int = field(default=256, metadata=_check(lo=1))
+    chunk_images: int = field(default=256, metadata=check(lo=1))
 
 
 @dataclass(frozen=True)
 class QuantizeConfig:
     #: Luminance-difference thresholds ε in L* units (Section 5, Figure 4).
     eps: tuple[float, ...] = field(default=(3.0, 6.0, 9.0, 12.0, 15.0, 18.0),
-                                   metadata=_check(lo=0.0, nonempty=True))
+                                   metadata=check(lo=0.0, nonempty=True))
     #: View-distance limit η of hemiDist (default 0.8 ≈ 47°).
-    eta: float = field(default=0.8, metadata=_check(lo=0.0, hi=2.0))
+    eta: float = field(default=0.8, metadata=check(lo=0.0, hi=2.0))
 
 
 @dataclass(frozen=True)
 class RenderConfig:
     """Stimulus rendering (Section 6; :mod:`stimuli.render`)."""
     #: Mitsuba variant: "auto" (CUDA when a GPU is present, else LLVM) or a name.
-    variant: str = field(default="auto", metadata=_check(choices=(
+    variant: str = field(default="auto", metadata=check(choices=(
         "auto", "llvm_ad_rgb", "cuda_ad_rgb", "llvm_rgb", "cuda_rgb")))
     #: Scenes as "object/illumination"; the paper's five by default.
     scenes: tuple[str, ...] = field(default=("sphere/point", "sphere/grace", "sphere/grassplain",
                                              "tablecloth/grassplain", "bunny/grassplain"),
-                                    metadata=_check(nonempty=True))
+                                    metadata=check(nonempty=True))
     #: Image size in pixels (the paper: 800 × 800).
-    width: int = field(default=800, metadata=_check(lo=8, hi=8192))
-    height: int = field(default=800, metadata=_check(lo=8, hi=8192))
+    width: int = field(default=800, metadata=check(lo=8, hi=8192))
+    height: int = field(default=800, metadata=check(lo=8, hi=8192))
     #: Sub-pixels per pixel side (anti-aliasing; 2 → 2×2 samples, box filter).
-    supersample: int = field(default=2, metadata=_check(lo=1, hi=16))
+    supersample: int = field(default=2, metadata=check(lo=1, hi=16))
     #: BTF tiles per unit UV (4/π: 8 tiles around the sphere's equator).
-    uv_scale: float = field(default=1.2732395447351628, metadata=_check(lo=0.0, lo_open=True))
+    uv_scale: float = field(default=1.2732395447351628, metadata=check(lo=0.0, lo_open=True))
     #: Fraction of the image width the object's bounding sphere spans.
-    object_fraction: float = field(default=0.7, metadata=_check(lo=0.05, hi=1.0))
+    object_fraction: float = field(default=0.7, metadata=check(lo=0.05, hi=1.0))
     #: Directional lights per environment (the paper: 144).
-    n_lights: int = field(default=144, metadata=_check(lo=1, hi=100000))
+    n_lights: int = field(default=144, metadata=check(lo=1, hi=100000))
     #: Height of the procedural environment maps, pixels (width = 2 × height).
-    env_height: int = field(default=128, metadata=_check(lo=4, hi=8192))
+    env_height: int = field(default=128, metadata=check(lo=4, hi=8192))
     #: The point light's elevation above the view direction, degrees.
-    point_light_elevation: float = field(default=8.0, metadata=_check(lo=0.0, hi=80.0))
+    point_light_elevation: float = field(default=8.0, metadata=check(lo=0.0, hi=80.0))
     #: Display grey (sRGB value in [0, 1]) of the point-light background.
-    background: float = field(default=0.2, metadata=_check(lo=0.0, hi=1.0))
+    background: float = field(default=0.2, metadata=check(lo=0.0, hi=1.0))
     #: Exposure: the object's mean luminance maps to ``exposure_key`` unless its
     #: ``exposure_percentile``-th percentile would then exceed 1 (it maps to 1).
-    exposure_key: float = field(default=0.3, metadata=_check(lo=0.0, lo_open=True))
-    exposure_percentile: float = field(default=99.0, metadata=_check(lo=50.0, hi=100.0))
+    exposure_key: float = field(default=0.3, metadata=check(lo=0.0, lo_open=True))
+    exposure_percentile: float = field(default=99.0, metadata=check(lo=50.0, hi=100.0))
     #: Also write the linear render as EXR beside each PNG.
     exr: bool = True
     #: Thumbnail size of the contact sheet, pixels.
-    thumbnail: int = field(default=96, metadata=_check(lo=16, hi=800))
+    thumbnail: int = field(default=96, metadata=check(lo=16, hi=800))
 
 
 @dataclass(frozen=True)
 class CompressConfig:
     """``stimuli compress`` (Section 9: LPCA vs LPCA+, Table 4, Figures 13-15)."""
     #: Clusters and PCA components per cluster (the paper: 5 and 10).
-    r: int = field(default=5, metadata=_check(lo=1, hi=256))
-    c: int = field(default=10, metadata=_check(lo=0))
+    r: int = field(default=5, metadata=check(lo=1, hi=256))
+    c: int = field(default=10, metadata=check(lo=0))
     #: Upper bound on refit-and-reassign iterations of the local PCA.
-    max_iter: int = field(default=50, metadata=_check(lo=0))
+    max_iter: int = field(default=50, metadata=check(lo=0))
     #: Seed of the k-means++ initialisation.
-    seed: int = field(default=0, metadata=_check(lo=0))
+    seed: int = field(default=0, metadata=check(lo=0))
     #: Storage type of the per-texel PCA weights.
-    weights: str = field(default="float32", metadata=_check(choices=("float32", "float16")))
+    weights: str = field(default="float32", metadata=check(choices=("float32", "float16")))
     #: Threshold ε (L*) when neither --eps nor --scaling nor ``scaling`` is given.
-    eps: float = field(default=6.0, metadata=_check(lo=0.0))
+    eps: float = field(default=6.0, metadata=check(lo=0.0))
     #: Scaling file of the analysis (εσ = s·σ3, capped); "" = use ``eps``.
     scaling: str = ""
     #: Illumination of the scaling file to use; "" = the mean over its illuminations.
@@ -140,7 +140,7 @@ class CompressConfig:
     #: Scenes of the LPCA-vs-LPCA+ pairs in the manifest (Figure 13's experiment).
     experiment_scenes: tuple[str, ...] = ("sphere/point", "sphere/grace", "sphere/grassplain")
     #: Half-angle around the specular direction of the sampling summary (Figure 15), degrees.
-    near_specular_deg: float = field(default=30.0, metadata=_check(lo=0.0, lo_open=True, hi=180.0))
+    near_specular_deg: float = field(default=30.0, metadata=check(lo=0.0, lo_open=True, hi=180.0))
 
 
 @dataclass(frozen=True)

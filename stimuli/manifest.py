@@ -15,13 +15,12 @@ This module is pure Python (csv); importing it pulls in no renderer.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from .atomic import atomic_write_text
+from stimuli.files import atomic_write_text, file_sha256  # noqa: F401  (file_sha256: the *_sha256 columns)
 
 PAIR_KINDS = ("reduction", "compression", "identical")
 
@@ -166,11 +165,3 @@ def image_path(manifest_path, relative: str) -> Path:
     """The absolute path of an image named in the manifest at ``manifest_path``."""
     return Path(manifest_path).resolve().parent / relative
 
-
-def file_sha256(path) -> str:
-    """SHA-256 of a file's bytes (the ``*_sha256`` columns), read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from stimuli.btf import BTF
-from stimuli.directions import ring_subset, ubo81
+from stimuli.materials.btf import BTF
+from stimuli.materials.directions import ring_subset, ubo81
 
 
 @pytest.fixture

@@ -3,9 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 
-from ..atomic import atomic_path
+from stimuli.files import atomic_path
 
 
 def contact_sheet(rows: list[dict], root: Path, path: Path, thumb: int = 96) -> Path | None:

@@ -28,16 +28,12 @@ import math
 
 import numpy as np
 
-from ..interp import DirectionTriangulation, triangulation
+from stimuli.materials.interp import DirectionTriangulation, triangulation
+from stimuli.variant import mitsuba
 
 #: float32 tolerance: below this (in disk units) a point counts as inside a
 #: triangle, and a weight is dropped.
 TOL = 1e-6
-
-
-def _mi():
-    from ..synth.trace import mitsuba
-    return mitsuba()
 
 
 class DrTriangulation:
@@ -51,7 +47,7 @@ class DrTriangulation:
     """
 
     def __init__(self, tri: DirectionTriangulation):
-        mi, dr = _mi()
+        mi, dr = mitsuba()
         self.tri = tri
         self.projection = tri.projection
         self.dim = tri.dim
@@ -82,7 +78,7 @@ class DrTriangulation:
     # --- projection ------------------------------------------------------
     def project(self, d):
         """Disk coordinates (x, y) of local directions ``d`` (mi.Vector3f)."""
-        mi, dr = _mi()
+        mi, dr = mitsuba()
         s = dr.sqrt(dr.fma(d.x, d.x, d.y * d.y))
         theta = dr.minimum(dr.atan2(s, d.z), math.pi / 2)   # z < 0 → the horizon
         if self.projection == "equidistant":
@@ -97,7 +93,7 @@ class DrTriangulation:
     # --- location --------------------------------------------------------
     def locate(self, d, active=True):
         """Vertex indices ``(i0, i1, i2)`` (mi.UInt32) and weights ``(w0, w1, w2)``."""
-        mi, dr = _mi()
+        mi, dr = mitsuba()
         if self.dim < 2:
             return self._locate_low(d)
         x, y = self.project(d)
@@ -150,7 +146,7 @@ class DrTriangulation:
         return i, _snap(w)
 
     def _locate_low(self, d):
-        mi, dr = _mi()
+        mi, dr = mitsuba()
         width = dr.width(d.x)
         if self.dim == 0:
             k = int(self.tri.simplices[0, 0])
@@ -173,7 +169,7 @@ class DrTriangulation:
 
 def _snap(w):
     """Drop weights below TOL and renormalise (a measured direction gets exactly its image)."""
-    mi, dr = _mi()
+    mi, dr = mitsuba()
     w = [dr.select(wk < TOL, 0.0, wk) for wk in w]
     total = w[0] + w[1] + w[2]
     return [wk / total for wk in w]
@@ -185,7 +181,7 @@ def texel_weights(u, v, H: int, W: int):
     Same definition as :func:`stimuli.interp.bilinear_weights` (texel centres
     at ``((x + 0.5)/W, (y + 0.5)/H)``, period 1), order (y0,x0),(y0,x1),(y1,x0),(y1,x1).
     """
-    mi, dr = _mi()
+    mi, dr = mitsuba()
     fx = (u - dr.floor(u)) * W - 0.5
     fy = (v - dr.floor(v)) * H - 0.5
     x0f, y0f = dr.floor(fx), dr.floor(fy)
@@ -214,7 +210,7 @@ class DrBTF:
     """
 
     def __init__(self, btf, index=None, projection: str = "equidistant"):
-        mi, dr = _mi()
+        mi, dr = mitsuba()
         self.ni, self.nv = btf.ni, btf.nv
         self.H, self.W = btf.shape_xy
         # Texel-major layout [texel][image][rgb]: one sample reads up to ni×3
@@ -231,7 +227,7 @@ class DrBTF:
 
     def set_index(self, index):
         """Use substitution index ``index`` (eq. 2) from now on; None = full data."""
-        mi, dr = _mi()
+        mi, dr = mitsuba()
         n = self.ni * self.nv
         src = np.arange(n, dtype=np.int64)
         if index is not None:
@@ -243,18 +239,18 @@ class DrBTF:
 
     def texel(self, m, texel, active=True):
         """Linear RGB of image ``m`` (already substituted) at texel number ``texel``."""
-        mi, dr = _mi()
+        mi, dr = mitsuba()
         return dr.gather(mi.Color3f, self.images, texel * self.n_images + m, active)
 
     def image(self, i, v, active=True):
         """Stored image number of measured pair (light i, view v) through eq. 2."""
-        mi, dr = _mi()
+        mi, dr = mitsuba()
         return dr.gather(mi.UInt32, self.src, v * self.ni + i, active)
 
     def eval(self, wi, wo, uv, active=True):
         """Interpolated BTF at light ``wi`` and view ``wo`` (local frame) and ``uv``:
         3 lights × 3 views × 4 texels (the drjit twin of :func:`stimuli.interp.btf_lookup`)."""
-        mi, dr = _mi()
+        mi, dr = mitsuba()
         li, lw = self.lights.locate(wi, active)
         vi, vw = self.views.locate(wo, active)
         texels, tw = texel_weights(uv.x, uv.y, self.H, self.W)

@@ -30,8 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .drlookup import DrTriangulation, _mi
-from .scene import Lights, SceneSpec, build, lights_of
+from stimuli.variant import mitsuba
+from stimuli.render.drlookup import DrTriangulation
+from stimuli.render.scene import Lights, SceneSpec, build, lights_of
 
 #: Hit samples per drjit launch of the light loop (bounds the temporaries).
 CHUNK = 1 << 20
@@ -175,7 +176,7 @@ def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
     keep_raw : bool
         Also return per-sample frames and per-light data for the reference shading.
     """
-    mi, dr = _mi()
+    mi, dr = mitsuba()
     lights = lights if lights is not None else lights_of(spec)
     scene = scene if scene is not None else build(spec)
     sensor = scene.sensors()[0]

@@ -33,10 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write_text
-from ..config import ConfigError
-from ..manifest import file_sha256
-from .scene import OBJECTS, SceneSpec
+from stimuli.files import atomic_write_text, file_sha256, source_hash
+from stimuli.config import ConfigError
+from stimuli.render.scene import OBJECTS, SceneSpec
 
 log = logging.getLogger("stimuli.render")
 
@@ -47,18 +46,15 @@ log = logging.getLogger("stimuli.render")
 RENDER_VERSION = 1
 
 #: The modules whose source decides what a render looks like.
-_RENDER_SOURCES = ("render/drlookup.py", "render/geometry.py", "render/shade.py", "render/scene.py",
-                   "render/tonemap.py", "objects.py", "envlights.py", "envmap.py", "interp.py",
-                   "colour.py")
+_RENDER_SOURCES = ("stimuli.render.drlookup", "stimuli.render.geometry", "stimuli.render.shade",
+                   "stimuli.render.scene", "stimuli.render.tonemap", "stimuli.scenes.objects",
+                   "stimuli.scenes.lights", "stimuli.scenes.envmap", "stimuli.materials.interp",
+                   "stimuli.colour")
 
 
 def render_code_hash() -> str:
     """Hash of the renderer's source: editing it re-renders, nothing else does."""
-    root = Path(__file__).resolve().parent.parent
-    h = hashlib.blake2b(digest_size=8)
-    for rel in _RENDER_SOURCES:
-        h.update((root / rel).read_bytes())
-    return h.hexdigest()
+    return source_hash(*_RENDER_SOURCES)
 
 
 @dataclass
@@ -112,7 +108,7 @@ def scene_specs(cfg) -> list[SceneSpec]:
         env = None
         if ill != "point":
             env = cfg.illuminations[ill]
-            from .. import envmap
+            from stimuli.scenes import envmap
             if env not in envmap.PROCEDURAL:
                 path = cfg.resolve(env)
                 if not path.is_file():
@@ -128,7 +124,7 @@ def scene_specs(cfg) -> list[SceneSpec]:
     return specs
 
 
-def _sha(*parts) -> str:
+def key_hash(*parts) -> str:
     h = hashlib.sha256()
     for p in parts:
         h.update(str(p).encode())
@@ -149,15 +145,15 @@ def plan(cfg, materials: list[MaterialEntry], out: Path) -> list[Group]:
     for spec in scene_specs(cfg):
         for m in materials:
             g = Group(spec, m, out / "stimuli" / spec.name / m.label)
-            full = _sha(RENDER_VERSION, code, spec.key(), m.btf_hash, "full", look)
+            full = key_hash(RENDER_VERSION, code, spec.key(), m.btf_hash, "full", look)
             g.keys["full"] = full
             for e, I in zip(m.eps, m.indices):
-                g.keys[eps_tag(e)] = _sha(full, index_hash(I))
+                g.keys[eps_tag(e)] = key_hash(full, index_hash(I))
             groups.append(g)
     return groups
 
 
-def _state_path(g: Group) -> Path:
+def state_path(g: Group) -> Path:
     return g.folder / "render.json"
 
 
@@ -167,7 +163,7 @@ def _files(g: Group, name: str, exr: bool) -> list[Path]:
 
 def up_to_date(g: Group, exr: bool) -> dict | None:
     """The saved state of a group if it matches the wanted keys and files, else None."""
-    p = _state_path(g)
+    p = state_path(g)
     if not p.is_file():
         return None
     try:
@@ -185,9 +181,9 @@ def up_to_date(g: Group, exr: bool) -> dict | None:
 
 def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, progress=None) -> dict:
     """Shade one material on one traced scene: full data, then each ε, one exposure."""
-    from .drlookup import DrBTF
-    from .shade import object_mean, shade
-    from .tonemap import add_grey_background, exposure_of
+    from stimuli.render.drlookup import DrBTF
+    from stimuli.render.shade import object_mean, shade
+    from stimuli.render.tonemap import add_grey_background, exposure_of
 
     r = cfg.render
     g.folder.mkdir(parents=True, exist_ok=True)
@@ -207,17 +203,17 @@ def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, progress=
             img = add_grey_background(img, geom.misses / geom.spp, r.background, exposure)
         if index is not None:
             state["index_hash"][name] = index_hash(index)
-        futures.append(writer.submit(_write, g, name, img, exposure, r.exr))
+        futures.append(writer.submit(write_images, g, name, img, exposure, r.exr))
         if progress is not None:
             progress.update(1)
     for f in futures:
         state["sha256"].update(f.result())
-    atomic_write_text(_state_path(g), json.dumps(state, indent=1, sort_keys=True))
+    atomic_write_text(state_path(g), json.dumps(state, indent=1, sort_keys=True))
     return state
 
 
-def _write(g: Group, name: str, img: np.ndarray, exposure: float, exr: bool) -> dict:
-    from .tonemap import to_srgb8, write_exr, write_png
+def write_images(g: Group, name: str, img: np.ndarray, exposure: float, exr: bool) -> dict:
+    from stimuli.render.tonemap import to_srgb8, write_exr, write_png
     png = g.folder / f"{name}.png"
     write_png(png, to_srgb8(img, exposure))
     out = {png.name: file_sha256(png)}
@@ -266,7 +262,7 @@ def traced(todo, load_btf, on_geometry=None):
     groups ``todo`` (materials measured on the same directions share it).  The
     geometry is dropped before the next scene's is traced, so one is held at a time.
     ``on_geometry(spec)`` is called before each pass (a progress bar's label)."""
-    from .geometry import trace
+    from stimuli.render.geometry import trace
     by_scene: dict = {}
     for g in todo:
         by_scene.setdefault((g.scene, g.material.directions_key), []).append(g)
@@ -286,7 +282,7 @@ def manifest_rows(groups: list[Group], out: Path, exr: bool) -> list[dict]:
     """One row per (scene, material, ε): the pair full-data / reduced."""
     rows = []
     for g in groups:
-        state = json.loads(_state_path(g).read_text())
+        state = json.loads(state_path(g).read_text())
         m = g.material
         rel = g.folder.relative_to(out)
         for e, k, I in zip(m.eps, m.k, m.indices):

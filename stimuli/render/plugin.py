@@ -28,13 +28,14 @@ import math
 
 import numpy as np
 
-from .drlookup import DrBTF, _mi
+from stimuli.variant import mitsuba
+from stimuli.render.drlookup import DrBTF
 
 _registered = False
 
 
 def make_class():
-    mi, dr = _mi()
+    mi, dr = mitsuba()
 
     class BTFBSDF(mi.BSDF):
         """``btf``: parameters ``filename`` (a ``.btf`` cache folder), ``index``
@@ -42,7 +43,7 @@ def make_class():
 
         def __init__(self, props):
             mi.BSDF.__init__(self, props)
-            from ..btf import load
+            from stimuli.materials.btf import load
             filename = props.get("filename", None) if hasattr(props, "get") else props["filename"]
             if filename is None:
                 raise ValueError("the 'btf' BSDF needs a 'filename' (a .btf cache folder)")
@@ -96,7 +97,7 @@ def make_class():
 def register() -> None:
     """Register the ``btf`` BSDF with Mitsuba (for the current variant)."""
     global _registered
-    mi, dr = _mi()
+    mi, dr = mitsuba()
     key = mi.variant()
     if _registered == key:
         return

@@ -30,7 +30,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from .. import envlights, envmap, objects
+from stimuli.scenes import lights as envlights
+from stimuli.scenes import envmap
+from stimuli.scenes import objects
 
 #: Objects by config name.
 OBJECTS = ("sphere", "tablecloth", "bunny")
@@ -171,7 +173,7 @@ def build(spec: SceneSpec, bsdf: dict | None = None, emitters: dict | None = Non
     add the environment map as Mitsuba's ``envmap`` emitter (it is what is seen
     behind the object, and the full-map reference lighting).
     """
-    from ..synth.trace import mitsuba
+    from stimuli.variant import mitsuba
     mi, dr = mitsuba()
     mesh = mesh_of(spec.object, spec.uv_scale, spec.mesh_detail)
     props = mi.Properties()

@@ -24,9 +24,10 @@ import math
 
 import numpy as np
 
-from ..interp import btf_lookup
-from .drlookup import DrBTF, _mi, texel_weights
-from .geometry import Geometry
+from stimuli.materials.interp import btf_lookup
+from stimuli.variant import mitsuba
+from stimuli.render.drlookup import DrBTF, texel_weights
+from stimuli.render.geometry import Geometry
 
 
 def _check(geom: Geometry, btf) -> None:
@@ -36,7 +37,7 @@ def _check(geom: Geometry, btf) -> None:
 
 def shade_samples(geom: Geometry, drbtf: DrBTF):
     """Radiance of every hit sample, (n, 3) float64 (the drjit kernel)."""
-    mi, dr = _mi()
+    mi, dr = mitsuba()
     n = geom.n
     if n == 0:
         return np.zeros((0, 3))

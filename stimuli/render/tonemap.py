@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..atomic import atomic_path
-from ..colour import linear_to_srgb, luminance_y, srgb_to_linear
+from stimuli.files import atomic_path
+from stimuli.colour import linear_to_srgb, luminance_y, srgb_to_linear
 
 KEY = 0.30
 WHITE = 1.0

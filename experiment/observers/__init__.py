@@ -1,0 +1,1 @@
+"""Simulated and computational observers: Weibull observers, the image observer, its difference metric."""

@@ -1,0 +1,350 @@
+"""``stimuli compress`` and ``stimuli sampling``: the applications of Section 9 (Filip et al. 2008).
+
+``stimuli compress MATERIAL... --eps E | --scaling FILE [--illumination NAME] [--scene OBJ/ILL]``
+
+Per material: the substitution index at ε (given, or εσ = s·σ3 from the
+analysis' scaling file, capped), then LPCA (local PCA of Müller et al. 2003 on
+all images) and LPCA+ (the same on the k preserved images, the rest restored
+through the index, eq. 2), side by side as in Table 4: compression ratio by
+the paper's formula ``M·N + 3·r·k·(1+4c)``, by that formula plus the per-texel
+weights, and by every stored byte; ΔE76 (CIE LAB) against the full data on
+the BTF and on the rendered stimuli of one scene; compression time and traced
+peak memory.  Then full / LPCA / LPCA+ renders of the Figure 14 scene and of
+the Figure 13 experiment's scenes, a manifest of LPCA-vs-LPCA+ pairs
+(``pair_kind = "compression"``) for the experiment runner, and the sampling
+maps and summary of Section 9.2 / Figure 15 (:mod:`stimuli.sampling`).
+
+Outputs under ``--out`` (default ``OUTPUT_DIR/compress``), all written atomically::
+
+    compression.csv           one row per material x method (LPCA, LPCA+): every number of the report
+    compression.txt           the report tables as printed
+    render_dE.csv             ΔE76 of the displayed renders per scene x material
+    figure14_SCENE.png        full | LPCA | LPCA+ per material (Figure 14)
+    manifest.csv              compression pairs (reference = LPCA, test = LPCA+), paths relative to it
+    stimuli/SCENE/MATERIAL/   full, lpca, lpca_plus .png/.exr and render.json
+    indices/MATERIAL.npy      the substitution index used for LPCA+
+    sampling.csv, sampling_rings.csv, sampling_maps.png, sampling_summary.png   (Figure 15)
+
+``stimuli sampling`` writes only the last line's outputs (no compression, no
+rendering), under ``OUTPUT_DIR/sampling`` by default.
+
+Expensive steps are cached by content: the indices (:mod:`stimuli.quantize`),
+the statistics, the compressions (:mod:`stimuli.compress_cache`) and the
+renders (``render.json`` keys).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import io
+import logging
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from stimuli.scaling_file import load_scaling
+
+log = logging.getLogger("stimuli.compress")
+
+
+class CompressError(ValueError):
+    """A command-line mistake of ``stimuli compress`` / ``sampling``; the message says which."""
+
+
+# --------------------------------------------------------------------------- arguments
+def add_arguments(p: argparse.ArgumentParser, render: bool = True) -> argparse.ArgumentParser:
+    p.add_argument("materials", nargs="*", metavar="MATERIAL",
+                   help="recipe name, .btf cache folder, or UBO2003/UTIA folder or zip "
+                        "(default: [materials] names of the config)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--eps", type=float, default=None, metavar="E",
+                   help="threshold ε in L* for every material (default: [compress] eps or scaling)")
+    g.add_argument("--scaling", default=None, metavar="FILE",
+                   help="the analysis' scaling.json: each material at εσ = s·σ3 (capped)")
+    p.add_argument("--illumination", default=None, metavar="NAME",
+                   help="which s of the scaling file (default: the mean over its illuminations)")
+    p.add_argument("--eta", type=float, default=None, help="view-distance limit η (default: [quantize] eta)")
+    if render:
+        p.add_argument("--scene", default=None, metavar="OBJ/ILL",
+                       help="scene of Figure 14 and of the ΔE on renders (default: [compress] scene)")
+        p.add_argument("--experiment-scenes", nargs="*", default=None, metavar="OBJ/ILL",
+                       help="scenes of the manifest's LPCA-vs-LPCA+ pairs (default: [compress] "
+                            "experiment_scenes)")
+        p.add_argument("--no-render", action="store_true", help="no renders, no manifest, no Figure 14")
+    p.add_argument("--out", default=None, help="output folder")
+    p.add_argument("--cache-dir", default=None, help="cache folder (default: [output] cache_dir)")
+    from stimuli.cli import _add_common       # --config and the materials overrides of every sub-command
+    _add_common(p)
+    return p
+
+
+def _load_cfg(args):
+    from stimuli.cli import _config
+    return _config(args)
+
+
+# --------------------------------------------------------------------------- thresholds
+@dataclasses.dataclass
+class Threshold:
+    """How each material's ε is chosen: a fixed value or a scaling file."""
+
+    eps: float | None = None
+    scaling: object = None          # stimuli.scaling_file.Scaling
+    illumination: str | None = None
+
+    def of(self, sigma3: float) -> tuple[float, str]:
+        if self.scaling is None:
+            return self.eps, "fixed"
+        return self.scaling.eps_sigma(sigma3, self.illumination), self.scaling.describe(sigma3, self.illumination)
+
+
+def threshold_of(cfg, args) -> Threshold:
+    """The ε rule from the command line, else the config; user errors raise before any work."""
+    illum = args.illumination if args.illumination is not None else (cfg.compress.illumination or None)
+    if args.eps is not None:
+        if not (math.isfinite(args.eps) and args.eps >= 0):
+            raise CompressError(f"--eps {args.eps:g}: expected a finite threshold >= 0 (L* units)")
+        if args.illumination is not None:
+            raise CompressError("--illumination needs --scaling (it picks the scale s of one illumination)")
+        return Threshold(eps=float(args.eps))
+    path = args.scaling if args.scaling is not None else cfg.compress.scaling
+    if not path:
+        if args.illumination is not None:
+            raise CompressError("--illumination needs --scaling (it picks the scale s of one illumination)")
+        return Threshold(eps=float(cfg.compress.eps))
+    sc = load_scaling(path if args.scaling is not None else cfg.resolve(path))
+    if illum is not None:
+        sc.s_for(illum)              # fails now, naming the file and s.NAME
+    return Threshold(scaling=sc, illumination=illum)
+
+
+def _scene_specs(cfg, names):
+    from stimuli.render.pipeline import scene_specs
+    if not names:
+        return []
+    sub = dataclasses.replace(cfg, render=dataclasses.replace(cfg.render, scenes=tuple(names)))
+    return scene_specs(sub)
+
+
+# --------------------------------------------------------------------------- per material
+@dataclasses.dataclass
+class Prepared:
+    """A material with its statistics, threshold and index (what both commands need)."""
+
+    label: str
+    source: str
+    btf: object
+    stats: object
+    eps: float
+    eps_source: str
+    index: np.ndarray
+
+
+def prepare(cfg, name: str, rule: Threshold, eta: float, cache: Path) -> Prepared:
+    """Load a material, its statistics (cached), its ε and its substitution index (cached)."""
+    from stimuli.cli import _statistics_of
+    from stimuli.materials.resolve import resolve_material
+    from stimuli.reduction.quantize import material_name, quantize_btf
+
+    label = material_name(name)
+    btf = resolve_material(name, cfg.materials, cache, progress=False)
+    stats, _ = _statistics_of(cfg, name, btf, progress=False)
+    eps, source = rule.of(stats.sigma3)
+    # the config's ε list hits the cache of `stimuli make`; any other ε gets its own entry
+    eps_list = list(cfg.quantize.eps) if float(eps) in [float(e) for e in cfg.quantize.eps] else [eps]
+    q = quantize_btf(btf, eps_list, eta, cache)
+    return Prepared(label, name, btf, stats, float(eps), source, q.index_for(eps))
+
+
+# --------------------------------------------------------------------------- outputs
+CSV_FIELDS = ("material", "method", "eps", "eps_source", "k", "n_images", "texels", "r", "c", "iterations",
+              "converged", "seconds", "peak_MB", "ratio_paper", "ratio_paper_weights", "ratio_bytes",
+              "stored_bytes", "paper_bytes", "raw_bytes", "bytes_labels", "bytes_weights", "bytes_means",
+              "bytes_eigvecs", "bytes_index", "dE_btf_mean", "dE_btf_p95", "dE_btf_max", "render_scene",
+              "dE_render_mean", "dE_render_p95", "from_cache")
+
+
+def _csv_text(fields, rows) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    return buf.getvalue()
+
+
+def _csv_row(p: Prepared, res, de, cached, scene, de_render) -> dict:
+    H, W = p.btf.shape_xy
+    st = res.storage
+    return {"material": p.label, "method": res.method, "eps": p.eps, "eps_source": p.eps_source, "k": res.k,
+            "n_images": p.btf.n_images, "texels": f"{H}x{W}", "r": res.model.r, "c": res.model.c,
+            "iterations": res.model.n_iter, "converged": res.model.converged, "seconds": res.seconds,
+            "peak_MB": res.peak_bytes / 2**20, "ratio_paper": res.ratio_paper,
+            "ratio_paper_weights": res.ratio_paper_weights, "ratio_bytes": res.ratio_bytes,
+            "stored_bytes": st["total"], "paper_bytes": res.paper_bytes, "raw_bytes": res.raw_bytes,
+            "bytes_labels": st["labels"], "bytes_weights": st["weights"], "bytes_means": st["means"],
+            "bytes_eigvecs": st["eigvecs"], "bytes_index": st.get("substitution_index", 0),
+            "dE_btf_mean": de["mean"], "dE_btf_p95": de["p95"], "dE_btf_max": de["max"],
+            "render_scene": scene or "", "dE_render_mean": de_render.get("mean", ""),
+            "dE_render_p95": de_render.get("p95", ""), "from_cache": cached}
+
+
+def _write_sampling(preps: list[Prepared], near_deg: float, out: Path, figures: bool = True) -> str:
+    from stimuli.compression import sampling
+    from stimuli.files import atomic_write_text
+    sums = {p.label: sampling.sampling_summary(p.index, p.btf.lights, p.btf.views, near_deg) for p in preps}
+    eps = {p.label: p.eps for p in preps}
+    a, b = sampling.summary_csv(sums, eps)
+    atomic_write_text(out / "sampling.csv", a)
+    atomic_write_text(out / "sampling_rings.csv", b)
+    shapes = {(p.btf.ni, p.btf.nv) for p in preps}
+    if figures and len(shapes) == 1:
+        ni, nv = shapes.pop()
+        sampling.plot_sampling({p.label: p.index for p in preps}, sums, eps, ni, nv,
+                               out / "sampling_maps.png", out / "sampling_summary.png")
+    elif figures:
+        log.warning("materials have different direction sets: sampling figures not drawn")
+    return sampling.format_summary(sums, eps)
+
+
+def _common(args):
+    cfg = _load_cfg(args)
+    names = list(args.materials) or list(cfg.materials.names)
+    from stimuli.reduction.quantize import material_name
+    labels = [material_name(n) for n in names]
+    if len(set(labels)) != len(labels):
+        raise CompressError(f"two materials share an output name: {labels}")
+    eta = cfg.quantize.eta if args.eta is None else args.eta
+    if not (math.isfinite(eta) and eta >= 0):
+        raise CompressError(f"--eta {eta:g}: expected a finite number >= 0")
+    rule = threshold_of(cfg, args)
+    cache = Path(args.cache_dir) if args.cache_dir is not None else cfg.resolve(cfg.output.cache_dir)
+    return cfg, names, eta, rule, cache
+
+
+# --------------------------------------------------------------------------- commands
+def run_sampling(args) -> int:
+    """``stimuli sampling``: Figure 15 maps and where the preserved directions concentrate."""
+    cfg, names, eta, rule, cache = _common(args)
+    out = Path(args.out) if args.out is not None else cfg.resolve(cfg.output.dir) / "sampling"
+    preps = [prepare(cfg, n, rule, eta, cache) for n in names]
+    print(_write_sampling(preps, cfg.compress.near_specular_deg, out))
+    log.info("wrote %s", out)
+    return 0
+
+
+def run(args) -> int:
+    """``stimuli compress``: LPCA vs LPCA+ (Table 4), Figure 14 renders, Figure 13 manifest, Figure 15."""
+    from tqdm import tqdm
+
+    from stimuli.files import atomic_write_bytes, atomic_write_text
+    from stimuli.materials.btf import stored_hash
+    from stimuli.compression.lpca_plus import result_row, side_by_side
+    from stimuli.compression.cache import cached_compress, compression_key
+    from stimuli.files import npy_bytes
+
+    cfg, names, eta, rule, cache = _common(args)
+    cc = cfg.compress
+    out = Path(args.out) if args.out is not None else cfg.resolve(cfg.output.dir) / "compress"
+    scene = args.scene if args.scene is not None else cc.scene
+    exp_scenes = list(args.experiment_scenes) if args.experiment_scenes is not None else list(cc.experiment_scenes)
+    specs = []
+    if not args.no_render:
+        # scenes are checked before any work; the figure scene first, each scene once
+        specs = _scene_specs(cfg, list(dict.fromkeys([scene] + exp_scenes)))
+    wdt = np.float16 if cc.weights == "float16" else np.float32
+    bar = tqdm(total=2 * len(names), desc="stimuli compress", unit="step", disable=None, dynamic_ncols=True)
+    preps, mats, results = [], [], {}
+    for name in names:
+        bar.set_postfix_str(f"{name}: index")
+        p = prepare(cfg, name, rule, eta, cache)
+        preps.append(p)
+        atomic_write_bytes(out / "indices" / f"{p.label}.npy", npy_bytes(p.index))
+        bar.set_postfix_str(f"{p.label}: LPCA of {p.btf.n_images} images")
+        full, de_f, c_f = cached_compress(p.btf, None, cc.r, cc.c, cc.max_iter, cc.seed, wdt, cache)
+        bar.update(1)
+        bar.set_postfix_str(f"{p.label}: LPCA+ of {int(np.count_nonzero(p.index < 0))} images")
+        plus, de_p, c_p = cached_compress(p.btf, p.index, cc.r, cc.c, cc.max_iter, cc.seed, wdt, cache)
+        bar.update(1)
+        results[p.label] = (full, de_f, c_f, plus, de_p, c_p)
+        if not args.no_render:
+            from stimuli.compression.renders import CompressedMaterial
+            from stimuli.render.pipeline import directions_key
+            h = stored_hash(p.btf)
+            st = p.stats
+            mats.append(CompressedMaterial(
+                p.label, h, (st.sigma1, st.sigma2, st.sigma3), p.eps, p.index, p.btf.n_images, full,
+                compression_key(h, None, cc.r, cc.c, cc.max_iter, cc.seed, wdt), plus,
+                compression_key(h, p.index, cc.r, cc.c, cc.max_iter, cc.seed, wdt), directions_key(p.btf)))
+    bar.close()
+
+    render_de, groups = {}, []
+    if specs:
+        from stimuli.compression import renders as rc
+        from stimuli.manifest import write_manifest
+        if cfg.render.variant != "auto":
+            import os
+            os.environ.setdefault("STIMULI_VARIANT", cfg.render.variant)
+        by_label = {p.label: p for p in preps}
+        rbar = tqdm(total=len(specs) * len(mats), desc="stimuli compress: rendering", unit="group",
+                    disable=None, dynamic_ncols=True)
+        groups = rc.render_all(cfg, specs, mats, out, lambda m: by_label[m.label].btf, rbar)
+        rbar.close()
+        rows_de = []
+        for g in groups:
+            st = rc.state_of(g)
+            render_de[(g.scene.name, g.material.label)] = st["dE"]
+            for what, d in st["dE"].items():
+                rows_de.append({"scene": g.scene.name, "material": g.material.label, "compared": what,
+                                "dE_mean": d["mean"], "dE_p95": d["p95"], "dE_max": d["max"],
+                                "exposure": st["exposure"]})
+        atomic_write_text(out / "render_dE.csv", _csv_text(
+            ("scene", "material", "compared", "dE_mean", "dE_p95", "dE_max", "exposure"), rows_de))
+        for spec in specs:
+            rc.figure14([g for g in groups if g.scene == spec], out / f"figure14_{spec.name}.png")
+        exp = {s.name for s in _scene_specs(cfg, exp_scenes)}
+        write_manifest(out / "manifest.csv",
+                       rc.manifest_rows([g for g in groups if g.scene.name in exp], out, cfg.render.exr))
+
+    fig_scene = specs[0].name if specs else None
+    csv_rows, texts, summary = [], [], []
+    for p in preps:
+        full, de_f, c_f, plus, de_p, c_p = results[p.label]
+        rd = render_de.get((fig_scene, p.label), {})
+        csv_rows.append(_csv_row(p, full, de_f, c_f, fig_scene, rd.get("LPCA", {})))
+        csv_rows.append(_csv_row(p, plus, de_p, c_p, fig_scene, rd.get("LPCA+", {})))
+        a, b = result_row(full, de_f), result_row(plus, de_p)
+        extra = []
+        if rd:
+            extra = [f"{'dE76 mean (render)':24s}{rd['LPCA']['mean']:14.2f}{rd['LPCA+']['mean']:14.2f}",
+                     f"{'  LPCA+ vs LPCA':24s}{'':14s}{rd['LPCA+ vs LPCA']['mean']:14.2f}"]
+        text, ratio = side_by_side(a, b, extra)
+        cached = " (compressions from cache: time and memory as measured then)" if (c_f and c_p) else ""
+        H, W = p.btf.shape_xy
+        texts.append(f"=== {p.label}: {H}x{W} texels, {p.btf.ni}x{p.btf.nv} images, eps = {p.eps:.3g} "
+                     f"[{p.eps_source}], r = {cc.r}, c = {cc.c}{cached}"
+                     + (f"\n(render: the {fig_scene} stimuli, displayed sRGB, object pixels)" if rd else "")
+                     + f"\n{text}")
+        summary.append(f"{p.label:16s} eps {p.eps:5.2f} k {plus.k:5d}  time x{ratio['time']:.2f}  "
+                       f"mem x{ratio['memory']:.2f}  C.R. 1:{full.ratio_paper:.0f} | 1:{plus.ratio_paper:.0f} "
+                       f"(formula), 1:{full.ratio_bytes:.0f} | 1:{plus.ratio_bytes:.0f} (bytes)  "
+                       f"dE {de_f['mean']:.2f} | {de_p['mean']:.2f}")
+    sampling_text = _write_sampling(preps, cc.near_specular_deg, out)
+    report = "\n\n".join(texts) + (
+        "\n\nsummary (LPCA | LPCA+): material, eps, k, time and memory LPCA/LPCA+, compression ratios, "
+        "mean dE76 on the BTF\n" + "\n".join(summary) +
+        f"\n\nsampling (Figure 15): preserved pairs within {cc.near_specular_deg:g} deg of the specular "
+        f"direction vs a uniform choice\n" + sampling_text + "\n")
+    atomic_write_text(out / "compression.csv", _csv_text(CSV_FIELDS, csv_rows))
+    atomic_write_text(out / "compression.txt", report)
+    print(report, end="")
+    log.info("wrote %s", out)
+    return 0
+
+
+def main(argv=None) -> int:  # pragma: no cover - `stimuli compress` is the entry point
+    from stimuli.cli import main as cli_main
+    return cli_main(["compress", *(argv if argv is not None else sys.argv[1:])])

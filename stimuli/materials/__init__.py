@@ -1,0 +1,1 @@
+"""Materials: the BTF container, its directions, readers of measured data, synthetic BTFs."""

@@ -1,0 +1,96 @@
+"""Turning a material name from the config or the command line into a BTF.
+
+A material is one of
+
+* a ``.btf`` cache folder (:func:`stimuli.btf.load`);
+* real measured data, a UBO2003 folder or zip or a UTIA folder (:mod:`stimuli.readers`);
+* the name of a synthetic recipe (:mod:`stimuli.synth`), synthesised once and
+  then kept in the cache under a key made of everything that determines it
+  (recipe, size, directions, supersampling, seed and the synthesis code itself),
+  so a changed recipe is re-made and an unchanged one is loaded memory-mapped.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from stimuli.files import source_hash
+from stimuli.materials import btf as btf_mod
+from stimuli.materials.directions import Directions, ring_subset, ubo81
+
+log = logging.getLogger(__name__)
+
+
+class MaterialError(ValueError):
+    """A material that cannot be found or read; the message names it."""
+
+
+def config_directions(per_ring: int) -> Directions:
+    """The 81 directions, or ``per_ring`` of each ring of them (0 = all)."""
+    dirs = ubo81()
+    return dirs if per_ring == 0 else ring_subset(dirs, per_ring)
+
+
+#: The modules whose source decides what a synthesised material looks like.
+SYNTH_SOURCES = ("stimuli.materials.synth", "stimuli.materials.synth.heightfield",
+                 "stimuli.materials.synth.recipes", "stimuli.materials.synth.trace")
+
+
+def _synth_code_hash() -> str:
+    return source_hash(*SYNTH_SOURCES)
+
+
+def synth_cache_key(name: str, size: int, lights: Directions, views: Directions,
+                    supersample: int, seed: int, dtype: str) -> str:
+    spec = json.dumps({"recipe": name, "size": size, "lights": lights.to_dict(),
+                       "views": views.to_dict(), "supersample": supersample, "seed": seed,
+                       "dtype": dtype, "code": _synth_code_hash()}, sort_keys=True)
+    return hashlib.blake2b(spec.encode(), digest_size=8).hexdigest()
+
+
+def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool = True):
+    """The BTF a config or command-line entry ``name`` stands for.
+
+    Parameters
+    ----------
+    name : str
+        A path (cache folder, UBO2003 folder/zip, UTIA folder) or a recipe name.
+    materials_cfg : stimuli.config.MaterialsConfig
+        Size, directions, supersampling, seed and dtype for synthetic recipes.
+    cache_dir : Path
+        Where synthesised materials are kept.
+    """
+    path = Path(name)
+    if path.exists():
+        if path.is_dir() and (path / "meta.json").is_file():
+            return btf_mod.load(path)
+        try:
+            from stimuli.materials.readers import read_btf
+        except ImportError:  # pragma: no cover - readers ship with the package
+            raise MaterialError(f"{path}: no reader for real BTF data is installed") from None
+        return read_btf(path)
+
+    from stimuli.materials import synth  # Mitsuba is imported only when a recipe is needed
+    if name not in synth.RECIPES:
+        raise MaterialError(f"{name!r} is neither an existing file or folder nor a synthetic "
+                            f"recipe (recipes: {', '.join(sorted(synth.RECIPES))})")
+    m = materials_cfg
+    dirs = config_directions(m.per_ring)
+    key = synth_cache_key(name, m.size, dirs, dirs, m.supersample, m.seed, m.dtype)
+    cached = Path(cache_dir) / "materials" / f"{name}-{m.size}px-{key}.btf"
+    if (cached / "meta.json").is_file():
+        log.info("%s: loading cached synthesis %s", name, cached)
+        return btf_mod.load(cached)
+    log.info("%s: synthesising %dx%d texels, %d lights x %d views", name, m.size, m.size,
+             len(dirs), len(dirs))
+    t0 = time.perf_counter()
+    btf = synth.synthesize(name, size=m.size, lights=dirs, views=dirs,
+                           supersample=m.supersample, seed=m.seed, progress=progress)
+    btf.save(cached, dtype=np.dtype(m.dtype))
+    log.info("%s: synthesised in %.1f s -> %s", name, time.perf_counter() - t0, cached)
+    return btf_mod.load(cached)

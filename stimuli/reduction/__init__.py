@@ -1,0 +1,1 @@
+"""Data reduction (Sections 4-5): variance metrics, similarity, substitution index, reconstruction."""

@@ -1,0 +1,308 @@
+"""``stimuli quantize``: vector quantisation of BTF images (Filip et al. 2008, Section 5).
+
+For each material: the L* stack, the similarity matrix A (skipping what the
+substitution never reads, see :mod:`stimuli.similarity`), the substitution
+index I for every requested ε (Table 2, one run over the same A), k(ε) and the
+figures.  A is not kept; the indices and k(ε) are cached under
+``CACHE_DIR/quantize/KEY.npz``, KEY being a hash of the BTF's content hash, the
+ε list, η and :data:`CODE_VERSION`, so a second run with the same inputs only
+rewrites the outputs.
+
+Outputs, all written atomically (temporary name, then rename), under
+``OUT/quantize/``::
+
+    MATERIAL/index_eps{ε}.npy   flat int32 index, m = v*ni + i, -1 = preserved
+    MATERIAL/k.csv              material, eps, eta, k, n_images
+    MATERIAL/map_eps{ε}.png     substitution map (rows illumination, columns view)
+    MATERIAL/maps.png           all ε side by side (Figure 5, bottom row)
+    MATERIAL/k_vs_eps.png       k against ε (Figure 4)
+    k.csv, k_vs_eps.png         the same over all materials of the run
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import io
+import json
+import logging
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from stimuli.materials import btf as btf_mod
+from stimuli.files import atomic_write_bytes as _atomic_bytes
+from stimuli.files import npy_bytes
+from stimuli.materials.btf import BTF, BTFError, stored_hash
+from stimuli.reduction.similarity import similarity_from_btf
+from stimuli.reduction.substitution import check_index, preserved_count, substitution_indices
+
+log = logging.getLogger("stimuli.quantize")
+
+#: Bump when anything that changes the indices for the same inputs changes.
+CODE_VERSION = 1
+#: Above this many images the full (N×N) oracle check of each index is skipped;
+#: the cheap invariants are always checked.
+FULL_CHECK_MAX_IMAGES = 2500
+
+
+@dataclass
+class QuantizeResult:
+    """Indices and k(ε) of one BTF.
+
+    Attributes
+    ----------
+    eps : ndarray (n_eps,)
+        The thresholds, sorted ascending, duplicates removed.
+    eta : float
+    indices : ndarray (n_eps, ni*nv), int32
+        Row e is I for ``eps[e]``; flat ``m = v*ni + i``; -1 = preserved.
+    k : ndarray (n_eps,), int64
+        Preserved images per ε.
+    ni, nv : int
+    key : str
+        Cache key.
+    from_cache : bool
+        True when read from the cache instead of computed.
+    stats : dict
+        Similarity statistics (pairs evaluated/skipped, seconds).
+    """
+
+    eps: np.ndarray
+    eta: float
+    indices: np.ndarray
+    k: np.ndarray
+    ni: int
+    nv: int
+    key: str
+    from_cache: bool = False
+    stats: dict = field(default_factory=dict)
+
+    def index_for(self, eps: float) -> np.ndarray:
+        hit = np.flatnonzero(self.eps == float(eps))
+        if not hit.size:
+            raise KeyError(f"eps={eps:g} was not computed (have {', '.join(f'{e:g}' for e in self.eps)})")
+        return self.indices[hit[0]]
+
+
+def _normalise_eps(eps_list) -> np.ndarray:
+    eps = np.unique(np.asarray(list(np.atleast_1d(eps_list)), dtype=np.float64))
+    if eps.size == 0 or np.any(~np.isfinite(eps)) or np.any(eps < 0):
+        raise ValueError(f"eps must be a non-empty list of finite numbers >= 0, got {list(eps_list)!r}")
+    return eps
+
+
+def cache_key(btf_hash: str, eps, eta: float) -> str:
+    """Hash of everything that determines the indices."""
+    blob = json.dumps({"btf": btf_hash, "eps": [float(e) for e in eps], "eta": float(eta),
+                       "code": CODE_VERSION, "what": "quantize"}, sort_keys=True)
+    return hashlib.blake2b(blob.encode(), digest_size=16).hexdigest()
+
+
+def _load_cached(path: Path, eps, eta, ni, nv):
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            ok = (np.array_equal(z["eps"], eps) and float(z["eta"]) == float(eta)
+                  and z["indices"].shape == (eps.size, ni * nv))
+            if not ok:
+                return None
+            return z["indices"].astype(np.int32), json.loads(str(z["stats"]))
+    except (OSError, ValueError, KeyError) as e:
+        log.warning("ignoring unreadable quantize cache %s (%s)", path, e)
+        return None
+
+
+def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None) -> QuantizeResult:
+    """Substitution indices and k(ε) of a BTF for several ε (Section 5, Table 2).
+
+    Parameters
+    ----------
+    btf : BTF
+    eps_list : sequence of float
+        Luminance thresholds ε (L*), ≥ 0.
+    eta : float
+        View-distance limit η of hemiDist.
+    cache_dir : path, optional
+        Cache root; ``None`` computes without caching.
+
+    Returns
+    -------
+    QuantizeResult
+    """
+    eps = _normalise_eps(eps_list)
+    eta = float(eta)
+    if not (eta >= 0) or math.isnan(eta):
+        raise ValueError(f"eta must be a number >= 0, got {eta!r}")
+    ni, nv = btf.ni, btf.nv
+    key = cache_key(stored_hash(btf), eps, eta)
+    cfile = Path(cache_dir) / "quantize" / f"{key}.npz" if cache_dir is not None else None
+    if cfile is not None and cfile.is_file():
+        got = _load_cached(cfile, eps, eta, ni, nv)
+        if got is not None:
+            indices, stats = got
+            log.info("cache hit %s", cfile)
+            return QuantizeResult(eps, eta, indices, (indices < 0).sum(axis=1).astype(np.int64),
+                                  ni, nv, key, True, stats)
+    t0 = time.perf_counter()
+    sim = similarity_from_btf(btf, eta=eta, eps_max=float(eps.max()))
+    assert sim.covers(eps, eta)
+    indices = substitution_indices(sim.A, ni, nv, btf.views, eps, eta)
+    full = btf.n_images <= FULL_CHECK_MAX_IMAGES
+    for e, I in zip(eps, indices):
+        check_index(I, sim.A, ni, nv, btf.views, e, eta, full=full)
+    stats = dict(sim.stats, total_seconds=time.perf_counter() - t0)
+    del sim
+    k = np.array([preserved_count(I) for I in indices], dtype=np.int64)
+    if cfile is not None:
+        buf = io.BytesIO()
+        np.savez(buf, indices=indices, eps=eps, eta=np.float64(eta), k=k,
+                 stats=np.array(json.dumps(stats)))
+        _atomic_bytes(cfile, buf.getvalue())
+        log.info("computed and cached %s in %.1f s", cfile, stats["total_seconds"])
+    return QuantizeResult(eps, eta, indices, k, ni, nv, key, False, stats)
+
+
+def _eps_tag(e: float) -> str:
+    return f"{float(e):g}".replace(".", "p")
+
+
+def k_rows(name: str, result: QuantizeResult) -> list[dict]:
+    return [{"material": name, "eps": f"{e:g}", "eta": f"{result.eta:g}", "k": int(k),
+             "n_images": result.ni * result.nv} for e, k in zip(result.eps, result.k)]
+
+
+def _csv_bytes(rows: list[dict]) -> bytes:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["material", "eps", "eta", "k", "n_images"], lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue().encode()
+
+
+def write_outputs(name: str, result: QuantizeResult, out_dir, figures: bool = True) -> Path:
+    """Write one material's indices, k(ε) CSV and figures; returns its folder."""
+    from stimuli.reduction import figures as qf
+    folder = Path(out_dir) / "quantize" / name
+    for e, I in zip(result.eps, result.indices):
+        _atomic_bytes(folder / f"index_eps{_eps_tag(e)}.npy", npy_bytes(I))
+    _atomic_bytes(folder / "k.csv", _csv_bytes(k_rows(name, result)))
+    if figures:
+        for e, I in zip(result.eps, result.indices):
+            qf.plot_substitution_map(I, result.ni, result.nv, folder / f"map_eps{_eps_tag(e)}.png",
+                                     title=f"{name}, ε = {e:g}: k = {preserved_count(I)}")
+        qf.plot_substitution_maps(result.indices, result.eps, result.ni, result.nv,
+                                  folder / "maps.png", title=name)
+        qf.plot_k_vs_eps({name: (result.eps, result.k)}, folder / "k_vs_eps.png",
+                         n_images=result.ni * result.nv)
+    return folder
+
+
+def write_summary(results: dict, out_dir, figures: bool = True) -> None:
+    """k(ε) of all materials of a run: one CSV and Figure 4."""
+    from stimuli.reduction import figures as qf
+    folder = Path(out_dir) / "quantize"
+    rows = [r for name, res in results.items() for r in k_rows(name, res)]
+    _atomic_bytes(folder / "k.csv", _csv_bytes(rows))
+    if figures and results:
+        n = {res.ni * res.nv for res in results.values()}
+        qf.plot_k_vs_eps({name: (res.eps, res.k) for name, res in results.items()},
+                         folder / "k_vs_eps.png", n_images=n.pop() if len(n) == 1 else None)
+
+
+# --- materials and the command line ----------------------------------------
+
+def material_name(name_or_path: str) -> str:
+    p = Path(str(name_or_path).rstrip("/\\"))
+    if p.suffix.lower() in (btf_mod.CACHE_SUFFIX, ".zip"):
+        return p.stem
+    return p.name or str(name_or_path)
+
+
+def resolve_material(name_or_path: str, cfg=None, cache_dir=None) -> BTF:
+    """The BTF a MATERIAL argument names (see :func:`stimuli.materials.resolve_material`).
+
+    A user mistake raises ``SystemExit`` with a message naming the input.
+    """
+    from stimuli.materials.resolve import MaterialError
+    from stimuli.materials.resolve import resolve_material as resolve_any
+    if cfg is None:
+        from stimuli.config import load_config
+        cfg = load_config()
+    if cache_dir is None:
+        cache_dir = cfg.resolve(cfg.output.cache_dir)
+    try:
+        return resolve_any(str(name_or_path), cfg.materials, Path(cache_dir))
+    except (MaterialError, BTFError) as e:
+        raise SystemExit(f"quantize: {e}") from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Arguments of ``stimuli quantize``."""
+    parser.add_argument("materials", nargs="+", metavar="MATERIAL",
+                        help="a .btf cache folder, a folder or zip of BTF images, or a recipe name")
+    parser.add_argument("--eps", nargs="+", type=float, metavar="EPS", default=None,
+                        help="luminance thresholds ε in L* (default: [quantize] eps of the config)")
+    parser.add_argument("--eta", type=float, default=None,
+                        help="view-distance limit η of hemiDist (default: [quantize] eta, 0.8)")
+    parser.add_argument("--out", default=None, help="output folder (default: [output] dir)")
+    parser.add_argument("--cache-dir", default=None, help="cache folder (default: [output] cache_dir)")
+    parser.add_argument("--config", default=None, help="TOML configuration (default: config/default.toml)")
+    parser.add_argument("--no-figures", action="store_true", help="write indices and k(ε) only")
+    return parser
+
+
+def run(args) -> int:
+    """Run ``stimuli quantize``; returns the exit status (messages, not tracebacks)."""
+    from stimuli.config import ConfigError, load_config
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as e:
+        print(f"quantize: {e}", file=sys.stderr)
+        return 2
+    eps = list(args.eps) if args.eps is not None else list(cfg.quantize.eps)
+    eta = args.eta if args.eta is not None else cfg.quantize.eta
+    bad = [e for e in eps if not (math.isfinite(e) and e >= 0)]
+    if bad:
+        print(f"quantize: --eps {bad[0]:g}: thresholds must be finite numbers >= 0", file=sys.stderr)
+        return 2
+    if not (math.isfinite(eta) and eta >= 0):
+        print(f"quantize: --eta {eta:g}: must be a finite number >= 0", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out is not None else cfg.resolve(cfg.output.dir)
+    cache = Path(args.cache_dir) if args.cache_dir is not None else cfg.resolve(cfg.output.cache_dir)
+    figures = not getattr(args, "no_figures", False)
+    names = [material_name(m) for m in args.materials]
+    if len(set(names)) != len(names):
+        print(f"quantize: two materials share an output name: {names}", file=sys.stderr)
+        return 2
+    results = {}
+    for arg, name in zip(args.materials, names):
+        try:
+            btf = resolve_material(arg, cfg, cache)
+        except SystemExit as e:
+            print(e, file=sys.stderr)
+            return 2
+        t = time.perf_counter()
+        res = quantize_btf(btf, eps, eta, cache)
+        folder = write_outputs(name, res, out, figures)
+        ks = ", ".join(f"k({e:g})={k}" for e, k in zip(res.eps, res.k))
+        how = "cached" if res.from_cache else f"computed in {time.perf_counter() - t:.1f} s"
+        print(f"{name}: {btf.ni} lights x {btf.nv} views, eta={eta:g}: {ks} [{how}] -> {folder}")
+        results[name] = res
+    write_summary(results, out, figures)
+    return 0
+
+
+def main(argv=None) -> int:
+    """Stand-alone entry (``python -m stimuli.quantize``) until the CLI wires it in."""
+    p = argparse.ArgumentParser(prog="stimuli quantize", description=__doc__.splitlines()[0])
+    add_arguments(p)
+    return run(p.parse_args(argv))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""The Mitsuba 3 / drjit variant: one choice for the synthesis and the renderer.
+
+``cuda_ad_rgb`` when drjit sees a CUDA device, ``llvm_ad_rgb`` otherwise; the
+environment variable ``STIMULI_VARIANT`` (or ``[render] variant``) overrides it.
+Mitsuba is imported here, lazily, and nowhere at module level: importing
+:mod:`stimuli` stays cheap.
+"""
+from __future__ import annotations
+
+import os
+
+#: Environment variable naming the Mitsuba variant (e.g. ``cuda_ad_rgb`` on a GPU).
+VARIANT_ENV = "STIMULI_VARIANT"
+DEFAULT_VARIANT = "llvm_ad_rgb"
+
+_modules = None
+
+
+def auto_variant(mi, dr) -> str:
+    """``cuda_ad_rgb`` when drjit sees a CUDA device (and the wheel has it), else
+    ``llvm_ad_rgb``: the same kernels run on either (docs/architecture.md, "Variants")."""
+    try:
+        if "cuda_ad_rgb" in mi.variants() and dr.has_backend(dr.JitBackend.CUDA):
+            return "cuda_ad_rgb"
+    except Exception:  # pragma: no cover - no driver: has_backend may raise on odd setups
+        pass
+    return DEFAULT_VARIANT
+
+
+def mitsuba():
+    """Import Mitsuba and drjit and select a JIT variant, once.
+
+    ``$STIMULI_VARIANT`` picks the variant (e.g. ``cuda_ad_rgb``; ``auto`` = unset);
+    without it an already active ``llvm_*``/``cuda_*`` RGB variant is kept, else
+    :func:`auto_variant` chooses (CUDA when a GPU is present, LLVM otherwise).  Raises ``RuntimeError`` with a remedy when the backend is missing.
+    """
+    global _modules
+    if _modules is not None:
+        mi = _modules[0]
+        cur = mi.variant() or ""
+        if cur.split("_")[0] in ("llvm", "cuda") and cur.endswith("_rgb"):
+            return _modules
+        _modules = None                     # someone switched to a scalar variant: set ours again
+    try:
+        import drjit as dr
+        import mitsuba as mi
+    except ImportError as e:  # pragma: no cover - a broken installation
+        raise RuntimeError("stimuli needs the 'mitsuba' and 'drjit' packages "
+                           f"(pip install 'mitsuba>=3.9,<3.10'): {e}") from e
+    want = os.environ.get(VARIANT_ENV, "").strip()
+    if want == "auto":
+        want = ""
+    current = mi.variant()
+    usable = bool(current) and current.split("_")[0] in ("llvm", "cuda") and current.endswith("_rgb")
+    target = want or (current if usable else auto_variant(mi, dr))
+    try:
+        if current != target:
+            mi.set_variant(target)
+        dr.eval(mi.Float([1.0, 2.0]) * 2.0)      # the backend really runs
+    except Exception as e:
+        hint = ("Mitsuba's LLVM variants need LLVM >= 16: on Debian/Ubuntu install "
+                "'libllvm19' (apt-get install libllvm19; `make setup` does it), or set "
+                "DRJIT_LIBLLVM_PATH to a libLLVM.so")
+        if target.startswith("cuda"):
+            hint = "the CUDA variant needs an NVIDIA GPU and driver; unset STIMULI_VARIANT to use LLVM"
+        raise RuntimeError(f"cannot use the Mitsuba variant '{target}' ({e}). {hint}.") from e
+    _modules = (mi, dr)
+    return _modules

@@ -1,0 +1,157 @@
+"""analysis.data: session files are validated and every problem names file, row and column."""
+import numpy as np
+import pytest
+
+from analysis.data import DataError, load
+from experiment import records
+from fixtures.analysis import edit_cell, make_study, read_rows, set_column
+
+
+@pytest.fixture
+def study(tmp_path):
+    m, files = make_study(tmp_path, observers=3)
+    return tmp_path, m, files
+
+
+def test_good_files_load_columnar(study):
+    root, m, files = study
+    ds = load(files)
+    t = ds.trials
+    n_stim = len(read_rows(m))
+    assert len(t) == 3 * n_stim and len(ds.files) == 6 and not ds.skipped
+    assert set(t.participant) == {"S001", "S002", "S003"}
+    assert set(np.unique(t.yes[np.isfinite(t.yes)])) <= {0.0, 1.0}
+    assert np.all(t.eps[t.trial_type == "catch"] == 0)
+    assert np.all(np.isnan(t.rt[t.timed_out]))
+    assert ds.manifest_path.resolve() == m.resolve()          # found through the files' manifest column
+    # header exactly as the contract
+    assert tuple(read_rows(files[0])[0]) == records.NAMES
+
+
+def test_timeouts_as_missing(tmp_path):
+    m, files = make_study(tmp_path, observers=2, timeout_s=2.0)     # many answers slower than 2 s
+    ds = load(files, timeouts="missing")
+    t = ds.trials
+    assert t.timed_out.sum() > 10
+    assert np.all(np.isnan(t.yes[t.timed_out])) and np.all(np.isfinite(t.yes[~t.timed_out]))
+    assert np.all(load(files).trials.yes[t.timed_out] == 0)
+
+
+@pytest.mark.parametrize("column, value, needle", [
+    ("eps", "abc", "column 'eps': expected a number"),
+    ("eps", "-3", "column 'eps': expected a number >= 0"),
+    ("trial", "1.5", "column 'trial': expected an integer"),
+    ("response", "maybe", "column 'response': expected yes or no"),
+    ("trial_type", "warmup", "column 'trial_type'"),
+    ("timed_out", "2", "column 'timed_out'"),
+    ("stimulus_id", "", "column 'stimulus_id': empty"),
+    ("rt", "nan", "column 'rt': expected a finite number"),
+    ("participant", "S999", "column 'participant'"),            # changes inside one file
+])
+def test_bad_value_names_file_row_column(study, column, value, needle):
+    root, m, files = study
+    edit_cell(files[1], 4, column, value)
+    with pytest.raises(DataError) as e:
+        load(files)
+    msg = str(e.value)
+    assert str(files[1]) in msg and "row 4" in msg and needle in msg
+    assert "nothing was written" in msg and "--skip-bad" in msg
+
+
+def test_timed_out_yes_is_an_error(study):
+    root, m, files = study
+    edit_cell(files[0], 2, "timed_out", "1")
+    edit_cell(files[0], 2, "response", "yes")
+    with pytest.raises(DataError, match="row 2, column 'response': a timed-out trial"):
+        load(files)
+
+
+def test_header_problems(study):
+    root, m, files = study
+    text = files[0].read_text().splitlines()
+    files[0].write_text("\n".join([text[0].replace("eps,", "epsilon,")] + text[1:]) + "\n")
+    with pytest.raises(DataError, match="lacks column.*eps") as e:
+        load(files)
+    assert "unknown column(s) epsilon" in str(e.value)
+    files[2].write_text("")
+    with pytest.raises(DataError, match="empty file"):
+        load(files)
+
+
+def test_duplicate_trials_within_and_across_files(study):
+    root, m, files = study
+    edit_cell(files[0], 3, "trial", "1")
+    with pytest.raises(DataError, match=r"row 3, column 'trial': duplicate trial 1 \(also row 1\)"):
+        load(files)
+    edit_cell(files[0], 3, "trial", "3")        # undo
+    copy = files[2].with_name("copy.csv")
+    copy.write_text(files[3].read_text())       # the same participant and session again
+    with pytest.raises(DataError, match="duplicate trials") as e:
+        load(files + [copy])
+    assert f"{copy}: row 1, column 'session'" in str(e.value) and str(files[3]) in str(e.value)
+    with pytest.raises(DataError, match="given more than once"):
+        load([files[0], files[0]])
+
+
+def test_unknown_stimulus_and_condition_mismatch(study):
+    root, m, files = study
+    edit_cell(files[0], 5, "stimulus_id", "nosuch-stimulus")
+    edit_cell(files[1], 6, "material", "wool" if read_rows(files[1])[5]["material"] != "wool" else "alu")
+    with pytest.raises(DataError) as e:
+        load(files)
+    msg = str(e.value)
+    assert f"{files[0]}: row 5, column 'stimulus_id': 'nosuch-stimulus' is not in" in msg
+    assert f"{files[1]}: row 6, column 'material'" in msg
+
+
+def test_mixed_configurations_minority_is_bad_and_skip_bad(study):
+    root, m, files = study
+    set_column(files[4], "timeout_s", "5.0")
+    with pytest.raises(DataError, match="column 'timeout_s'.*mixed configurations") as e:
+        load(files)
+    assert str(files[4]) in str(e.value) and str(files[0]) not in str(e.value)
+    ds = load(files, skip_bad=True)
+    assert len(ds.files) == 5 and [r.path for r in ds.skipped] == [files[4]]
+    assert "timeout_s" in ds.skipped[0].message()
+
+
+def test_manifest_discovery_hash_and_override(study, tmp_path):
+    root, m, files = study
+    moved = tmp_path / "elsewhere" / "m.csv"
+    moved.parent.mkdir()
+    moved.write_bytes(m.read_bytes())
+    m.unlink()
+    with pytest.raises(DataError, match="column 'manifest'.*not found.*--manifest"):
+        load(files)
+    assert load(files, manifest=moved).manifest_path == moved
+    moved.write_text(moved.read_text().replace("alu", "alx"))
+    with pytest.raises(DataError, match="manifest_sha256"):
+        load(files, manifest=moved)
+    with pytest.raises(DataError, match="manifest not found"):
+        load(files, manifest=tmp_path / "none.csv")
+
+
+def test_all_bad_or_none(study):
+    root, m, files = study
+    with pytest.raises(DataError, match="no session files"):
+        load([])
+    for f in files:
+        f.write_text("x\n")
+    with pytest.raises(DataError, match="no usable session file"):
+        load(files, skip_bad=True)
+
+
+def test_runner_catch_trials_reuse_a_reduction_row(study):
+    """The runner's catch trials name a reduction row and show its reference twice: identical, ε = 0."""
+    root, m, files = study
+    rows = read_rows(files[0])
+    i = next(j for j, r in enumerate(rows, start=1) if r["pair_kind"] == "reduction")
+    edit_cell(files[0], i, "trial_type", "catch")
+    edit_cell(files[0], i, "pair_kind", "identical")
+    edit_cell(files[0], i, "eps", "0.0")
+    ds = load(files)
+    t = ds.trials
+    assert np.sum((t.trial_type == "catch") & (t.stimulus_id == rows[i - 1]["stimulus_id"])) == 1
+    edit_cell(files[0], i, "eps", "6.0")
+    with pytest.raises(DataError, match=f"row {i}, column 'pair_kind': a catch trial must be 'identical'"):
+        load(files)

@@ -1,0 +1,353 @@
+"""``analyze`` end to end on simulated session files: outputs, errors, recovery, determinism, scale."""
+import dataclasses
+import json
+import math
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from analysis import fitting
+from analysis import synthetic as Y
+from analysis.cli import main
+from analysis.config import AnalysisConfig
+from analysis.pipeline import analyze
+from analysis.scalingfile import load_scaling
+from fixtures.analysis import SIG, edit_cell, make_study, read_rows
+
+CFG = AnalysisConfig(n_boot=100, workers=1)
+EXPECTED = {"thresholds.csv", "fits.csv", "table3.csv", "observers.csv", "observer_fits.csv", "observer_spread.csv",
+            "correlations.csv", "scaling.csv", "scaling.json", "report.html", "analysis.log", "curves_sphere.png",
+            "curves_bunny.png", "pooled.png", "thresholds.png", "scaling.png", "observers.png"}
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    m, files = make_study(root, observers=6, spread=0.1, compression=[("alu", "sphere", "point"),
+                                                                      ("wool", "sphere", "point")])
+    res = analyze(files, root / "out", CFG)
+    return root, m, files, res
+
+
+def test_outputs_written_atomically_and_report_self_contained(run):
+    root, m, files, res = run
+    names = {p.name for p in (root / "out").iterdir()}
+    assert EXPECTED | {"compression.csv", "compression.png"} <= names
+    assert not [n for n in names if n.startswith(".")]                 # no temporary files left
+    html = (root / "out" / "report.html").read_text()
+    srcs = re.findall(r'src="([^"]*)"', html)
+    assert len(srcs) == len([n for n in names if n.endswith(".png")]) == 7
+    assert all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert "http://" not in html and "https://" not in html and "<link" not in html
+    for n in names:
+        if n.endswith(".png"):
+            assert (root / "out" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_tables_cover_every_condition_and_pool(run):
+    root, m, files, res = run
+    fits = read_rows(root / "out" / "fits.csv")
+    levels = {}
+    for r in fits:
+        levels.setdefault(r["level"], []).append(r)
+    assert len(levels["condition"]) == 3 * 3                  # 3 materials × 3 scenes
+    assert len(levels["scene"]) == 3                           # Figure 7: pooled over materials
+    assert len(levels["material"]) == 3                        # Table 3 AVG: sphere over illuminations
+    for r in levels["condition"]:
+        assert r["best_family"] in ("weibull", "gumbel", "logistic")
+        assert all(r[f"aic_{f}"] for f in ("weibull", "gumbel", "logistic"))
+        assert int(r["n_trials"]) == 6 * 7                     # 6 observers × (6 ε + catch)
+    thr = read_rows(root / "out" / "thresholds.csv")
+    assert {r["p"] for r in thr} == {"0.25", "0.5", "0.75"}
+    ok = [r for r in thr if r["status"] == "ok" and r["level"] == "condition"]
+    assert ok and all(float(r["ci95_lo"]) <= float(r["ci68_lo"]) <= float(r["eps"]) <= float(r["ci68_hi"])
+                      <= float(r["ci95_hi"]) for r in ok)
+    t3 = read_rows(root / "out" / "table3.csv")
+    assert [r["material"] for r in t3] == sorted(SIG)
+    assert list(t3[0])[1].startswith("sphere/")               # the scaling object first, as in Table 3
+    obs = read_rows(root / "out" / "observers.csv")
+    assert [r["participant"] for r in obs][-1] == "*" and len(obs) == 7
+    assert all(0 <= float(r["timeout_rate"]) <= 1 and float(r["rt_median"]) > 0 for r in obs)
+    comp = read_rows(root / "out" / "compression.csv")
+    assert len(comp) == 2 and all(int(r["n"]) == 6 for r in comp)
+
+
+def test_scaling_file_agrees_with_tables(run):
+    root, m, files, res = run
+    sc = load_scaling(root / "out" / "scaling.json")
+    assert sc.metric_units == "sd" and sc.cap == 6.0 and set(sc.s) == {"point", "grace"}
+    rows = read_rows(root / "out" / "scaling.csv")
+    for r in rows:
+        if r["illumination"] != "average" and r["eps_sigma"]:
+            assert float(r["eps_sigma"]) == pytest.approx(sc.eps_sigma(float(r["sigma3"]), r["illumination"]))
+        if r["illumination"] == "average":
+            assert float(r["eps_sigma"]) == pytest.approx(sc.eps_sigma(float(r["sigma3"])))
+            assert 0 < float(r["kA"]) <= 6561
+    # s is the least-squares solution of Σ3 s = Ê on that illumination's sphere thresholds
+    pt = [r for r in rows if r["illumination"] == "point"]
+    s3 = np.array([math.sqrt(float(r["sigma3"])) for r in pt])
+    e = np.array([float(r["eps_hat_input"]) for r in pt])
+    assert sc.s["point"] == pytest.approx(np.sum(s3 * e) / np.sum(s3 * s3))
+    corr = read_rows(root / "out" / "correlations.csv")
+    assert {(r["metric"], r["units"]) for r in corr} == {(f"sigma{i}", u) for i in (1, 2, 3) for u in ("sd", "variance")}
+
+
+def test_cli_exit_codes_and_messages(run, tmp_path, capsys):
+    root, m, files, res = run
+    out = tmp_path / "o"
+    assert main([*map(str, files), "--out", str(out), "--n-boot", "20", "-q", "--no-figures"]) == 0
+    assert (out / "report.html").exists() and not list(out.glob("*.png"))
+    bad = tmp_path / "bad.csv"
+    bad.write_text(files[0].read_text())
+    edit_cell(bad, 3, "eps", "x")
+    out2 = tmp_path / "o2"
+    assert main([str(bad), *map(str, files[1:]), "--out", str(out2), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}: row 3, column 'eps'" in err and "Traceback" not in err
+    assert not out2.exists()                                              # nothing written
+    assert main([str(bad), *map(str, files[1:]), "--out", str(out2), "--skip-bad", "-q", "--n-boot", "0",
+                 "--no-figures"]) == 0
+    log = (out2 / "analysis.log").read_text()
+    assert "skipped bad file" in log and str(bad) in log and "column 'eps'" in log
+    cfg = tmp_path / "a.toml"
+    cfg.write_text("[analysis]\nn_bot = 3\n")
+    assert main([str(files[0]), "--config", str(cfg)]) == 2
+    assert "a.toml: analysis.n_bot: unknown key" in capsys.readouterr().err
+    assert main([str(tmp_path / "none.csv")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+
+
+def test_cli_help_and_light_import():
+    r = subprocess.run([sys.executable, "-m", "analysis.cli", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "--skip-bad" in r.stdout and "--manifest" in r.stdout
+    code = ("import sys, analysis.cli, analysis.pipeline; "
+            "bad = [m for m in ('matplotlib', 'mitsuba', 'drjit', 'psychopy', 'scipy') if m in sys.modules]; "
+            "print(bad)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.stdout.strip() == "[]", r.stdout + r.stderr
+
+
+def test_deterministic_and_independent_of_workers(tmp_path, monkeypatch):
+    import concurrent.futures as cf
+    m, files = make_study(tmp_path, sig={"alu": SIG["alu"], "wool": SIG["wool"]},
+                          scenes=(("sphere", "point"), ("sphere", "grace")), observers=4)
+    cfg = dataclasses.replace(CFG, n_boot=60, observer_fits="none")
+    a = analyze(files, tmp_path / "a", cfg, figures=False)
+    pools = []
+
+    class Spy(cf.ProcessPoolExecutor):
+        def __init__(self, *args, **kw):
+            pools.append(kw.get("max_workers"))
+            super().__init__(*args, **kw)
+
+    monkeypatch.setattr(cf, "ProcessPoolExecutor", Spy)
+    monkeypatch.setattr(fitting, "PARALLEL_MIN_REFITS", 1)
+    b = analyze(files, tmp_path / "b", dataclasses.replace(cfg, workers=2), figures=False)
+    assert pools == [2]                                                # the pool path ran
+    assert len(a.records) == len(b.records) == 4 + 2 + 2
+    assert (tmp_path / "a" / "thresholds.csv").read_text() == (tmp_path / "b" / "thresholds.csv").read_text()
+    c = analyze(files, tmp_path / "c", dataclasses.replace(cfg, seed=1), figures=False)
+    assert (tmp_path / "c" / "thresholds.csv").read_text() != (tmp_path / "a" / "thresholds.csv").read_text()
+
+
+def test_recovers_known_psychometric_functions_with_many_observers(tmp_path):
+    """400 identical observers: every condition's ε̂25 within its 95 % interval, close to the truth, and
+    s close to the generating world's (thresholds = s·sd σ3 on the sphere)."""
+    sig = {"alu": SIG["alu"], "leather_dark": SIG["leather_dark"], "wool": SIG["wool"]}
+    world = Y.pilot_world(sig)
+    m, files = make_study(tmp_path, sig=sig, scenes=(("sphere", "point"), ("sphere", "grace")), observers=400,
+                          truth=world, sessions=1)
+    res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=200, observer_fits="none"), figures=False)
+    hits = 0
+    for (mat, obj, ill), true in Y.true_thresholds(world, [(a, "sphere", i) for a in sig
+                                                          for i in ("point", "grace")]).items():
+        t = res.record("condition", mat, obj, ill).threshold(0.25)
+        assert t["status"] == "ok"
+        assert t["value"] == pytest.approx(true, rel=0.15, abs=0.4)
+        hits += t["ci95"][0] <= true <= t["ci95"][1]
+    assert hits >= 5                                                   # of 6, at 95 %
+    for ill, s in res.section7.scaling.s.items():
+        assert s == pytest.approx(Y.PILOT_S[ill], rel=0.08)
+    best = [r for r in res.section7.correlations if r["best"] and r["units"] == "sd"]
+    assert best[0]["metric"] == "sigma3" and best[0]["R"] > 0.95
+
+
+def test_validation_against_a_saved_scaling(run, tmp_path):
+    root, m, files, res = run
+    val_sig = {"pulli": (285.0, 243.0, 153.8), "wallpaper": (185.0, 135.0, 56.0)}
+    mv, fv = make_study(tmp_path, sig=val_sig, scenes=(("sphere", "point"), ("sphere", "grace")), observers=5,
+                        truth=Y.pilot_world(val_sig))
+    out = tmp_path / "val"
+    assert main([*map(str, fv), "--out", str(out), "--scaling", str(root / "out" / "scaling.json"), "-q",
+                 "--n-boot", "50"]) == 0
+    v = read_rows(out / "validation.csv")
+    assert {(r["sample"], r["illumination"]) for r in v} == {(s, i) for s in val_sig for i in ("point", "grace")}
+    sc = load_scaling(root / "out" / "scaling.json")
+    for r in v:
+        assert float(r["eps_sigma"]) == pytest.approx(sc.eps_sigma(val_sig[r["sample"]][2], r["illumination"]))
+        assert r["conservative"] in ("0", "1")
+        assert (r["conservative"] == "1") == (float(r["eps_sigma"]) <= float(r["eps_hat"]))
+    assert not (out / "scaling.json").exists() and (out / "validation.png").exists()
+
+
+def test_validation_materials_in_one_run(tmp_path):
+    m, files = make_study(tmp_path, scenes=(("sphere", "point"), ("sphere", "grace")), observers=4)
+    cfg = dataclasses.replace(CFG, n_boot=0, validation=("wool",), leave_out=("alu",), observer_fits="none")
+    res = analyze(files, tmp_path / "o", cfg, figures=False)
+    roles = {r["material"]: r["role"] for r in res.section7.rows}
+    assert roles == {"alu": "left_out", "leather_dark": "fit", "wool": "validation"}
+    assert {r["sample"] for r in res.section7.validation} == {"wool"}
+    # with alu left out and wool held out only leather_dark fits s
+    rows = [r for r in res.section7.rows if r["material"] == "leather_dark" and r["illumination"] == "point"]
+    assert res.section7.scaling.s["point"] == pytest.approx(rows[0]["eps_hat_input"] / rows[0]["metric"])
+    assert {r["samples"] for r in res.section7.correlations} == {"all", "without alu"}
+    with pytest.raises(ValueError, match="leave_out names material"):
+        analyze(files, tmp_path / "x", dataclasses.replace(cfg, leave_out=("nosuch",)), figures=False)
+    assert not (tmp_path / "x").exists()
+
+
+def test_one_observer_and_degenerate_conditions(tmp_path):
+    m, files = make_study(tmp_path, observers=1, sessions=1)
+    res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=30), figures=True)
+    conds = [r for r in res.records if r.group.level == "condition"]
+    assert len(conds) == 9
+    for r in conds:                                  # fitted and flagged, or NaN with the reason
+        assert r.ok or (r.reason and math.isnan(r.alpha))
+    assert (tmp_path / "o" / "report.html").exists()
+
+
+def test_missing_levels_no_catch_trials_and_interrupted_sessions(tmp_path):
+    m, files = make_study(tmp_path, observers=4, catch=False, scenes=(("sphere", "point"),))
+    files = [f for f in files if not (f.name.startswith("S004") and "-s2" in f.name)]   # S004 did one session
+    res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=30, observer_fits="none"), figures=False)
+    for r in res.records:
+        if r.ok:
+            assert "no_zero_level" in r.flags
+    obs = {r["participant"]: r for r in res.observers}
+    assert obs["S004"]["sessions"] == 1 and obs["S001"]["sessions"] == 2
+
+
+def test_huge_and_tiny_eps_are_equivariant(tmp_path):
+    base = Y.Weibull.with_threshold(7.0)
+    out = {}
+    for scale in (1e-4, 1.0, 1e4):
+        eps = tuple(e * scale for e in (3.0, 6.0, 9.0, 12.0, 15.0, 18.0))
+        w = Y.Weibull(base.alpha * scale, base.beta, base.gamma, base.lam)
+        m, files = make_study(tmp_path / f"s{scale}", sig={"alu": SIG["alu"]}, scenes=(("sphere", "point"),),
+                              eps=eps, observers=30, truth=Y.constant_world(w), seed=3)
+        res = analyze(files, tmp_path / f"o{scale}", dataclasses.replace(CFG, n_boot=0, observer_fits="none"),
+                      figures=False)
+        out[scale] = res.record("condition", "alu", "sphere", "point").threshold(0.25)["value"] / scale
+    assert out[1e-4] == pytest.approx(out[1.0], rel=1e-3) and out[1e4] == pytest.approx(out[1.0], rel=1e-3)
+
+
+def test_thousands_of_observers(tmp_path):
+    w = Y.Weibull.with_threshold(6.0, beta=3.0)
+    m, files = make_study(tmp_path, sig={"alu": SIG["alu"]}, scenes=(("sphere", "point"),), observers=2000,
+                          truth=Y.constant_world(w), sessions=1, seed=5)
+    res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=100, observer_fits="none"), figures=False)
+    t = res.record("condition", "alu", "sphere", "point").threshold(0.25)
+    assert len(res.dataset.trials) == 2000 * 7
+    assert t["value"] == pytest.approx(6.0, abs=0.4) and t["ci95"][1] - t["ci95"][0] < 1.5
+
+
+def test_compression_only_study(tmp_path):
+    """The second experiment's files (pair_kind "compression") are analysable on their own (Figure 13)."""
+    root = tmp_path
+    mpath = root / "m.csv"
+    Y.make_manifest(mpath, SIG, scenes=(), catch=False,
+                    compression=[(a, "sphere", i) for a in SIG for i in ("point", "grace")])
+    p_yes = {"alu": 0.6, "leather_dark": 0.1, "wool": 0.0}
+    files = Y.simulate(mpath, root / "res", Y.pilot_world(SIG), n_observers=11, seed=1,
+                       compression_yes=lambda mat, o, i: p_yes[mat])
+    res = analyze(files, root / "o", CFG)
+    rows = {(r["material"], r["illumination"]): r for r in res.compression}
+    assert len(rows) == 6 and all(r["n"] == 11 for r in rows.values())
+    for r in rows.values():
+        assert r["se"] == pytest.approx(math.sqrt(r["mean"] * (1 - r["mean"]) / 11))
+        assert r["hi_2se"] == pytest.approx(r["mean"] + 2 * r["se"])
+    assert rows[("wool", "point")]["mean"] == 0 and rows[("wool", "point")]["detected"] is False
+    assert (root / "o" / "compression.png").exists() and not (root / "o" / "scaling.json").exists()
+
+
+def test_pilot_runs_on_synthetic_observers(tmp_path, capsys):
+    from analysis import pilot
+    cfg = tmp_path / "config" / "p.toml"
+    cfg.parent.mkdir()
+    cfg.write_text('[output]\ndir = "out"\n[materials]\nnames = ["alu", "wool", "leather_dark"]\n'
+                   '[quantize]\neps = [3, 9, 15]\n')
+    assert pilot.main(["--config", str(cfg), "--observers", "3", "--n-boot", "20", "--synthetic"]) == 0
+    out = capsys.readouterr().out
+    assert "report:" in out and (tmp_path / "out" / "pilot" / "analysis" / "report.html").exists()
+    truth = json.loads((tmp_path / "out" / "pilot" / "truth.json").read_text())
+    assert len(truth["conditions"]) == 3 * 5
+
+
+def test_rerun_removes_stale_outputs(run, tmp_path):
+    root, m, files, res = run
+    out = tmp_path / "o"
+    analyze(files, out, dataclasses.replace(CFG, n_boot=0), figures=False)
+    (out / "keep.txt").write_text("mine")
+    assert (out / "scaling.json").exists()
+    cfg = dataclasses.replace(CFG, n_boot=0, scaling_object="teapot", observer_fits="none")   # no scaling now
+    analyze(files, out, cfg, figures=False)
+    assert not (out / "scaling.json").exists() and not (out / "observer_fits.csv").exists()
+    assert (out / "keep.txt").read_text() == "mine" and (out / "fits.csv").exists()
+
+
+def test_predictions_beside_the_fits(run):
+    from analysis.predictions import PREDICTIONS_FILE
+    from experiment.run import PREDICTIONS_FILE as RUNNER_FILE
+    root, m, files, res = run
+    assert PREDICTIONS_FILE == RUNNER_FILE
+    assert (files[0].parent / PREDICTIONS_FILE).exists()                # written by the generator
+    rows = read_rows(root / "out" / "predicted.csv")
+    assert len(rows) == 9
+    truth = Y.true_thresholds(Y.pilot_world(SIG), [(r["material"], r["object"], r["illumination"]) for r in rows])
+    for r in rows:
+        assert float(r["predicted"]) == pytest.approx(truth[(r["material"], r["object"], r["illumination"])])
+    assert "Model predictions beside the fits" in (root / "out" / "report.html").read_text()
+    # beside them what the variance metric predicts: eps_sigma = min(s·σ3, cap) with this run's s
+    scaling = load_scaling(root / "out" / "scaling.json")
+    for r in rows:
+        if r["illumination"] in scaling.s:
+            assert float(r["eps_sigma"]) == pytest.approx(scaling.eps_sigma(SIG[r["material"]][2], r["illumination"]))
+
+
+def test_files_of_experiment_simulate_are_analysed(tmp_path):
+    """The runner's own simulated observers (catch and practice trials included) through analyze."""
+    from experiment import cli as ecli
+    mpath = tmp_path / "m.csv"
+    Y.make_manifest(mpath, {"alu": SIG["alu"], "wool": SIG["wool"]}, (("sphere", "point"), ("sphere", "grace")),
+                    catch=False)
+    cfg = tmp_path / "exp.toml"
+    cfg.write_text(f'[experiment]\nmanifest = "{mpath}"\ncatch_per_condition = 2\npractice_trials = 2\n'
+                   '[simulate]\nparticipants = 4\n')
+    assert ecli.main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "res")]) == 0
+    files = sorted((tmp_path / "res").glob("*.csv"))
+    res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=20), figures=False)
+    cond = [r for r in res.records if r.group.level == "condition"]
+    assert len(cond) == 4 and all(0.0 in r.group.x for r in cond)     # catch trials are the ε = 0 level
+    assert all(int(r.group.n[r.group.x == 0][0]) == 4 * 2 for r in cond)
+    assert res.predicted and {r["model"] for r in res.predicted} == {"weibull"}
+    obs = {r["participant"]: r for r in res.observers}
+    assert all(obs[p]["practice"] == 2 * 2 for p in obs if p != "*")  # two per session, left out of the fits
+
+
+def test_pilot_calls_experiment_simulate_when_a_manifest_exists(tmp_path, capsys):
+    from analysis import pilot
+    mpath = tmp_path / "m.csv"
+    Y.make_manifest(mpath, {"alu": SIG["alu"], "wool": SIG["wool"]}, (("sphere", "point"), ("sphere", "grace")))
+    exp = tmp_path / "exp.toml"
+    exp.write_text(f'[experiment]\nmanifest = "{mpath}"\n')
+    cfg = tmp_path / "config" / "s.toml"
+    cfg.parent.mkdir()
+    cfg.write_text('[output]\ndir = "out"\n')
+    assert pilot.experiment_simulate_available()
+    assert pilot.main(["--config", str(cfg), "--experiment-config", str(exp), "--observers", "2",
+                       "--n-boot", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "experiment simulate --model weibull on" in out and (tmp_path / "out" / "pilot" / "analysis" / "report.html").exists()

@@ -1,0 +1,327 @@
+"""The session runner in a real PsychoPy window under Xvfb, driven like an observer would.
+
+Key presses are injected with XTest and the screen is read back through X from
+outside the runner's process, so these tests see what an observer sees and
+measure the protocol's durations (Section 6: at most 10 s per answer, a 2 s
+pause) with an independent clock.  Tolerance: −1 frame / +0.3 s (DESIGN.md).
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from experiment.datafile import read_rows, session_files
+from fixtures.experiment import (BG, SCREEN, XScreen, colour, make_stimuli, pair_probe_points, runner,
+                                write_config, xvfb)
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Xvfb and XTest are Linux-only")
+
+FRAME = 1 / 60.0
+EARLY, LATE = FRAME, 0.3              # tolerance of measured durations
+
+
+@pytest.fixture(scope="module")
+def display():
+    yield from xvfb()
+
+
+@pytest.fixture
+def screen(display):
+    s = XScreen(display)
+    yield s
+    s.flush()
+    s.d.close()
+
+
+@pytest.fixture
+def env(display):
+    e = dict(os.environ, DISPLAY=display)
+    e.pop("WAYLAND_DISPLAY", None)
+    return e
+
+
+def stimulus_colours():
+    return {colour("ref", k) for k in range(8)} | {colour("test", k) for k in range(32)}
+
+
+class Observer:
+    """Watches the two image positions and answers."""
+
+    def __init__(self, screen, proc, size=(100, 100)):
+        self.s, self.proc = screen, proc
+        self.left, self.right = pair_probe_points(size)
+        self.colours = stimulus_colours()
+
+    def pair(self):
+        return self.s.pixel(*self.left), self.s.pixel(*self.right)
+
+    def showing(self) -> bool:
+        left, right = self.pair()
+        return left in self.colours and right in self.colours
+
+    def wait_pair(self, timeout=30.0) -> float:
+        return self.s.wait_for(self.showing, timeout, "the stimulus pair", self.proc)
+
+    def wait_gone(self, timeout=30.0) -> float:
+        return self.s.wait_for(lambda: not self.showing(), timeout, "the pair to disappear", self.proc)
+
+    def start(self, timeout=60.0) -> float:
+        """Press the start key until the first pair is on screen (the window takes a while to open)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.proc.poll() is not None:
+                raise AssertionError(f"runner exited: {self.proc.communicate()}")
+            if self.s.pixel(5, 5) == BG:       # the window is up
+                self.s.press("space")
+                try:
+                    return self.s.wait_for(self.showing, 1.0, "first pair", self.proc)
+                except AssertionError:
+                    if self.proc.poll() is not None:
+                        raise
+            time.sleep(0.1)
+        raise AssertionError("the session did not start")
+
+    def answer(self, key, delay=0.15):
+        """Wait for the pair, answer ``delay`` s later (answers before the onset flip do not count)."""
+        t_on = self.wait_pair()
+        time.sleep(delay)
+        t_key = self.s.press(key)
+        t_off = self.wait_gone()
+        return t_on, t_key, t_off
+
+
+def finish(proc, timeout=30):
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def test_rows_per_trial_real_timeout_and_pause(tmp_path, screen, env):
+    """The paper's 10 s timeout and 2 s pause, measured on the screen; one fsynced row per trial."""
+    make_stimuli(tmp_path, materials=("alu",), eps=(3.0, 9.0))
+    cfg = write_config(tmp_path, timing={"timeout_s": 10.0, "pause_s": 2.0})
+    proc = runner(cfg, "--participant", "P01", "--session", "1", "--no-gui", env=env)
+    obs = Observer(screen, proc)
+    try:
+        obs.start()
+        on1 = screen.last
+        time.sleep(0.2)                           # no one answers within 0.2 s of the onset
+        t_key = screen.press("y")
+        obs.wait_gone()
+        off1 = screen.last
+        obs.wait_pair()
+        on2 = screen.last
+        # the row of trial 1 is on disk before trial 2 starts, and only that row
+        files = session_files(tmp_path / "results", "P01", "test")
+        assert len(files) == 1 and len(read_rows(files[0])) == 1
+        obs.wait_gone(timeout=15)             # no key: the timeout ends it
+        off2 = screen.last
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    # Each screen change is bracketed by two polls, so each duration is known to an interval.
+    pause = (on2[0] - off1[1], on2[1] - off1[0])
+    shown = (off2[0] - on2[1], off2[1] - on2[0])
+    print(f"measured on screen: pause {pause[0]:.4f}..{pause[1]:.4f} s (target 2), "
+          f"timeout {shown[0]:.4f}..{shown[1]:.4f} s (target 10)")
+    for (lo, hi), target in ((pause, 2.0), (shown, 10.0)):
+        assert hi - lo < 0.1, "the screen polling was too slow to measure"
+        assert hi >= target - EARLY and lo <= target + LATE
+    rows = read_rows(files[0])
+    assert [r["trial"] for r in rows] == [1, 2]
+    assert rows[0]["response"] == "yes" and rows[0]["timed_out"] == 0
+    # rt is from the onset flip: the press came 0.2 s after the pair appeared on screen
+    assert t_key - on1[1] - 0.02 <= rows[0]["rt"] <= t_key - on1[0] + 0.02
+    assert rows[1]["response"] == "no" and rows[1]["timed_out"] == 1 and rows[1]["rt"] is None
+    # the runner's own measurements agree with the screen's
+    assert 2.0 - EARLY <= rows[1]["pause_s"] <= 2.0 + LATE
+    assert pause[0] - 0.05 <= rows[1]["pause_s"] <= pause[1] + 0.05
+    assert abs((rows[1]["onset"] - rows[0]["onset"]) - (rows[0]["rt"] + rows[1]["pause_s"])) < 0.1
+    for r in rows:
+        assert r["observer"] == "human" and r["psychopy_version"].startswith("2026.2")
+        assert (r["window_width_px"], r["window_height_px"]) == SCREEN
+        assert r["timeout_s"] == 10.0 and r["pause_target_s"] == 2.0
+
+
+def test_screenshot_shows_both_images_at_their_positions(tmp_path, screen, env):
+    make_stimuli(tmp_path, materials=("alu",), eps=(6.0,), size=(120, 80))
+    cfg = write_config(tmp_path, display={"gap_px": 20})
+    shots = tmp_path / "shots"
+    proc = runner(cfg, "--participant", "P02", "--session", "1", "--no-gui", "--screenshots", str(shots),
+                  env=env)
+    obs = Observer(screen, proc, size=(120, 80))
+    try:
+        obs.left, obs.right = pair_probe_points((120, 80), gap=20)
+        obs.start()
+        front = screen.grab(0, 0, *SCREEN)        # what is on the screen now
+        time.sleep(0.15)
+        screen.press("n")
+        obs.wait_gone()
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    row = read_rows(session_files(tmp_path / "results", "P02", "test")[0])[0]
+    back = np.asarray(Image.open(shots / "P02_s1_t001.png").convert("RGB"))
+    assert back.shape == (SCREEN[1], SCREEN[0], 3)
+    ref, test = colour("ref", 0), colour("test", 0)
+    left_c, right_c = (ref, test) if row["full_side"] == "left" else (test, ref)
+    cx, cy = SCREEN[0] // 2, SCREEN[1] // 2
+    for img in (back, front):
+        # left image: x in [cx-10-120, cx-10), right: [cx+10, cx+10+120), y in [cy-40, cy+40)
+        assert (img[cy - 40:cy + 40, cx - 130:cx - 10] == left_c).all()
+        assert (img[cy - 40:cy + 40, cx + 10:cx + 130] == right_c).all()
+        # the gap, the rows just outside and the columns just outside are background
+        for region in (img[cy - 40:cy + 40, cx - 10:cx + 10], img[cy - 41, cx - 130:cx + 130],
+                       img[cy + 40, cx - 130:cx + 130], img[cy - 40:cy + 40, cx - 131],
+                       img[cy - 40:cy + 40, cx + 130], img[:100, :]):
+            assert (region == BG).all()
+        # the question is written below the pair
+        band = img[cy + 40:, :]
+        assert (band.max(axis=2) > 150).any()
+
+
+def test_kill_mid_session_then_resume_continues_exactly_the_unanswered(tmp_path, screen, env):
+    make_stimuli(tmp_path, materials=("alu", "wool"), eps=(3.0, 9.0, 15.0))      # 6 trials
+    cfg = write_config(tmp_path, timing={"timeout_s": 8.0, "pause_s": 0.3})
+    proc = runner(cfg, "--participant", "P03", "--session", "1", "--no-gui", env=env)
+    obs = Observer(screen, proc)
+    try:
+        obs.start()
+        for key in ("y", "n", "y"):
+            obs.answer(key)
+        obs.wait_pair()                          # trial 4 on screen
+    finally:
+        proc.kill()                              # SIGKILL: no cleanup runs
+        proc.communicate()
+    path = session_files(tmp_path / "results", "P03", "test")[0]
+    rows = read_rows(path)
+    assert [r["trial"] for r in rows] == [1, 2, 3]
+    # What a kill during a write leaves: part of a line without its newline.
+    torn = b"test,P03,1,4,main,sphere-point-wool-eps"
+    with open(path, "ab") as f:
+        f.write(torn)
+
+    # Without --resume an existing session is refused.
+    p2 = runner(cfg, "--participant", "P03", "--session", "1", "--no-gui", env=env)
+    rc, _, err = finish(p2)
+    assert rc == 2 and "--resume" in err and "Traceback" not in err
+
+    proc = runner(cfg, "--participant", "P03", "--session", "1", "--no-gui", "--resume", env=env)
+    obs = Observer(screen, proc)
+    try:
+        obs.start()
+        for key in ("n", "y"):
+            obs.answer(key)
+        obs.answer("n")
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    assert "torn last line" in err
+    sidecars = list(path.parent.glob(path.name + ".torn-*"))
+    assert len(sidecars) == 1 and sidecars[0].read_bytes() == torn
+    rows = read_rows(path)
+    assert [r["trial"] for r in rows] == [1, 2, 3, 4, 5, 6]
+    assert [r["response"] for r in rows] == ["yes", "no", "yes", "no", "yes", "no"]
+    assert len({r["stimulus_id"] for r in rows}) == 6
+    assert len({r["date"] for r in rows}) == 1                   # one session, one start
+    assert all(a["onset"] < b["onset"] for a, b in zip(rows, rows[1:]))
+    assert session_files(tmp_path / "results", "P03", "test") == [path]   # appended, no new file
+    assert "resuming" in path.with_suffix(".log").read_text()
+
+
+def test_escape_aborts_the_trial_and_shows_it_again(tmp_path, screen, env):
+    make_stimuli(tmp_path, materials=("alu",), eps=(3.0, 9.0))
+    # The config's display differs from the 800x600 screen: the runner must warn and record it.
+    cfg = write_config(tmp_path, display={"width_px": 1600, "height_px": 1200})
+    proc = runner(cfg, "--participant", "P04", "--session", "1", "--no-gui", "--age", "27",
+                  "--vision", "corrected", env=env)
+    obs = Observer(screen, proc)
+    try:
+        obs.start()
+        first = obs.pair()
+        screen.press("escape")
+        obs.wait_gone()                           # the pause screen
+        time.sleep(0.2)
+        screen.press("space")                     # go on
+        obs.wait_pair()
+        assert obs.pair() == first                # the same trial again
+        time.sleep(0.1)
+        screen.press("n")
+        obs.wait_gone()
+        obs.wait_pair()                           # trial 2
+        screen.press("escape")
+        obs.wait_gone()
+        time.sleep(0.2)
+        screen.press("q")                         # stop the session
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    assert "the window is 800x600 px, the config says 1600x1200" in err
+    assert "--resume" in err
+    rows = read_rows(session_files(tmp_path / "results", "P04", "test")[0])
+    assert len(rows) == 1 and rows[0]["trial"] == 1 and rows[0]["response"] == "no"
+    assert rows[0]["age"] == 27 and rows[0]["vision"] == "corrected" and rows[0]["sex"] is None
+    assert (rows[0]["screen_width_px"], rows[0]["window_width_px"]) == (1600, 800)
+    assert rows[0]["pause_s"] >= 0.3 - EARLY
+
+
+def test_start_dialog_asks_for_participant(tmp_path, screen, env):
+    make_stimuli(tmp_path, materials=("alu",), eps=(3.0,))
+    cfg = write_config(tmp_path)
+    proc = runner(cfg, env=env)                   # no flags: the Qt dialog asks
+    obs = Observer(screen, proc)
+    try:
+        def dialog_box():
+            ys, xs = np.nonzero(screen.grab(0, 0, *SCREEN).max(axis=2) > 0)
+            return (xs.min(), ys.min(), xs.max(), ys.max()) if len(xs) else None
+        screen.wait_for(lambda: dialog_box() is not None, 60, "the start dialog", proc, interval=0.1)
+        time.sleep(1.0)                           # let Qt finish laying it out
+        x0, y0, x1, y1 = dialog_box()
+        # With no window manager the keyboard follows the pointer; the first field has the focus.
+        screen.move_pointer((x0 + x1) // 2, (y0 + y1) // 2)
+        screen.type("p05")                   # (XTest sends keycodes: no shift)
+        screen.press("return")
+        obs.start()
+        time.sleep(0.2)                           # answers before the onset flip are not taken
+        screen.press("y")
+        obs.wait_gone()
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    rows = read_rows(session_files(tmp_path / "results", "p05", "test")[0])
+    assert [(r["participant"], r["session"], r["response"]) for r in rows] == [("p05", 1, "yes")]
+
+
+def test_practice_then_catch_trials_are_shown_and_marked(tmp_path, screen, env):
+    make_stimuli(tmp_path, materials=("alu",), eps=(3.0,))
+    cfg = write_config(tmp_path, experiment={"practice_trials": 1, "catch_per_condition": 1})
+    proc = runner(cfg, "--participant", "P06", "--session", "1", "--no-gui", env=env)
+    obs = Observer(screen, proc)
+    seen = []
+    try:
+        obs.start()
+        seen.append(obs.pair())
+        time.sleep(0.15)
+        screen.press("y")                         # the practice trial
+        obs.wait_gone()
+        time.sleep(0.3)                           # "the practice is over": start key
+        screen.press("space")
+        for key in ("n", "y"):
+            obs.wait_pair()
+            seen.append(obs.pair())
+            obs.answer(key)
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    rows = read_rows(session_files(tmp_path / "results", "P06", "test")[0])
+    assert [r["trial_type"] for r in rows[:1]] == ["practice"]
+    assert sorted(r["trial_type"] for r in rows[1:]) == ["catch", "main"]
+    for r, (left, right) in zip(rows, seen):
+        if r["trial_type"] == "catch":          # the reference on both sides
+            assert left == right == colour("ref", 0) and r["eps"] == 0.0 and r["pair_kind"] == "identical"
+        else:
+            assert {left, right} == {colour("ref", 0), colour("test", 0)}

@@ -1,0 +1,129 @@
+"""`stimuli quantize`: orchestration, cache, outputs and figures (Section 5)."""
+import argparse
+import csv
+import logging
+
+import numpy as np
+import pytest
+
+from stimuli.reduction import quantize as Q
+from stimuli.reduction import figures as QF
+from stimuli.reduction import similarity as S
+from stimuli.reduction import substitution as U
+
+from test_similarity import real_like_btf
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    root = tmp_path_factory.mktemp("q")
+    btf = real_like_btf(12, 8, 12, 12, seed=6)  # ni != nv
+    return btf.save(root / "testmat.btf"), btf
+
+
+def parse(argv):
+    return Q.add_arguments(argparse.ArgumentParser()).parse_args(argv)
+
+
+def is_png(path):
+    return path.is_file() and path.stat().st_size > 200 and path.read_bytes()[:8] == PNG
+
+
+def test_quantize_btf_matches_the_pieces(saved, tmp_path):
+    path, btf = saved
+    from stimuli.materials.btf import load
+    b = load(path)
+    res = Q.quantize_btf(b, [9, 3, 6, 3], 0.8, tmp_path)
+    assert list(res.eps) == [3.0, 6.0, 9.0] and not res.from_cache
+    sim = S.similarity_from_btf(btf)  # nothing skipped
+    for e, I in zip(res.eps, res.indices):
+        assert np.array_equal(I, U.substitution_index_reference(sim.A, b.ni, b.nv, b.views, e, 0.8))
+    assert list(res.k) == [U.preserved_count(I) for I in res.indices]
+    assert np.array_equal(res.index_for(6), res.indices[1])
+    with pytest.raises(KeyError):
+        res.index_for(4)
+
+
+def test_cache_hit_and_miss(saved, tmp_path, caplog):
+    path, _ = saved
+    from stimuli.materials.btf import load
+    b = load(path)
+    first = Q.quantize_btf(b, [3, 6], 0.8, tmp_path)
+    files = list((tmp_path / "quantize").glob("*.npz"))
+    assert len(files) == 1
+    mtime = files[0].stat().st_mtime_ns
+    with caplog.at_level(logging.INFO, logger="stimuli.quantize"):
+        second = Q.quantize_btf(b, [6, 3], 0.8, tmp_path)
+    assert second.from_cache and "cache hit" in caplog.text
+    assert files[0].stat().st_mtime_ns == mtime
+    assert np.array_equal(first.indices, second.indices) and np.array_equal(first.k, second.k)
+    other = Q.quantize_btf(b, [3, 6], 0.5, tmp_path)  # another eta: another key
+    assert not other.from_cache and len(list((tmp_path / "quantize").glob("*.npz"))) == 2
+
+
+def test_cli_run_writes_outputs_and_reuses_cache(saved, tmp_path, capsys):
+    path, btf = saved
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    argv = [str(path), "--eps", "3", "6", "9", "12", "15", "18", "--eta", "0.8",
+            "--out", str(out), "--cache-dir", str(cache)]
+    assert Q.run(parse(argv)) == 0
+    first = capsys.readouterr().out
+    assert "testmat" in first and "computed" in first
+    folder = out / "quantize" / "testmat"
+    for e in (3, 6, 9, 12, 15, 18):
+        I = np.load(folder / f"index_eps{e}.npy")
+        assert I.shape == (btf.n_images,) and I.dtype == np.int32
+        assert is_png(folder / f"map_eps{e}.png")
+    assert is_png(folder / "maps.png") and is_png(folder / "k_vs_eps.png")
+    assert is_png(out / "quantize" / "k_vs_eps.png")
+    rows = list(csv.DictReader(open(folder / "k.csv")))
+    assert [r["eps"] for r in rows] == ["3", "6", "9", "12", "15", "18"]
+    ks = [int(r["k"]) for r in rows]
+    assert ks == sorted(ks, reverse=True) and all(r["n_images"] == str(btf.n_images) for r in rows)
+    assert ks[0] == int(np.count_nonzero(np.load(folder / "index_eps3.npy") < 0))
+    assert list(csv.DictReader(open(out / "quantize" / "k.csv"))) == rows
+    assert not list(out.rglob(".*tmp-*"))  # atomic writes leave nothing behind
+    assert Q.run(parse(argv)) == 0
+    assert "[cached]" in capsys.readouterr().out
+
+
+def test_cli_user_errors_are_messages(tmp_path, capsys):
+    code = Q.run(parse([str(tmp_path / "nope.btf"), "--out", str(tmp_path)]))
+    err = capsys.readouterr().err
+    assert code == 2 and "nope.btf" in err and "Traceback" not in err
+    (tmp_path / "broken.btf").mkdir()
+    code = Q.run(parse([str(tmp_path / "broken.btf"), "--out", str(tmp_path)]))
+    assert code == 2 and "broken.btf" in capsys.readouterr().err
+    code = Q.run(parse([str(tmp_path), "--eps", "-1", "--out", str(tmp_path)]))
+    assert code == 2 and "-1" in capsys.readouterr().err
+    code = Q.run(parse([str(tmp_path), "--config", str(tmp_path / "missing.toml")]))
+    assert code == 2 and "missing.toml" in capsys.readouterr().err
+
+
+def test_resolve_material_unknown_name(tmp_path):
+    with pytest.raises(SystemExit, match="no_such_material_xyz"):
+        Q.resolve_material("no_such_material_xyz", None, tmp_path)
+
+
+def test_map_orientation_rows_are_illumination():
+    ni, nv = 5, 3
+    I = np.full(ni * nv, -1)
+    I[2 * ni + 4] = 0  # image (i=4, v=2) substituted
+    rgb = QF.map_image(I, ni, nv)
+    assert rgb.shape == (ni, nv, 3)
+    assert tuple(rgb[4, 2]) == QF.SUBSTITUTED_RGB
+    assert np.all(rgb[np.arange(ni) != 4].sum(-1) == 0) and np.all(rgb[:, :2].sum(-1) == 0)
+
+
+def test_figures_are_written(tmp_path):
+    I = np.full(20, -1)
+    I[3:9] = 0
+    p = QF.plot_substitution_map(I, 4, 5, tmp_path / "a" / "map.png")
+    assert is_png(p)
+    p = QF.plot_substitution_maps(np.stack([I, I]), [3, 6], 4, 5, tmp_path / "maps.png", title="x")
+    assert is_png(p)
+    p = QF.plot_k_vs_eps({"a": ([3, 6, 9], [50, 20, 5]), "b": ([3, 6], [40, 30])},
+                         tmp_path / "k.png", n_images=81, log=True)
+    assert is_png(p) and not list(tmp_path.rglob(".*tmp-*"))

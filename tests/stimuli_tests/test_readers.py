@@ -1,0 +1,457 @@
+"""Readers for measured BTF layouts (UBO2003, UTIA) and the read_btf dispatch.
+
+Every test builds its database in tmp_path, in the exact layout, with ni != nv
+direction subsets and non-square 8x6 images, so a swapped axis cannot pass.
+Each image encodes its own (i, v) in its colour and its row and column in a
+ramp, so index order and orientation are both checked.
+"""
+import io
+import shutil
+import struct
+import zipfile
+import zlib
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from stimuli.materials.btf import BTF, BTFError
+from stimuli.colour import linear_to_srgb, srgb_to_linear
+from stimuli.materials.directions import ring_subset, ubo81
+from stimuli.materials.readers import detect_layout, fmt_angles, read_btf, read_ubo2003, read_utia
+
+H, W = 6, 8
+LIGHTS = ring_subset(ubo81(), 2)   # 11 lights
+VIEWS = ring_subset(ubo81(), 1)    # 6 views
+
+
+def pattern(i, v, bits=8):
+    """uint8/uint16 image unique to (i, v): R codes i, G codes v, B a ramp in x and y."""
+    y, x = np.mgrid[:H, :W]
+    a = np.empty((H, W, 3), np.int64)
+    a[..., 0] = 20 + 20 * i
+    a[..., 1] = 20 + 35 * v
+    a[..., 2] = 10 + 20 * x + 8 * y
+    if bits == 16:
+        return (a * 257 + 3 * x[..., None]).astype(np.uint16)  # low byte varies too
+    return a.astype(np.uint8)
+
+
+def deg(x):
+    return int(round(float(x)))
+
+
+def ubo_name(n, i, v, lights=LIGHTS, views=VIEWS, pole_phi=0):
+    tl, pl = deg(lights.theta[i]), deg(lights.phi[i])
+    tv, pv = deg(views.theta[v]), deg(views.phi[v])
+    if tl == 0:
+        pl = pole_phi
+    return f"tv{tv:03d}_pv{pv:03d}/{n:05d} tl{tl:03d} pl{pl:03d} tv{tv:03d} pv{pv:03d}.jpg"
+
+
+def jpeg_bytes(a):
+    buf = io.BytesIO()
+    Image.fromarray(a).save(buf, "JPEG", quality=100, subsampling=0)
+    return buf.getvalue()
+
+
+def make_ubo(root, pole_phi=0):
+    """A UBO2003 folder for LIGHTS x VIEWS; returns {(i, v): relative name}."""
+    names, n = {}, 0
+    for v in range(len(VIEWS)):
+        for i in range(len(LIGHTS)):
+            name = ubo_name(n, i, v, pole_phi=pole_phi)
+            (root / name).parent.mkdir(parents=True, exist_ok=True)
+            (root / name).write_bytes(jpeg_bytes(pattern(i, v)))
+            names[(i, v)] = name
+            n += 1
+    return names
+
+
+def zip_folder(folder, zpath, prefix=""):
+    with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
+        for f in sorted(folder.rglob("*")):
+            if f.is_file():
+                zf.write(f, prefix + f.relative_to(folder).as_posix())
+    return zpath
+
+
+def as_codes(images):
+    """Linear float → sRGB code values, for comparing with what was written."""
+    return linear_to_srgb(np.asarray(images, dtype=np.float64)) * 255.0
+
+
+def check_ubo(btf, tol=4.0, dtype=np.float32):
+    assert btf.images.shape == (len(VIEWS), len(LIGHTS), H, W, 3)
+    assert btf.images.dtype == dtype
+    assert btf.lights == LIGHTS and btf.views == VIEWS
+    codes = as_codes(btf.images)
+    for v in range(len(VIEWS)):
+        for i in range(len(LIGHTS)):
+            # JPEG at quality 100 is still lossy: a few code values.
+            np.testing.assert_allclose(codes[v, i], pattern(i, v), atol=tol,
+                                       err_msg=f"image (i={i}, v={v})")
+
+
+# --- PNG writer, independent of the reader's decoder --------------------------
+
+def _chunk(kind, body):
+    return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+
+def png16_bytes(a):
+    """16-bit PNG of an (H, W, C) uint16 array, rows cycling through all five
+    filter types so the reader's un-filter is exercised on each."""
+    h, w = a.shape[:2]
+    ch = 1 if a.ndim == 2 else a.shape[2]
+    colour = {1: 0, 3: 2, 4: 6}[ch]
+    bpp = 2 * ch
+    rows = [np.frombuffer(a[y].astype(">u2").tobytes(), np.uint8).astype(np.int64) for y in range(h)]
+    out = b""
+    for y, row in enumerate(rows):
+        ft = y % 5
+        prev = rows[y - 1] if y else np.zeros_like(row)
+        f = np.empty_like(row)
+        for x in range(row.size):
+            left = row[x - bpp] if x >= bpp else 0
+            up, ul = prev[x], (prev[x - bpp] if x >= bpp else 0)
+            if ft == 0:
+                pred = 0
+            elif ft == 1:
+                pred = left
+            elif ft == 2:
+                pred = up
+            elif ft == 3:
+                pred = (left + up) // 2
+            else:
+                p = left + up - ul
+                pa, pb, pc = abs(p - left), abs(p - up), abs(p - ul)
+                pred = left if pa <= pb and pa <= pc else (up if pb <= pc else ul)
+            f[x] = (row[x] - pred) % 256
+        out += bytes([ft]) + f.astype(np.uint8).tobytes()
+    return (b"\x89PNG\r\n\x1a\n"
+            + _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, colour, 0, 0, 0))
+            + _chunk(b"IDAT", zlib.compress(out)) + _chunk(b"IEND", b""))
+
+
+def utia_name(i, v, ext, folder_style="tv"):
+    tl, pl = deg(LIGHTS.theta[i]), deg(LIGHTS.phi[i])
+    tv, pv = deg(VIEWS.theta[v]), deg(VIEWS.phi[v])
+    folder = f"tv{tv:03d}_pv{pv:03d}" if folder_style == "tv" else f"view{v:02d}"
+    return f"{folder}/tl{tl:03d}_pl{pl:03d}_tv{tv:03d}_pv{pv:03d}.{ext}"
+
+
+def make_utia(root, bits=8, folder_style="tv"):
+    for v in range(len(VIEWS)):
+        for i in range(len(LIGHTS)):
+            f = root / utia_name(i, v, "png", folder_style)
+            f.parent.mkdir(parents=True, exist_ok=True)
+            a = pattern(i, v, bits)
+            if bits == 16:
+                f.write_bytes(png16_bytes(a))
+            else:
+                Image.fromarray(a).save(f)
+
+
+# --- UBO2003 -------------------------------------------------------------------
+
+def test_ubo_folder_round_trip_and_index_order(tmp_path):
+    make_ubo(tmp_path / "mat")
+    # Files a real database carries beside the images are ignored.
+    (tmp_path / "mat" / "readme.txt").write_text("not an image")
+    (tmp_path / "mat" / ".DS_Store").write_bytes(b"\0\1")
+    (tmp_path / "mat" / "preview.jpg").write_bytes(jpeg_bytes(pattern(0, 0)))
+    btf = read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+    check_ubo(btf)
+    assert btf.provenance == {"reader": "ubo2003", "path": str(tmp_path / "mat")}
+    # A flat colour image decodes to srgb_to_linear of its code value.
+    assert btf.images[2, 5, 0, 0, 0] == pytest.approx(srgb_to_linear(pattern(5, 2)[0, 0, 0] / 255),
+                                                      abs=4e-3)
+
+
+def test_ubo_pole_phi_is_free_and_options(tmp_path):
+    make_ubo(tmp_path / "mat", pole_phi=123)
+    btf = read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS, workers=1, dtype=np.float16)
+    assert btf.images.dtype == np.float16
+    check_ubo(btf, tol=5.0, dtype=np.float16)
+
+
+@pytest.mark.parametrize("prefix", ["", "wool/"])
+def test_ubo_zip_with_and_without_top_folder(tmp_path, prefix):
+    make_ubo(tmp_path / "mat")
+    z = zip_folder(tmp_path / "mat", tmp_path / "mat.zip", prefix)
+    btf = read_ubo2003(z, LIGHTS, VIEWS)
+    check_ubo(btf)
+    assert btf.provenance == {"reader": "ubo2003", "path": str(z)}
+    direct = read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+    np.testing.assert_array_equal(btf.images, direct.images)
+
+
+def test_ubo_folder_with_one_top_folder(tmp_path):
+    make_ubo(tmp_path / "outer" / "wool")
+    check_ubo(read_ubo2003(tmp_path / "outer", LIGHTS, VIEWS))
+
+
+def test_ubo_missing_images_named(tmp_path):
+    names = make_ubo(tmp_path / "mat")
+    for key in [(1, 2), (7, 0)]:
+        (tmp_path / "mat" / names[key]).unlink()
+    with pytest.raises(BTFError) as e:
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+    msg = str(e.value)
+    assert str(tmp_path / "mat") in msg and "2 missing images of 66" in msg
+    for i, v in [(1, 2), (7, 0)]:
+        assert fmt_angles((LIGHTS.theta[i], LIGHTS.phi[i], VIEWS.theta[v], VIEWS.phi[v])) in msg
+
+
+def test_ubo_many_missing_listed_with_count(tmp_path):
+    names = make_ubo(tmp_path / "mat")
+    shutil.rmtree((tmp_path / "mat" / names[(0, 3)]).parent)
+    with pytest.raises(BTFError, match=r"11 missing images of 66[\s\S]*and 3 more"):
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+
+
+def test_ubo_duplicate_image(tmp_path):
+    names = make_ubo(tmp_path / "mat")
+    src = tmp_path / "mat" / names[(3, 1)]
+    dup = src.with_name("09999" + src.name[5:])
+    shutil.copy(src, dup)
+    with pytest.raises(BTFError, match="more than one image") as e:
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+    assert str(src) in str(e.value) and str(dup) in str(e.value)
+    # Two pole names with different φ are the same light: also a duplicate.
+    dup.unlink()
+    pole = tmp_path / "mat" / names[(0, 1)]
+    shutil.copy(pole, pole.parent / pole.name.replace("pl000", "pl090").replace("00011", "09998"))
+    with pytest.raises(BTFError, match="more than one image"):
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated"])
+def test_ubo_corrupt_file(tmp_path, damage):
+    names = make_ubo(tmp_path / "mat")
+    f = tmp_path / "mat" / names[(4, 5)]
+    data = f.read_bytes()
+    f.write_bytes(b"this is not a jpeg" * 10 if damage == "garbage" else data[:len(data) // 2])
+    with pytest.raises(BTFError, match="cannot decode") as e:
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+    assert str(f) in str(e.value)
+    assert fmt_angles((LIGHTS.theta[4], LIGHTS.phi[4], VIEWS.theta[5], VIEWS.phi[5])) in str(e.value)
+
+
+def test_ubo_corrupt_file_in_zip(tmp_path):
+    names = make_ubo(tmp_path / "mat")
+    (tmp_path / "mat" / names[(2, 2)]).write_bytes(b"\xff\xd8garbage")
+    z = zip_folder(tmp_path / "mat", tmp_path / "mat.zip")
+    with pytest.raises(BTFError, match="cannot decode") as e:
+        read_ubo2003(z, LIGHTS, VIEWS)
+    assert str(z) in str(e.value) and names[(2, 2)] in str(e.value)
+
+
+def test_ubo_mismatched_size(tmp_path):
+    names = make_ubo(tmp_path / "mat")
+    f = tmp_path / "mat" / names[(6, 4)]
+    f.write_bytes(jpeg_bytes(np.zeros((H + 1, W, 3), np.uint8)))
+    with pytest.raises(BTFError, match=r"8x7 pixels.*is 8x6") as e:
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+    assert str(f) in str(e.value)
+
+
+def test_ubo_unparsable_name(tmp_path):
+    names = make_ubo(tmp_path / "mat")
+    folder = (tmp_path / "mat" / names[(0, 0)]).parent
+    bad = folder / "00099 tl0x0 pl000 tv000 pv000.jpg"
+    bad.write_bytes(jpeg_bytes(pattern(0, 0)))
+    with pytest.raises(BTFError, match="do not parse") as e:
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+    assert str(bad) in str(e.value)
+
+
+def test_ubo_image_name_outside_view_folder(tmp_path):
+    make_ubo(tmp_path / "mat")
+    stray = tmp_path / "mat" / "00099 tl000 pl000 tv000 pv000.jpg"
+    stray.write_bytes(jpeg_bytes(pattern(0, 0)))
+    with pytest.raises(BTFError, match="per-view folder"):
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+
+
+def test_ubo_file_in_wrong_view_folder(tmp_path):
+    names = make_ubo(tmp_path / "mat")
+    src = tmp_path / "mat" / names[(2, 3)]
+    src.rename((tmp_path / "mat" / names[(2, 1)]).parent / src.name)
+    with pytest.raises(BTFError, match="is not its folder's"):
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+
+
+def test_ubo_angle_not_in_direction_set(tmp_path):
+    names = make_ubo(tmp_path / "mat")
+    folder = (tmp_path / "mat" / names[(0, 0)]).parent
+    extra = folder / "00500 tl030 pl030 tv000 pv000.jpg"   # θ=30 ring of LIGHTS has φ 0, 180
+    extra.write_bytes(jpeg_bytes(pattern(0, 0)))
+    with pytest.raises(BTFError, match="light not in the direction set") as e:
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+    assert str(extra) in str(e.value) and fmt_angles((30, 30, 0, 0)) in str(e.value)
+    check_ubo(read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS, ignore_extra=True))
+
+
+def test_ubo_default_direction_sets_report_missing(tmp_path):
+    make_ubo(tmp_path / "mat")
+    # Against the full 81 x 81 sampling, this small database is incomplete.
+    with pytest.raises(BTFError, match=f"{81 * 81 - 66} missing images of 6561"):
+        read_ubo2003(tmp_path / "mat")
+
+
+# --- UTIA ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("bits", [8, 16])
+@pytest.mark.parametrize("folder_style", ["tv", "free"])
+def test_utia_png_exact(tmp_path, bits, folder_style):
+    make_utia(tmp_path / "mat", bits, folder_style)
+    btf = read_utia(tmp_path / "mat", LIGHTS, VIEWS)
+    assert btf.images.shape == (len(VIEWS), len(LIGHTS), H, W, 3)
+    assert btf.provenance == {"reader": "utia", "path": str(tmp_path / "mat")}
+    for v in range(len(VIEWS)):
+        for i in range(len(LIGHTS)):
+            want = srgb_to_linear(pattern(i, v, bits) / (2.0 ** bits - 1)).astype(np.float32)
+            np.testing.assert_allclose(btf.images[v, i], want, rtol=0, atol=1e-6,
+                                       err_msg=f"image (i={i}, v={v})")
+
+
+def test_utia_png16_grey_and_alpha(tmp_path):
+    for v in range(len(VIEWS)):
+        for i in range(len(LIGHTS)):
+            a = pattern(i, v, 16)
+            f = tmp_path / utia_name(i, v, "png")
+            f.parent.mkdir(parents=True, exist_ok=True)
+            rgba = np.concatenate([a, np.full((H, W, 1), 7, np.uint16)], axis=2)
+            f.write_bytes(png16_bytes(a[..., 1] if (i + v) % 2 else rgba))
+    btf = read_utia(tmp_path, LIGHTS, VIEWS)
+    grey = pattern(1, 0, 16)[..., 1:2].repeat(3, axis=2)
+    np.testing.assert_allclose(btf.images[0, 1], srgb_to_linear(grey / 65535.0), atol=1e-6)
+    np.testing.assert_allclose(btf.images[0, 0], srgb_to_linear(pattern(0, 0, 16) / 65535.0),
+                               atol=1e-6)
+
+
+def test_utia_exr_linear(tmp_path):
+    OpenEXR = pytest.importorskip("OpenEXR")
+    want = {}
+    for v in range(len(VIEWS)):
+        for i in range(len(LIGHTS)):
+            a = pattern(i, v).astype(np.float32) / 100.0   # linear, above 1: kept
+            f = tmp_path / utia_name(i, v, "exr")
+            f.parent.mkdir(parents=True, exist_ok=True)
+            header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+            chans = ({"RGB": a} if i % 2 else
+                     {"R": a[..., 0].astype(np.float16), "G": a[..., 1].astype(np.float16),
+                      "B": a[..., 2].astype(np.float16)})
+            with OpenEXR.File(header, chans) as out:
+                out.write(str(f))
+            want[(i, v)] = a if i % 2 else a.astype(np.float16).astype(np.float32)
+    btf = read_utia(tmp_path, LIGHTS, VIEWS)
+    assert btf.images.max() > 1.0
+    for (i, v), a in want.items():
+        np.testing.assert_array_equal(btf.images[v, i], a)
+
+
+def test_utia_errors(tmp_path):
+    make_utia(tmp_path / "mat")
+    root = tmp_path / "mat"
+    f = root / utia_name(3, 2, "png")
+    f.write_bytes(b"\x89PNG\r\n\x1a\ngarbage")
+    with pytest.raises(BTFError, match="cannot decode") as e:
+        read_utia(root, LIGHTS, VIEWS)
+    assert str(f) in str(e.value)
+    f.unlink()
+    with pytest.raises(BTFError, match="1 missing images") as e:
+        read_utia(root, LIGHTS, VIEWS)
+    assert fmt_angles((LIGHTS.theta[3], LIGHTS.phi[3], VIEWS.theta[2], VIEWS.phi[2])) in str(e.value)
+    (root / utia_name(3, 2, "png")).write_bytes(png16_bytes(pattern(3, 2, 16)[:5]))
+    with pytest.raises(BTFError, match="8x5 pixels"):
+        read_utia(root, LIGHTS, VIEWS)
+    (root / utia_name(3, 2, "png")).unlink()
+    (root / utia_name(3, 2, "png").replace("tl", "tlx")).write_bytes(b"")
+    with pytest.raises(BTFError, match="do not parse"):
+        read_utia(root, LIGHTS, VIEWS)
+
+
+def test_utia_corrupt_png16(tmp_path):
+    make_utia(tmp_path, bits=16)
+    f = tmp_path / utia_name(5, 1, "png")
+    data = bytearray(f.read_bytes())
+    data[40] ^= 0xFF   # inside IDAT: the CRC no longer matches
+    f.write_bytes(bytes(data))
+    with pytest.raises(BTFError, match="CRC") as e:
+        read_utia(tmp_path, LIGHTS, VIEWS)
+    assert str(f) in str(e.value)
+
+
+def test_png_unfilter_compiled_matches_pure_python():
+    from stimuli.materials.readers import utia
+
+    rng = np.random.default_rng(3)
+    h, stride, bpp = 7, 30, 6
+    raw = rng.integers(0, 256, (h, stride + 1)).astype(np.uint8)
+    raw[:, 0] = np.arange(h) % 5          # every filter type
+    raw = raw.reshape(-1)
+    ref, bad = utia._unfilter_py(raw, h, stride, bpp)
+    assert bad == -1
+    out, bad = utia._unfilter(raw, h, stride, bpp)
+    assert bad == -1
+    np.testing.assert_array_equal(out, ref)
+    raw[(stride + 1) * 2] = 9              # row 2: no such filter
+    assert utia._unfilter(raw, h, stride, bpp)[1] == 2
+
+
+# --- read_btf ----------------------------------------------------------------------
+
+def test_read_btf_dispatch(tmp_path):
+    make_ubo(tmp_path / "ubo")
+    make_utia(tmp_path / "utia")
+    z = zip_folder(tmp_path / "ubo", tmp_path / "ubo.zip", "mat/")
+    assert detect_layout(tmp_path / "ubo") == "ubo2003"
+    assert detect_layout(z) == "ubo2003"
+    assert detect_layout(tmp_path / "utia") == "utia"
+    check_ubo(read_btf(tmp_path / "ubo", LIGHTS, VIEWS))
+    assert read_btf(z, LIGHTS, VIEWS).provenance["reader"] == "ubo2003"
+    utia = read_btf(tmp_path / "utia", LIGHTS, VIEWS)
+    assert utia.provenance == {"reader": "utia", "path": str(tmp_path / "utia")}
+
+    # A cache folder loads memory-mapped and keeps its images.
+    cache = utia.save(tmp_path / "mat")
+    assert cache.name == "mat.btf" and detect_layout(cache) == "btf"
+    back = read_btf(cache)
+    np.testing.assert_array_equal(back.images, utia.images)
+    assert back.lights == LIGHTS and back.views == VIEWS
+    # ... and lights=/views= select a subset of its directions.
+    few = read_btf(cache, lights=LIGHTS.subset([0, 4, 2]), views=VIEWS.subset([5, 1]))
+    np.testing.assert_array_equal(few.images, utia.images[[5, 1]][:, [0, 4, 2]])
+    with pytest.raises(BTFError, match="not in the cache"):
+        read_btf(cache, lights=ubo81())
+
+
+def test_read_btf_unrecognised(tmp_path):
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "notes.txt").write_text("hello")
+    (tmp_path / "junk" / "photo.jpg").write_bytes(jpeg_bytes(pattern(0, 0)))
+    with pytest.raises(BTFError) as e:
+        read_btf(tmp_path / "junk")
+    msg = str(e.value)
+    assert str(tmp_path / "junk") in msg
+    assert "UBO2003" in msg and "UTIA" in msg and "meta.json" in msg
+    with pytest.raises(BTFError, match="no such file"):
+        read_btf(tmp_path / "absent")
+    (tmp_path / "plain.bin").write_bytes(b"12345")
+    with pytest.raises(BTFError, match="not a zip"):
+        read_btf(tmp_path / "plain.bin")
+    with zipfile.ZipFile(tmp_path / "empty.zip", "w") as zf:
+        zf.writestr("readme.txt", "nothing here")
+    with pytest.raises(BTFError, match="unrecognised"):
+        read_btf(tmp_path / "empty.zip")
+
+
+def test_result_is_a_btf(tmp_path):
+    make_utia(tmp_path)
+    btf = read_btf(tmp_path, LIGHTS, VIEWS)
+    assert isinstance(btf, BTF) and btf.ni == 11 and btf.nv == 6 and btf.shape_xy == (H, W)
+    assert btf.image(4, 3) is not None
+    np.testing.assert_array_equal(btf.image(4, 3), btf.flat_images()[3 * btf.ni + 4])

@@ -1,0 +1,315 @@
+"""The renderers on tiny scenes: lookup ports, deferred vs reference vs plugin, scene facts."""
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mitsuba")
+
+from stimuli.scenes import lights as envlights
+from stimuli.scenes import envmap  # noqa: E402
+from stimuli.materials.btf import BTF  # noqa: E402
+from stimuli.colour import linear_to_lab  # noqa: E402
+from stimuli.materials.directions import angles_to_vector, ring_subset, ubo81  # noqa: E402
+from stimuli.materials.interp import bilinear_weights, btf_lookup, triangulation  # noqa: E402
+from stimuli.render import drlookup  # noqa: E402
+from stimuli.render.geometry import trace  # noqa: E402
+from stimuli.render.scene import Lights, SceneSpec, build, fov_degrees, lights_of  # noqa: E402
+from stimuli.render.shade import shade, shade_reference  # noqa: E402
+from stimuli.render.tonemap import exposure_of, to_srgb8  # noqa: E402
+
+mi, dr = drlookup._mi()
+
+LIGHTS = ring_subset(ubo81(), 4)     # 21 directions
+VIEWS = ring_subset(ubo81(), 3)      # 16: ni != nv everywhere
+
+
+def _vec(a):
+    a = np.asarray(a, np.float32)
+    return mi.Vector3f(*[mi.Float(a[:, k]) for k in range(3)])
+
+
+def _np3(v):
+    return np.stack([np.array(v[k]) for k in range(3)], axis=-1)
+
+
+@pytest.fixture(scope="module")
+def btf():
+    """A smooth analytic BTF (texture × light/view dependence), 8×6 texels."""
+    yy, xx = np.mgrid[0:8, 0:6]
+    base = (0.25 + 0.5 * ((xx // 2 + yy // 2) % 2))[..., None] * np.array([1.0, 0.8, 0.6])
+    li = np.cos(np.radians(LIGHTS.theta))
+    imgs = np.empty((len(VIEWS), len(LIGHTS), 8, 6, 3), np.float32)
+    for v in range(len(VIEWS)):
+        for i in range(len(LIGHTS)):
+            lobe = 1 + 0.5 * math.cos(math.radians(LIGHTS.phi[i] - VIEWS.phi[v]))
+            imgs[v, i] = base * li[i] * lobe * (1 + 0.2 * math.sin(math.radians(VIEWS.theta[v])))
+    return BTF(imgs, LIGHTS, VIEWS, {"source": "test"})
+
+
+def _random_dirs(n, seed=0):
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(n, 3))
+    v[:, 2] = np.abs(v[:, 2])
+    v[: n // 10, 2] *= -0.1                      # a few below the horizon: clamped to it
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+# --- the drjit lookup against the numpy reference ---------------------------------
+
+@pytest.mark.parametrize("dirs", [ubo81(), LIGHTS, VIEWS])
+def test_drjit_weights_equal_numpy_reference(dirs):
+    v = _random_dirs(4000)
+    tri = triangulation(dirs)
+    idx, w = tri.locate(v)
+    i2, w2 = drlookup.DrTriangulation(tri).locate(_vec(v))
+    i2 = np.stack([np.array(x) for x in i2], 1)
+    w2 = np.stack([np.array(x) for x in w2], 1)
+    d1, d2 = np.zeros((len(v), tri.n)), np.zeros((len(v), tri.n))
+    r = np.arange(len(v))
+    for k in range(3):
+        d1[r, idx[:, k]] += w[:, k]
+        d2[r, i2[:, k]] += w2[:, k]
+    err = np.abs(d1 - d2).max(axis=1)
+    # float32 against float64: ~1e-6 inside the hull; outside it a point whose
+    # nearest boundary point is within ~1e-4 of a hull corner may be put on
+    # either edge of the corner (weight changes ~1e-4, value continuous).
+    assert np.mean(err < 1e-5) > 0.995 and err.max() < 1e-3
+    assert np.allclose(d2.sum(axis=1), 1.0, atol=1e-6)
+
+
+def test_measured_direction_returns_its_image_exactly(btf):
+    d = drlookup.DrBTF(btf)
+    wi = angles_to_vector(LIGHTS.theta, LIGHTS.phi)
+    wo = np.repeat(angles_to_vector(VIEWS.theta[5:6], VIEWS.phi[5:6]), len(wi), axis=0)
+    # texel centre of (row 3, column 2)
+    uv = mi.Point2f(mi.Float(np.full(len(wi), 2.5 / 6, np.float32)), mi.Float(np.full(len(wi), 3.5 / 8, np.float32)))
+    got = _np3(d.eval(_vec(wi), _vec(wo), uv))
+    assert np.allclose(got, btf.images[5, :, 3, 2], rtol=1e-5, atol=1e-6)
+
+
+def test_drjit_btf_eval_equals_numpy_lookup(btf):
+    rng = np.random.default_rng(3)
+    n = 3000
+    wi, wo = _random_dirs(n, 1), _random_dirs(n, 2)
+    u, v = rng.uniform(-2, 3, n), rng.uniform(-2, 3, n)
+    index = np.full(btf.ni * btf.nv, -1)
+    index[rng.choice(len(index), 60, replace=False)] = rng.integers(0, len(index), 60)
+    index[index >= 0] = np.where(index[index >= 0] == np.flatnonzero(index >= 0), -1, index[index >= 0])
+    index = np.where(index >= 0, 0, index)       # every substitute points at image 0, kept
+    for I in (None, index):
+        ref = btf_lookup(btf, I, wi, wo, u, v)
+        d = drlookup.DrBTF(btf, I)
+        uv = mi.Point2f(mi.Float(u.astype(np.float32)), mi.Float(v.astype(np.float32)))
+        got = _np3(d.eval(_vec(wi), _vec(wo), uv))
+        assert np.abs(got - ref).max() < 2e-4 * np.abs(ref).max()
+
+
+def test_texel_weights_match_bilinear_reference():
+    rng = np.random.default_rng(5)
+    u, v = rng.uniform(-3, 3, 500), rng.uniform(-3, 3, 500)
+    rows, cols, w = bilinear_weights(u, v, 5, 7)
+    tex, tw = drlookup.texel_weights(mi.Float(u.astype(np.float32)), mi.Float(v.astype(np.float32)), 5, 7)
+    tex = np.stack([np.array(t) for t in tex], 1)
+    tw = np.stack([np.array(t) for t in tw], 1)
+    assert np.array_equal(tex, rows * 7 + cols)
+    assert np.abs(tw - w).max() < 1e-4
+
+
+def test_lookup_is_continuous_across_direction_cells(btf):
+    """A fine sweep of the view direction from the pole to the horizon crosses
+    many triangle edges; the interpolated value never jumps."""
+    d = drlookup.DrBTF(btf)
+    n = 2000
+    theta = np.linspace(0, 90, n)
+    wo = angles_to_vector(theta, np.full(n, 37.0))
+    wi = np.repeat(angles_to_vector([30.0], [100.0]), n, axis=0)
+    uv = mi.Point2f(mi.Float(np.full(n, 0.3, np.float32)), mi.Float(np.full(n, 0.6, np.float32)))
+    val = _np3(d.eval(_vec(wi), _vec(wo), uv))[:, 0]
+    steps = np.abs(np.diff(val))
+    # Lipschitz: the largest step is of the order of the mean slope, not a jump
+    assert steps.max() < 20 * (np.ptp(val) / n) + 1e-6
+    # and the sweep really crosses cells (different vertex sets along the way)
+    idx, _ = triangulation(VIEWS).locate(wo)
+    assert len({tuple(r) for r in np.sort(idx, 1)}) >= 4
+
+
+# --- scenes -------------------------------------------------------------------------
+
+def _spec(ill="point", env=None, size=24, ss=2, n_lights=12, obj="sphere"):
+    return SceneSpec(obj, ill, env, width=size, height=size, supersample=ss, n_lights=n_lights, env_height=16)
+
+
+def test_sphere_covers_the_expected_disc():
+    spec = _spec(size=64, ss=2)
+    g = trace(spec, LIGHTS, VIEWS)
+    cov = g.coverage()
+    # radius of the silhouette on the film: object_fraction of the half width
+    r = spec.object_fraction * spec.width / 2
+    yy, xx = np.mgrid[0:64, 0:64] + 0.5
+    disc = (xx - 32) ** 2 + (yy - 32) ** 2 <= r * r
+    got = cov >= 0.5
+    iou = (got & disc).sum() / (got | disc).sum()
+    assert iou > 0.95
+    assert g.misses.sum() + g.hits.sum() == 64 * 64 * 4
+    assert 0 < fov_degrees(spec) < 90
+    assert not g.background.any()                      # point light: nothing behind the object
+
+
+def test_environment_is_visible_behind_the_object():
+    """The misses see the map: a camera ray's background radiance is the map's
+    value in that direction (Mitsuba's envmap convention, +y up)."""
+    env = envmap.interior_windows(16)
+    spec = _spec("grace", "interior_windows", size=16, ss=1)
+    g = trace(spec, LIGHTS, VIEWS)
+    corner = g.background[0, 0] / g.misses[0, 0]
+    assert g.misses[0, 0] == 1 and np.all(corner > 0)
+    assert env.min() <= corner.min() and corner.max() <= env.max()
+    # the top of the image looks up (the ceiling), the bottom down (the floor)
+    top = g.background[0].sum(0) / g.misses[0].sum()
+    bottom = g.background[-1].sum(0) / g.misses[-1].sum()
+    assert not np.allclose(top, bottom)
+
+
+@pytest.mark.parametrize("ill, env", [("point", None), ("grace", "interior_windows")])
+def test_deferred_equals_numpy_reference(btf, ill, env):
+    g = trace(_spec(ill, env), LIGHTS, VIEWS, keep_raw=True)
+    assert g.n > 100
+    index = np.full(btf.ni * btf.nv, -1)
+    index[1::7] = 0
+    for I in (None, index):
+        img, s = shade(g, btf, I)
+        ref, s_ref = shade_reference(g, btf, I)
+        assert np.abs(s - s_ref).max() < 1e-5 * max(1.0, np.abs(s_ref).max())
+        assert np.allclose(img, ref, atol=1e-5)
+
+
+def test_eps_zero_render_equals_reference_exactly_and_degradation_grows():
+    from stimuli.materials.resolve import resolve_material  # noqa: F401  (synthesis covered elsewhere)
+    from stimuli.reduction.quantize import quantize_btf
+    rng = np.random.default_rng(11)
+    # a BTF whose images differ by known amounts: image m = texture × (1 + m·δ)
+    n = len(LIGHTS) * len(VIEWS)
+    tex = rng.uniform(0.2, 0.8, (8, 8, 3))
+    scale = np.linspace(0.5, 1.5, n).reshape(len(VIEWS), len(LIGHTS))
+    imgs = (tex[None, None] * scale[..., None, None, None]).astype(np.float32)
+    b = BTF(imgs, LIGHTS, VIEWS, {"source": "test"})
+    res = quantize_btf(b, [0.0, 2.0, 6.0, 15.0], eta=2.0)
+    g = trace(_spec(size=20), LIGHTS, VIEWS)
+    full, _ = shade(g, b)
+    diffs = []
+    for e, I in zip(res.eps, res.indices):
+        img, _ = shade(g, b, I)
+        if e == 0:
+            assert np.array_equal(img, full)
+        lab = linear_to_lab(np.clip(img, 0, None)) - linear_to_lab(np.clip(full, 0, None))
+        diffs.append(np.sqrt((lab ** 2).sum(-1)).mean())
+    assert diffs[0] == 0
+    assert all(b_ >= a_ for a_, b_ in zip(diffs, diffs[1:]))
+    assert diffs[-1] > diffs[1] > 0
+
+
+def test_plugin_matches_deferred_within_delta_e(btf, tmp_path):
+    """The independent route: Mitsuba's own integrator with the 'btf' BSDF plugin."""
+    from stimuli.render.plugin import register
+    register()
+    path = btf.save(tmp_path / "m.btf")
+    spec = _spec(size=16, ss=6)
+    g = trace(spec, LIGHTS, VIEWS)
+    img, _ = shade(g, btf)
+    scene = build(spec, bsdf={"type": "btf", "filename": str(path)},
+                  emitters=lights_of(spec).mitsuba_emitters(), with_envmap=False)
+    ref = np.array(mi.render(scene, spp=256, integrator=mi.load_dict(
+        {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0})))
+    inner = g.hits == g.spp
+    e = exposure_of(img, inner)
+    de = np.sqrt(((linear_to_lab(img[inner] * e) - linear_to_lab(ref[inner] * e)) ** 2).sum(-1))
+    assert de.mean() < 0.5 and de.max() < 3.0
+
+
+def test_orientation_phi_zero_points_along_u():
+    """Clarifications, orientation: φ from s (along u) towards t.  On the sphere's
+    front u (east) runs to world +x, which the camera shows on the image's right.
+    A light from +x (slightly towards the camera) then has local φ ≈ 0 at the
+    front: a BTF bright only for φ ≈ 0 lights the front, its mirror image
+    (bright for φ ≈ 180°) leaves it dark."""
+    views = ring_subset(ubo81(), 3)
+    lights = ubo81()
+    spec = _spec(size=32, ss=1)
+    d = np.array([[1.0, 0.0, 0.3]]) / np.linalg.norm([1.0, 0.0, 0.3])
+    g = trace(spec, lights, views, lights=Lights("directional", d, np.ones((1, 3))))
+
+    def btf_of(per_light):
+        imgs = np.broadcast_to(per_light[None, :, None, None, None].astype(np.float32),
+                               (len(views), len(lights), 4, 4, 3)).copy()
+        return BTF(imgs, lights, views, {"source": "test"})
+    lambert, _ = shade(g, btf_of(np.cos(np.radians(lights.theta))))
+    assert lambert[6:26, 18:28, 1].mean() > 3 * lambert[6:26, 4:14, 1].mean()   # lit from the right
+
+    near = lambda phi: (lights.theta >= 45) & (np.abs((lights.phi - phi + 180) % 360 - 180) < 30)
+    front = (slice(12, 20), slice(13, 21))
+    lit, _ = shade(g, btf_of(np.where(near(0), 1.0, 0.02)))
+    mirrored, _ = shade(g, btf_of(np.where(near(180), 1.0, 0.02)))
+    assert lit[front][..., 1].mean() > 0.2
+    assert mirrored[front][..., 1].mean() < 0.05 * lit[front][..., 1].mean()
+
+
+def test_more_lights_approach_the_full_environment():
+    """Median-cut lights conserve the map's power, and the render with them
+    converges to the render with one light per map pixel (the exact map)."""
+    env = envmap.interior_windows(16)                        # 16 × 32 pixels
+    spec = _spec("grace", "interior_windows", size=16, ss=1)
+    views = ring_subset(ubo81(), 3)
+    imgs = np.ones((len(views), len(LIGHTS), 2, 2, 3)) * np.cos(np.radians(LIGHTS.theta))[None, :, None, None, None]
+    b = BTF(imgs.astype(np.float32), LIGHTS, views, {"source": "test"})
+    exact_l = envlights.median_cut(env, env.shape[0] * env.shape[1])
+    assert np.allclose(exact_l.power.sum(0), envmap.total_power(env), rtol=1e-9)
+
+    def render(n):
+        lights = envlights.median_cut(env, n)
+        assert np.allclose(lights.power.sum(0), envmap.total_power(env), rtol=1e-9)
+        g = trace(spec, LIGHTS, views, lights=Lights("directional", lights.directions, lights.power))
+        return shade(g, b)[0], g
+    exact, g = render(env.shape[0] * env.shape[1])
+    inner = g.hits == g.spp
+    errs = [np.abs(render(n)[0] - exact)[inner].mean() for n in (4, 16, 64)]
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < 0.1 * np.abs(exact[inner]).mean()
+
+
+# --- tone mapping edge cases --------------------------------------------------------
+
+def test_exposure_and_srgb8_edge_cases():
+    cover = np.ones((2, 2), bool)
+    assert exposure_of(np.zeros((2, 2, 3)), cover) == 1.0           # black object
+    assert exposure_of(np.ones((2, 2, 3)), np.zeros((2, 2), bool)) == 1.0   # no object
+    x = np.full((2, 2, 3), 0.5)
+    x[0, 0] = np.nan
+    e = exposure_of(x, cover, key=0.25)
+    assert e == pytest.approx(0.5)
+    img = to_srgb8(np.array([[[np.nan, -1.0, 0.0], [1.0, 2.0, 1e30]]]), 1.0)
+    assert img.dtype == np.uint8
+    assert img.tolist() == [[[0, 0, 0], [255, 255, 255]]]            # clipped, never wrapped
+
+
+def test_compacted_light_weights_keep_every_nonzero_weight():
+    from stimuli.render.geometry import compact_weights
+    rng = np.random.default_rng(2)
+    W = rng.random((50, 9, 3)) * (rng.random((50, 9, 1)) < 0.4)
+    W[3] = 0                                               # a sample lit by nothing
+    idx, w, K = compact_weights(W.astype(np.float32), chunk=7)
+    assert K == (W > 0).any(-1).sum(1).max()
+    dense = np.zeros_like(W)
+    for k in range(K):
+        np.add.at(dense, (np.arange(50), idx[:, k]), w[:, k])
+    assert np.allclose(dense, W, atol=1e-7)
+    assert compact_weights(np.zeros((4, 9, 3), np.float32))[2] == 1
+    g = trace(_spec(size=12), LIGHTS, VIEWS)                # one point light: 3 directions
+    assert g.K == 3
+
+
+def test_variant_is_chosen_by_the_hardware():
+    from stimuli.variant import auto_variant
+    want = "cuda_ad_rgb" if dr.has_backend(dr.JitBackend.CUDA) else "llvm_ad_rgb"
+    assert auto_variant(mi, dr) == want
+    assert mi.variant() in ("llvm_ad_rgb", "cuda_ad_rgb")
