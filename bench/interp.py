@@ -1,4 +1,4 @@
-"""Benchmark: the continuous BTF lookup of stimuli.interp (DESIGN.md, "Rendering").
+"""Benchmark: the continuous BTF lookup of stimuli.materials.interp (docs/architecture.md, "Rendering").
 
 1. Triangle location + barycentric weights on the 81 UBO directions, queries
    uniform on the hemisphere (a quarter of them beyond the 75° ring, where the

@@ -2,7 +2,7 @@
 
 The paper computes every metric on the luminance channel L* of CIE LAB
 (Section 4).  BTF values are apparent reflectance, so the reference white is
-Y_n = 1 (DESIGN.md, Clarifications: absolute scale): a white Lambertian facing
+Y_n = 1 (docs/architecture.md, "Absolute scale"): a white Lambertian facing
 the light has L* = 100, and values above white give L* > 100 without clipping.
 
 All functions are vectorised over a trailing axis of length 3, accept any

@@ -10,7 +10,7 @@ color image reproduction", SID Digest 27; J. SID 5(1), 1997)
 -----------------------------------------------------------------------------
 1. **Display decoding.**  8-bit values ``v`` → linear RGB as the calibrated
    display emits them.  Default ``decode="gamma"``: ``v ** 2.2``, the paper's
-   NEC 2090UXi "gamma 2.2" (Section 6; DESIGN.md: stimuli are sRGB PNGs for a
+   NEC 2090UXi "gamma 2.2" (Section 6; docs/architecture.md, "Display": stimuli are sRGB PNGs for a
    gamma-2.2 display and PsychoPy's ``setGamma`` is not called).  ``"srgb"``
    uses the IEC 61966-2-1 curve instead (what FLIP assumes).  The two differ by
    < 0.01 in linear value over the range.  Display white (255, 255, 255) is

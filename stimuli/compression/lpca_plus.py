@@ -7,7 +7,7 @@
   only; every substituted image is restored through I (eq. 2), so the index is
   part of what is stored.
 
-Storage, both ways (DESIGN.md, Clarifications, "Storage accounting"):
+Storage, both ways (docs/architecture.md, "Storage accounting"):
 
 * the paper's formula ``M·N + 3·r·k·(1+4c)`` bytes (one index byte per texel;
   per cluster a mean of 3k one-byte values and c eigenvectors of 3k float32).

@@ -126,7 +126,7 @@ def render_group(g: Group, geom, btf: BTF, cfg, writer: ThreadPoolExecutor) -> d
         img, samples = shade(geom, src, None)
         del src
         if exposure is None:
-            # the pair shares the full-data render's exposure (DESIGN.md, "Scenes")
+            # the pair shares the full-data render's exposure (docs/architecture.md, "Rendering")
             exposure = exposure_of(object_mean(geom, samples), full_cover, r.exposure_key, 1.0,
                                    r.exposure_percentile)
             state["exposure"] = exposure

@@ -7,7 +7,8 @@ opposite to the viewing direction (diagonal stripes)", i.e. near the specular
 reflection, for glossy samples, and "more uniform" sampling for rough ones.
 This module turns that reading into numbers.
 
-Definitions (tangent frame of DESIGN.md: θ from the normal, φ from s to t):
+Definitions (tangent frame of docs/architecture.md, "Orientation": θ from the normal,
+φ from s to t):
 
 * the **specular angle** of (i, v) is the angle between the view direction and
   the light direction mirrored about the normal, ``r = (−lx, −ly, lz)``

@@ -1,6 +1,6 @@
 """Continuous BTF lookup: barycentric interpolation of directions, bilinear of texels.
 
-DESIGN.md, "Rendering": *directions are interpolated barycentrically inside the
+(docs/architecture.md, "Rendering"): *directions are interpolated barycentrically inside the
 triangle that contains them in one fixed triangulation of the measured
 directions (for example the Delaunay triangulation of their projection onto the
 unit disk; beyond the outermost ring, clamp to the boundary), for light and for
@@ -32,7 +32,7 @@ Directions
 Space
     :func:`bilinear_weights`: periodic bilinear interpolation between texel
     centres ``((x + 0.5) / W, (y + 0.5) / H)``; column x grows with u, row y with
-    v (DESIGN.md, "Clarifications", orientation).
+    v (docs/architecture.md, "Orientation").
 
 Lookup
     :func:`btf_lookup`: 3 light × 3 view weights × 4 texels = 36 stored values

@@ -67,8 +67,8 @@ from numba import njit, prange
 from stimuli.colour import linear_to_lstar
 from stimuli.materials.directions import Directions, hemi_dist_matrix
 
-#: A lower-bound skip needs ``bound >= eps_max + BOUND_MARGIN`` (DESIGN.md,
-#: Clarifications: exactness).
+#: A lower-bound skip needs ``bound >= eps_max + BOUND_MARGIN`` (docs/architecture.md,
+#: "Similarity and substitution").
 BOUND_MARGIN = 1e-3
 #: float32 lanes of the inner sum: 128 independent accumulators let LLVM
 #: vectorise the loop without reassociating (fastmath stays off).

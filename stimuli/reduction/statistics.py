@@ -8,8 +8,9 @@ On the luminance channel L* of CIE LAB (Filip et al. 2008, eq. 1):
 * σ3 = 1/(ni nv) Σ_{i,v} Var_{x,y} L*(x, y, i, v)    — mean spatial variance of the
   individual BTF images (the paper's winning metric).
 
-All are population variances in L*² (DESIGN.md, Clarifications: the paper's
-values are printed as if they were standard deviations; we report both).
+All are population variances in L*² (docs/architecture.md, "Statistics units and the
+sd/variance reading": the paper's values are printed as if they were standard
+deviations; we report both).
 
 :func:`btf_statistics` makes one streaming pass over chunks of images, never
 holding more than one chunk in float64, and merges partial moments with Chan

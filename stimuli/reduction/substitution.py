@@ -4,7 +4,7 @@ Given the similarity matrix A (:mod:`stimuli.similarity`), a luminance
 threshold ε and a view-distance limit η, every image ``n`` that is closer than
 ε to a *preserved* image ``m`` whose view lies within η of its own is replaced
 by the closest such ``m``.  The project's canonical reading of Table 2
-(DESIGN.md, "Similarity and substitution")::
+(docs/architecture.md, "Similarity and substitution")::
 
     I[:] = -1                              # flat, m = v*ni + i
     for i1 in 0 .. ni-1:                   # illumination outer,

@@ -7,7 +7,7 @@ The numpy functions of :mod:`stimuli.interp` are the reference they are tested
 against (``tests/test_drlookup.py``).
 
 * :class:`DrTriangulation` — barycentric weights of a direction inside one fixed
-  triangulation of the measured directions (DESIGN.md, "Rendering"): the
+  triangulation of the measured directions (docs/architecture.md, "Rendering"): the
   point is projected onto the unit disk, a precomputed grid cell lists the
   candidate triangles (no Qhull walk: the layout a GPU can use), the candidate
   in which the point is deepest is taken, and outside the hull the point is
@@ -20,7 +20,7 @@ Everything runs in float32 (the renderers' precision): weights agree with the
 float64 reference to ~1e-6, and directions exactly on a triangle edge may pick
 either neighbour, which is harmless because the weights are continuous there.
 Integer ``%`` is avoided on purpose: on masked lanes it can see gathered zeros
-and trap (DESIGN.md, "Rendering", pitfalls).
+and trap (a drjit pitfall: docs/architecture.md, "Variants").
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The geometry pass: everything about a scene that does not depend on the material.
 
-DESIGN.md, "Rendering": *the geometry of a scene (primary hits, uv, shading
+(docs/architecture.md, "Rendering"): *the geometry of a scene (primary hits, uv, shading
 frame, per-light visibility) does not depend on the material or ε, so trace it
 once and shade every material × ε from it.*  This pass traces with Mitsuba, per
 sub-pixel sample (``supersample²`` stratified samples per pixel):

@@ -1,6 +1,6 @@
 """A Mitsuba 3 BSDF plugin ``btf``: a measured (or synthetic) BTF on any surface.
 
-The independent reference renderer of the project (DESIGN.md, "Rendering") and
+The independent reference renderer of the project (docs/architecture.md, "Rendering") and
 a way to use a BTF in any Mitsuba scene::
 
     from stimuli.render.plugin import register

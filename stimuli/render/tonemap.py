@@ -1,6 +1,6 @@
 """From linear radiance to the displayed stimulus: one exposure per pair, sRGB, 8 bits.
 
-DESIGN.md, "Scenes": *both images of a pair share one exposure and tone curve,
+(docs/architecture.md, "Rendering"): *both images of a pair share one exposure and tone curve,
 taken from the full-data render; stimuli are stored as 8-bit sRGB PNG for a
 gamma-2.2 display, and the linear render as EXR beside it.*
 

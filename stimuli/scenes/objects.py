@@ -12,7 +12,7 @@ front" of an object faces +z and its "back" faces −z; seams of the UV charts a
 put at the back.  Every object is centred on the centre of its bounding box and
 scaled so that its largest half-extent is 1 (the unit sphere's size).
 
-Tangent frame (DESIGN.md, Clarifications: orientation): ``(s, t, n)`` with ``n``
+Tangent frame (docs/architecture.md, "Orientation"): ``(s, t, n)`` with ``n``
 the outward normal, ``s`` the direction of ∂p/∂u orthogonalised against ``n``
 and ``t = n × s``, so that ``s × t = n`` (right-handed) and ``t`` points along
 increasing ``v`` wherever the UV chart is not mirrored.  All charts here are

@@ -3,7 +3,7 @@
 Key presses are injected with XTest and the screen is read back through X from
 outside the runner's process, so these tests see what an observer sees and
 measure the protocol's durations (Section 6: at most 10 s per answer, a 2 s
-pause) with an independent clock.  Tolerance: −1 frame / +0.3 s (DESIGN.md).
+pause) with an independent clock.  Tolerance: −1 frame / +0.3 s (docs/architecture.md, "Timing").
 """
 from __future__ import annotations
 

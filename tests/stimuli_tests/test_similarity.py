@@ -7,7 +7,7 @@ from stimuli.materials.btf import BTF
 from stimuli.colour import linear_to_lstar
 from stimuli.materials.directions import hemi_dist_matrix, ring_subset, ubo81
 
-TOL = 1e-4  # L*, DESIGN.md Clarifications: exactness
+TOL = 1e-4  # L*, docs/architecture.md, "Similarity and substitution"
 
 
 def real_like_btf(ni, nv, H, W, seed=0):

@@ -65,7 +65,7 @@ def test_fast_equals_reference_on_random_cases():
         assert np.array_equal(fast, ref), f"case {case}: ni={ni} nv={nv} eps={eps} eta={eta}"
         U.check_index(fast, A, ni, nv, views, eps, eta, full=True)
         differs_from_flat += not np.array_equal(ref, flat_order_reference(A, ni, nv, views, eps, eta))
-    # the loop order of Table 2 matters in a good share of cases (DESIGN.md: about a fifth)
+    # the loop order of Table 2 matters in a good share of cases (about a fifth of random cases)
     assert differs_from_flat > n_cases // 20
 
 

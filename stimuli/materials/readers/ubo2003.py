@@ -17,8 +17,8 @@ as a zip of it, possibly with one extra top-level folder (``wool/tv000_pv000/
 ...``).  At the pole (θ = 0) any φ names the same direction.
 
 Pixels are decoded with Pillow and converted from sRGB to linear RGB in
-[0, 1], the apparent-reflectance scale of DESIGN.md ("8-bit sRGB images
-decode to the same scale").  Image rows and columns are kept as stored: row
+[0, 1], the apparent-reflectance scale (docs/architecture.md, "Absolute scale": 8-bit
+sRGB images decode to the same scale).  Image rows and columns are kept as stored: row
 ``y`` and column ``x`` of the file are texel ``(x, y)``, and φ is taken as
 the file names give it, measured from the s axis (x) towards t (y).
 """

@@ -15,7 +15,7 @@ image goes), but a folder named ``tvTTT_pvPPP`` must agree with its files.
 Images are
 
 * PNG, 8 or 16 bit, sRGB-encoded: converted to linear RGB in [0, 1], the
-  apparent-reflectance scale of DESIGN.md.  Pillow reads 16-bit colour PNGs
+  apparent-reflectance scale (docs/architecture.md, "Absolute scale").  Pillow reads 16-bit colour PNGs
   only as 8 bits, so those are decoded here (zlib and a numba un-filter);
   interlaced 16-bit PNGs are not supported.
 * OpenEXR, already linear: taken as they are (values above 1 kept).  Needs

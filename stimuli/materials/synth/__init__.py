@@ -6,7 +6,7 @@ spatially varying microfacet BRDF (shadowing, masking and parallax included),
 rectified onto the texture plane: the value of texel ``(x, y)`` under light
 ``i`` and view ``v`` is the apparent reflectance ``π L_o / E⊥`` of the surface
 seen along ``-v`` through the mean-plane point ``(x, y, 0)``, lit from ``i``
-(DESIGN.md, Synthetic materials and Clarifications).
+(docs/architecture.md, "Synthetic materials").
 
 Public API::
 

@@ -6,8 +6,8 @@ periodic with period 1 by construction: noise is a finite Fourier series over
 integer frequencies (FFT-filtered), primitives (ribs, tiles, stitches, threads,
 cells) come in integer counts per tile.
 
-Conventions (DESIGN.md, Clarifications: orientation)
-----------------------------------------------------
+Conventions (docs/architecture.md, "Orientation")
+-------------------------------------------------
 Arrays are ``(N, N[, C])`` sampled at the grid points ``(x, y) = (j/N, i/N)``
 for row ``i`` and column ``j``: columns run along the s axis (texture u, the
 BTF's texel column x), rows along the t axis (texture v, texel row y).  Heights

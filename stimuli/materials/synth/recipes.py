@@ -40,8 +40,8 @@ Table 1 values in brackets)::
 paper's (measured data probably add camera noise, registration error and
 inter-reflections that a height field with a cheap fill term lacks).  σ2 sits
 just below σ1, as it must for variances of the same data (σ2 ≤ σ1; the paper's
-σ2 > σ1 for two samples is one of its inconsistencies, DESIGN.md,
-Clarifications).  At 32 texels σ3 comes out 3–18 % lower (fine structure
+σ2 > σ1 for two samples is one of its inconsistencies: docs/architecture.md,
+"Statistics units and the sd/variance reading").  At 32 texels σ3 comes out 3–18 % lower (fine structure
 averages out within a texel) and keeps the order.
 """
 from __future__ import annotations

@@ -16,7 +16,7 @@ reliefs this is a fraction of a tile, i.e. the classic 3×3 tiling or less.
 The mesh (with its maps) sits :data:`GRID_OFFSET` of a grid cell off the texel
 grid, so that no ray runs exactly along a triangle edge.
 
-Rectification (DESIGN.md, Synthetic materials): the primary ray of the
+Rectification (docs/architecture.md, "Synthetic materials"): the primary ray of the
 sub-texel ``(u, v)`` and view direction ``ωo`` is the line through the point
 ``(u, v, 0)`` of the mean plane along ``-ωo``; its first hit is the visible
 micro-surface point, which is then lit by each light through a shadow ray
@@ -32,7 +32,7 @@ with ``f_r`` = Lambert (albedo/π, scaled by ``1 − mean F0``) + anisotropic GG
 frame (tangent, bitangent, n), ``n`` the interpolated micro-surface normal and
 ``V`` the shadow-ray visibility.  ``value`` is apparent reflectance ``π L_o / E⊥``:
 a flat white Lambertian lit along its normal gives exactly 1.0
-(DESIGN.md, Clarifications: absolute scale).  The last term is a cheap stand-in
+(docs/architecture.md, "Absolute scale").  The last term is a cheap stand-in
 for interreflection and subsurface scattering; ``openness`` is the fraction of
 a fixed set of 32 sky directions that a surface point sees (precomputed per
 grid point with Mitsuba shadow rays).
