@@ -33,7 +33,8 @@ from benchlib import measure  # noqa: E402
 
 from stimuli.materials.btf import BTF  # noqa: E402
 from stimuli.materials.directions import ubo81  # noqa: E402
-from stimuli.materials.interp import DirectionTriangulation, btf_lookup  # noqa: E402
+from stimuli.materials.interp import btf_lookup  # noqa: E402
+from stimuli.materials.triangulation import DirectionTriangulation  # noqa: E402
 
 
 def hemisphere(n, seed):

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from stimuli.materials.interp import DirectionTriangulation, triangulation
+from stimuli.materials.triangulation import DirectionTriangulation, triangulation
 from stimuli.variant import mitsuba
 
 #: float32 tolerance: below this (in disk units) a point counts as inside a

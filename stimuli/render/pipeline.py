@@ -49,6 +49,7 @@ RENDER_VERSION = 1
 _RENDER_SOURCES = ("stimuli.render.drlookup", "stimuli.render.geometry", "stimuli.render.shade",
                    "stimuli.render.scene", "stimuli.render.tonemap", "stimuli.scenes.objects",
                    "stimuli.scenes.lights", "stimuli.scenes.envmap", "stimuli.materials.interp",
+                   "stimuli.materials.triangulation",
                    "stimuli.colour")
 
 

@@ -5,8 +5,8 @@ import pytest
 
 from stimuli.materials.btf import BTF
 from stimuli.materials.directions import Directions, angles_to_vector, ring_subset, ubo81
-from stimuli.materials.interp import (PROJECTIONS, DirectionTriangulation, bilinear_weights, btf_lookup,
-                                      project, triangulation, unproject)
+from stimuli.materials.interp import bilinear_weights, btf_lookup
+from stimuli.materials.triangulation import PROJECTIONS, DirectionTriangulation, project, triangulation, unproject
 from stimuli.reduction.reconstruction import reconstruct_btf
 
 SETS = {

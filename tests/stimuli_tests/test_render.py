@@ -11,7 +11,8 @@ from stimuli.scenes import envmap  # noqa: E402
 from stimuli.materials.btf import BTF  # noqa: E402
 from stimuli.colour import linear_to_lab  # noqa: E402
 from stimuli.materials.directions import angles_to_vector, ring_subset, ubo81  # noqa: E402
-from stimuli.materials.interp import bilinear_weights, btf_lookup, triangulation  # noqa: E402
+from stimuli.materials.interp import bilinear_weights, btf_lookup  # noqa: E402
+from stimuli.materials.triangulation import triangulation  # noqa: E402
 from stimuli.render import drlookup  # noqa: E402
 from stimuli.render.geometry import trace  # noqa: E402
 from stimuli.render.scene import Lights, SceneSpec, build, fov_degrees, lights_of  # noqa: E402
