@@ -44,7 +44,7 @@ sys.path.insert(0, str(ROOT))
 from stimuli.colour import linear_to_lab  # noqa: E402
 from stimuli.config import load_config  # noqa: E402
 from stimuli.materials.resolve import resolve_material  # noqa: E402
-from stimuli.variant import mitsuba as _mi  # noqa: E402
+from stimuli.variant import mitsuba  # noqa: E402
 from stimuli.render.geometry import trace  # noqa: E402
 from stimuli.render.plugin import register  # noqa: E402
 from stimuli.render.scene import SceneSpec, build, lights_of  # noqa: E402
@@ -79,7 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--env-size", type=int, default=64, help="image side of the light-count study")
     ap.add_argument("--no-make", action="store_true", help="skip timing `stimuli make`")
     args = ap.parse_args(argv)
-    mi, dr = _mi()
+    mi, dr = mitsuba()
     register()
     cfg = load_config()
     cache = cfg.resolve(cfg.output.cache_dir)

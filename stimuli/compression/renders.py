@@ -38,6 +38,9 @@ from stimuli.files import atomic_path, atomic_write_text, source_hash
 from stimuli.materials.btf import BTF
 from stimuli.render.pipeline import (RENDER_VERSION, Group, key_hash, state_path, write_images, index_hash,
                                      render_code_hash, traced, up_to_date)
+from stimuli.colour import srgb_to_lab, srgb_to_linear
+from stimuli.render.shade import object_mean, shade
+from stimuli.render.tonemap import exposure_of, to_srgb8
 
 log = logging.getLogger("stimuli.render")
 
@@ -96,7 +99,6 @@ def plan(cfg, specs, materials: list[CompressedMaterial], out: Path) -> list[Gro
 
 
 def _srgb8_lab(rgb8: np.ndarray) -> np.ndarray:
-    from stimuli.colour import srgb_to_lab
     return srgb_to_lab(rgb8.astype(np.float64) / 255.0)
 
 
@@ -110,9 +112,6 @@ def displayed_delta_e(a8: np.ndarray, b8: np.ndarray, mask: np.ndarray) -> dict:
 
 def render_group(g: Group, geom, btf: BTF, cfg, writer: ThreadPoolExecutor) -> dict:
     """Shade full / LPCA / LPCA+ of one material on one traced scene, one exposure."""
-    from stimuli.colour import srgb_to_linear
-    from stimuli.render.shade import object_mean, shade
-    from stimuli.render.tonemap import exposure_of, to_srgb8
 
     r = cfg.render
     m: CompressedMaterial = g.material

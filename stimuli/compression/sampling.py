@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from stimuli.materials.directions import Directions
+from stimuli.reduction.figures import map_image, new_figure, save_figure
 
 #: Near-specular half-angle, degrees.
 NEAR_DEG = 30.0
@@ -160,7 +161,6 @@ def plot_sampling(indices: dict, summaries: dict, eps: dict, ni: int, nv: int, m
     relative density of preserved pairs per θ ring of the view (solid) and of
     the light (dashed).
     """
-    from stimuli.reduction.figures import map_image, new_figure, save_figure
     names = list(indices)
     n = len(names)
     cols = min(n, 4)

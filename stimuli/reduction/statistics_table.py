@@ -7,6 +7,7 @@ from pathlib import Path
 
 from stimuli.files import atomic_write_text
 from stimuli.reduction.statistics import FIELDS, BTFStatistics
+from stimuli.reduction.figures import new_figure, save_figure
 
 _HEAD = {"var_L": "L", "var_a": "a", "var_b": "b",
          "sigma1": "sigma1", "sigma2": "sigma2", "sigma3": "sigma3"}
@@ -42,7 +43,6 @@ def plot_statistics(rows: dict[str, BTFStatistics], path) -> Path:
     """Bar chart of sd σ1, σ2, σ3 per material (L*), the paper's Table 1 at a glance."""
     import numpy as np
 
-    from stimuli.reduction.figures import new_figure, save_figure
 
     names = list(rows)
     fig = new_figure((max(5.0, 0.9 * len(names) + 2), 3.6))

@@ -36,6 +36,11 @@ import numpy as np
 from stimuli.files import atomic_write_text, file_sha256, source_hash
 from stimuli.config import ConfigError
 from stimuli.render.scene import OBJECTS, SceneSpec
+from stimuli.render.drlookup import DrBTF
+from stimuli.render.geometry import trace
+from stimuli.render.shade import object_mean, shade
+from stimuli.render.tonemap import add_grey_background, exposure_of, to_srgb8, write_exr, write_png
+from stimuli.scenes import envmap
 
 log = logging.getLogger("stimuli.render")
 
@@ -109,7 +114,6 @@ def scene_specs(cfg) -> list[SceneSpec]:
         env = None
         if ill != "point":
             env = cfg.illuminations[ill]
-            from stimuli.scenes import envmap
             if env not in envmap.PROCEDURAL:
                 path = cfg.resolve(env)
                 if not path.is_file():
@@ -182,9 +186,6 @@ def up_to_date(g: Group, exr: bool) -> dict | None:
 
 def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, progress=None) -> dict:
     """Shade one material on one traced scene: full data, then each ε, one exposure."""
-    from stimuli.render.drlookup import DrBTF
-    from stimuli.render.shade import object_mean, shade
-    from stimuli.render.tonemap import add_grey_background, exposure_of
 
     r = cfg.render
     g.folder.mkdir(parents=True, exist_ok=True)
@@ -214,7 +215,6 @@ def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, progress=
 
 
 def write_images(g: Group, name: str, img: np.ndarray, exposure: float, exr: bool) -> dict:
-    from stimuli.render.tonemap import to_srgb8, write_exr, write_png
     png = g.folder / f"{name}.png"
     write_png(png, to_srgb8(img, exposure))
     out = {png.name: file_sha256(png)}
@@ -263,7 +263,6 @@ def traced(todo, load_btf, on_geometry=None):
     groups ``todo`` (materials measured on the same directions share it).  The
     geometry is dropped before the next scene's is traced, so one is held at a time.
     ``on_geometry(spec)`` is called before each pass (a progress bar's label)."""
-    from stimuli.render.geometry import trace
     by_scene: dict = {}
     for g in todo:
         by_scene.setdefault((g.scene, g.material.directions_key), []).append(g)

@@ -30,6 +30,7 @@ import numpy as np
 
 from stimuli.variant import mitsuba
 from stimuli.render.drlookup import DrBTF
+from stimuli.materials.btf import load
 
 _registered = False
 
@@ -43,7 +44,6 @@ def make_class():
 
         def __init__(self, props):
             mi.BSDF.__init__(self, props)
-            from stimuli.materials.btf import load
             filename = props.get("filename", None) if hasattr(props, "get") else props["filename"]
             if filename is None:
                 raise ValueError("the 'btf' BSDF needs a 'filename' (a .btf cache folder)")

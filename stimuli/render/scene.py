@@ -33,6 +33,7 @@ import numpy as np
 from stimuli.scenes import lights as envlights
 from stimuli.scenes import envmap
 from stimuli.scenes import objects
+from stimuli.variant import mitsuba
 
 #: Objects by config name.
 OBJECTS = ("sphere", "tablecloth", "bunny")
@@ -173,7 +174,6 @@ def build(spec: SceneSpec, bsdf: dict | None = None, emitters: dict | None = Non
     add the environment map as Mitsuba's ``envmap`` emitter (it is what is seen
     behind the object, and the full-map reference lighting).
     """
-    from stimuli.variant import mitsuba
     mi, dr = mitsuba()
     mesh = mesh_of(spec.object, spec.uv_scale, spec.mesh_detail)
     props = mi.Properties()

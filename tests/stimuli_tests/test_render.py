@@ -6,6 +6,7 @@ import pytest
 
 pytest.importorskip("mitsuba")
 
+from stimuli.variant import mitsuba  # noqa: E402
 from stimuli.scenes import lights as envlights
 from stimuli.scenes import envmap  # noqa: E402
 from stimuli.materials.btf import BTF  # noqa: E402
@@ -19,7 +20,7 @@ from stimuli.render.scene import Lights, SceneSpec, build, fov_degrees, lights_o
 from stimuli.render.shade import shade, shade_reference  # noqa: E402
 from stimuli.render.tonemap import exposure_of, to_srgb8  # noqa: E402
 
-mi, dr = drlookup._mi()
+mi, dr = mitsuba()
 
 LIGHTS = ring_subset(ubo81(), 4)     # 21 directions
 VIEWS = ring_subset(ubo81(), 3)      # 16: ni != nv everywhere
