@@ -13,6 +13,8 @@ import csv
 import math
 from pathlib import Path
 
+from analysis.scaling import pearson
+
 #: Where the predictions lie relative to the session files (``experiment.run.PREDICTIONS_FILE``).
 PREDICTIONS_FILE = "model/predicted_thresholds.csv"
 
@@ -71,17 +73,11 @@ def compare(records, predictions: dict, manifest_rows=(), scaling=None) -> list[
 
 
 def correlation(rows, a: str, b: str) -> float:
-    """Pearson r of columns ``a`` and ``b`` over the rows where both are finite (NaN below 3)."""
+    """Pearson r of columns ``a`` and ``b`` over the rows where both are finite numbers
+    (:func:`analysis.scaling.pearson`: NaN below 3 pairs or for a constant column)."""
     pairs = [(float(r[a]), float(r[b])) for r in rows
              if all(isinstance(r[k], (int, float)) and math.isfinite(r[k]) for k in (a, b))]
-    if len(pairs) < 3:
-        return float("nan")
-    xs, ys = zip(*pairs)
-    mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
-    sxx = sum((x - mx) ** 2 for x in xs)
-    syy = sum((y - my) ** 2 for y in ys)
-    sxy = sum((x - mx) * (y - my) for x, y in pairs)
-    return sxy / math.sqrt(sxx * syy) if sxx > 0 and syy > 0 else float("nan")
+    return pearson([x for x, _ in pairs], [y for _, y in pairs])
 
 
 __all__ = ["PREDICTIONS_FILE", "find", "read", "compare", "correlation"]
