@@ -15,7 +15,7 @@ The computational core (pure functions of arrays):
 * conditions and the pooled fits of Figures 7–8: :mod:`analysis.groups`;
 * every fit, bootstrapped, in parallel: :mod:`analysis.fitting`;
 * Sections 7–8 on the fitted thresholds and the manifest's σ, kA:
-  :mod:`analysis.section7`; the saved scaling: :mod:`analysis.scalingfile`;
+  :mod:`analysis.section7`; the saved scaling: :mod:`stimuli.scaling_file`;
 * per-observer response times, timeouts and threshold spread:
   :mod:`analysis.observers`; the compression pairs of Figure 13:
   :mod:`analysis.compression`;

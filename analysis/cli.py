@@ -18,6 +18,8 @@ import dataclasses
 import logging
 import sys
 
+from stimuli.scaling_file import ScalingFileError, load_scaling
+
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="analyze", description=__doc__.split("\n\n")[0],
@@ -45,7 +47,6 @@ def main(argv=None) -> int:
     from analysis.config import load_analysis_config
     from analysis.data import DataError
     from analysis.pipeline import AnalysisError, analyze
-    from analysis.scalingfile import ScalingFileError, load_scaling
     try:
         cfg = load_analysis_config(args.config)
         over = {}

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from stimuli.config import ConfigError, check, load_toml
+from stimuli.scaling_file import DEFAULT_CAP, SIGMA_UNITS
 
 from analysis.psychometric import FAMILIES
 
@@ -26,8 +27,9 @@ class AnalysisConfig:
     families: tuple[str, ...] = field(default=FAMILIES, metadata=check(choices=FAMILIES, nonempty=True))
     #: Family whose thresholds are reported and bootstrapped; "best" takes the best per condition.
     family: str = field(default="weibull", metadata=check(choices=FAMILIES + ("best",)))
-    #: Cap of εσ = s·σ3 (Section 7: 6.0 "to preserve correct shadowing effects").
-    cap: float = field(default=6.0, metadata=check(lo=0.0, lo_open=True))
+    #: Cap of εσ = s·σ3 (Section 7: 6.0 "to preserve correct shadowing effects"; the same default as
+    #: a scaling file without a cap, :data:`stimuli.scaling_file.DEFAULT_CAP`).
+    cap: float = field(default=DEFAULT_CAP, metadata=check(lo=0.0, lo_open=True))
     #: Samples left out of R and s (the paper: R = 0.90 without "alu").
     leave_out: tuple[str, ...] = ()
     #: Materials held out of R and s and validated against the fitted scaling (Section 8).
@@ -35,7 +37,7 @@ class AnalysisConfig:
     #: Object whose thresholds enter R and s (the paper: the sphere).
     scaling_object: str = "sphere"
     #: σ in s·σ: "sd" (√ of the manifest's L*² variances, L* units like ε) or "variance".
-    sigma_units: str = field(default="sd", metadata=check(choices=("sd", "variance")))
+    sigma_units: str = field(default="sd", metadata=check(choices=SIGMA_UNITS))
     #: Leave thresholds that are not "ok" (below, extrapolated) out of R and s.
     drop_flagged: bool = False
     #: A timed-out trial counts as "no" (the paper) or is left out ("missing").

@@ -12,7 +12,7 @@ leaves the previous outputs as they were.  Files written into ``out_dir``:
 ``observer_spread.csv``    spread of per-observer ε̂ at 0.25 per scene / condition
 ``correlations.csv``       R of σ1–σ3 (as sd and variance) with ε̂ (Section 7)
 ``scaling.csv``            σ3, ε̂, εσ, conservative?, kA per material and illumination (Fig. 9)
-``scaling.json``           the fitted s, for ``stimuli`` (:mod:`analysis.scalingfile`)
+``scaling.json``           the fitted s, for ``stimuli`` (:mod:`stimuli.scaling_file`)
 ``validation.csv``         εσ against measured ε̂ for validation samples (Figure 11)
 ``compression.csv``        mean response ± 2 SE of compression pairs (Figure 13)
 ``predicted.csv``          simulated observers' predicted ε̂ beside the fitted (:mod:`analysis.predictions`)
@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from stimuli.files import atomic_write_bytes, atomic_write_text
+from stimuli.scaling_file import Scaling, dumps
 
 from analysis import data as D
 from analysis import figures as F
@@ -39,7 +40,6 @@ from analysis.config import AnalysisConfig
 from analysis.fitting import fit_all
 from analysis.groups import build_groups
 from analysis.observers import observer_spread, observer_summary
-from analysis.scalingfile import Scaling, dumps
 from analysis.section7 import run as run_section7
 
 log = logging.getLogger("analysis")

@@ -10,7 +10,7 @@ intercept: s = Σ σ3 ε̂ / Σ σ3²), so that a new sample's threshold is
 samples.  Figure 9 compares εσ with the measured ε̂; εσ ≤ ε̂ is
 *conservative* (the degradation stays invisible to 75 % of observers).
 
-Inputs (DESIGN.md, "Scaling inputs"): thresholds come with the statuses of
+Inputs (docs/architecture.md, Conventions): thresholds come with the statuses of
 :func:`analysis.psychometric.threshold`.  "below" enters as 0 and
 "extrapolated" as its value, as the paper did; "above" and "undefined" have
 no finite value and are left out (NaN).  ``drop_flagged=True`` leaves every
@@ -34,8 +34,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-#: The paper's cap on εσ (Section 7); configurable everywhere.
-DEFAULT_CAP = 6.0
+from stimuli.scaling_file import DEFAULT_CAP, eps_sigma
+
 SIGMAS = ("sigma1", "sigma2", "sigma3")
 
 
@@ -204,14 +204,16 @@ def fit_scaling(sigma3, eps, names: Sequence[str] | None = None, leave_out: Sequ
 
 
 def predict_threshold(sigma3, s, cap: float | None = DEFAULT_CAP):
-    """εσ = min(s · σ3, cap) (Section 7); ``cap=None`` leaves it uncapped.
+    """εσ = min(s · σ3, cap) (Section 7) of :func:`stimuli.scaling_file.eps_sigma`; ``cap=None``: uncapped.
 
-    Broadcasts: σ3 (S,) with s (I,) gives (S, I) via ``np.multiply.outer``.
+    ``sigma3`` is σ in the scaling's units (:func:`stimuli.scaling_file.sigma_metric`).
+    Broadcasts as an outer product: σ3 (S,) with s (I,) gives (S, I).
     """
     s3 = np.asarray(sigma3, float)
     sv = np.asarray(s, float)
-    e = np.multiply.outer(s3, sv) if sv.ndim else s3 * sv
-    return np.minimum(e, cap) if cap is not None else e
+    if sv.ndim:
+        s3 = s3.reshape(s3.shape + (1,) * sv.ndim)     # the outer product: one column per s
+    return eps_sigma(sv, s3, cap)
 
 
 # ----------------------------------------------------------------------------- validation (Figure 11)
@@ -316,7 +318,7 @@ def scaling_summary(names: Sequence[str], sigmas, eps, statuses=None, illuminati
         illuminations (the paper's AVG); default: :func:`mean_over_illuminations`.
     leave_out : names left out of R and s (they still get an εσ).
     drop_flagged : leave out thresholds whose status is not "ok".
-    cap : the εσ cap (6.0).
+    cap : the εσ cap (:data:`stimuli.scaling_file.DEFAULT_CAP`, 6.0).
     """
     names = tuple(names)
     e = threshold_inputs(eps, statuses, drop_flagged)
@@ -339,6 +341,6 @@ def scaling_summary(names: Sequence[str], sigmas, eps, statuses=None, illuminati
     return ScalingSummary(names, illum, avg, corr, np.asarray(s), es, es.mean(axis=1), cap, cons)
 
 
-__all__ = ["DEFAULT_CAP", "SIGMAS", "threshold_inputs", "mean_over_illuminations", "pearson", "Correlations",
+__all__ = ["SIGMAS", "threshold_inputs", "mean_over_illuminations", "pearson", "Correlations",
            "correlations", "fit_scaling", "predict_threshold", "Validation", "validate", "ScalingSummary",
            "scaling_summary"]

@@ -1,11 +1,12 @@
 """Sections 7 and 8 on analysed data: R, s, εσ, kA and the validation, from the fits and the manifest.
 
-Inputs (DESIGN.md, "Scaling inputs"):
+Inputs (docs/architecture.md, Conventions):
 
 * σ1–σ3 of each material from the stimuli manifest (variances, L*²); the
   scaling uses them as standard deviations (``sigma_units = "sd"``, the
   default: √σ is in L* like ε, and the paper's printed σ3 of 3.6–17.5 with
-  s = 0.48–0.77 only fit that reading) or as variances;
+  s = 0.48–0.77 only fit that reading) or as variances, by
+  :func:`stimuli.scaling_file.sigma_metric`;
 * R correlates σ with the ε̂ of the scaling object (the sphere) averaged over
   its illuminations: the fit to the pooled data (Table 3's AVG, level
   ``material``), or the mean over illuminations when there is no pooled fit;
@@ -14,7 +15,8 @@ Inputs (DESIGN.md, "Scaling inputs"):
   values as they are, ``drop_flagged`` leaves both out; ``leave_out``
   materials are left out of R and s, ``validation`` materials too, and are
   validated against the fitted s (Figure 11);
-* εσ = min(s·σ3, cap) per illumination and its mean (Figure 9's yellow
+* εσ = min(s·σ3, cap) per illumination (:func:`stimuli.scaling_file.eps_sigma`,
+  the one εσ that ``stimuli`` uses too) and its mean (Figure 9's yellow
   bars); kA, the images preserved at that mean εσ, is interpolated linearly
   in ε between the manifest's k at the tested ε (k(0) = all images); the
   exact count needs the substitution at εσ itself (``stimuli quantize``).
@@ -29,9 +31,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from stimuli.scaling_file import Scaling, sigma_metric
+
 from analysis import scaling as S
 from analysis.config import AnalysisConfig
-from analysis.scalingfile import Scaling
 
 
 class ScalingInputError(ValueError):
@@ -88,11 +91,6 @@ def k_at(eps: float, manifest, material: str) -> float:
     if not len(e) or not math.isfinite(eps) or eps < 0 or eps > e[-1]:
         return float("nan")
     return float(np.interp(eps, e, k))
-
-
-def _metric(var, units):
-    v = np.asarray(var, float)
-    return np.sqrt(v) if units == "sd" else v
 
 
 def _thr(rec):
@@ -155,7 +153,7 @@ def run(records, manifest, cfg: AnalysisConfig, saved: Scaling | None = None, ma
         if len(fit_idx) < 1:
             sec.notes.append("no material left to fit the scaling")
             return sec
-        summ = S.scaling_summary(names, _metric(sig_all[fit_idx], units), eps[fit_idx], st[fit_idx], illums,
+        summ = S.scaling_summary(names, sigma_metric(sig_all[fit_idx], units), eps[fit_idx], st[fit_idx], illums,
                                  eps_avg[fit_idx], st_avg[fit_idx], tuple(cfg.leave_out), cfg.drop_flagged, cfg.cap)
         sec.summary = summ
         s_vec = {ill: float(v) for ill, v in zip(illums, summ.s)}
@@ -164,7 +162,7 @@ def run(records, manifest, cfg: AnalysisConfig, saved: Scaling | None = None, ma
         sets = [("all", ())] + ([("without " + ", ".join(cfg.leave_out), tuple(cfg.leave_out))] if cfg.leave_out else [])
         for label, lo in sets:
             for u in ("sd", "variance"):
-                c = S.correlations(_metric(sig_all[fit_idx], u), e_in, names, lo)
+                c = S.correlations(sigma_metric(sig_all[fit_idx], u), e_in, names, lo)
                 for k_, r_ in c.R.items():
                     sec.correlations.append({"metric": k_, "units": u, "samples": label, "R": r_,
                                              "n": len(c.used), "best": k_ == c.best, "used_for_s": u == units})
@@ -195,7 +193,7 @@ def run(records, manifest, cfg: AnalysisConfig, saved: Scaling | None = None, ma
         roles[m] = ("validation" if (saved is not None or m in cfg.validation) else
                     "left_out" if m in cfg.leave_out else "fit")
     for a, m in enumerate(mats):
-        metric = float(_metric(sig3[a], units))
+        metric = float(sigma_metric(sig3[a], units))
         es_all = []
         for b, ill in enumerate(illums):
             s_ = s_vec.get(ill, float("nan"))

@@ -19,9 +19,10 @@ default materials of ``config/default.toml``.  They are resolved like
 ``--cache-dir`` at another project's cache to reuse its materials);
 ``--synthetic`` uses a real-like random BTF made here instead.  The threshold
 is ``--eps`` for every material, or εσ = s·σ3 of ``--scaling FILE`` (the
-analysis' scaling.json, mean over its illuminations), as Section 9 uses the
-thresholds.  The index comes from :func:`stimuli.quantize.quantize_btf`
-(cached); the compressions are always recomputed (this is their timing).
+analysis' scaling.json read by :func:`stimuli.scaling_file.load_scaling`, mean
+over its illuminations), as Section 9 uses the thresholds.  The index comes
+from :func:`stimuli.reduction.quantize.quantize_btf` (cached); the compressions
+are always recomputed (this is their timing).
 
     .venv/bin/python bench/compress.py [--materials alu wool | --all] [--eps 6 | --scaling F] [--r 5] [--c 10]
 """
@@ -44,6 +45,8 @@ from stimuli.compression.lpca_plus import compare  # noqa: E402
 from stimuli.config import load_config  # noqa: E402
 from stimuli.materials.directions import ubo81  # noqa: E402
 from stimuli.reduction.quantize import quantize_btf  # noqa: E402
+from stimuli.reduction.statistics import btf_statistics  # noqa: E402
+from stimuli.scaling_file import load_scaling  # noqa: E402
 
 
 def real_like_btf(size: int = 64, seed: int = 0) -> BTF:
@@ -107,7 +110,6 @@ def main():
     cache_dir = Path(args.cache_dir)
     scaling = None
     if args.scaling:
-        from stimuli.scaling_file import load_scaling
         scaling = load_scaling(args.scaling)
     wdt = np.float16 if args.float16_weights else np.float32
     names = list(cfg.materials.names) if args.all else (args.materials or list(DEFAULT_SUBSET))
@@ -117,7 +119,6 @@ def main():
         t0 = time.perf_counter()
         eps = args.eps
         if scaling is not None:
-            from stimuli.reduction.statistics import btf_statistics
             eps = scaling.eps_sigma(btf_statistics(btf.images).sigma3)
         # the config's list hits the cache of `make stimuli`
         eps_list = sorted(set(cfg.quantize.eps)) if eps in cfg.quantize.eps else [eps]

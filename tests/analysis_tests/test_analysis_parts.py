@@ -1,5 +1,4 @@
-"""The small parts of ``analyze``: scaling file, kA, σ per material, config, observers, groups."""
-import json
+"""The small parts of ``analyze``: kA, σ per material, config, observers, groups."""
 import math
 
 import numpy as np
@@ -12,45 +11,8 @@ from analysis.data import load
 from analysis.fitting import fit_group
 from analysis.groups import build_groups
 from analysis.observers import observer_spread, observer_summary
-from analysis.scalingfile import Scaling, ScalingFileError, load_scaling, save_scaling
 from fixtures.analysis import make_study
 from stimuli.config import ConfigError
-
-
-def test_scaling_file_round_trip_units_and_cap(tmp_path):
-    sc = Scaling({"point": 0.5, "grace": 0.7}, "sd", 6.0, extra={"samples": [{"material": "a"}]})
-    p = save_scaling(tmp_path / "s.json", sc)
-    back = load_scaling(p)
-    assert back.s == sc.s and back.metric_units == "sd" and back.extra["samples"] == [{"material": "a"}]
-    assert back.eps_sigma(64.0, "point") == pytest.approx(0.5 * 8.0)          # s·√σ3
-    assert back.eps_sigma(400.0, "grace") == 6.0                                # capped: 0.7·20 = 14 > 6
-    assert back.eps_sigma(64.0) == pytest.approx((4.0 + 5.6) / 2)              # mean over illuminations
-    var = Scaling({"point": 0.05}, "variance", None)
-    assert var.eps_sigma(400.0, "point") == pytest.approx(20.0)                # uncapped, s·σ3
-    with pytest.raises(KeyError, match="no scaling for illumination 'sky'"):
-        back.eps_sigma(64.0, "sky")
-    with pytest.raises(ValueError, match="variance"):
-        back.eps_sigma(-1.0)
-
-
-@pytest.mark.parametrize("edit, needle", [
-    (lambda d: d.update(format="other"), "format"),
-    (lambda d: d.update(version=9), "version"),
-    (lambda d: d.update(metric_units="px"), "metric_units"),
-    (lambda d: d["s"].update(point="x"), "s.point"),
-    (lambda d: d.update(cap=-1), "cap"),
-])
-def test_scaling_file_errors_name_the_key(tmp_path, edit, needle):
-    p = save_scaling(tmp_path / "s.json", Scaling({"point": 0.5}))
-    d = json.loads(p.read_text())
-    edit(d)
-    p.write_text(json.dumps(d))
-    with pytest.raises(ScalingFileError, match=needle) as e:
-        load_scaling(p)
-    assert "s.json" in str(e.value)
-    p.write_text("{")
-    with pytest.raises(ScalingFileError, match="not valid JSON"):
-        load_scaling(p)
 
 
 def test_k_at_interpolates_the_manifest_k(tmp_path):

@@ -14,8 +14,8 @@ from analysis import synthetic as Y
 from analysis.cli import main
 from analysis.config import AnalysisConfig
 from analysis.pipeline import analyze
-from analysis.scalingfile import load_scaling
 from fixtures.analysis import SIG, edit_cell, make_study, read_rows
+from stimuli.scaling_file import load_scaling
 
 CFG = AnalysisConfig(n_boot=100, workers=1)
 EXPECTED = {"thresholds.csv", "fits.csv", "table3.csv", "observers.csv", "observer_fits.csv", "observer_spread.csv",
@@ -149,7 +149,7 @@ def test_deterministic_and_independent_of_workers(tmp_path, monkeypatch):
     assert pools == [2]                                                # the pool path ran
     assert len(a.records) == len(b.records) == 4 + 2 + 2
     assert (tmp_path / "a" / "thresholds.csv").read_text() == (tmp_path / "b" / "thresholds.csv").read_text()
-    c = analyze(files, tmp_path / "c", dataclasses.replace(cfg, seed=1), figures=False)
+    analyze(files, tmp_path / "c", dataclasses.replace(cfg, seed=1), figures=False)
     assert (tmp_path / "c" / "thresholds.csv").read_text() != (tmp_path / "a" / "thresholds.csv").read_text()
 
 
@@ -191,6 +191,35 @@ def test_validation_against_a_saved_scaling(run, tmp_path):
         assert r["conservative"] in ("0", "1")
         assert (r["conservative"] == "1") == (float(r["eps_sigma"]) <= float(r["eps_hat"]))
     assert not (out / "scaling.json").exists() and (out / "validation.png").exists()
+
+
+def test_a_saved_scaling_without_cap_is_capped_at_the_default(run, tmp_path):
+    """``analyze --scaling`` (Section 8 rows, predictions) and ``stimuli`` read a file without ``cap``
+    alike: the documented DEFAULT_CAP, not uncapped."""
+    from analysis import predictions as P
+    from analysis import section7 as S7
+    from stimuli.scaling_file import DEFAULT_CAP
+    root, m, files, res = run
+    d = json.loads((root / "out" / "scaling.json").read_text())
+    del d["cap"]
+    d["s"] = {k: 10 * v for k, v in d["s"].items()}                  # large enough for the cap to matter
+    p = tmp_path / "nocap.json"
+    p.write_text(json.dumps(d))
+    sc = load_scaling(p)
+    assert sc.cap == DEFAULT_CAP
+    sec = S7.run(res.records, res.dataset.manifest, CFG, sc)
+    capped = 0
+    for r in sec.rows:
+        if r["illumination"] != "average":
+            assert r["eps_sigma"] == sc.eps_sigma(r["sigma3"], r["illumination"]) <= DEFAULT_CAP
+            capped += r["eps_sigma"] == DEFAULT_CAP
+    assert capped and sec.validation
+    assert all(v["eps_sigma"] == sc.eps_sigma(v["sigma3"], v["illumination"]) for v in sec.validation)
+    pred = {}
+    for f in P.find(files):
+        pred.update(P.read(f))
+    rows = P.compare(res.records, pred, res.dataset.manifest, sc)
+    assert rows and all(r["eps_sigma"] <= DEFAULT_CAP for r in rows)
 
 
 def test_validation_materials_in_one_run(tmp_path):

@@ -115,3 +115,58 @@ def test_scaling_summary_end_to_end():
     assert r.s[0] == pytest.approx(np.sum(s3[keep] * T3[keep, 0]) / np.sum(s3[keep] ** 2))
     assert r.correlations.used == NAMES[1:]
     assert r.conservative.shape == (8, 3) and r.illuminations == ("point", "grace", "grass")
+
+
+# ----------------------------------------------------------------------------- one εσ, one scaling file
+
+
+def test_predict_threshold_is_the_one_eps_sigma():
+    from stimuli.scaling_file import eps_sigma
+    s3, s = np.array([1.0, 4.0, 30.0]), np.array([0.3, 0.9])
+    assert np.array_equal(S.predict_threshold(s3, s), eps_sigma(s[None, :], s3[:, None]))
+    assert S.predict_threshold(30.0, 0.9) == eps_sigma(0.9, 30.0) == 6.0
+    assert S.predict_threshold(30.0, 0.9, cap=None) == eps_sigma(0.9, 30.0, None)
+
+
+def test_one_scaling_module_and_cap():
+    from pathlib import Path
+
+    import analysis
+    from analysis.config import AnalysisConfig
+    from stimuli.scaling_file import DEFAULT_CAP, SIGMA_UNITS
+    assert not (Path(analysis.__file__).parent / "scalingfile.py").exists()  # the analysis' own reader is gone
+    assert AnalysisConfig().cap == DEFAULT_CAP and AnalysisConfig().sigma_units in SIGMA_UNITS
+
+
+@pytest.mark.parametrize("units", ["sd", "variance"])
+def test_a_file_without_cap_gives_one_eps_sigma_on_every_path(tmp_path, units):
+    """``analyze --scaling`` (Section 8 rows), ``stimuli compress --scaling`` and the file's own
+    ``eps_sigma`` read one file without ``cap`` the same way: capped at DEFAULT_CAP."""
+    import argparse
+    import json
+
+    from stimuli.compression.pipeline import threshold_of
+    from stimuli.scaling_file import DEFAULT_CAP, load_scaling, sigma_metric
+    s = {"point": 0.5, "grace": 0.02}
+    p = tmp_path / "scaling.json"
+    p.write_text(json.dumps({"format": "btf-reduction-scaling", "version": 1, "metric_units": units, "s": s}))
+    sc = load_scaling(p)
+    assert sc.cap == DEFAULT_CAP
+    rule = threshold_of(None, argparse.Namespace(eps=None, scaling=str(p), illumination="point"))
+    for sigma3 in (400.0, 1.0):
+        m = sigma_metric(sigma3, units)
+        want = min(0.5 * m, DEFAULT_CAP)
+        via_section7 = float(S.predict_threshold(m, sc.s["point"], sc.cap))     # analysis.section7's path
+        via_validate = float(S.validate([m], [1.0], sc.s["point"], sc.cap).predicted[0])
+        assert sc.eps_sigma(sigma3, "point") == via_section7 == via_validate == rule.of(sigma3)[0] == want
+    assert sc.eps_sigma(400.0, "point") == DEFAULT_CAP
+
+
+def test_predictions_correlation_is_pearson():
+    from analysis.predictions import correlation
+    rng = np.random.default_rng(1)
+    x, y = rng.random(12), rng.random(12)
+    rows = [{"a": float(a), "b": float(b)} for a, b in zip(x, y)]
+    rows += [{"a": float("nan"), "b": 1.0}, {"a": "", "b": 2.0}, {"a": None, "b": 3.0}]   # not numbers: left out
+    assert correlation(rows, "a", "b") == S.pearson(x, y)
+    assert math.isnan(correlation(rows[:2], "a", "b")) and math.isnan(correlation([], "a", "b"))
