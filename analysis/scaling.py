@@ -10,7 +10,7 @@ intercept: s = Σ σ3 ε̂ / Σ σ3²), so that a new sample's threshold is
 samples.  Figure 9 compares εσ with the measured ε̂; εσ ≤ ε̂ is
 *conservative* (the degradation stays invisible to 75 % of observers).
 
-Inputs (docs/architecture.md, Conventions): thresholds come with the statuses of
+Inputs (docs/architecture.md, "Scaling inputs"): thresholds come with the statuses of
 :func:`analysis.psychometric.threshold`.  "below" enters as 0 and
 "extrapolated" as its value, as the paper did; "above" and "undefined" have
 no finite value and are left out (NaN).  ``drop_flagged=True`` leaves every

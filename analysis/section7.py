@@ -1,6 +1,6 @@
 """Sections 7 and 8 on analysed data: R, s, εσ, kA and the validation, from the fits and the manifest.
 
-Inputs (docs/architecture.md, Conventions):
+Inputs (docs/architecture.md, "Scaling inputs"):
 
 * σ1–σ3 of each material from the stimuli manifest (variances, L*²); the
   scaling uses them as standard deviations (``sigma_units = "sd"``, the
