@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, format="analyze: %(message)s",
                         stream=sys.stderr, force=True)
-    from stimuli.config import ConfigError
+    from stimuli.configfile import ConfigError
 
     from analysis.config import load_analysis_config
     from analysis.data import DataError

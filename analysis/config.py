@@ -1,8 +1,8 @@
 """The ``[analysis]`` table of a TOML configuration: typed, validated settings of ``analyze``.
 
-Read by :func:`stimuli.config.load_toml` (same rules and messages as the rest of
+Read by :func:`stimuli.configfile.load_toml` (same rules and messages as the rest of
 the project's configuration: unknown key, wrong type or impossible value is a
-:class:`stimuli.config.ConfigError` naming file, key and what was expected).
+:class:`stimuli.configfile.ConfigError` naming file, key and what was expected).
 ``config/analysis.toml`` documents every key; all of them are optional.
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from stimuli.config import ConfigError, check, load_toml
+from stimuli.configfile import ConfigError, check, load_toml
 
 from analysis.psychometric import FAMILIES
 

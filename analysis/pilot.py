@@ -82,7 +82,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="pilot: %(message)s", stream=sys.stderr, force=True)
 
-    from stimuli.config import ConfigError, load_config
+    from stimuli.config import load_config
+    from stimuli.configfile import ConfigError
 
     from analysis import synthetic as Y
     from analysis.config import load_analysis_config

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from stimuli.config import ConfigError
+from stimuli.configfile import ConfigError
 from stimuli.manifest import ManifestError
 
 from experiment.config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config

@@ -8,7 +8,7 @@ gamma-2.2 display viewed from 0.9 m so that each object subtends about 9°.
 Those are the defaults below; a lab changes them here, never in code.
 
 Tables map to frozen dataclasses and are validated by
-:func:`stimuli.config.load_toml` (unknown keys, types and ranges are
+:func:`stimuli.configfile.load_toml` (unknown keys, types and ranges are
 errors naming ``file: table.key``).  Pure Python: no PsychoPy.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from stimuli.config import ConfigError, check, load_toml, resolve_path
+from stimuli.configfile import ConfigError, check, load_toml, resolve_path
 
 DEFAULT_EXPERIMENT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "experiment.toml"
 

@@ -96,7 +96,7 @@ def _image_model(cfg, manifest_path, rows):
     """The image observer (issue 8) with this experiment's display geometry."""
     import dataclasses
 
-    from stimuli.config import ConfigError, load_toml
+    from stimuli.configfile import ConfigError, load_toml
 
     from experiment.observers.image import ImageObserverModel, ObserverConfig
     path = cfg.resolve(cfg.simulate.observer_config)

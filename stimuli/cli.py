@@ -23,7 +23,8 @@ from pathlib import Path
 
 from stimuli.materials.btf import BTFError
 from stimuli.compression.pipeline import CompressError
-from stimuli.config import ConfigError, load_config
+from stimuli.config import load_config
+from stimuli.configfile import ConfigError
 from stimuli.materials.resolve import MaterialError, resolve_material
 from stimuli.reduction.quantize import material_name
 from stimuli.scaling_file import ScalingFileError

@@ -1,39 +1,22 @@
-"""Project configuration: TOML files under ``config/`` → typed, validated objects.
+"""Project configuration: the stimuli schema of ``config/default.toml``.
 
-This is the one place where settings are read.  Each TOML table maps to a
-frozen dataclass below; every field declares its type and, where it has one,
-its admissible range.  An unknown key, a wrong type or an impossible value is a
-:class:`ConfigError` whose message names the file, the dotted key and what was
-expected, e.g.::
+Each TOML table maps to a frozen dataclass below; every field declares its
+type and, where it has one, its admissible range (:func:`stimuli.configfile.check`).
+The file is read and validated by :func:`stimuli.configfile.load_toml`, the one
+loader of every package's configuration: an unknown key, a wrong type or an
+impossible value is a :class:`stimuli.configfile.ConfigError` whose message
+names the file, the dotted key and what was expected, e.g.::
 
     config/default.toml: quantize.eps[2]: expected a number >= 0, got -3
-
-Later parts of the project add their own tables here (``render``,
-``experiment``, ``analysis``) in the same style.
 """
 from __future__ import annotations
 
-import dataclasses
-import sys
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from stimuli.configfile import check, load_toml, resolve_path
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "default.toml"
-
-
-class ConfigError(ValueError):
-    """A configuration file that cannot be used; the message says where and why."""
-
-
-def check(lo=None, hi=None, lo_open=False, choices=None, nonempty=False):
-    """Field metadata: bounds (inclusive unless ``lo_open``) or allowed values."""
-    return {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "nonempty": nonempty}
 
 
 @dataclass(frozen=True)
@@ -162,140 +145,6 @@ class Config:
     def resolve(self, path: str) -> Path:
         """A path from the config, relative to the project root (the folder above config/)."""
         return resolve_path(self.source, path)
-
-
-def resolve_path(source: str, path: str, defaults_root: Path | None = None) -> Path:
-    """``path`` from a config read from ``source``: absolute paths as they are, relative
-    ones against the project root (the folder above ``config/``).  For built-in
-    defaults (``source == "<defaults>"``) relative to ``defaults_root``, or as given."""
-    p = Path(path)
-    if p.is_absolute():
-        return p
-    if source == "<defaults>":
-        return defaults_root / p if defaults_root is not None else p
-    return Path(source).resolve().parent.parent / p
-
-
-# --- loading --------------------------------------------------------------
-
-def _type_name(tp) -> str:
-    origin = typing.get_origin(tp)
-    if origin is tuple:
-        item = _type_name(typing.get_args(tp)[0]).split(" ", 1)[1]
-        return f"a list of {'numbers' if item == 'number' else item + 's'}"
-    return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(
-        tp, getattr(tp, "__name__", str(tp)))
-
-
-def _convert_scalar(value, tp, where: str):
-    if tp is bool:
-        ok = isinstance(value, bool)
-    elif tp is int:
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    elif tp is float:
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-        value = float(value) if ok else value
-    elif tp is str:
-        ok = isinstance(value, str)
-    else:  # pragma: no cover - a programming error in this module
-        raise TypeError(tp)
-    if not ok:
-        raise ConfigError(f"{where}: expected {_type_name(tp)}, got {value!r}")
-    return value
-
-
-def _check_value(value, meta: dict, tp, where: str):
-    lo, hi = meta.get("lo"), meta.get("hi")
-    bad = (lo is not None and (value <= lo if meta.get("lo_open") else value < lo)) or \
-          (hi is not None and value > hi)
-    if isinstance(value, float) and value != value:
-        bad = True
-    if bad:
-        rng = []
-        if lo is not None:
-            rng.append(f"{'>' if meta.get('lo_open') else '>='} {lo}")
-        if hi is not None:
-            rng.append(f"<= {hi}")
-        raise ConfigError(f"{where}: expected {_type_name(tp)} {' and '.join(rng)}, got {value!r}")
-    choices = meta.get("choices")
-    if choices is not None and value not in choices:
-        raise ConfigError(f"{where}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
-
-
-def _build(cls, table: dict, where: str):
-    if not isinstance(table, dict):
-        raise ConfigError(f"{where}: expected a table, got {table!r}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
-    unknown = sorted(set(table) - set(fields))
-    if unknown:
-        key = f"{where}.{unknown[0]}".lstrip(".")
-        raise ConfigError(f"{key}: unknown key (expected one of: {', '.join(fields)})")
-    kwargs = {}
-    for name, value in table.items():
-        f, tp, key = fields[name], hints[name], f"{where}.{name}".lstrip(".")
-        if dataclasses.is_dataclass(tp):
-            kwargs[name] = _build(tp, value, key)
-            continue
-        if typing.get_origin(tp) is dict:
-            item_tp = typing.get_args(tp)[1]
-            if dataclasses.is_dataclass(item_tp):
-                # A table of named sub-tables, e.g. per-material overrides
-                # ([simulate.conditions.alu] of config/experiment.toml): one dataclass each.
-                if not isinstance(value, dict):
-                    raise ConfigError(f"{key}: expected a table of tables, got {value!r}")
-                kwargs[name] = {k: _build(item_tp, v, f"{key}.{k}") for k, v in value.items()}
-                continue
-            if not isinstance(value, dict):
-                raise ConfigError(f"{key}: expected a table of strings, got {value!r}")
-            for k, item in value.items():
-                if not isinstance(item, str):
-                    raise ConfigError(f"{key}.{k}: expected a string, got {item!r}")
-            kwargs[name] = dict(value)
-            continue
-        meta = dict(f.metadata)
-        if typing.get_origin(tp) is tuple:
-            if not isinstance(value, list):
-                raise ConfigError(f"{key}: expected {_type_name(tp)}, got {value!r}")
-            if meta.get("nonempty") and not value:
-                raise ConfigError(f"{key}: expected a non-empty list")
-            item_tp = typing.get_args(tp)[0]
-            items = []
-            for k, item in enumerate(value):
-                item = _convert_scalar(item, item_tp, f"{key}[{k}]")
-                _check_value(item, meta, item_tp, f"{key}[{k}]")
-                items.append(item)
-            kwargs[name] = tuple(items)
-        else:
-            value = _convert_scalar(value, tp, key)
-            _check_value(value, meta, tp, key)
-            kwargs[name] = value
-    return cls(**kwargs)
-
-
-def load_toml(cls, path):
-    """Read ``path`` as TOML and build the frozen dataclass ``cls`` from it, validated.
-
-    The same rules as :func:`load_config` (unknown keys, types, ranges, NaN), for
-    the other parts' configuration roots (``experiment``, ``analysis``).  If
-    ``cls`` has a ``source`` field it is set to ``str(path)``.
-    """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read configuration ({e.strerror})") from None
-    try:
-        table = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML ({e})") from None
-    try:
-        obj = _build(cls, table, "")
-    except ConfigError as e:
-        raise ConfigError(f"{path}: {e}") from None
-    if any(f.name == "source" for f in dataclasses.fields(cls)):
-        obj = dataclasses.replace(obj, source=str(path))
-    return obj
 
 
 def load_config(path=None) -> Config:

@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.psychometric import psi
-from stimuli.config import ConfigError, check, load_toml, resolve_path
+from stimuli.configfile import ConfigError, check, load_toml, resolve_path
 from experiment.observers.difference_cache import DifferenceCache
 from experiment.observers.difference import (DECODES, METRICS, POOLINGS, Display, DifferenceSummary,
                                              MetricParams, pool)

@@ -257,7 +257,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     """Run ``stimuli quantize``; returns the exit status (messages, not tracebacks)."""
-    from stimuli.config import ConfigError, load_config
+    from stimuli.config import load_config
+    from stimuli.configfile import ConfigError
     try:
         cfg = load_config(args.config)
     except ConfigError as e:

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from stimuli.files import atomic_write_text, file_sha256, source_hash
-from stimuli.config import ConfigError
+from stimuli.configfile import ConfigError
 from stimuli.render.scene import OBJECTS, SceneSpec
 
 log = logging.getLogger("stimuli.render")

@@ -14,7 +14,7 @@ from analysis.groups import build_groups
 from analysis.observers import observer_spread, observer_summary
 from analysis.scalingfile import Scaling, ScalingFileError, load_scaling, save_scaling
 from fixtures.analysis import make_study
-from stimuli.config import ConfigError
+from stimuli.configfile import ConfigError
 
 
 def test_scaling_file_round_trip_units_and_cap(tmp_path):

@@ -26,7 +26,7 @@ from experiment.run import participant_seed, plan_session
 from experiment.schedule import build_schedule, schedule_seed, session_trials
 from experiment.simulate import load_model
 from fixtures.experiment import make_stimuli, write_config
-from stimuli.config import ConfigError
+from stimuli.configfile import ConfigError
 from stimuli.manifest import read_manifest
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from experiment.observers.image import (DEFAULT_OBSERVER_CONFIG, DisplayConfig, ImageObserverModel,
                                         ObserverConfig, observer_config)
-from stimuli.config import ConfigError, load_toml
+from stimuli.configfile import ConfigError, load_toml
 from stimuli.manifest import read_manifest
 from fixtures.pairs import write_synthetic_manifest
 

@@ -1,6 +1,7 @@
 import pytest
 
-from stimuli.config import DEFAULT_CONFIG, Config, ConfigError, load_config
+from stimuli.config import DEFAULT_CONFIG, Config, load_config
+from stimuli.configfile import ConfigError
 
 
 def write(tmp_path, text):
