@@ -18,6 +18,17 @@ import dataclasses
 import logging
 import sys
 
+from stimuli.cliutil import add_config, run_command
+
+from analysis.config import load_analysis_config
+from analysis.data import DataError
+from analysis.pipeline import AnalysisError, analyze
+from analysis.scalingfile import ScalingFileError, load_scaling
+
+#: The analysis' own user errors, besides those of :data:`stimuli.cliutil.USER_ERRORS`; any
+#: OSError, e.g. an output folder that cannot be written, is one too.
+USER_ERRORS = (DataError, AnalysisError, ScalingFileError, OSError)
+
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="analyze", description=__doc__.split("\n\n")[0],
@@ -26,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--manifest", metavar="M", help="stimuli manifest (default: the one named in the files)")
     ap.add_argument("--out", metavar="DIR", default="results/analysis", help="output folder (default: %(default)s)")
     ap.add_argument("--skip-bad", action="store_true", help="analyse the good files when some are bad")
-    ap.add_argument("--config", metavar="F", help="TOML file with an [analysis] table")
+    add_config(ap, help="TOML file with an [analysis] table")
     ap.add_argument("--scaling", metavar="FILE",
                     help="validate against this saved scaling.json instead of fitting s (Section 8)")
     ap.add_argument("--n-boot", type=int, metavar="B", help="bootstrap refits per fit (overrides the config)")
@@ -36,43 +47,31 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _analyze(args) -> int:
+    cfg = load_analysis_config(args.config)
+    over = {}
+    if args.n_boot is not None:
+        if args.n_boot < 0:
+            raise AnalysisError("--n-boot must be >= 0")
+        over["n_boot"] = args.n_boot
+    if args.workers is not None:
+        if args.workers < 0:
+            raise AnalysisError("--workers must be >= 0")
+        over["workers"] = args.workers
+    cfg = dataclasses.replace(cfg, **over)
+    saved = load_scaling(args.scaling) if args.scaling else None
+    res = analyze(args.results, args.out, cfg, manifest=args.manifest, skip_bad=args.skip_bad,
+                  saved_scaling=saved, progress=not args.quiet and sys.stderr.isatty(),
+                  figures=not args.no_figures)
+    print(f"analyze: wrote {len(res.written)} files to {res.out_dir}; report: {res.report}")
+    return 0
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, format="analyze: %(message)s",
                         stream=sys.stderr, force=True)
-    from stimuli.configfile import ConfigError
-
-    from analysis.config import load_analysis_config
-    from analysis.data import DataError
-    from analysis.pipeline import AnalysisError, analyze
-    from analysis.scalingfile import ScalingFileError, load_scaling
-    try:
-        cfg = load_analysis_config(args.config)
-        over = {}
-        if args.n_boot is not None:
-            if args.n_boot < 0:
-                raise AnalysisError("--n-boot must be >= 0")
-            over["n_boot"] = args.n_boot
-        if args.workers is not None:
-            if args.workers < 0:
-                raise AnalysisError("--workers must be >= 0")
-            over["workers"] = args.workers
-        cfg = dataclasses.replace(cfg, **over)
-        saved = load_scaling(args.scaling) if args.scaling else None
-        res = analyze(args.results, args.out, cfg, manifest=args.manifest, skip_bad=args.skip_bad,
-                      saved_scaling=saved, progress=not args.quiet and sys.stderr.isatty(),
-                      figures=not args.no_figures)
-    except (DataError, AnalysisError, ConfigError, ScalingFileError) as e:
-        print(f"analyze: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:                     # e.g. an output folder that cannot be written
-        print(f"analyze: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("analyze: interrupted", file=sys.stderr)
-        return 130
-    print(f"analyze: wrote {len(res.written)} files to {res.out_dir}; report: {res.report}")
-    return 0
+    return run_command("analyze", lambda: _analyze(args), user_errors=USER_ERRORS)
 
 
 if __name__ == "__main__":

@@ -13,14 +13,16 @@ import argparse
 import sys
 from pathlib import Path
 
+from stimuli.cliutil import add_config, run_command
 from stimuli.configfile import ConfigError
-from stimuli.manifest import ManifestError
 
 from experiment.config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
 from experiment.datafile import DataFileError
+from experiment.run import SessionError
 from experiment.simulate import MODELS, ModelError
 
-_USER_ERRORS = (ConfigError, ManifestError, DataFileError, ModelError)
+#: The experiment's own user errors, besides those of :data:`stimuli.cliutil.USER_ERRORS`.
+USER_ERRORS = (DataFileError, ModelError, SessionError)
 
 
 def _session_number(text: str) -> int:
@@ -37,8 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     def common(p):
-        p.add_argument("--config", metavar="FILE", default=str(DEFAULT_EXPERIMENT_CONFIG),
-                       help="experiment TOML (default: config/experiment.toml)")
+        add_config(p, default=str(DEFAULT_EXPERIMENT_CONFIG), help="experiment TOML (default: config/experiment.toml)")
 
     r = sub.add_parser("run", help="run (or resume) one session with an observer",
                        description="Run one session: instructions, then every trial of the session "
@@ -148,17 +149,9 @@ def _check(args) -> int:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from experiment.run import SessionError
-
-    try:
-        return {"run": _run, "simulate": _simulate, "check": _check}[args.command](args)
-    except (*_USER_ERRORS, SessionError) as e:
-        print(f"experiment: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("experiment: interrupted; every answered trial is saved (continue with --resume)",
-              file=sys.stderr)
-        return 130
+    command = {"run": _run, "simulate": _simulate, "check": _check}[args.command]
+    return run_command("experiment", lambda: command(args), user_errors=USER_ERRORS,
+                       interrupted="interrupted; every answered trial is saved (continue with --resume)")
 
 
 if __name__ == "__main__":

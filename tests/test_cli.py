@@ -46,3 +46,48 @@ def test_nan_in_cache_is_reported_with_material_name(tmp_path, tmp_config, small
     assert cli.main(["stats", str(path), "--csv", str(tmp_path / "s.csv"),
                      "--config", str(tmp_config)]) == 2
     assert "broken" in capsys.readouterr().err and not (tmp_path / "s.csv").exists()
+
+
+def test_run_command_turns_user_errors_into_one_line_and_exit_2(capsys):
+    from stimuli.cliutil import run_command
+    from stimuli.configfile import ConfigError
+
+    def fail(exc):
+        def command():
+            raise exc
+        return command
+    assert run_command("prog", lambda: 0) == 0
+    assert run_command("prog", fail(ConfigError("c.toml: materials.size: expected an integer"))) == 2
+    assert capsys.readouterr().err == "prog: error: c.toml: materials.size: expected an integer\n"
+    assert run_command("prog", fail(FileNotFoundError(2, "No such file or directory", "x.csv"))) == 2
+    assert "prog: error:" in capsys.readouterr().err
+    assert run_command("prog", fail(LookupError("mine")), user_errors=(LookupError,)) == 2
+    assert capsys.readouterr().err == "prog: error: mine\n"
+    assert run_command("prog", fail(KeyboardInterrupt()), interrupted="stopped; kept X") == 130
+    assert capsys.readouterr().err == "prog: stopped; kept X\n"
+    with pytest.raises(ZeroDivisionError):             # a bug keeps its traceback
+        run_command("prog", fail(ZeroDivisionError()))
+
+
+def test_common_arguments_override_the_materials_of_the_config(tmp_config):
+    import argparse
+
+    from stimuli.cliutil import add_common, config_from
+    from stimuli.config import load_config
+
+    p = add_common(argparse.ArgumentParser())
+    base = load_config(tmp_config)
+    assert config_from(p.parse_args(["--config", str(tmp_config)])) == base
+    cfg = config_from(p.parse_args(["--config", str(tmp_config), "--size", "5", "--per-ring", "1", "--seed", "7"]))
+    assert (cfg.materials.size, cfg.materials.per_ring, cfg.materials.seed) == (5, 1, 7)
+    assert cfg.quantize == base.quantize and cfg.source == base.source
+
+
+@pytest.mark.parametrize("command", ["make", "synth", "stats", "quantize", "compress", "sampling"])
+def test_every_subcommand_reads_config(command, capsys):
+    with pytest.raises(SystemExit):
+        cli.main([command, "--help"])
+    usage = capsys.readouterr().out
+    assert "--config FILE" in usage
+    for opt in ("--size", "--per-ring", "--seed"):
+        assert (opt in usage) == (command != "quantize")

@@ -1,4 +1,5 @@
-"""``stimuli compress`` and ``stimuli sampling``: the applications of Section 9 (Filip et al. 2008).
+"""The stages of ``stimuli compress`` and ``stimuli sampling``: the applications of Section 9
+(Filip et al. 2008).  The commands' arguments are in :mod:`stimuli.cli`.
 
 ``stimuli compress MATERIAL... --eps E | --scaling FILE [--illumination NAME] [--scene OBJ/ILL]``
 
@@ -12,7 +13,7 @@ the BTF and on the rendered stimuli of one scene; compression time and traced
 peak memory.  Then full / LPCA / LPCA+ renders of the Figure 14 scene and of
 the Figure 13 experiment's scenes, a manifest of LPCA-vs-LPCA+ pairs
 (``pair_kind = "compression"``) for the experiment runner, and the sampling
-maps and summary of Section 9.2 / Figure 15 (:mod:`stimuli.sampling`).
+maps and summary of Section 9.2 / Figure 15 (:mod:`stimuli.compression.sampling`).
 
 Outputs under ``--out`` (default ``OUTPUT_DIR/compress``), all written atomically::
 
@@ -28,23 +29,34 @@ Outputs under ``--out`` (default ``OUTPUT_DIR/compress``), all written atomicall
 ``stimuli sampling`` writes only the last line's outputs (no compression, no
 rendering), under ``OUTPUT_DIR/sampling`` by default.
 
-Expensive steps are cached by content: the indices (:mod:`stimuli.quantize`),
-the statistics, the compressions (:mod:`stimuli.compress_cache`) and the
-renders (``render.json`` keys).
+Expensive steps are cached by content: the indices (:mod:`stimuli.reduction.quantize`),
+the statistics (:func:`stimuli.pipeline.statistics_of`), the compressions
+(:mod:`stimuli.compression.cache`) and the renders (``render.json`` keys).
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import io
 import logging
 import math
-import sys
+import os
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from stimuli.compression import renders as rc
+from stimuli.compression.cache import cached_compress, compression_key
+from stimuli.compression.lpca_plus import result_row, side_by_side
+from stimuli.compression.sampling import format_summary, plot_sampling, sampling_summary, summary_csv
+from stimuli.files import atomic_write_bytes, atomic_write_text, npy_bytes
+from stimuli.manifest import write_manifest
+from stimuli.materials.btf import stored_hash
+from stimuli.materials.resolve import material_name, resolve_material
+from stimuli.pipeline import statistics_of
+from stimuli.reduction.quantize import quantize_btf
+from stimuli.render.pipeline import directions_key, scene_specs
 from stimuli.scaling_file import load_scaling
 
 log = logging.getLogger("stimuli.compress")
@@ -52,38 +64,6 @@ log = logging.getLogger("stimuli.compress")
 
 class CompressError(ValueError):
     """A command-line mistake of ``stimuli compress`` / ``sampling``; the message says which."""
-
-
-# --------------------------------------------------------------------------- arguments
-def add_arguments(p: argparse.ArgumentParser, render: bool = True) -> argparse.ArgumentParser:
-    p.add_argument("materials", nargs="*", metavar="MATERIAL",
-                   help="recipe name, .btf cache folder, or UBO2003/UTIA folder or zip "
-                        "(default: [materials] names of the config)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--eps", type=float, default=None, metavar="E",
-                   help="threshold ε in L* for every material (default: [compress] eps or scaling)")
-    g.add_argument("--scaling", default=None, metavar="FILE",
-                   help="the analysis' scaling.json: each material at εσ = s·σ3 (capped)")
-    p.add_argument("--illumination", default=None, metavar="NAME",
-                   help="which s of the scaling file (default: the mean over its illuminations)")
-    p.add_argument("--eta", type=float, default=None, help="view-distance limit η (default: [quantize] eta)")
-    if render:
-        p.add_argument("--scene", default=None, metavar="OBJ/ILL",
-                       help="scene of Figure 14 and of the ΔE on renders (default: [compress] scene)")
-        p.add_argument("--experiment-scenes", nargs="*", default=None, metavar="OBJ/ILL",
-                       help="scenes of the manifest's LPCA-vs-LPCA+ pairs (default: [compress] "
-                            "experiment_scenes)")
-        p.add_argument("--no-render", action="store_true", help="no renders, no manifest, no Figure 14")
-    p.add_argument("--out", default=None, help="output folder")
-    p.add_argument("--cache-dir", default=None, help="cache folder (default: [output] cache_dir)")
-    from stimuli.cli import _add_common       # --config and the materials overrides of every sub-command
-    _add_common(p)
-    return p
-
-
-def _load_cfg(args):
-    from stimuli.cli import _config
-    return _config(args)
 
 
 # --------------------------------------------------------------------------- thresholds
@@ -122,11 +102,29 @@ def threshold_of(cfg, args) -> Threshold:
 
 
 def _scene_specs(cfg, names):
-    from stimuli.render.pipeline import scene_specs
     if not names:
         return []
     sub = dataclasses.replace(cfg, render=dataclasses.replace(cfg.render, scenes=tuple(names)))
     return scene_specs(sub)
+
+
+def materials_and_eta(cfg, materials, eta) -> tuple[list[str], float]:
+    """The materials (default ``[materials] names``) and η (default ``[quantize] eta``) of a
+    command, checked before any work.
+
+    Raises
+    ------
+    CompressError
+        Two materials with one output name, or η not a finite number ≥ 0.
+    """
+    names = list(materials) or list(cfg.materials.names)
+    labels = [material_name(n) for n in names]
+    if len(set(labels)) != len(labels):
+        raise CompressError(f"two materials share an output name: {labels}")
+    eta = cfg.quantize.eta if eta is None else eta
+    if not (math.isfinite(eta) and eta >= 0):
+        raise CompressError(f"--eta {eta:g}: expected a finite number >= 0")
+    return names, eta
 
 
 # --------------------------------------------------------------------------- per material
@@ -145,13 +143,9 @@ class Prepared:
 
 def prepare(cfg, name: str, rule: Threshold, eta: float, cache: Path) -> Prepared:
     """Load a material, its statistics (cached), its ε and its substitution index (cached)."""
-    from stimuli.cli import _statistics_of
-    from stimuli.materials.resolve import resolve_material
-    from stimuli.reduction.quantize import material_name, quantize_btf
-
     label = material_name(name)
     btf = resolve_material(name, cfg.materials, cache, progress=False)
-    stats, _ = _statistics_of(cfg, name, btf, progress=False)
+    stats, _ = statistics_of(cfg, name, btf, progress=False)
     eps, source = rule.of(stats.sigma3)
     # the config's ε list hits the cache of `stimuli make`; any other ε gets its own entry
     eps_list = list(cfg.quantize.eps) if float(eps) in [float(e) for e in cfg.quantize.eps] else [eps]
@@ -193,68 +187,105 @@ def _csv_row(p: Prepared, res, de, cached, scene, de_render) -> dict:
 
 
 def _write_sampling(preps: list[Prepared], near_deg: float, out: Path, figures: bool = True) -> str:
-    from stimuli.compression import sampling
-    from stimuli.files import atomic_write_text
-    sums = {p.label: sampling.sampling_summary(p.index, p.btf.lights, p.btf.views, near_deg) for p in preps}
+    sums = {p.label: sampling_summary(p.index, p.btf.lights, p.btf.views, near_deg) for p in preps}
     eps = {p.label: p.eps for p in preps}
-    a, b = sampling.summary_csv(sums, eps)
+    a, b = summary_csv(sums, eps)
     atomic_write_text(out / "sampling.csv", a)
     atomic_write_text(out / "sampling_rings.csv", b)
     shapes = {(p.btf.ni, p.btf.nv) for p in preps}
     if figures and len(shapes) == 1:
         ni, nv = shapes.pop()
-        sampling.plot_sampling({p.label: p.index for p in preps}, sums, eps, ni, nv,
-                               out / "sampling_maps.png", out / "sampling_summary.png")
+        plot_sampling({p.label: p.index for p in preps}, sums, eps, ni, nv,
+                      out / "sampling_maps.png", out / "sampling_summary.png")
     elif figures:
         log.warning("materials have different direction sets: sampling figures not drawn")
-    return sampling.format_summary(sums, eps)
+    return format_summary(sums, eps)
 
 
-def _common(args):
-    cfg = _load_cfg(args)
-    names = list(args.materials) or list(cfg.materials.names)
-    from stimuli.reduction.quantize import material_name
-    labels = [material_name(n) for n in names]
-    if len(set(labels)) != len(labels):
-        raise CompressError(f"two materials share an output name: {labels}")
-    eta = cfg.quantize.eta if args.eta is None else args.eta
-    if not (math.isfinite(eta) and eta >= 0):
-        raise CompressError(f"--eta {eta:g}: expected a finite number >= 0")
-    rule = threshold_of(cfg, args)
-    cache = Path(args.cache_dir) if args.cache_dir is not None else cfg.resolve(cfg.output.cache_dir)
-    return cfg, names, eta, rule, cache
+def _cache_dir(cfg, cache) -> Path:
+    return Path(cache) if cache is not None else cfg.resolve(cfg.output.cache_dir)
 
 
-# --------------------------------------------------------------------------- commands
-def run_sampling(args) -> int:
-    """``stimuli sampling``: Figure 15 maps and where the preserved directions concentrate."""
-    cfg, names, eta, rule, cache = _common(args)
-    out = Path(args.out) if args.out is not None else cfg.resolve(cfg.output.dir) / "sampling"
+# --------------------------------------------------------------------------- stimuli sampling
+def sampling(cfg, names, rule: Threshold, eta: float, cache=None, out=None) -> Path:
+    """``stimuli sampling``: Figure 15 maps and where the preserved directions concentrate (Section 9.2).
+
+    Parameters
+    ----------
+    cfg : Config
+    names : list of str
+        Materials, checked by :func:`materials_and_eta`.
+    rule : Threshold
+        Each material's ε (:func:`threshold_of`).
+    eta : float
+        View-distance limit η of the substitution.
+    cache, out : path, optional
+        Cache root (default ``[output] cache_dir``) and output folder (default
+        ``OUTPUT_DIR/sampling``).
+
+    Returns
+    -------
+    Path
+        The output folder.
+    """
+    cache = _cache_dir(cfg, cache)
+    out = Path(out) if out is not None else cfg.resolve(cfg.output.dir) / "sampling"
     preps = [prepare(cfg, n, rule, eta, cache) for n in names]
     print(_write_sampling(preps, cfg.compress.near_specular_deg, out))
     log.info("wrote %s", out)
-    return 0
+    return out
 
 
-def run(args) -> int:
-    """``stimuli compress``: LPCA vs LPCA+ (Table 4), Figure 14 renders, Figure 13 manifest, Figure 15."""
-    from tqdm import tqdm
+# --------------------------------------------------------------------------- stimuli compress
+def compress(cfg, names, rule: Threshold, eta: float, cache=None, out=None, scene=None,
+             experiment_scenes=None, render: bool = True) -> Path:
+    """``stimuli compress``: LPCA vs LPCA+ (Table 4), Figure 14 renders, Figure 13 manifest, Figure 15.
 
-    from stimuli.files import atomic_write_bytes, atomic_write_text
-    from stimuli.materials.btf import stored_hash
-    from stimuli.compression.lpca_plus import result_row, side_by_side
-    from stimuli.compression.cache import cached_compress, compression_key
-    from stimuli.files import npy_bytes
+    Parameters
+    ----------
+    cfg : Config
+        ``[compress]``: r, c, iterations, seed and weight type of the local PCA.
+    names : list of str
+        Materials, checked by :func:`materials_and_eta`.
+    rule : Threshold
+        Each material's ε (:func:`threshold_of`).
+    eta : float
+        View-distance limit η of the substitution.
+    cache, out : path, optional
+        Cache root (default ``[output] cache_dir``) and output folder (default
+        ``OUTPUT_DIR/compress``).
+    scene : str, optional
+        ``OBJ/ILL`` of Figure 14 and of the ΔE on renders (default ``[compress] scene``).
+    experiment_scenes : list of str, optional
+        Scenes of the manifest's LPCA-vs-LPCA+ pairs (default ``[compress] experiment_scenes``).
+    render : bool
+        False: no renders, no manifest, no Figure 14.
 
-    cfg, names, eta, rule, cache = _common(args)
+    Returns
+    -------
+    Path
+        The output folder (see the module docstring for what is in it).
+    """
     cc = cfg.compress
-    out = Path(args.out) if args.out is not None else cfg.resolve(cfg.output.dir) / "compress"
-    scene = args.scene if args.scene is not None else cc.scene
-    exp_scenes = list(args.experiment_scenes) if args.experiment_scenes is not None else list(cc.experiment_scenes)
+    cache = _cache_dir(cfg, cache)
+    out = Path(out) if out is not None else cfg.resolve(cfg.output.dir) / "compress"
+    scene = scene if scene is not None else cc.scene
+    exp_scenes = list(experiment_scenes) if experiment_scenes is not None else list(cc.experiment_scenes)
     specs = []
-    if not args.no_render:
+    if render:
         # scenes are checked before any work; the figure scene first, each scene once
         specs = _scene_specs(cfg, list(dict.fromkeys([scene] + exp_scenes)))
+    preps, results, mats = _compress_materials(cfg, names, rule, eta, cache, out, render)
+    render_de = _render_compressed(cfg, specs, preps, mats, out, exp_scenes) if specs else {}
+    report = _report(cfg, preps, results, render_de, specs[0].name if specs else None, out)
+    print(report, end="")
+    log.info("wrote %s", out)
+    return out
+
+
+def _compress_materials(cfg, names, rule, eta, cache, out, render):
+    """Each material's index, LPCA and LPCA+ (cached); with ``render``, what the renders need."""
+    cc = cfg.compress
     wdt = np.float16 if cc.weights == "float16" else np.float32
     bar = tqdm(total=2 * len(names), desc="stimuli compress", unit="step", disable=None, dynamic_ncols=True)
     preps, mats, results = [], [], {}
@@ -270,46 +301,49 @@ def run(args) -> int:
         plus, de_p, c_p = cached_compress(p.btf, p.index, cc.r, cc.c, cc.max_iter, cc.seed, wdt, cache)
         bar.update(1)
         results[p.label] = (full, de_f, c_f, plus, de_p, c_p)
-        if not args.no_render:
-            from stimuli.compression.renders import CompressedMaterial
-            from stimuli.render.pipeline import directions_key
+        if render:
             h = stored_hash(p.btf)
             st = p.stats
-            mats.append(CompressedMaterial(
+            mats.append(rc.CompressedMaterial(
                 p.label, h, (st.sigma1, st.sigma2, st.sigma3), p.eps, p.index, p.btf.n_images, full,
                 compression_key(h, None, cc.r, cc.c, cc.max_iter, cc.seed, wdt), plus,
                 compression_key(h, p.index, cc.r, cc.c, cc.max_iter, cc.seed, wdt), directions_key(p.btf)))
     bar.close()
+    return preps, results, mats
 
-    render_de, groups = {}, []
-    if specs:
-        from stimuli.compression import renders as rc
-        from stimuli.manifest import write_manifest
-        if cfg.render.variant != "auto":
-            import os
-            os.environ.setdefault("STIMULI_VARIANT", cfg.render.variant)
-        by_label = {p.label: p for p in preps}
-        rbar = tqdm(total=len(specs) * len(mats), desc="stimuli compress: rendering", unit="group",
-                    disable=None, dynamic_ncols=True)
-        groups = rc.render_all(cfg, specs, mats, out, lambda m: by_label[m.label].btf, rbar)
-        rbar.close()
-        rows_de = []
-        for g in groups:
-            st = rc.state_of(g)
-            render_de[(g.scene.name, g.material.label)] = st["dE"]
-            for what, d in st["dE"].items():
-                rows_de.append({"scene": g.scene.name, "material": g.material.label, "compared": what,
-                                "dE_mean": d["mean"], "dE_p95": d["p95"], "dE_max": d["max"],
-                                "exposure": st["exposure"]})
-        atomic_write_text(out / "render_dE.csv", _csv_text(
-            ("scene", "material", "compared", "dE_mean", "dE_p95", "dE_max", "exposure"), rows_de))
-        for spec in specs:
-            rc.figure14([g for g in groups if g.scene == spec], out / f"figure14_{spec.name}.png")
-        exp = {s.name for s in _scene_specs(cfg, exp_scenes)}
-        write_manifest(out / "manifest.csv",
-                       rc.manifest_rows([g for g in groups if g.scene.name in exp], out, cfg.render.exr))
 
-    fig_scene = specs[0].name if specs else None
+def _render_compressed(cfg, specs, preps, mats, out, exp_scenes) -> dict:
+    """Full / LPCA / LPCA+ renders of every scene, their ΔE (render_dE.csv), Figure 14 and
+    the manifest of the experiment's scenes; returns ΔE by (scene, material)."""
+    if cfg.render.variant != "auto":
+        os.environ.setdefault("STIMULI_VARIANT", cfg.render.variant)
+    by_label = {p.label: p for p in preps}
+    rbar = tqdm(total=len(specs) * len(mats), desc="stimuli compress: rendering", unit="group",
+                disable=None, dynamic_ncols=True)
+    groups = rc.render_all(cfg, specs, mats, out, lambda m: by_label[m.label].btf, rbar)
+    rbar.close()
+    render_de, rows_de = {}, []
+    for g in groups:
+        st = rc.state_of(g)
+        render_de[(g.scene.name, g.material.label)] = st["dE"]
+        for what, d in st["dE"].items():
+            rows_de.append({"scene": g.scene.name, "material": g.material.label, "compared": what,
+                            "dE_mean": d["mean"], "dE_p95": d["p95"], "dE_max": d["max"],
+                            "exposure": st["exposure"]})
+    atomic_write_text(out / "render_dE.csv", _csv_text(
+        ("scene", "material", "compared", "dE_mean", "dE_p95", "dE_max", "exposure"), rows_de))
+    for spec in specs:
+        rc.figure14([g for g in groups if g.scene == spec], out / f"figure14_{spec.name}.png")
+    exp = {s.name for s in _scene_specs(cfg, exp_scenes)}
+    write_manifest(out / "manifest.csv",
+                   rc.manifest_rows([g for g in groups if g.scene.name in exp], out, cfg.render.exr))
+    return render_de
+
+
+def _report(cfg, preps, results, render_de, fig_scene, out) -> str:
+    """Table 4 side by side per material, the summary and Figure 15 (compression.csv,
+    compression.txt, the sampling outputs); returns the report as printed."""
+    cc = cfg.compress
     csv_rows, texts, summary = [], [], []
     for p in preps:
         full, de_f, c_f, plus, de_p, c_p = results[p.label]
@@ -340,11 +374,8 @@ def run(args) -> int:
         f"direction vs a uniform choice\n" + sampling_text + "\n")
     atomic_write_text(out / "compression.csv", _csv_text(CSV_FIELDS, csv_rows))
     atomic_write_text(out / "compression.txt", report)
-    print(report, end="")
-    log.info("wrote %s", out)
-    return 0
+    return report
 
 
-def main(argv=None) -> int:  # pragma: no cover - `stimuli compress` is the entry point
-    from stimuli.cli import main as cli_main
-    return cli_main(["compress", *(argv if argv is not None else sys.argv[1:])])
+__all__ = ["CompressError", "Threshold", "threshold_of", "materials_and_eta", "Prepared", "prepare",
+           "CSV_FIELDS", "sampling", "compress"]

@@ -30,6 +30,15 @@ class MaterialError(ValueError):
     """A material that cannot be found or read; the message names it."""
 
 
+def material_name(name_or_path: str) -> str:
+    """The output name of a material argument: a recipe as it is, a path by its stem
+    (``data/wool.btf`` and ``data/wool.zip`` → ``wool``, a folder → its name)."""
+    p = Path(str(name_or_path).rstrip("/\\"))
+    if p.suffix.lower() in (btf_mod.CACHE_SUFFIX, ".zip"):
+        return p.stem
+    return p.name or str(name_or_path)
+
+
 def config_directions(per_ring: int) -> Directions:
     """The 81 directions, or ``per_ring`` of each ring of them (0 = all)."""
     dirs = ubo81()

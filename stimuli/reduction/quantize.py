@@ -1,7 +1,8 @@
-"""``stimuli quantize``: vector quantisation of BTF images (Filip et al. 2008, Section 5).
+"""Vector quantisation of BTF images (Filip et al. 2008, Section 5); ``stimuli quantize`` and
+``stimuli make`` run it per material (:func:`stimuli.pipeline.quantize`, :func:`stimuli.pipeline.make`).
 
 For each material: the L* stack, the similarity matrix A (skipping what the
-substitution never reads, see :mod:`stimuli.similarity`), the substitution
+substitution never reads, see :mod:`stimuli.reduction.similarity`), the substitution
 index I for every requested ε (Table 2, one run over the same A), k(ε) and the
 figures.  A is not kept; the indices and k(ε) are cached under
 ``CACHE_DIR/quantize/KEY.npz``, KEY being a hash of the BTF's content hash, the
@@ -20,24 +21,21 @@ Outputs, all written atomically (temporary name, then rename), under
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import hashlib
 import io
 import json
 import logging
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from stimuli.materials import btf as btf_mod
 from stimuli.files import atomic_write_bytes as _atomic_bytes
 from stimuli.files import npy_bytes
-from stimuli.materials.btf import BTF, BTFError, stored_hash
+from stimuli.materials.btf import BTF, stored_hash
 from stimuli.reduction.similarity import similarity_from_btf
 from stimuli.reduction.substitution import check_index, preserved_count, substitution_indices
 
@@ -211,99 +209,3 @@ def write_summary(results: dict, out_dir, figures: bool = True) -> None:
         n = {res.ni * res.nv for res in results.values()}
         qf.plot_k_vs_eps({name: (res.eps, res.k) for name, res in results.items()},
                          folder / "k_vs_eps.png", n_images=n.pop() if len(n) == 1 else None)
-
-
-# --- materials and the command line ----------------------------------------
-
-def material_name(name_or_path: str) -> str:
-    p = Path(str(name_or_path).rstrip("/\\"))
-    if p.suffix.lower() in (btf_mod.CACHE_SUFFIX, ".zip"):
-        return p.stem
-    return p.name or str(name_or_path)
-
-
-def resolve_material(name_or_path: str, cfg=None, cache_dir=None) -> BTF:
-    """The BTF a MATERIAL argument names (see :func:`stimuli.materials.resolve_material`).
-
-    A user mistake raises ``SystemExit`` with a message naming the input.
-    """
-    from stimuli.materials.resolve import MaterialError
-    from stimuli.materials.resolve import resolve_material as resolve_any
-    if cfg is None:
-        from stimuli.config import load_config
-        cfg = load_config()
-    if cache_dir is None:
-        cache_dir = cfg.resolve(cfg.output.cache_dir)
-    try:
-        return resolve_any(str(name_or_path), cfg.materials, Path(cache_dir))
-    except (MaterialError, BTFError) as e:
-        raise SystemExit(f"quantize: {e}") from None
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Arguments of ``stimuli quantize``."""
-    parser.add_argument("materials", nargs="+", metavar="MATERIAL",
-                        help="a .btf cache folder, a folder or zip of BTF images, or a recipe name")
-    parser.add_argument("--eps", nargs="+", type=float, metavar="EPS", default=None,
-                        help="luminance thresholds ε in L* (default: [quantize] eps of the config)")
-    parser.add_argument("--eta", type=float, default=None,
-                        help="view-distance limit η of hemiDist (default: [quantize] eta, 0.8)")
-    parser.add_argument("--out", default=None, help="output folder (default: [output] dir)")
-    parser.add_argument("--cache-dir", default=None, help="cache folder (default: [output] cache_dir)")
-    parser.add_argument("--config", default=None, help="TOML configuration (default: config/default.toml)")
-    parser.add_argument("--no-figures", action="store_true", help="write indices and k(ε) only")
-    return parser
-
-
-def run(args) -> int:
-    """Run ``stimuli quantize``; returns the exit status (messages, not tracebacks)."""
-    from stimuli.config import load_config
-    from stimuli.configfile import ConfigError
-    try:
-        cfg = load_config(args.config)
-    except ConfigError as e:
-        print(f"quantize: {e}", file=sys.stderr)
-        return 2
-    eps = list(args.eps) if args.eps is not None else list(cfg.quantize.eps)
-    eta = args.eta if args.eta is not None else cfg.quantize.eta
-    bad = [e for e in eps if not (math.isfinite(e) and e >= 0)]
-    if bad:
-        print(f"quantize: --eps {bad[0]:g}: thresholds must be finite numbers >= 0", file=sys.stderr)
-        return 2
-    if not (math.isfinite(eta) and eta >= 0):
-        print(f"quantize: --eta {eta:g}: must be a finite number >= 0", file=sys.stderr)
-        return 2
-    out = Path(args.out) if args.out is not None else cfg.resolve(cfg.output.dir)
-    cache = Path(args.cache_dir) if args.cache_dir is not None else cfg.resolve(cfg.output.cache_dir)
-    figures = not getattr(args, "no_figures", False)
-    names = [material_name(m) for m in args.materials]
-    if len(set(names)) != len(names):
-        print(f"quantize: two materials share an output name: {names}", file=sys.stderr)
-        return 2
-    results = {}
-    for arg, name in zip(args.materials, names):
-        try:
-            btf = resolve_material(arg, cfg, cache)
-        except SystemExit as e:
-            print(e, file=sys.stderr)
-            return 2
-        t = time.perf_counter()
-        res = quantize_btf(btf, eps, eta, cache)
-        folder = write_outputs(name, res, out, figures)
-        ks = ", ".join(f"k({e:g})={k}" for e, k in zip(res.eps, res.k))
-        how = "cached" if res.from_cache else f"computed in {time.perf_counter() - t:.1f} s"
-        print(f"{name}: {btf.ni} lights x {btf.nv} views, eta={eta:g}: {ks} [{how}] -> {folder}")
-        results[name] = res
-    write_summary(results, out, figures)
-    return 0
-
-
-def main(argv=None) -> int:
-    """Stand-alone entry (``python -m stimuli.quantize``) until the CLI wires it in."""
-    p = argparse.ArgumentParser(prog="stimuli quantize", description=__doc__.splitlines()[0])
-    add_arguments(p)
-    return run(p.parse_args(argv))
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -1,11 +1,11 @@
 """`stimuli quantize`: orchestration, cache, outputs and figures (Section 5)."""
-import argparse
 import csv
 import logging
 
 import numpy as np
 import pytest
 
+from stimuli import cli
 from stimuli.reduction import quantize as Q
 from stimuli.reduction import figures as QF
 from stimuli.reduction import similarity as S
@@ -23,8 +23,9 @@ def saved(tmp_path_factory):
     return btf.save(root / "testmat.btf"), btf
 
 
-def parse(argv):
-    return Q.add_arguments(argparse.ArgumentParser()).parse_args(argv)
+def quantize(argv):
+    """``stimuli quantize ARGV``: its exit status."""
+    return cli.main(["quantize", *argv])
 
 
 def is_png(path):
@@ -68,7 +69,7 @@ def test_cli_run_writes_outputs_and_reuses_cache(saved, tmp_path, capsys):
     out, cache = tmp_path / "out", tmp_path / "cache"
     argv = [str(path), "--eps", "3", "6", "9", "12", "15", "18", "--eta", "0.8",
             "--out", str(out), "--cache-dir", str(cache)]
-    assert Q.run(parse(argv)) == 0
+    assert quantize(argv) == 0
     first = capsys.readouterr().out
     assert "testmat" in first and "computed" in first
     folder = out / "quantize" / "testmat"
@@ -85,26 +86,31 @@ def test_cli_run_writes_outputs_and_reuses_cache(saved, tmp_path, capsys):
     assert ks[0] == int(np.count_nonzero(np.load(folder / "index_eps3.npy") < 0))
     assert list(csv.DictReader(open(out / "quantize" / "k.csv"))) == rows
     assert not list(out.rglob(".*tmp-*"))  # atomic writes leave nothing behind
-    assert Q.run(parse(argv)) == 0
+    assert quantize(argv) == 0
     assert "[cached]" in capsys.readouterr().out
 
 
 def test_cli_user_errors_are_messages(tmp_path, capsys):
-    code = Q.run(parse([str(tmp_path / "nope.btf"), "--out", str(tmp_path)]))
-    err = capsys.readouterr().err
-    assert code == 2 and "nope.btf" in err and "Traceback" not in err
+    def err_of(argv):
+        assert quantize(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("stimuli: error: ") and len(err.strip().splitlines()) == 1, err
+        return err
+    assert "nope.btf" in err_of([str(tmp_path / "nope.btf"), "--out", str(tmp_path)])
     (tmp_path / "broken.btf").mkdir()
-    code = Q.run(parse([str(tmp_path / "broken.btf"), "--out", str(tmp_path)]))
-    assert code == 2 and "broken.btf" in capsys.readouterr().err
-    code = Q.run(parse([str(tmp_path), "--eps", "-1", "--out", str(tmp_path)]))
-    assert code == 2 and "-1" in capsys.readouterr().err
-    code = Q.run(parse([str(tmp_path), "--config", str(tmp_path / "missing.toml")]))
-    assert code == 2 and "missing.toml" in capsys.readouterr().err
+    assert "broken.btf" in err_of([str(tmp_path / "broken.btf"), "--out", str(tmp_path)])
+    assert "--eps -1: thresholds must be finite" in err_of([str(tmp_path), "--eps", "-1", "--out", str(tmp_path)])
+    assert "--eta nan" in err_of([str(tmp_path), "--eta", "nan", "--out", str(tmp_path)])
+    assert "missing.toml" in err_of([str(tmp_path), "--config", str(tmp_path / "missing.toml")])
+    assert "share an output name" in err_of([str(tmp_path / "a" / "m.btf"), str(tmp_path / "b" / "m.btf"),
+                                             "--out", str(tmp_path)])
+    assert not (tmp_path / "quantize").exists()         # nothing was written before the error
 
 
-def test_resolve_material_unknown_name(tmp_path):
-    with pytest.raises(SystemExit, match="no_such_material_xyz"):
-        Q.resolve_material("no_such_material_xyz", None, tmp_path)
+def test_unknown_material_names_it(tmp_path, capsys):
+    assert quantize(["no_such_material_xyz", "--out", str(tmp_path), "--cache-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "no_such_material_xyz" in err and "neither an existing file" in err and "Traceback" not in err
 
 
 def test_map_orientation_rows_are_illumination():

@@ -1,0 +1,238 @@
+"""The stimuli pipeline: materials → Table 1 statistics → substitution indices → stimuli + manifest.
+
+The stages behind ``stimuli make``, ``synth``, ``stats`` and ``quantize``
+(:mod:`stimuli.cli` only parses arguments and calls one function here):
+
+* :func:`statistics_of`: Table 1 of one material (σ1, σ2, σ3 and the L, a, b
+  variances, Section 4), cached under ``CACHE_DIR/statistics/HASH.json`` by the
+  BTF's content hash;
+* :func:`quantize`: Section 5's substitution indices I(ε), k(ε) and maps of
+  some materials (:mod:`stimuli.reduction.quantize`);
+* :func:`make`: all of it for every configured material, then Section 6's
+  stimuli of every scene, ``manifest.csv`` and the contact sheet
+  (:mod:`stimuli.render.pipeline`).
+
+Every expensive step is cached by content, and each says on the ``stimuli``
+logger whether it was computed or taken from the cache, and what was skipped
+and why.  The compression stages of Section 9 are in :mod:`stimuli.compression.pipeline`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import time
+from pathlib import Path
+
+from stimuli.config import Config
+from stimuli.files import atomic_write_text
+from stimuli.manifest import write_manifest
+from stimuli.materials.btf import BTF, BTFError, stored_hash
+from stimuli.materials.resolve import material_name, resolve_material
+from stimuli.reduction.quantize import QuantizeResult, quantize_btf, write_outputs, write_summary
+from stimuli.reduction.statistics import BTFStatistics, btf_statistics
+from stimuli.reduction.statistics_table import format_table, plot_statistics, write_csv
+from stimuli.render.contact_sheet import contact_sheet
+from stimuli.render.pipeline import MaterialEntry, directions_key, render_all, scene_specs
+
+log = logging.getLogger("stimuli")
+
+
+class PipelineError(ValueError):
+    """A request the pipeline cannot carry out (a bad threshold, two materials with one
+    output name); the message says which, before any work."""
+
+
+# --------------------------------------------------------------------------- Table 1
+def statistics_of(cfg: Config, name: str, btf: BTF, progress: bool = True) -> tuple[BTFStatistics, dict]:
+    """Table 1 of one material (Section 4), cached by the BTF's content hash.
+
+    Parameters
+    ----------
+    cfg : Config
+        ``[output] cache_dir`` (the cache) and ``[statistics] chunk_images``.
+    name : str
+        The material as given (for messages).
+    btf : BTF
+    progress : bool
+        Show a progress bar while computing.
+
+    Returns
+    -------
+    BTFStatistics
+        σ1, σ2, σ3 and the L, a, b variances.
+    dict
+        ``ni``, ``nv``, ``height``, ``width``: the extra columns of ``statistics.csv``.
+
+    Raises
+    ------
+    BTFError
+        The images hold values the statistics cannot use (NaN, ...), naming the material.
+    """
+    H, W = btf.shape_xy
+    shape = {"ni": btf.ni, "nv": btf.nv, "height": H, "width": W}
+    cached = cfg.resolve(cfg.output.cache_dir) / "statistics" / f"{stored_hash(btf)}.json"
+    if cached.is_file():
+        log.info("%s: statistics from cache %s", name, cached)
+        return BTFStatistics(**json.loads(cached.read_text())), shape
+    t0 = time.perf_counter()
+    try:
+        st = btf_statistics(btf.images, chunk_images=cfg.statistics.chunk_images,
+                            progress=progress, label=f"{name}: statistics")
+    except ValueError as e:
+        raise BTFError(f"{name}: {e}") from None
+    atomic_write_text(cached, json.dumps(dataclasses.asdict(st)))
+    log.info("%s: statistics of %d images of %dx%d texels in %.2f s", name, btf.n_images,
+             H, W, time.perf_counter() - t0)
+    return st, shape
+
+
+def stats(cfg: Config, names, csv_path=None) -> Path:
+    """``stimuli stats``: Table 1 of ``names``, printed and written to ``csv_path``
+    (default ``OUTPUT_DIR/statistics.csv``); returns the CSV's path."""
+    rows, extra = {}, {}
+    for name in names:
+        btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir), True)
+        label = material_name(name)
+        rows[label], extra[label] = statistics_of(cfg, name, btf, True)
+    print(format_table(rows))
+    out = Path(csv_path) if csv_path else cfg.resolve(cfg.output.dir) / "statistics.csv"
+    write_csv(rows, out, extra)
+    log.info("wrote %s", out)
+    return out
+
+
+def synth(cfg: Config, names) -> None:
+    """``stimuli synth``: synthesise (or load from the cache) each recipe and say what it is."""
+    for name in names:
+        btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir))
+        print(f"{name}: {btf.nv} views x {btf.ni} lights, {btf.shape_xy[0]}x{btf.shape_xy[1]} texels")
+
+
+# --------------------------------------------------------------------------- Section 5
+def quantize(cfg: Config, materials, eps=None, eta=None, out=None, cache=None,
+             figures: bool = True) -> dict[str, QuantizeResult]:
+    """``stimuli quantize``: substitution indices I(ε), k(ε) and maps of some materials (Section 5).
+
+    Parameters
+    ----------
+    cfg : Config
+    materials : sequence of str
+        Recipe names or paths (:func:`stimuli.materials.resolve.resolve_material`).
+    eps : sequence of float, optional
+        Thresholds ε in L* (default ``[quantize] eps``).
+    eta : float, optional
+        View-distance limit η of hemiDist (default ``[quantize] eta``).
+    out, cache : path, optional
+        Output root (``OUT/quantize/MATERIAL/``; default ``[output] dir``) and cache
+        root (default ``[output] cache_dir``).
+    figures : bool
+        Also draw the maps and k(ε) plots.
+
+    Returns
+    -------
+    dict
+        Output name → :class:`~stimuli.reduction.quantize.QuantizeResult`.
+
+    Raises
+    ------
+    PipelineError
+        A threshold that is not a finite number ≥ 0, or two materials of one output name.
+    """
+    eps = list(eps) if eps is not None else list(cfg.quantize.eps)
+    eta = eta if eta is not None else cfg.quantize.eta
+    bad = [e for e in eps if not (math.isfinite(e) and e >= 0)]
+    if bad:
+        raise PipelineError(f"--eps {bad[0]:g}: thresholds must be finite numbers >= 0")
+    if not (math.isfinite(eta) and eta >= 0):
+        raise PipelineError(f"--eta {eta:g}: must be a finite number >= 0")
+    out = Path(out) if out is not None else cfg.resolve(cfg.output.dir)
+    cache = Path(cache) if cache is not None else cfg.resolve(cfg.output.cache_dir)
+    names = [material_name(m) for m in materials]
+    if len(set(names)) != len(names):
+        raise PipelineError(f"two materials share an output name: {names}")
+    results = {}
+    for arg, name in zip(materials, names):
+        btf = resolve_material(str(arg), cfg.materials, cache)
+        t = time.perf_counter()
+        res = quantize_btf(btf, eps, eta, cache)
+        folder = write_outputs(name, res, out, figures)
+        ks = ", ".join(f"k({e:g})={k}" for e, k in zip(res.eps, res.k))
+        how = "cached" if res.from_cache else f"computed in {time.perf_counter() - t:.1f} s"
+        print(f"{name}: {btf.ni} lights x {btf.nv} views, eta={eta:g}: {ks} [{how}] -> {folder}")
+        results[name] = res
+    write_summary(results, out, figures)
+    return results
+
+
+# --------------------------------------------------------------------------- make
+def make(cfg: Config, render: bool = True) -> Path:
+    """``stimuli make`` (``make stimuli``): every configured material → statistics,
+    substitution indices, k(ε) and maps; then, if ``render``, the stimuli.
+
+    Parameters
+    ----------
+    cfg : Config
+        ``[materials] names`` and ``validation`` are the materials.
+    render : bool
+        Render every scene × material × ε and write ``manifest.csv`` and the
+        contact sheet; False stops after the indices (``--no-render``).
+
+    Returns
+    -------
+    Path
+        The output folder (``[output] dir``).
+    """
+    names = list(cfg.materials.names) + list(cfg.materials.validation)
+    out, cache = cfg.resolve(cfg.output.dir), cfg.resolve(cfg.output.cache_dir)
+    log.info("config %s: %d materials at %d texels -> %s", cfg.source, len(names),
+             cfg.materials.size, out)
+    if render:
+        scene_specs(cfg)                      # a bad scene entry fails before any work
+    rows, extra, results, entries = {}, {}, {}, []
+    for name in names:
+        label = material_name(name)
+        btf = resolve_material(name, cfg.materials, cache)
+        rows[label], extra[label] = statistics_of(cfg, name, btf)
+        res = quantize_btf(btf, cfg.quantize.eps, cfg.quantize.eta, cache)
+        entries.append(_material_entry(label, name, btf, rows[label], res))
+        write_outputs(label, res, out)
+        extra[label].update({f"k_eps{e:g}": int(k) for e, k in zip(res.eps, res.k)})
+        log.info("%s: k(eps) = %s [%s]", label, ", ".join(f"{e:g}:{k}" for e, k in
+                                                         zip(res.eps, res.k)),
+                 "cached" if res.from_cache else "computed")
+        results[label] = res
+        del btf                               # one material's images in memory at a time
+    write_summary(results, out)
+    print(format_table(rows))
+    write_csv(rows, out / "statistics.csv", extra)
+    plot_statistics(rows, out / "statistics.png")
+    log.info("wrote %s, %s and %s", out / "statistics.csv", out / "statistics.png",
+             out / "quantize")
+    if not render:
+        log.info("--no-render: stimuli not rendered")
+        return out
+    _render(cfg, entries, out, cache)
+    return out
+
+
+def _material_entry(label, name, btf, stats, res) -> MaterialEntry:
+    return MaterialEntry(label=label, source=name, btf_hash=stored_hash(btf),
+                         sigma=(stats.sigma1, stats.sigma2, stats.sigma3), eps=res.eps,
+                         indices=res.indices, k=res.k, n_images=btf.n_images,
+                         directions_key=directions_key(btf))
+
+
+def _render(cfg, entries, out, cache) -> None:
+    """Section 6's stimuli: every scene x material x eps, the manifest, the contact sheet."""
+    t0 = time.perf_counter()
+    rows = render_all(cfg, entries, out,
+                      lambda m: resolve_material(m.source, cfg.materials, cache, progress=False))
+    write_manifest(out / "manifest.csv", rows)
+    contact_sheet(rows, out, out / "contact_sheet.png", cfg.render.thumbnail)
+    log.info("wrote %s (%d stimuli) and %s in %.1f s", out / "manifest.csv", len(rows),
+             out / "contact_sheet.png", time.perf_counter() - t0)
+
+
+__all__ = ["PipelineError", "statistics_of", "stats", "synth", "quantize", "make"]
