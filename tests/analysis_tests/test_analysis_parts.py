@@ -12,7 +12,7 @@ from analysis.fitting import fit_group
 from analysis.groups import build_groups
 from analysis.observers import observer_spread, observer_summary
 from fixtures.analysis import make_study
-from stimuli.config import ConfigError
+from stimuli.configfile import ConfigError
 
 
 def test_k_at_interpolates_the_manifest_k(tmp_path):
