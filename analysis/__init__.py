@@ -2,8 +2,9 @@
 
 The computational core (pure functions of arrays):
 
-* equations 3–5 (psychometric function, 25 % threshold ε̂), the Weibull,
-  Gumbel and logistic families and their fit: :mod:`analysis.psychometric`;
+* the fit of equations 3–5 (psychometric function, 25 % threshold ε̂; the
+  Weibull, Gumbel and logistic families are :mod:`experiment.psychometric`,
+  shared with the simulated observers): :mod:`analysis.fit`;
 * confidence intervals and the deviance p-value by parametric bootstrap:
   :mod:`analysis.bootstrap`;
 * Section 7 (correlation R of σ1–σ3 with ε̂, scaling s, εσ = s·σ3) and the
@@ -24,7 +25,9 @@ The computational core (pure functions of arrays):
   :mod:`analysis.pipeline`, :mod:`analysis.cli`; settings:
   :mod:`analysis.config`;
 * simulated observers writing real session files (tests, benchmarks,
-  ``make pilot``): :mod:`analysis.synthetic`, :mod:`analysis.pilot`.
+  ``make pilot``): :mod:`analysis.synthetic`, :mod:`analysis.pilot`;
+* the image observer's constants fitted to the paper's Table 3:
+  :mod:`analysis.calibration`.
 
 Imports stay light (numpy; scipy only when a fit runs, matplotlib only when a
 figure is drawn): no renderer, no display.

@@ -9,7 +9,7 @@ options and priors, and the thresholds of the refits give percentile
 intervals.  The deviance of each refit against its own data gives the
 reference distribution for the observed deviance (its bootstrap p-value).
 
-Conventions for thresholds of refits (:func:`analysis.psychometric.threshold`):
+Conventions for thresholds of refits (:func:`experiment.psychometric.threshold`):
 "below" enters the percentiles as 0.0, "above" as +inf, "extrapolated" as
 its value; the fractions of each are reported beside the interval, so that an
 interval that reaches "below" or "above" is visible as such.
@@ -21,7 +21,7 @@ determine ψ and keeps the guess rates that 11 observers cannot exclude where
 γ̂ sits near 0 (why the classic intervals miss low, see there).
 
 Speed: every refit of a bootstrap runs in one vectorised Levenberg–Marquardt
-iteration (:meth:`analysis.psychometric._Model.lm`) started from the
+iteration (:meth:`analysis.fit.Solver.lm`) started from the
 estimate and from three other starts (:func:`extra_starts`), keeping the best;
 1000 refits of a 7-level data set take about 0.2 s on one core, ψ̄ about
 25 ms (bench/fit.py).  Results are deterministic for a given seed
@@ -41,7 +41,7 @@ bootstrap from ψ̂ on the same sets)::
     10, 6,   .05, .03          ε = 0, 3…18   7.91  −0.10  0.76  0.968  0.710   0.956     13.1    202
 
 The bounded MLE without priors has RMSE 0.92–2.02 on the same data (ratio
-0.74–0.94).  Every row's 95 % coverage lies in DESIGN.md's band 0.92–0.98
+0.74–0.94).  Every row's 95 % coverage lies in the target band 0.92–0.98
 (Monte Carlo SE about 0.007 at 0.97); the classic bootstrap falls to 0.91
 for the mid-range threshold.  When the true ε̂ lies below the smallest
 tested ε and there are no catch trials, estimates often come out "below"
@@ -59,7 +59,9 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from analysis.psychometric import STATUSES, Fit, _Model, thresholds_array
+from experiment.psychometric import STATUSES, psi, thresholds_array
+
+from analysis.fit import Fit, Solver
 
 #: Response levels of the reported thresholds (the paper's Figure 7).
 LEVELS = (0.25, 0.5, 0.75)
@@ -78,7 +80,7 @@ class ThresholdCI:
     p : float
         Response level ψ = p.
     value, status : float, str
-        The estimate from the fit itself (see :class:`analysis.psychometric.Threshold`).
+        The estimate from the fit itself (see :class:`experiment.psychometric.Threshold`).
     intervals : mapping coverage → (lo, hi)
         Percentile intervals, e.g. ``intervals[0.95]``; an end may be 0.0
         ("below") or inf ("above").
@@ -174,7 +176,7 @@ def percentile_interval(values, coverage: float) -> tuple[float, float]:
     return fix(lo), fix(hi)
 
 
-def refit(model: _Model, theta_hat: np.ndarray, K: np.ndarray, N: np.ndarray, extra_starts=None,
+def refit(model: Solver, theta_hat: np.ndarray, K: np.ndarray, N: np.ndarray, extra_starts=None,
           polish: bool = True):
     """Refit many data sets sharing the levels of ``model``; vectorised.
 
@@ -211,7 +213,7 @@ def refit(model: _Model, theta_hat: np.ndarray, K: np.ndarray, N: np.ndarray, ex
     return th, obj, conv
 
 
-def extra_starts(model: _Model, fit: Fit) -> np.ndarray:
+def extra_starts(model: Solver, fit: Fit) -> np.ndarray:
     """Starts besides the estimate: one from the data grid, one 4× steeper, one 4× shallower.
 
     With 11 observers a resampled data set often has two modes, a smooth ψ
@@ -227,7 +229,7 @@ def extra_starts(model: _Model, fit: Fit) -> np.ndarray:
     return np.clip(np.array(out), model.lo, model.hi)
 
 
-def predictive_psi(model: _Model, fit: Fit, rng, n_draws: int = 16000, dof: float = 3.0,
+def predictive_psi(model: Solver, fit: Fit, rng, n_draws: int = 16000, dof: float = 3.0,
                    natural_scale: Sequence[str] = ("gamma",)):
     """ψ̄ at the tested levels: the posterior mean of ψ(x; θ) given the data, and its effective sample size.
 
@@ -241,14 +243,14 @@ def predictive_psi(model: _Model, fit: Fit, rng, n_draws: int = 16000, dof: floa
     ψ̂ itself.
 
     The posterior is the fit's objective (likelihood × the priors of
-    :class:`~analysis.psychometric.FitOptions`) in its internal coordinates,
+    :class:`~analysis.fit.FitOptions`) in its internal coordinates,
     except that the parameters named in ``natural_scale`` take their prior
     on their own scale (Beta on γ/γ_max, i.e. with the Jacobian of the
     logit): the fit's logit-scale prior piles γ's mass at 0 exactly where the
     data say nothing, the stated Beta(1.2, 1.2) does not.  λ keeps the
     logit-scale prior by default: taking it on its own scale too lifts the
     lapse rate of ψ̄ and over-covers (0.94–0.99, against 0.947–0.98 for
-    γ alone; 300-set runs, DESIGN.md's band is 0.92–0.98).
+    γ alone; 300-set runs; the target band is 0.92–0.98).
 
     Computed by importance sampling from a multivariate t (``dof`` degrees
     of freedom) centred on the estimate in θ, scaled by the inverse of the
@@ -301,7 +303,6 @@ def predictive_psi(model: _Model, fit: Fit, rng, n_draws: int = 16000, dof: floa
 
 
 def _psi_rows(x, a, b, g, l, family):
-    from analysis.psychometric import psi
     return psi(x[None, :], a[:, None], b[:, None], g[:, None], l[:, None], family)
 
 
@@ -318,7 +319,7 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
     Parameters
     ----------
     fit : Fit
-        From :func:`analysis.psychometric.fit`.
+        From :func:`analysis.fit.fit`.
     n_boot : int
         Number of simulated data sets (≥ 1000 recommended for 95 % intervals).
     seed : int or numpy.random.Generator
@@ -357,7 +358,7 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
         raise ValueError(f"generator must be one of {GENERATORS}")
     t0 = time.perf_counter()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    model = _Model(fit.x, fit.options)
+    model = Solver(fit.x, fit.options)
     p_hat = np.clip(fit.psi(fit.x), 0.0, 1.0)
     ess, used = float("nan"), "fit"
     if generator == "predictive":

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from stimuli.config import ConfigError, check, load_toml
 
-from analysis.psychometric import FAMILIES
+from experiment.psychometric import FAMILIES
 
 #: The project's analysis configuration file, used when ``--config`` is not given.
 DEFAULT_ANALYSIS_CONFIG = Path(__file__).resolve().parent.parent / "config" / "analysis.toml"

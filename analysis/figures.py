@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from analysis.psychometric import psi
+from experiment.psychometric import psi
 
 _COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 

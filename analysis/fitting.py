@@ -2,7 +2,7 @@
 
 One job per :class:`analysis.groups.Group`:
 
-1. :func:`analysis.psychometric.compare_families` fits each configured family
+1. :func:`analysis.fit.compare_families` fits each configured family
    (the paper "tested several distributions (Weibull, Gumbel, sigmoid)") and
    names the best by AIC;
 2. the reported family (``family`` of the config, or the best) gives ε̂ at
@@ -29,7 +29,7 @@ import numpy as np
 from analysis.bootstrap import COVERAGES, LEVELS, bootstrap
 from analysis.config import AnalysisConfig
 from analysis.groups import Group
-from analysis.psychometric import compare_families
+from analysis.fit import compare_families
 
 _NAN = float("nan")
 #: A process pool pays once the jobs hold this many bootstrap refits (or this many jobs, /100).

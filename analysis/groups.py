@@ -10,7 +10,7 @@
 Trials of reduction pairs (``pair_kind`` "reduction") and the identical catch
 pairs ("identical", ε = 0) of the same conditions enter; practice trials and
 compression pairs (see :mod:`analysis.compression`) do not.  Counts come from
-:func:`analysis.psychometric.tally` (missing answers dropped and counted).
+:func:`analysis.fit.tally` (missing answers dropped and counted).
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.data import Trials
-from analysis.psychometric import tally
+from analysis.fit import tally
 
 ALL = "*"
 LEVELS = ("condition", "scene", "material", "observer-scene", "observer-condition")

@@ -11,7 +11,7 @@ samples.  Figure 9 compares εσ with the measured ε̂; εσ ≤ ε̂ is
 *conservative* (the degradation stays invisible to 75 % of observers).
 
 Inputs (DESIGN.md, "Scaling inputs"): thresholds come with the statuses of
-:func:`analysis.psychometric.threshold`.  "below" enters as 0 and
+:func:`experiment.psychometric.threshold`.  "below" enters as 0 and
 "extrapolated" as its value, as the paper did; "above" and "undefined" have
 no finite value and are left out (NaN).  ``drop_flagged=True`` leaves every
 threshold whose status is not "ok" out instead.
@@ -21,7 +21,7 @@ point/grace/grass columns (corduroy: 6.0, 9.8, 9.0 → 7.6, their mean is 8.3),
 and lies below the mean for every sample, as the 25 % point of a fit to the
 pooled data does; the paper's AVG is the fit of the data "averaged for all
 environments" (Figure 8's black curves).  Both are available: pass the
-threshold of a fit to :func:`analysis.psychometric.pool`-ed counts, or use
+threshold of a fit to :func:`analysis.fit.pool`-ed counts, or use
 :func:`mean_over_illuminations` for the arithmetic mean.
 
 Everything here is a pure function of arrays; samples are rows, named by an

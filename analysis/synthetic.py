@@ -28,17 +28,16 @@ import io
 import json
 import math
 import platform
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
 from experiment import records
+from experiment.observers.weibull import Weibull
+from experiment.psychometric import psi, threshold
 from stimuli.files import atomic_write_text
 from stimuli.manifest import write_manifest
-
-from analysis.psychometric import psi, threshold
 
 #: The paper's scenes (Section 6): the sphere under three illuminations, two more objects under grassplain.
 PAPER_SCENES = (("sphere", "point"), ("sphere", "grace"), ("sphere", "grassplain"),
@@ -55,24 +54,6 @@ NOMINAL_SD = {
 }
 PILOT_S = {"point": 0.5, "grace": 0.7, "grassplain": 0.8}
 PILOT_OBJECT = {"sphere": 1.0, "tablecloth": 1.15, "bunny": 1.4}
-
-
-@dataclass(frozen=True)
-class Weibull:
-    """Parameters of equation 3 with the Weibull F of equation 4."""
-
-    alpha: float
-    beta: float
-    gamma: float
-    lam: float
-
-    def psi(self, x):
-        return psi(x, self.alpha, self.beta, self.gamma, self.lam)
-
-    @classmethod
-    def with_threshold(cls, eps25: float, beta=2.5, gamma=0.05, lam=0.03) -> "Weibull":
-        """The ψ whose 25 % point (equation 5) is ``eps25``."""
-        return cls(eps25 / math.log((1 - gamma - lam) / (0.75 - lam)) ** (1 / beta), beta, gamma, lam)
 
 
 def sigmas_from_sd(sd: Mapping[str, Sequence[float]]) -> dict:

@@ -3,10 +3,10 @@
 For known Weibull ψ (equations 3–4) it simulates the paper's design, 11
 observers answering once per level, and on the *same* simulated data sets:
 
-A. the coverage study of our fit (analysis.psychometric.fit + the parametric
+A. the coverage study of our fit (analysis.fit.fit + the parametric
    bootstrap of analysis.bootstrap, 1000 refits): bias and RMSE of ε̂ at
    ψ = 0.25 (equation 5), coverage of the nominal 95 % and 68 % percentile
-   intervals (target 0.92–0.98 for 95 %, DESIGN.md Clarifications; Monte
+   intervals (target 0.92–0.98 for 95 %, the band the fit is held to; Monte
    Carlo SE ≈ 0.01 at 500 sets), the median 95 % width, time per fit with and
    without intervals, and two baselines on the same sets: the bounded MLE
    without our weak priors (bias, RMSE), and the classic parametric bootstrap
@@ -19,10 +19,10 @@ psignifit is set up as a lab would for this yes/no design: sigmoid
 "weibull" (its Weibull is the Gumbel of log ε, so levels are passed as log ε;
 an ε = 0 catch level goes to log(ε_min) − 5, where F ≈ 0), experiment type
 "yes/no", stimulus range the tested positive ε, η (overdispersion) fixed at 0
-(≈0.5 s per fit instead of ≈15 s; DESIGN.md).  Its point estimate is the MAP;
+(≈0.5 s per fit instead of ≈15 s).  Its point estimate is the MAP;
 its interval is the equal-tailed credible interval of ε̂25 from 2000
 posterior samples (its own ``threshold(…, return_ci=True)`` at 0.25 comes
-out inverted or raises, DESIGN.md); a sample with γ ≥ 0.25 counts as 0
+out inverted or raises); a sample with γ ≥ 0.25 counts as 0
 ("below"), as for ours.  psignifit always computes the full posterior grid, so
 its "fit" time already holds most of the interval's cost.
 
@@ -47,7 +47,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 
 from analysis.bootstrap import bootstrap  # noqa: E402
-from analysis.psychometric import fit, psi, threshold  # noqa: E402
+from analysis.fit import fit  # noqa: E402
+from experiment.psychometric import psi, threshold  # noqa: E402
 
 #: (name, alpha, beta, gamma, lambda) of the true Weibull functions.
 TRUTHS = (

@@ -38,6 +38,7 @@ from experiment import datafile
 from experiment.config import SAFE_NAME, ExperimentConfig
 from experiment.datafile import DataFileError, SessionFile
 from experiment.schedule import Trial, build_schedule, schedule_seed, session_trials, stimulus_key
+from experiment.observers.weibull import WeibullModel
 from experiment.simulate import load_model
 
 
@@ -431,7 +432,6 @@ def _write_predictions(out_dir: Path, model, model_name: str, rows) -> Path | No
     each condition's model predicts, which ``analyze`` shows beside the fitted ones."""
     if not hasattr(model, "predicted_thresholds"):
         return None
-    from experiment.simulate import WeibullModel
     # the image model knows its rows (and their image differences) already
     pred = model.predicted_thresholds(rows) if isinstance(model, WeibullModel) else model.predicted_thresholds()
     from stimuli.files import atomic_write_text

@@ -1,4 +1,4 @@
-"""Simulated observers for Section 6's yes/no task: pilots, analysis tests, recovery benchmarks.
+"""Simulated observers for Section 6's yes/no task: which model answers (pilots, analysis tests, recovery).
 
 A model turns a manifest row (one stimulus pair and its condition) into the
 probability that an observer answers "yes, I see a difference".  The runner
@@ -12,70 +12,26 @@ The interface, for any model::
     observers = model.draw_observers(n, rng)      # list, one per participant
     p = observers[k].p_yes(row)                   # row: a manifest row dict
 
-``weibull`` follows equations 3–4 of the paper per condition, with the
-parameters of ``[simulate]`` in the config and a between-observer spread of α.
-``image`` (an image-difference observer, ``experiment/image_observer.py``) is
-another engineer's part; until that module exists it is a clear error, not a
-stand-in.
+``weibull`` (:mod:`experiment.observers.weibull`) follows equations 3–4 of the
+paper per condition, with the parameters of ``[simulate]`` in the config and a
+between-observer spread of α.  ``image`` (:mod:`experiment.observers.image`)
+answers from the stimulus images, with the display geometry of the experiment
+config.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
-from dataclasses import dataclass
 
-import numpy as np
-
-from analysis.psychometric import psi
+from stimuli.config import ConfigError, load_toml
+from experiment.observers.weibull import WeibullModel
 
 MODELS = ("weibull", "image")
 
 
 class ModelError(ValueError):
     """A model that cannot be used (unknown, or not available yet)."""
-
-
-@dataclass(frozen=True)
-class WeibullObserver:
-    """One simulated observer: the condition's ψ with α scaled by ``alpha_scale``."""
-    sim: object                 # the SimulateSection
-    alpha_scale: float
-
-    def params(self, row) -> tuple[float, float, float, float]:
-        a, b, g, lam = self.sim.params_for(row["material"], row["object"], row["illumination"])
-        return a * self.alpha_scale, b, g, lam
-
-    def p_yes(self, row) -> float:
-        a, b, g, lam = self.params(row)
-        # Catch trials (identical pairs) are ε = 0: ψ(0) = γ, the guess rate.
-        eps = 0.0 if row.get("pair_kind") == "identical" else float(row["eps"])
-        return float(psi(eps, a, b, g, lam, "weibull"))
-
-
-@dataclass(frozen=True)
-class WeibullModel:
-    sim: object
-
-    observer_label = "simulated:weibull"
-
-    def draw_observers(self, n: int, rng: np.random.Generator) -> list[WeibullObserver]:
-        spread = self.sim.alpha_spread
-        scales = np.exp(rng.normal(0.0, spread, size=n)) if spread > 0 else np.ones(n)
-        return [WeibullObserver(self.sim, float(s)) for s in scales]
-
-    def predicted_thresholds(self, rows) -> dict:
-        """``{(material, object, illumination): (ε̂, status)}``: the 25 % threshold
-        (equation 5) of the median observer's ψ per condition, what a pilot's
-        analysis should recover."""
-        from analysis.psychometric import threshold
-        x_max = max((float(r["eps"]) for r in rows), default=None)
-        out = {}
-        for r in rows:
-            key = (r["material"], r["object"], r["illumination"])
-            if key not in out:
-                t = threshold(0.25, *self.sim.params_for(*key), x_max=x_max)
-                out[key] = (float(t.value), t.status)
-        return out
 
 
 def load_model(name: str, cfg, manifest_path, rows):
@@ -94,10 +50,7 @@ def load_model(name: str, cfg, manifest_path, rows):
 
 def _image_model(cfg, manifest_path, rows):
     """The image observer (issue 8) with this experiment's display geometry."""
-    import dataclasses
-
-    from stimuli.config import ConfigError, load_toml
-
+    # Lazy: the image observer pulls in scipy's FFT and ndimage, which `experiment run` never needs.
     from experiment.observers.image import ImageObserverModel, ObserverConfig
     path = cfg.resolve(cfg.simulate.observer_config)
     try:
@@ -123,3 +76,6 @@ def _image_model(cfg, manifest_path, rows):
         bar.close()
     model.observer_label = model.label
     return model
+
+
+__all__ = ["MODELS", "ModelError", "load_model"]

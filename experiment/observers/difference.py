@@ -84,7 +84,7 @@ each small patch is detected independently with a Weibull probability
 1974; Graham 1989) gives exactly this D, and p is the local psychometric
 slope (3–4 in detection data).  p → ∞ is the maximum (one salient spot
 decides), p = 1 the integrated difference; the calibration
-(:mod:`experiment.calibration`) fits p.  A large, faint difference spread over
+(:mod:`analysis.calibration`) fits p.  A large, faint difference spread over
 the object and a strong local one can thus be equally visible, and a larger
 object shows a uniform degradation more easily.  ``pooling="percentile"``
 (default q = 99: the difference that the worst 1 % of the object exceeds; linear

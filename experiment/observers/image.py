@@ -7,15 +7,15 @@ the config:
 
 1. **How different the pair looks**, d ≥ 0: the S-CIELAB difference of the two
    PNGs as the configured display shows them, pooled over the object
-   (:mod:`stimuli.image_difference`; Zhang and Wandell 1996).  Computed once per
-   pair and cached (:mod:`stimuli.difference_cache`), so 11 observers × 240
+   (:mod:`experiment.observers.difference`; Zhang and Wandell 1996).  Computed once per
+   pair and cached (:mod:`experiment.observers.difference_cache`), so 11 observers × 240
    stimuli cost 240 comparisons, and 0 on a second run.
 2. **Whether this observer says yes**: the paper's equations 3–4 with d in
    place of ε,
 
        P(yes) = γ + (1 − γ − λ) (1 − exp(−(d / α_obs)^β)),
 
-   (:func:`analysis.psychometric.psi`), with the observer's sensitivity
+   (:func:`experiment.psychometric.psi`), with the observer's sensitivity
    α_obs = α_median · exp(σ z), z ~ N(0, 1) (log-normal across the
    population: sensitivities are positive and spread multiplicatively), the
    guess rate γ and the lapse rate λ.  An identical pair has d = 0 exactly and
@@ -24,7 +24,7 @@ the config:
 Free constants: α_median, β and the pooling exponent p.  Thresholds at 25 %
 (Table 3) identify only the product of the sensitivity scale and the slope
 term — the ε at which the population curve crosses 0.25 — so the calibration
-(:mod:`experiment.calibration`) fits α_median and p with β, σ, γ, λ held at
+(:mod:`analysis.calibration`) fits α_median and p with β, σ, γ, λ held at
 their configured values; see the README ("Computational observer").  The
 defaults in ``config/observer.toml`` are placeholders until that calibration has
 been run on the rendered stimuli.
@@ -51,12 +51,14 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.psychometric import psi
 from stimuli.config import ConfigError, check, load_toml, resolve_path
+from stimuli.manifest import read_manifest
+from experiment.observers.calibration_model import (Constants, condition_curves, population_p_yes,
+                                                    predict_thresholds)
 from experiment.observers.difference_cache import DifferenceCache
 from experiment.observers.difference import (DECODES, METRICS, POOLINGS, Display, DifferenceSummary,
                                              MetricParams, pool)
-from stimuli.manifest import read_manifest
+from experiment.psychometric import psi
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OBSERVER_CONFIG = PROJECT_ROOT / "config" / "observer.toml"
@@ -80,7 +82,7 @@ class DisplayConfig:
 
 @dataclass(frozen=True)
 class MetricConfig:
-    """The image difference and its pooling (see :mod:`stimuli.image_difference`)."""
+    """The image difference and its pooling (see :mod:`experiment.observers.difference`)."""
 
     #: "scielab" (Zhang and Wandell 1996) or "flip" (NVIDIA ꟻLIP).
     name: str = field(default="scielab", metadata=check(choices=METRICS))
@@ -245,19 +247,16 @@ class ImageObserverModel:
 
     def expected_p_yes(self, row, nodes: int = 48) -> float:
         """P(yes) averaged over the population (Gauss–Hermite over z), for reports and calibration."""
-        from experiment.observers.calibration import population_p_yes
         p = self.cfg.population
         return float(population_p_yes(self.difference(row), p.alpha_median, p.alpha_log_sd, p.beta,
                                       p.guess, p.lapse, nodes))
 
-
-    def predicted_thresholds(self, method: str = "inverse") -> dict:
+    def predicted_thresholds(self) -> dict:
         """``{(material, object, illumination): (ε̂, status)}``: the 25 % thresholds this population predicts
-        for the manifest's conditions (:func:`experiment.calibration.predict_thresholds`), e.g. for the
-        analysis report of a simulated run beside σ3·s."""
-        from experiment.observers.calibration import Constants, condition_curves, predict_thresholds
+        for the manifest's conditions (:func:`experiment.observers.calibration_model.predict_thresholds`),
+        e.g. for the analysis report of a simulated run beside σ3·s."""
         rows = [r for sid, r in self.rows.items() if sid in self.summaries]
-        return predict_thresholds(condition_curves(rows, self.summaries), Constants.from_config(self.cfg), method)
+        return predict_thresholds(condition_curves(rows, self.summaries), Constants.from_config(self.cfg))
 
 
 def ppd_of(cfg=None) -> float:

@@ -5,9 +5,10 @@ import time
 import numpy as np
 import pytest
 
-from analysis import psychometric as P
+from experiment.psychometric import psi, threshold
+
 from analysis.bootstrap import bootstrap, extra_starts, percentile_interval, refit
-from analysis.psychometric import fit, psi, threshold
+from analysis.fit import Solver, fit, log_binom_coef
 
 LEVELS0 = np.array([0, 3, 6, 9, 12, 15, 18], float)
 TRUE = (10.0, 2.5, 0.05, 0.03)
@@ -51,14 +52,14 @@ def test_refits_reach_the_full_multistart_optimum():
     f = fit(*_data(3))
     rng = np.random.default_rng(9)
     K = rng.binomial(f.n.astype(int), f.psi(f.x), size=(25, len(f.x))).astype(float)
-    m = P._Model(f.x, f.options)
+    m = Solver(f.x, f.options)
     th, obj, conv = refit(m, f.theta, K, f.n, extra_starts(m, f))
     for i in range(len(K)):
         if K[i].sum() in (0, f.n.sum()):
             continue
         full = fit(f.x, K[i], f.n)
         # Same objective up to the binomial constant, which fit() adds back.
-        mine = -obj[i] + P._log_binom_coef(K[i], f.n)
+        mine = -obj[i] + log_binom_coef(K[i], f.n)
         assert mine == pytest.approx(full.logpost, abs=1e-6)
 
 
@@ -149,20 +150,19 @@ def test_recovery_and_coverage_loose_band():
 
 def test_predictive_generator_is_psi_hat_when_determined_and_leaves_the_bound_when_not():
     from analysis.bootstrap import predictive_psi
-    from analysis.psychometric import _Model
     rng = np.random.default_rng(3)
     # 1100 observers: the posterior is narrow, ψ̄ = ψ̂ to well under 1 %
     x = LEVELS0
     n = np.full(len(x), 1100)
     k = np.round(n * psi(x, *TRUE))
     f = fit(x, k, n)
-    pbar, ess = predictive_psi(_Model(f.x, f.options), f, rng)
+    pbar, ess = predictive_psi(Solver(f.x, f.options), f, rng)
     assert ess > 500 and np.max(np.abs(pbar - f.psi(x))) < 0.005
     # 11 observers, no false alarm at ε = 0: γ̂ sits near 0, ψ̄(0) keeps the rates the data allow
     n = np.full(len(x), 11)
     k = np.array([0, 1, 3, 6, 8, 10, 11])
     f = fit(x, k, n)
-    pbar, ess = predictive_psi(_Model(f.x, f.options), f, rng)
+    pbar, ess = predictive_psi(Solver(f.x, f.options), f, rng)
     assert ess >= 50 and f.gamma < 0.03 and pbar[0] > f.gamma + 0.005
     assert np.all(np.diff(pbar) > 0) and 0 < pbar[0] < pbar[-1] < 1
     r = bootstrap(f, 300, seed=1)

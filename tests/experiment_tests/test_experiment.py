@@ -303,7 +303,7 @@ def test_simulated_sessions_have_the_session_file_format(study, capsys):
     all_rows = [r for f in files for r in read_rows(f)]
     assert {r["observer"] for r in all_rows} == {"simulated:weibull"}
     # the thresholds the observers' psychometric functions imply, for the analysis report
-    from analysis.psychometric import threshold
+    from experiment.psychometric import threshold
     pred = (root / "results" / "simulated" / "model" / "predicted_thresholds.csv").read_text().splitlines()[1:]
     m, o, i, value, status, model = pred[0].split(",")
     from experiment.config import load_experiment_config

@@ -1,25 +1,13 @@
 """Calibrating the computational observer against the paper's Table 3 (its only human data here).
 
-What is predicted
------------------
-For a condition c (material × object × illumination) the manifest holds one
-pair per tested ε; the model gives each a pooled difference ``d_c(ε; p)``
-(:mod:`stimuli.image_difference`, pooling exponent p) and the population a
-mean answer curve in d,
-
-    P̄(d) = E_z[ψ(d; α_median·e^{σz}, β, γ, λ)],   z ~ N(0, 1)
-
-(:func:`population_p_yes`, Gauss–Hermite).  The predicted 25 % threshold is the
-ε where the expected proportion of "yes" answers of condition c crosses 0.25:
-the population's critical difference d* (P̄(d*) = 0.25,
-:func:`critical_difference`) carried back through d_c(ε) by log–log
-interpolation between the tested levels (:func:`invert_curve`; power-law
-extrapolation beyond them, flagged "extrapolated" above the largest level as
-the analysis flags it).  This is the exact inverse of the model's expected
-curve; equation 5 is the same inverse of a Weibull fitted to that curve, and
-``method="fit"`` computes exactly that (:func:`analysis.psychometric.fit` on the
-expected counts of ``n_virtual`` trials per level, γ and λ fixed at the
-model's, then ``Fit.threshold``) for the report.
+The model and its predicted thresholds are
+:mod:`experiment.observers.calibration_model`: the population's critical
+difference d* carried back through each condition's pooled difference d_c(ε)
+(:func:`~experiment.observers.calibration_model.predict_thresholds`).  This
+module holds what needs the published data or the fitter: Table 3
+(:func:`load_table3`), the least-squares fit of the free constants
+(:func:`calibrate`), equation 5 on a Weibull fitted to the model's expected
+curve (:func:`fit_thresholds`) and the command line.
 
 Which constants can be calibrated
 ---------------------------------
@@ -37,7 +25,8 @@ The fit
 -------
 Least squares of predicted minus published ε̂ (L* units) over the conditions
 present in both, as Table 3 prints them: "below" enters as 0.0 and
-extrapolated values as they are (DESIGN.md, Clarifications: scaling inputs);
+extrapolated values as they are (as :mod:`analysis.scaling` takes its
+thresholds; docs/architecture.md, Conventions);
 a prediction that never reaches 0.25 counts as 3 × the largest tested ε.
 Coordinates log α_median and log p (p in [0.5, 64]; logit q/100 for a
 percentile); the objective is multimodal in the pooling parameter, so it starts
@@ -48,7 +37,7 @@ standard errors of the log constants come from the Jacobian
 
 Run on real stimuli (after ``make stimuli``)::
 
-    .venv/bin/python -m experiment.calibration --manifest out/<config>/manifest.csv
+    .venv/bin/python -m analysis.calibration --manifest out/<config>/manifest.csv
 
 It prints the fitted constants as a ``config/observer.toml`` snippet, the
 residual per condition, the mean residual per object and per illumination, and
@@ -63,22 +52,28 @@ import csv
 import io
 import math
 import sys
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from scipy import optimize
 
-from analysis.psychometric import P_THRESHOLD, psi
-from experiment.observers.difference import percentile_from_bins
+from stimuli.files import atomic_write_text
+from stimuli.manifest import read_manifest
+from experiment.observers.calibration_model import (Condition, Constants, Curve, condition_curves,
+                                                    critical_difference, invert_curve, population_p_yes,
+                                                    predict_thresholds)
+from experiment.observers.difference_cache import DifferenceCache
+from experiment.observers.image import observer_config
 
-TABLE3_PATH = Path(__file__).resolve().parents[1] / "data" / "filip2008_table3.csv"
+from analysis.fit import fit
+
+#: The paper's Table 3 (package data of ``analysis``).
+TABLE3_PATH = Path(__file__).resolve().parent / "data" / "filip2008_table3.csv"
 
 #: Constants the 25 % thresholds cannot identify (see the module docstring).
 NOT_IDENTIFIED = ("beta", "alpha_log_sd", "guess", "lapse")
 FREE_CHOICES = ("alpha_median", "p", "percentile")
-
-Condition = tuple  # (material, object, illumination)
 
 
 # ----------------------------------------------------------------------------- published thresholds
@@ -100,155 +95,29 @@ def load_table3(path=TABLE3_PATH, include_average: bool = False) -> dict[Conditi
     return out
 
 
-# ----------------------------------------------------------------------------- the model's constants
+# ----------------------------------------------------------------------------- equation 5 on the expected curve
 
 
-@dataclass(frozen=True)
-class Constants:
-    alpha_median: float
-    p: float
-    beta: float
-    alpha_log_sd: float
-    guess: float
-    lapse: float
-    pooling: str = "minkowski"
-    percentile: float = 99.0
+def fit_thresholds(curves: dict[Condition, Curve], c: Constants,
+                   n_virtual: int = 1100) -> dict[Condition, tuple[float, str]]:
+    """Equation 5 on the model's expected curves: ε̂ at 0.25 of a Weibull fitted to each condition.
 
-    @classmethod
-    def from_config(cls, cfg) -> "Constants":
-        from experiment.observers.image import observer_config
-        c = observer_config(cfg)
-        pop, m = c.population, c.metric
-        return cls(pop.alpha_median, m.p, pop.beta, pop.alpha_log_sd, pop.guess, pop.lapse, m.pooling, m.percentile)
-
-
-def population_p_yes(d, alpha_median, alpha_log_sd, beta, guess, lapse, nodes: int = 48) -> np.ndarray:
-    """Mean P(yes) over log-normal observers at pooled difference(s) d (Gauss–Hermite, ``nodes`` points)."""
-    z, w = np.polynomial.hermite_e.hermegauss(nodes)
-    w = w / math.sqrt(2.0 * math.pi)
-    a = alpha_median * np.exp(alpha_log_sd * z)
-    d = np.asarray(d, float)[..., None]
-    return np.sum(psi(d, a, beta, guess, lapse) * w, axis=-1)
-
-
-def critical_difference(c: Constants, p_crit: float = P_THRESHOLD) -> float:
-    """d* with P̄(d*) = p_crit: 0 when γ ≥ p_crit, inf when 1 − λ ≤ p_crit; proportional to α_median."""
-    if c.guess >= p_crit:
-        return 0.0
-    if 1.0 - c.lapse <= p_crit:
-        return math.inf
-    f = lambda t: float(population_p_yes(math.exp(t), 1.0, c.alpha_log_sd, c.beta, c.guess, c.lapse)) - p_crit
-    return c.alpha_median * math.exp(optimize.brentq(f, -60.0, 60.0, xtol=1e-12))
-
-
-# ----------------------------------------------------------------------------- condition curves
-
-
-@dataclass
-class Curve:
-    """The pairs of one condition: tested levels (ascending) and, per level, the log-histograms of its pairs."""
-
-    levels: np.ndarray
-    logv: list = field(default_factory=list)     # per level: list of (log values, log counts, log ppd²)
-
-    def pooled(self, pooling: str = "minkowski", p: float = 4.0, q: float = 99.0) -> np.ndarray:
-        """Pooled d per level (mean over the pairs at a level)."""
-        out = np.empty(len(self.levels))
-        for i, pairs in enumerate(self.logv):
-            out[i] = np.mean([_pool_log(lv, lc, la, nb, pooling, p, q) for lv, lc, la, nb in pairs])
-        return out
-
-
-def _pool_log(lv, lc, log_area, n_below, pooling, p, q) -> float:
-    if lv.size == 0:
-        return 0.0
-    if pooling == "minkowski":
-        a = lc + p * lv
-        m = a.max()
-        return float(math.exp((m + math.log(np.exp(a - m).sum()) + log_area) / p))
-    return percentile_from_bins(lv, np.exp(lc), n_below, q)
-
-
-def condition_curves(rows, summaries) -> dict[Condition, Curve]:
-    """Group manifest rows of kind "reduction" with ε > 0 by condition; ``summaries``: stimulus_id → summary."""
-    groups: dict[Condition, dict[float, list]] = {}
-    for r in rows:
-        if r["pair_kind"] != "reduction" or not r["eps"] > 0:
-            continue
-        s = summaries[r["stimulus_id"]]
-        v, w = s.values()
-        entry = (np.log(v) if v.size else v, np.log(w) if w.size else w, -2.0 * math.log(s.ppd), s.n_below)
-        groups.setdefault((r["material"], r["object"], r["illumination"]), {}).setdefault(float(r["eps"]), []).append(entry)
-    out = {}
-    for cond, by_level in groups.items():
-        lv = sorted(by_level)
-        out[cond] = Curve(np.asarray(lv, float), [by_level[e] for e in lv])
-    return out
-
-
-def invert_curve(levels, d, d_star: float, cap_factor: float = 3.0) -> tuple[float, str]:
-    """The ε where the (interpolated) pooled difference first reaches d*, with a status.
-
-    Log–log linear between tested levels; below the first level and above the
-    last, the power law of the nearest segment ("ok" below, as a positive value
-    under the smallest tested ε is for the analysis; "extrapolated" above).
-    "below" (0.0) when d* = 0; "above" (inf) when d never grows towards d*
-    or the extrapolation exceeds ``cap_factor`` × the largest level.
+    :func:`analysis.fit.fit` on the expected counts of ``n_virtual`` trials per
+    level (ε = 0 at the guess rate, then P̄(d_c(ε)) at each tested ε), γ and λ
+    fixed at the model's, then ``Fit.threshold``: what the analysis would report
+    for a population this large, beside the exact inverse of
+    :func:`~experiment.observers.calibration_model.predict_thresholds`.
     """
-    x = np.asarray(levels, float)
-    d = np.asarray(d, float)
-    if d_star <= 0.0:
-        return 0.0, "below"
-    if not math.isfinite(d_star) or not np.any(d > 0):
-        return math.inf, "above"
-    hit = np.flatnonzero(d >= d_star)
-
-    def power(i, j, target):
-        if d[i] > 0 and d[j] > 0 and d[j] != d[i]:
-            s = math.log(d[j] / d[i]) / math.log(x[j] / x[i])
-            if s > 0:
-                return x[i] * (target / d[i]) ** (1.0 / s)
-        return math.nan
-
-    if hit.size and hit[0] == 0:
-        if len(x) == 1 or d[0] == d_star:
-            return float(x[0]), "ok"
-        e = power(0, 1, d_star)
-        if not math.isfinite(e):                  # flat or falling first segment: proportional through 0
-            e = x[0] * d_star / d[0]
-        return float(min(e, x[0])), "ok"
-    if hit.size:
-        k = int(hit[0])
-        if d[k - 1] <= 0:
-            return float(x[k - 1] + (x[k] - x[k - 1]) * d_star / d[k]), "ok"
-        return float(power(k - 1, k, d_star)), "ok"
-    pos = np.flatnonzero(d > 0)
-    e = power(pos[-2], pos[-1], d_star) if pos.size >= 2 else x[pos[-1]] * d_star / d[pos[-1]]
-    if not math.isfinite(e) or e > cap_factor * x[-1]:
-        return math.inf, "above"
-    return float(e), "extrapolated"
-
-
-def predict_thresholds(curves: dict[Condition, Curve], c: Constants, method: str = "inverse",
-                       n_virtual: int = 1100) -> dict[Condition, tuple[float, str]]:
-    """Predicted ε̂ at 0.25 per condition (see the module docstring for the two methods)."""
-    d_star = critical_difference(c)
     out = {}
     for cond, curve in curves.items():
         d = curve.pooled(c.pooling, c.p, c.percentile)
-        if method == "inverse":
-            out[cond] = invert_curve(curve.levels, d, d_star)
-        elif method == "fit":
-            from analysis.psychometric import fit
-            x = np.concatenate([[0.0], curve.levels])
-            pbar = np.concatenate([[c.guess], population_p_yes(d, c.alpha_median, c.alpha_log_sd, c.beta,
-                                                                 c.guess, c.lapse)])
-            n = np.full(len(x), float(n_virtual))
-            f = fit(x, np.round(pbar * n_virtual), n, gamma=c.guess, lam=c.lapse)
-            t = f.threshold()
-            out[cond] = (t.value, t.status)
-        else:
-            raise ValueError(f"method must be 'inverse' or 'fit', got {method!r}")
+        x = np.concatenate([[0.0], curve.levels])
+        pbar = np.concatenate([[c.guess], population_p_yes(d, c.alpha_median, c.alpha_log_sd, c.beta,
+                                                             c.guess, c.lapse)])
+        n = np.full(len(x), float(n_virtual))
+        f = fit(x, np.round(pbar * n_virtual), n, gamma=c.guess, lam=c.lapse)
+        t = f.threshold()
+        out[cond] = (t.value, t.status)
     return out
 
 
@@ -257,6 +126,8 @@ def predict_thresholds(curves: dict[Condition, Curve], c: Constants, method: str
 
 @dataclass
 class Calibration:
+    """The outcome of :func:`calibrate`: fitted constants, targets and predictions per condition, report."""
+
     constants: Constants
     free: tuple[str, ...]
     conditions: list
@@ -304,7 +175,7 @@ class Calibration:
 
     def toml(self) -> str:
         c = self.constants
-        head = "# calibrated by experiment.calibration against Filip et al. 2008, Table 3\n"
+        head = "# calibrated by analysis.calibration against Filip et al. 2008, Table 3\n"
         met = f"[metric]\npooling = \"{c.pooling}\"\n" + (f"p = {c.p:.4g}\n" if c.pooling == "minkowski"
                                                            else f"percentile = {c.percentile:.4g}\n")
         pop = f"[population]\nalpha_median = {c.alpha_median:.6g}\n"
@@ -458,7 +329,7 @@ def calibrate(curves: dict[Condition, Curve], targets: dict[Condition, tuple[flo
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiment.calibration",
+    ap = argparse.ArgumentParser(prog="python -m analysis.calibration",
                                  description="Calibrate the image observer's constants against Table 3.")
     ap.add_argument("--manifest", required=True, help="stimuli manifest.csv (from make stimuli)")
     ap.add_argument("--config", default=None, help="observer config (default config/observer.toml)")
@@ -470,11 +341,6 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="also write the report and TOML snippet to this file")
     a = ap.parse_args(argv)
 
-    from experiment.observers.image import observer_config
-    from stimuli.files import atomic_write_text
-    from experiment.observers.difference_cache import DifferenceCache
-    from stimuli.manifest import read_manifest
-
     cfg = observer_config(a.config)
     rows = read_manifest(a.manifest)
     cache = DifferenceCache(cfg.resolve(cfg.cache_dir))
@@ -483,7 +349,7 @@ def main(argv=None) -> int:
     print(file=sys.stderr)
     curves = condition_curves(rows, summaries)
     cal = calibrate(curves, load_table3(a.targets), Constants.from_config(cfg), free=a.free, drop=tuple(a.drop))
-    fit_pred = predict_thresholds({c: curves[c] for c in cal.conditions}, cal.constants, method="fit")
+    fit_pred = fit_thresholds({c: curves[c] for c in cal.conditions}, cal.constants)
     text = cal.report() + "\n\nequation 5 on the expected curves (Weibull fit, γ and λ fixed):\n" + "\n".join(
         f"  {'/'.join(c)}: {fit_pred[c][0]:.2f} ({fit_pred[c][1]})" for c in cal.conditions) + \
         "\n\n# paste into config/observer.toml:\n" + cal.toml()
@@ -491,6 +357,10 @@ def main(argv=None) -> int:
     if a.out:
         atomic_write_text(a.out, text + "\n")
     return 0
+
+
+__all__ = ["TABLE3_PATH", "NOT_IDENTIFIED", "FREE_CHOICES", "load_table3", "fit_thresholds", "Calibration",
+           "calibrate", "main"]
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,13 +1,15 @@
-"""experiment.calibration: the observer's free constants fitted to 25 % thresholds (Table 3)."""
+"""analysis.calibration: the observer's free constants fitted to 25 % thresholds (Table 3)."""
 import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from experiment.observers import calibration as C
-from experiment.observers.image import DisplayConfig, ImageObserverModel, ObserverConfig
 from stimuli.manifest import read_manifest
+from experiment.observers import calibration_model as M
+from experiment.observers.image import DisplayConfig, ImageObserverModel, ObserverConfig
+
+from analysis import calibration as C
 from fixtures.pairs import write_synthetic_manifest
 
 
@@ -18,10 +20,11 @@ def setup(tmp_path_factory):
     cfg = ObserverConfig(display=DisplayConfig(screen_width_px=400), cache_dir=str(root / "cache"))
     rows = read_manifest(manifest)
     model = ImageObserverModel(cfg, manifest, rows)
-    return manifest, cfg, rows, C.condition_curves(rows, model.summaries)
+    return manifest, cfg, rows, M.condition_curves(rows, model.summaries)
 
 
 def test_table3_data_file():
+    assert C.TABLE3_PATH.is_file() and C.TABLE3_PATH.parent.name == "data"
     t = C.load_table3()
     assert len(t) == 40                                     # 8 materials x 5 object/illumination columns
     assert t[("alu", "bunny", "grassplain")] == (25.4, "extrapolated")
@@ -32,43 +35,14 @@ def test_table3_data_file():
     assert len(avg) == 48 and avg[("alu", "sphere", "average")][0] == 13.1
 
 
-def test_population_curve():
-    pc = lambda d, a=2.0: C.population_p_yes(d, a, 0.3, 3.0, 0.05, 0.02)
-    assert pc(0.0) == pytest.approx(0.05, abs=1e-15)
-    assert pc(1e6) == pytest.approx(0.98)
-    d = np.linspace(0, 10, 50)
-    assert np.all(np.diff(pc(d)) > 0)
-    # the population curve is flatter than one observer's (sensitivities spread)
-    from analysis.psychometric import psi
-    assert pc(4.0) < psi(4.0, 2.0, 3.0, 0.05, 0.02)
-    c = C.Constants(2.0, 4.0, 3.0, 0.3, 0.05, 0.02)
-    ds = C.critical_difference(c)
-    assert pc(ds) == pytest.approx(0.25, abs=1e-9)
-    assert C.critical_difference(dataclasses.replace(c, alpha_median=6.0)) == pytest.approx(3 * ds)
-    assert C.critical_difference(dataclasses.replace(c, guess=0.3)) == 0.0
-
-
-def test_invert_curve_is_exact_for_power_laws():
-    x = np.array([3.0, 6.0, 9.0, 12.0, 15.0, 18.0])
-    d = 0.2 * x ** 1.7
-    for e_true in (1.5, 4.0, 10.0, 17.0):
-        e, st = C.invert_curve(x, d, 0.2 * e_true ** 1.7)
-        assert e == pytest.approx(e_true, rel=1e-12) and st == "ok"
-    e, st = C.invert_curve(x, d, 0.2 * 25.0 ** 1.7)
-    assert e == pytest.approx(25.0) and st == "extrapolated"
-    assert C.invert_curve(x, d, 0.2 * 80.0 ** 1.7) == (math.inf, "above")
-    assert C.invert_curve(x, d, 0.0) == (0.0, "below")
-    assert C.invert_curve(x, np.zeros(6), 1.0) == (math.inf, "above")
-
-
 def test_calibration_recovers_known_constants(setup):
     _, cfg, _, curves = setup
-    true = dataclasses.replace(C.Constants.from_config(cfg), alpha_median=1.3, p=3.0)
-    targets = C.predict_thresholds(curves, true)
+    true = dataclasses.replace(M.Constants.from_config(cfg), alpha_median=1.3, p=3.0)
+    targets = M.predict_thresholds(curves, true)
     assert len(targets) == 18 and all(s == "ok" for _, s in targets.values())
     spread = [v for v, _ in targets.values()]
     assert max(spread) > 1.8 * min(spread)                  # the conditions differ
-    start = C.Constants.from_config(cfg)                    # alpha 2, p 4: away from the truth
+    start = M.Constants.from_config(cfg)                    # alpha 2, p 4: away from the truth
     cal = C.calibrate(curves, targets, start)
     assert cal.constants.alpha_median == pytest.approx(1.3, rel=1e-3)
     assert cal.constants.p == pytest.approx(3.0, rel=1e-3)
@@ -88,16 +62,16 @@ def test_calibration_recovers_known_constants(setup):
 
 def test_unidentified_constants_are_refused(setup):
     _, cfg, _, curves = setup
-    targets = C.predict_thresholds(curves, C.Constants.from_config(cfg))
+    targets = M.predict_thresholds(curves, M.Constants.from_config(cfg))
     with pytest.raises(ValueError, match="not identified"):
-        C.calibrate(curves, targets, C.Constants.from_config(cfg), free=("alpha_median", "beta"))
+        C.calibrate(curves, targets, M.Constants.from_config(cfg), free=("alpha_median", "beta"))
 
 
 def test_percentile_pooling_can_be_calibrated(setup):
     _, cfg, _, curves = setup
-    base = dataclasses.replace(C.Constants.from_config(cfg), pooling="percentile")
+    base = dataclasses.replace(M.Constants.from_config(cfg), pooling="percentile")
     true = dataclasses.replace(base, alpha_median=1.1, percentile=95.0)
-    targets = C.predict_thresholds(curves, true)
+    targets = M.predict_thresholds(curves, true)
     cal = C.calibrate(curves, targets, base, free=("alpha_median",))
     assert cal.constants.percentile == 99.0 and cal.rmse > 0     # q fixed and wrong: a misfit remains
     cal = C.calibrate(curves, targets, dataclasses.replace(base, percentile=90.0), free=("alpha_median", "percentile"))
@@ -106,17 +80,17 @@ def test_percentile_pooling_can_be_calibrated(setup):
 
 def test_equation_5_on_the_expected_curve_agrees_with_the_exact_inverse(setup):
     _, cfg, _, curves = setup
-    c = dataclasses.replace(C.Constants.from_config(cfg), alpha_median=1.3, p=3.0)
-    inv = C.predict_thresholds(curves, c)
-    fit = C.predict_thresholds(curves, c, method="fit")
+    c = dataclasses.replace(M.Constants.from_config(cfg), alpha_median=1.3, p=3.0)
+    inv = M.predict_thresholds(curves, c)
+    fit = C.fit_thresholds(curves, c)
     for k in inv:
         assert fit[k][0] == pytest.approx(inv[k][0], rel=0.15), k
 
 
 def test_command_line(setup, tmp_path, capsys):
     manifest, cfg, _, curves = setup
-    true = dataclasses.replace(C.Constants.from_config(cfg), alpha_median=1.7, p=2.5)
-    targets = C.predict_thresholds(curves, true)
+    true = dataclasses.replace(M.Constants.from_config(cfg), alpha_median=1.7, p=2.5)
+    targets = M.predict_thresholds(curves, true)
     tfile = tmp_path / "targets.csv"
     tfile.write_text("# synthetic\nmaterial,object,illumination,eps_hat,status\n" + "".join(
         f"{m},{o},{i},{v!r},{s}\n" for (m, o, i), (v, s) in targets.items()))

@@ -1,24 +1,11 @@
-"""Psychometric functions, equation 5 and their binomial maximum-likelihood fit (Sections 6–7).
+"""The binomial maximum-likelihood fit of the psychometric function (Sections 6–7).
 
-The paper models the proportion of "yes, I see a difference" answers at
-degradation ε (the luminance threshold of Section 5) by its equation 3,
-
-    ψ(x; α, β, γ, λ) = γ + (1 − γ − λ) F(x; α, β),
-
-with γ the guess (false-alarm) rate, λ the miss (lapse) rate and, in its
-equation 4, the Weibull ``F(x) = 1 − exp(−(x/α)^β)``.  The 25 % threshold of
-equation 5 is the inverse at ψ = 0.25,
-
-    ε̂_{p=0.25} = α · [ ln((1 − γ − λ) / (1 − 0.25 − λ)) ]^{1/β},
-
-which is 0 at γ = 0.25 and undefined for γ > 0.25.  The paper "tested several
-distributions (Weibull, Gumbel, sigmoid)" and kept the Weibull; all three are
-offered here (:data:`FAMILIES`) in the same γ + (1 − γ − λ)F form:
-
-* ``weibull``  (default): F = 1 − exp(−(x/α)^β), α > 0 scale, β > 0 shape, x ≥ 0;
-* ``gumbel``   (linear-x Gumbel, i.e. the Weibull of exp x):
-  F = 1 − exp(−exp((x − α)/β)), α location, β > 0 scale;
-* ``logistic`` (the paper's "sigmoid"): F = 1 / (1 + exp(−(x − α)/β)).
+The function itself, equation 3 ψ(x; α, β, γ, λ) = γ + (1 − γ − λ) F(x; α, β)
+with the Weibull of equation 4 and the Gumbel and logistic alternatives
+(:data:`~experiment.psychometric.FAMILIES`), and its 25 % threshold, equation 5,
+are :mod:`experiment.psychometric`, shared with the simulated observers; this
+module fits them to counts and reads the thresholds of the fit back through
+:func:`experiment.psychometric.threshold`.
 
 Fitting (:func:`fit`)
 ---------------------
@@ -91,15 +78,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-#: The offered families of F; the first is the default (the paper's choice).
-FAMILIES = ("weibull", "gumbel", "logistic")
-
-#: Threshold statuses (see :func:`threshold`).
-STATUSES = ("ok", "below", "above", "extrapolated", "undefined")
-_OK, _BELOW, _ABOVE, _EXTRAP, _UNDEF = range(5)
-
-#: The paper's criterion: the ε that only 25 % of observers detect (Section 7).
-P_THRESHOLD = 0.25
+from experiment.psychometric import FAMILIES, P_THRESHOLD, Threshold, expit, log_expit, psi, threshold
 
 # Box bounds of the internal coordinates (levels divided by their maximum).
 _LOGIT_BOUND = 25.0           # expit(−25) ≈ 1.4e−11: "at the bound" long before this
@@ -170,27 +149,6 @@ class FitOptions:
 
 
 # ----------------------------------------------------------------------------- results
-
-
-@dataclass(frozen=True)
-class Threshold:
-    """A threshold of a fitted ψ: the value and how to read it.
-
-    ``status`` is ``"ok"``; ``"below"`` when ψ already reaches p at ε = 0
-    (γ ≥ p for the Weibull; value 0.0 as the paper prints it);
-    ``"above"`` when ψ never reaches p (p ≥ 1 − λ; value inf);
-    ``"extrapolated"`` when the value lies beyond the largest tested ε;
-    ``"undefined"`` (value NaN) when there is no fit.  A positive value below
-    the smallest tested ε is "ok" (the paper prints 1.7 with ε ≥ 3 tested):
-    ψ(0) = γ anchors the Weibull there, more firmly with ε = 0 trials.
-    """
-
-    value: float
-    status: str
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
 
 
 @dataclass(frozen=True)
@@ -271,128 +229,6 @@ class Fit:
             return Threshold(float("nan"), "undefined")
         return threshold(p, self.alpha, self.beta, self.gamma, self.lam, self.family,
                          x_max=float(self.x.max()))
-
-
-# ----------------------------------------------------------------------------- ψ and its inverse
-
-
-def _expit(u):
-    return 0.5 * (1.0 + np.tanh(0.5 * u))      # no overflow warning for large |u|
-
-
-def _log_expit(u):
-    return -np.logaddexp(0.0, -u)
-
-
-def _F(x, alpha, beta, family):
-    x = np.asarray(x, float)
-    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-        if family == "weibull":
-            return -np.expm1(-np.power(np.maximum(x, 0.0) / alpha, beta))
-        w = (x - alpha) / beta
-        if family == "gumbel":
-            return -np.expm1(-np.exp(np.minimum(w, 700.0)))
-        if family == "logistic":
-            return _expit(w)
-    raise ValueError(f"unknown family {family!r}")
-
-
-def psi(x, alpha, beta, gamma, lam, family: str = "weibull") -> np.ndarray:
-    """Equation 3, ψ = γ + (1 − γ − λ) F(x; α, β), for any of :data:`FAMILIES`.
-
-    Parameters
-    ----------
-    x : array_like
-        Stimulus levels ε (≥ 0 for the Weibull).
-    alpha, beta : float
-        Weibull scale and shape (eq. 4), or location and scale of gumbel/logistic.
-    gamma, lam : float
-        Guess and lapse rates.
-    """
-    return gamma + (1.0 - gamma - lam) * _F(x, alpha, beta, family)
-
-
-def psi_inverse(p, alpha, beta, gamma, lam, family: str = "weibull") -> np.ndarray:
-    """The raw inverse of equation 3: x with ψ(x) = p, NaN where no real x exists.
-
-    For the Weibull this is equation 5 generalised to any p,
-    x = α [ln((1 − γ − λ)/(1 − p − λ))]^{1/β}; it may be negative for
-    gumbel/logistic.  :func:`threshold` adds the statuses.
-    """
-    val, _ = _inverse(np.asarray(p, float), alpha, beta, gamma, lam, family)
-    return val
-
-
-def _inverse(p, alpha, beta, gamma, lam, family):
-    """(x, code) with code _BELOW where f ≤ 0, _ABOVE where f ≥ 1, NaN x there."""
-    p, alpha, beta, gamma, lam = np.broadcast_arrays(*(np.asarray(a, float) for a in (p, alpha, beta, gamma, lam)))
-    c = 1.0 - gamma - lam
-    rest = 1.0 - p - lam                       # 1 − F at the threshold, times c
-    code = np.zeros(p.shape, int)
-    code[p <= gamma] = _BELOW
-    code[rest <= 0] = _ABOVE
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        # −ln(1 − f) with f = (p − γ)/c, written as log1p so that γ → p keeps its digits.
-        r = np.log1p((p - gamma) / rest)
-        if family == "weibull":
-            x = alpha * np.exp(np.log(r) / beta)                     # equation 5
-        elif family == "gumbel":
-            x = alpha + beta * np.log(r)
-        elif family == "logistic":
-            f = (p - gamma) / c
-            x = alpha + beta * (np.log(f) - np.log1p(-f))
-        else:
-            raise ValueError(f"unknown family {family!r}")
-    x = np.where(code == _OK, x, np.nan)
-    bad = (code == _OK) & ~np.isfinite(x)
-    code = np.where(bad & (x > 0), _ABOVE, code)
-    return x, code
-
-
-def _classify(x, code, x_max):
-    """Apply the reporting conventions to raw inverses: below → 0, above → inf."""
-    code = np.array(code)
-    x = np.array(x, float)
-    code[(code == _OK) & np.isnan(x)] = _UNDEF
-    code[(code == _OK) & (x <= 0)] = _BELOW      # ε cannot be negative (gumbel/logistic)
-    code[(code == _OK) & ~np.isfinite(x)] = _ABOVE
-    if x_max is not None:
-        code[(code == _OK) & (x > x_max)] = _EXTRAP
-    x[code == _BELOW] = 0.0
-    x[code == _ABOVE] = np.inf
-    return x, code
-
-
-def threshold(p, alpha, beta, gamma, lam, family: str = "weibull", x_max: float | None = None) -> Threshold:
-    """ε at which ψ = p, equation 5 of the paper for the Weibull and p = 0.25.
-
-    ``ε̂ = α [ln((1 − γ − λ)/(1 − p − λ))]^{1/β}``: 0 at γ = p; for γ > p
-    it is undefined and reported as ``"below"`` the tested range with value 0.0
-    (as the paper's Table 3 prints it; γ = p exactly also gives 0.0 "below").
-    ``"above"`` (value inf) when ψ never reaches p, i.e. p ≥ 1 − λ.
-    ``"extrapolated"`` when the value exceeds ``x_max``, the largest tested ε
-    (the paper prints such values, e.g. 25.4).  For gumbel/logistic a
-    negative root is "below" too.
-
-    Returns
-    -------
-    Threshold
-    """
-    if any(not np.isfinite(v) for v in (alpha, beta, gamma, lam)):
-        return Threshold(float("nan"), "undefined")
-    x, code = _inverse(p, alpha, beta, gamma, lam, family)
-    x, code = _classify(x, code, x_max)
-    return Threshold(float(x), STATUSES[int(code)])
-
-
-def thresholds_array(p, alpha, beta, gamma, lam, family: str = "weibull", x_max=None):
-    """Vectorised :func:`threshold`: (values, status codes) arrays; codes index :data:`STATUSES`."""
-    x, code = _inverse(p, alpha, beta, gamma, lam, family)
-    finite = np.isfinite(np.asarray(alpha, float)) & np.isfinite(np.asarray(gamma, float))
-    x, code = _classify(x, code, x_max)
-    code = np.where(np.broadcast_to(finite, code.shape), code, _UNDEF)
-    x = np.where(code == _UNDEF, np.nan, x)
-    return x, code
 
 
 # ----------------------------------------------------------------------------- data handling
@@ -486,20 +322,59 @@ def _sat_loglik(k, n):
     return _binom_ll(k, n, np.divide(k, n))
 
 
-def _log_binom_coef(k, n) -> float:
+def log_binom_coef(k, n) -> float:
+    """Σ log C(n, k) over the levels: what turns the core log-likelihood of :class:`Solver` into
+    :attr:`Fit.loglik` (and its objective into :attr:`Fit.logpost`)."""
     return float(sum(math.lgamma(a + 1) - math.lgamma(b + 1) - math.lgamma(a - b + 1) for a, b in zip(n, k)))
 
 
 # ----------------------------------------------------------------------------- the vectorised core
 
 
-class _Model:
-    """Log posterior of equation 3 and its derivatives for a batch of data sets.
+class Solver:
+    """The fitting solver: log posterior of equation 3, its derivatives and its optimisers, for a batch.
+
+    :func:`fit` builds one for the levels of a data set and runs
+    :meth:`starts`, :meth:`lm` and :meth:`polish`; :mod:`analysis.bootstrap`
+    builds one for a fit's levels and refits all its samples in one
+    :meth:`lm` call.  All data sets of a batch share the levels ``x``; counts
+    come as arrays K, N of shape (B, L), one row per data set.
 
     Internal coordinates θ = (t0, t1, u, v): t0 = log α' (Weibull) or α'
     (gumbel/logistic), t1 = log β (Weibull) or log β', u, v the logits of
-    γ/γ_max and λ/λ_max; primes are in units of the largest level.  All data
-    sets of a batch share the levels ``x``.
+    γ/γ_max and λ/λ_max; primes are in units of the largest level.  Every
+    coordinate has a box ``[lo, hi]`` (see the module docstring); a fixed γ
+    or λ (``FitOptions.gamma``/``lam``) is not ``free``.
+
+    Parameters
+    ----------
+    x : array_like
+        The tested levels ε (sorted, as :func:`fit` passes them).
+    opts : FitOptions
+        Family, fixed rates, bounds and priors.
+    hessian : {"exact", "fisher"}
+        Curvature used by :meth:`evaluate`: the observed Hessian (default,
+        quadratic convergence) or the expected information.
+
+    Attributes
+    ----------
+    scale : float
+        The largest |level|, the unit of the internal coordinates.
+    lo, hi : ndarray (4,)
+        The box of θ.
+    free : ndarray of bool (4,)
+        Which coordinates are fitted.
+
+    Methods
+    -------
+    natural(theta), to_theta(alpha, beta, gamma, lam)
+        θ ↔ the parameters of equation 3 in data units.
+    evaluate(theta, K, N)
+        Objective (−log posterior), gradient and Hessian per row.
+    loglik(theta, K, N), log_prior(theta)
+        The two parts of the log posterior (constants left out).
+    starts(k, n), lm(theta0, K, N), polish(theta, K, N)
+        Starting grid, vectorised damped Newton, L-BFGS-B polish.
     """
 
     def __init__(self, x, opts: FitOptions, hessian: str = "exact"):
@@ -543,8 +418,8 @@ class _Model:
         else:
             alpha = theta[:, 0] * self.scale
             beta = np.exp(theta[:, 1]) * self.scale
-        gamma = o.gamma_max * _expit(theta[:, 2]) if o.gamma is None else np.full(len(theta), float(o.gamma))
-        lam = o.lam_max * _expit(theta[:, 3]) if o.lam is None else np.full(len(theta), float(o.lam))
+        gamma = o.gamma_max * expit(theta[:, 2]) if o.gamma is None else np.full(len(theta), float(o.gamma))
+        lam = o.lam_max * expit(theta[:, 3]) if o.lam is None else np.full(len(theta), float(o.lam))
         return alpha, beta, gamma, lam
 
     def to_theta(self, alpha, beta, gamma, lam):
@@ -596,15 +471,15 @@ class _Model:
 
             if o.gamma is None:
                 u = theta[:, 2:3]
-                lg = math.log(o.gamma_max) + _log_expit(u)
-                dg = np.exp(lg) * _expit(-u)                   # dγ/du
+                lg = math.log(o.gamma_max) + log_expit(u)
+                dg = np.exp(lg) * expit(-u)                   # dγ/du
             else:
                 lg = np.full((B, 1), math.log(o.gamma) if o.gamma > 0 else -np.inf)
                 dg = np.zeros((B, 1))
             if o.lam is None:
                 v = theta[:, 3:4]
-                ll = math.log(o.lam_max) + _log_expit(v)
-                dl = np.exp(ll) * _expit(-v)
+                ll = math.log(o.lam_max) + log_expit(v)
+                dl = np.exp(ll) * expit(-v)
             else:
                 ll = np.full((B, 1), math.log(o.lam) if o.lam > 0 else -np.inf)
                 dl = np.zeros((B, 1))
@@ -664,12 +539,12 @@ class _Model:
             h = 1.0 - np.exp(np.minimum(w, 700.0))
         if o.gamma is None:
             u = theta[:, 2:3]
-            guu = dg * (_expit(-u) - _expit(u))
+            guu = dg * (expit(-u) - expit(u))
         else:
             guu = np.zeros_like(dg)
         if o.lam is None:
             v = theta[:, 3:4]
-            lvv = dl * (_expit(-v) - _expit(v))
+            lvv = dl * (expit(-v) - expit(v))
         else:
             lvv = np.zeros_like(dl)
         H = np.zeros(w.shape[:1] + (4, 4))
@@ -699,9 +574,9 @@ class _Model:
         for j, fixed, (a, b) in ((2, o.gamma, o.gamma_prior), (3, o.lam, o.lam_prior)):
             if fixed is None:
                 t = theta[:, j]
-                lp += (a - 1) * _log_expit(t) + (b - 1) * _log_expit(-t)
-                gp[:, j] = (a - 1) * _expit(-t) - (b - 1) * _expit(t)
-                hp[:, j] = (a + b - 2) * _expit(t) * _expit(-t)
+                lp += (a - 1) * log_expit(t) + (b - 1) * log_expit(-t)
+                gp[:, j] = (a - 1) * expit(-t) - (b - 1) * expit(t)
+                hp[:, j] = (a + b - 2) * expit(t) * expit(-t)
         sp = o.slope_prior_for_family()
         if sp is not None:
             mu, sd = sp
@@ -846,7 +721,7 @@ def fit(x, k, n, family: str | None = None, *, options: FitOptions | None = None
         Levels ε, "yes" counts, trial counts.  Levels with a NaN anywhere or
         n = 0 are dropped (flag ``dropped_levels``); repeated levels are merged.
     family : str, optional
-        One of :data:`FAMILIES` (default ``"weibull"``, equation 4).
+        One of :data:`~experiment.psychometric.FAMILIES` (default ``"weibull"``, equation 4).
     options : FitOptions, optional
     **overrides
         Fields of :class:`FitOptions` (e.g. ``gamma=0.0`` to fix γ).
@@ -883,7 +758,7 @@ def fit(x, k, n, family: str | None = None, *, options: FitOptions | None = None
     if opts.family == "weibull" and opts.gamma == 0 and x[0] == 0 and k[0] > 0:
         return _nan_fit(x, k, n, opts, "gamma fixed at 0 but 'yes' answers at epsilon = 0", flags)
 
-    model = _Model(x, opts)
+    model = Solver(x, opts)
     starts = model.starts(k, n)
     th, obj, conv = model.lm(starts, k[None, :], n[None, :])
     best = int(np.argmin(obj))
@@ -898,8 +773,8 @@ def _finish(model, theta, obj, converged, x, k, n, opts, flags):
     alpha, beta, gamma, lam = (float(v[0]) for v in model.natural(theta))
     ll_core = float(model.loglik(theta, k[None, :], n[None, :])[0])
     dev = 2 * (_sat_loglik(k, n) - ll_core)
-    loglik = ll_core + _log_binom_coef(k, n)
-    logpost = -obj + _log_binom_coef(k, n)
+    loglik = ll_core + log_binom_coef(k, n)
+    logpost = -obj + log_binom_coef(k, n)
     lr = isotonic_lr(x, k, n)
     flags = list(flags)
     if lr > _NONMONO_CRIT:
@@ -961,6 +836,5 @@ def compare_families(x, k, n, families: Sequence[str] = FAMILIES, criterion: str
     return Comparison(best, criterion, fits, scores)
 
 
-__all__ = ["FAMILIES", "STATUSES", "P_THRESHOLD", "FitOptions", "Fit", "Threshold", "Comparison",
-           "psi", "psi_inverse", "threshold", "thresholds_array", "fit", "compare_families",
-           "tally", "pool", "isotonic_lr"]
+__all__ = ["FitOptions", "Fit", "Solver", "Comparison", "fit", "compare_families", "tally", "pool",
+           "isotonic_lr", "log_binom_coef"]

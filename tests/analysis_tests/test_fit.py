@@ -1,4 +1,4 @@
-"""analysis.psychometric: equation 3–5, the three families, the fit and its flags."""
+"""analysis.fit: the fit of equation 3 in the three families, its solver, its flags."""
 import math
 import subprocess
 import sys
@@ -6,8 +6,10 @@ import sys
 import numpy as np
 import pytest
 
-from analysis import psychometric as P
-from analysis.psychometric import FAMILIES, FitOptions, fit, psi, psi_inverse, threshold
+from experiment.psychometric import FAMILIES, psi, threshold
+
+from analysis import fit as P
+from analysis.fit import FitOptions, Solver, fit
 
 LEVELS0 = np.array([0, 3, 6, 9, 12, 15, 18], float)
 TRUE = dict(alpha=10.0, beta=2.5, gamma=0.05, lam=0.03)
@@ -18,61 +20,6 @@ TRUE_FAM = {"weibull": (10.0, 2.5), "gumbel": (10.0, 3.0), "logistic": (9.0, 2.0
 def expected_counts(x, n, a, b, g, l, family="weibull"):
     """Noise-free data: k = n·ψ rounded, so a large n recovers ψ to ~1/n."""
     return np.round(n * psi(x, a, b, g, l, family))
-
-
-# ----------------------------------------------------------------------------- equation 5
-
-
-def test_equation5_closed_form():
-    a, b, g, l = 10.0, 2.5, 0.05, 0.03
-    t = threshold(0.25, a, b, g, l)
-    assert t.status == "ok"
-    assert t.value == pytest.approx(a * math.log((1 - g - l) / (1 - 0.25 - l)) ** (1 / b), rel=1e-14)
-    assert psi(t.value, a, b, g, l) == pytest.approx(0.25, abs=1e-14)
-    for p in (0.5, 0.75):
-        tp = threshold(p, a, b, g, l)
-        assert tp.value == pytest.approx(a * math.log((1 - g - l) / (1 - p - l)) ** (1 / b), rel=1e-14)
-
-
-def test_equation5_gamma_at_and_above_criterion():
-    t = threshold(0.25, 10, 2.5, 0.25, 0.03)
-    assert t.value == 0.0 and t.status == "below"          # eq. 5 is exactly 0 at γ = 0.25
-    t = threshold(0.25, 10, 2.5, 0.3, 0.03)
-    assert t.value == 0.0 and t.status == "below"          # undefined: the paper prints 0.0
-    # Just above γ = 0.25: small but positive, computed without cancellation (log1p).
-    t = threshold(0.25, 10, 2.5, 0.25 - 1e-9, 0.03)
-    assert t.status == "ok" and 0 < t.value < 1e-2
-    expect = 10 * (1e-9 / 0.72) ** (1 / 2.5)
-    assert t.value == pytest.approx(expect, rel=1e-6)
-
-
-def test_threshold_above_and_extrapolated():
-    t = threshold(0.75, 10, 2.5, 0.05, 0.3)                # ψ tops out at 0.7
-    assert t.status == "above" and t.value == math.inf
-    t = threshold(0.25, 40, 2.5, 0.05, 0.03, x_max=18.0)   # like the paper's 25.4
-    assert t.status == "extrapolated" and t.value > 18
-    assert threshold(0.25, float("nan"), 2, 0.1, 0.1).status == "undefined"
-
-
-@pytest.mark.parametrize("family", FAMILIES)
-def test_inverse_round_trip(family):
-    a, b = TRUE_FAM[family]
-    for p in (0.2, 0.25, 0.5, 0.75, 0.9):
-        x = psi_inverse(p, a, b, 0.1, 0.05, family)
-        assert psi(x, a, b, 0.1, 0.05, family) == pytest.approx(p, abs=1e-12)
-    vals, codes = P.thresholds_array(np.array([0.05, 0.25, 0.97]), a, b, 0.1, 0.05, family)
-    assert [P.STATUSES[c] for c in codes] == ["below", "ok", "above"]
-
-
-def test_families_share_equation3_form():
-    x = np.linspace(0, 30, 61)
-    for fam in FAMILIES:
-        a, b = TRUE_FAM[fam]
-        y = psi(x, a, b, 0.1, 0.05, fam)
-        assert np.all(np.diff(y) >= 0) and y[-1] <= 0.95 + 1e-12 and y[0] >= 0.1 - 1e-12
-    assert psi(0.0, 10, 2.5, 0.1, 0.05) == pytest.approx(0.1)   # Weibull: ψ(0) = γ
-    # F of the Weibull is eq. 4.
-    assert psi(7.0, 10, 2.5, 0, 0) == pytest.approx(1 - math.exp(-(0.7 ** 2.5)))
 
 
 # ----------------------------------------------------------------------------- the objective
@@ -86,7 +33,7 @@ def test_analytic_gradient(family, fixed):
     n = np.full(7, 11.0)
     if fixed.get("gamma") == 0.0:
         k[0] = 0
-    m = P._Model(x, FitOptions(family=family, slope_prior=(1.0, 1.0), **fixed))
+    m = Solver(x, FitOptions(family=family, slope_prior=(1.0, 1.0), **fixed))
     rng = np.random.default_rng(3)
     th = m.starts(k, n)[:5] + rng.normal(0, 0.3, (5, 4))
     K, N = np.broadcast_to(k, (5, 7)), np.broadcast_to(n, (5, 7))
@@ -106,7 +53,7 @@ def test_exact_hessian(family, fixed):
     x = LEVELS0 if family == "weibull" else LEVELS0 - 2.0
     k = np.array([0, 2, 4, 6, 9, 10, 11], float)
     n = np.full(7, 11.0)
-    m = P._Model(x, FitOptions(family=family, **fixed))
+    m = Solver(x, FitOptions(family=family, **fixed))
     th = m.starts(k, n)[:5] + np.random.default_rng(4).normal(0, 0.3, (5, 4))
     K, N = np.broadcast_to(k, (5, 7)), np.broadcast_to(n, (5, 7))
     _, _, H = m.evaluate(th, K, N)
@@ -119,7 +66,7 @@ def test_exact_hessian(family, fixed):
     scale = 1 + np.abs(H[:, fr][:, :, fr])
     assert np.all(np.abs((num - H)[:, fr][:, :, fr]) / scale < 1e-5)
     # Newton on the exact Hessian does at least as well as Fisher scoring, which stalls.
-    mf = P._Model(x, FitOptions(family=family, **fixed), hessian="fisher")
+    mf = Solver(x, FitOptions(family=family, **fixed), hessian="fisher")
     a, conv = m.lm(th, K, N, max_iter=500)[1:]
     b = mf.lm(th, K, N, max_iter=500)[1]
     assert np.all(a <= b + 1e-6) and conv.all()
@@ -127,7 +74,7 @@ def test_exact_hessian(family, fixed):
 
 def test_log_space_likelihood_far_tails():
     """Levels 10⁶ and 10⁻⁶ times the scale: no −inf, the same optimum as a direct sum."""
-    m = P._Model(np.array([1e-6, 1.0, 1e6]), FitOptions())
+    m = Solver(np.array([1e-6, 1.0, 1e6]), FitOptions())
     th = m.to_theta(1.0, 3.0, 0.1, 0.05)[None, :]
     ll = m.loglik(th, np.array([[1.0, 5, 9]]), np.array([[10.0, 10, 10]]))
     p = psi(np.array([1e-6, 1.0, 1e6]), 1.0, 3.0, 0.1, 0.05)
@@ -159,7 +106,7 @@ def test_fit_is_a_local_optimum_and_matches_scipy_from_truth():
     n = np.full(7, 11)
     k = rng.binomial(n, psi(LEVELS0, **TRUE))
     f = fit(LEVELS0, k, n)
-    m = P._Model(f.x, f.options)
+    m = Solver(f.x, f.options)
     base = m.loglik(f.theta, f.k[None], f.n[None]) + m.log_prior(f.theta)
     pert = f.theta + rng.normal(0, 1e-3, (200, 4))
     pert = np.clip(pert, m.lo, m.hi)
@@ -311,7 +258,7 @@ def test_compare_families_picks_the_generator():
 
 
 def test_import_is_light():
-    code = ("import sys, analysis.psychometric, analysis.bootstrap, analysis.scaling; "
+    code = ("import sys, analysis.fit, analysis.bootstrap, analysis.scaling; "
             "bad = [m for m in ('mitsuba', 'drjit', 'psychopy', 'scipy.optimize') if m in sys.modules]; "
             "print(','.join(bad))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
