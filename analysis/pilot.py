@@ -4,7 +4,7 @@
 
 1. The stimuli: the manifest of ``make stimuli`` that the experiment config
    names (``[experiment] manifest``, ``out/default/manifest.csv``) when it
-   exists *and* ``experiment simulate`` is available; otherwise a
+   exists; otherwise a
    synthetic manifest of the config's materials (the paper's five scenes,
    the config's ε, one catch pair per condition) whose σ1–σ3 come from
    ``<output.dir>/statistics.csv`` when ``make stimuli`` has run, else from
@@ -27,26 +27,25 @@ import logging
 import sys
 from pathlib import Path
 
+from stimuli.config import ConfigError, load_config
+from stimuli.manifest import ManifestError
+from experiment.config import load_experiment_config
+from experiment.run import SessionError, simulate_sessions
+from experiment.simulate import ModelError
 
-def experiment_simulate_available() -> bool:
-    """True when ``experiment`` has a ``simulate`` subcommand (the runner's simulated observers)."""
-    try:
-        from experiment import cli as ecli
-        ap = ecli.build_parser()
-    except Exception:  # noqa: BLE001
-        return False
-    for a in ap._actions:                                  # argparse keeps subcommands here
-        if isinstance(a, argparse._SubParsersAction) and "simulate" in a.choices:
-            return True
-    return False
+from analysis import synthetic as Y
+from analysis.config import load_analysis_config
+from analysis.pipeline import analyze
+
+#: What ``experiment simulate`` reports as a user error (a message, not a traceback).
+_SIMULATE_ERRORS = (ConfigError, ManifestError, ModelError, SessionError)
 
 
 def experiment_manifest(exp_config=None) -> Path | None:
     """The stimuli manifest the experiment config points at, if it exists."""
     try:
-        from experiment.config import load_experiment_config
         cfg = load_experiment_config(exp_config)
-    except Exception:  # noqa: BLE001  (no runner, or a config it rejects: the synthetic path)
+    except Exception:  # noqa: BLE001  (a config the runner rejects: the synthetic path)
         return None
     p = cfg.resolve(cfg.experiment.manifest)
     return p if p.is_file() else None
@@ -55,15 +54,15 @@ def experiment_manifest(exp_config=None) -> Path | None:
 def run_experiment_simulate(results: Path, observers: int, seed: int, exp_config=None,
                             model: str = "weibull") -> list[Path]:
     """``experiment simulate`` into ``results``: ``model`` weibull (the experiment config's
-    psychometric functions) or image (observers that look at the renders, issue 8)."""
-    from experiment import cli as ecli
-    argv = ["simulate", "--participants", str(observers), "--seed", str(seed), "--out", str(results),
-            "--model", model]
-    if exp_config is not None:
-        argv[1:1] = ["--config", str(exp_config)]
-    rc = ecli.main(argv)
-    if rc:
-        raise SystemExit(f"pilot: experiment simulate failed ({rc})")
+    psychometric functions) or image (observers that look at the renders, issue 8).
+
+    The runner's own :func:`experiment.run.simulate_sessions` with the experiment
+    config's participant prefix, as ``experiment simulate --participants observers
+    --seed seed --out results --model model`` does.
+    """
+    cfg = load_experiment_config(exp_config)
+    paths = simulate_sessions(cfg, observers, model, seed, results, cfg.simulate.prefix)
+    print(f"experiment: wrote {len(paths)} session files of {observers} simulated observers to {results}")
     return sorted(results.glob("*.csv"))
 
 
@@ -81,12 +80,9 @@ def main(argv=None) -> int:
                          "config/observer.toml looks at the renders)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="pilot: %(message)s", stream=sys.stderr, force=True)
-
-    from stimuli.config import ConfigError, load_config
-
-    from analysis import synthetic as Y
-    from analysis.config import load_analysis_config
-    from analysis.pipeline import analyze
+    if args.observers < 1:
+        print(f"pilot: error: --observers: expected at least 1, got {args.observers}", file=sys.stderr)
+        return 2
     try:
         scfg = load_config(args.config)
     except ConfigError as e:
@@ -100,9 +96,14 @@ def main(argv=None) -> int:
             p.unlink()
     real_manifest = None if args.synthetic else experiment_manifest(args.experiment_config)
     truth_s = None
-    if real_manifest is not None and experiment_simulate_available():
+    if real_manifest is not None:
         print(f"pilot: experiment simulate --model {args.model} on {real_manifest}")
-        paths = run_experiment_simulate(results, args.observers, args.seed, args.experiment_config, args.model)
+        try:
+            paths = run_experiment_simulate(results, args.observers, args.seed, args.experiment_config,
+                                            args.model)
+        except _SIMULATE_ERRORS as e:
+            print(f"pilot: error: experiment simulate: {e}", file=sys.stderr)
+            return 2
     else:
         mats = tuple(scfg.materials.names) + tuple(scfg.materials.validation)
         stats = out_root / "statistics.csv"

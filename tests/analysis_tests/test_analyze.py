@@ -346,7 +346,6 @@ def test_pilot_calls_experiment_simulate_when_a_manifest_exists(tmp_path, capsys
     cfg = tmp_path / "config" / "s.toml"
     cfg.parent.mkdir()
     cfg.write_text('[output]\ndir = "out"\n')
-    assert pilot.experiment_simulate_available()
     assert pilot.main(["--config", str(cfg), "--experiment-config", str(exp), "--observers", "2",
                        "--n-boot", "10"]) == 0
     out = capsys.readouterr().out
