@@ -13,7 +13,7 @@ from pathlib import Path
 from stimuli.configfile import ConfigError, check, load_toml
 from stimuli.scaling_file import DEFAULT_CAP, SIGMA_UNITS
 
-from analysis.psychometric import FAMILIES
+from experiment.psychometric import FAMILIES
 
 #: The project's analysis configuration file, used when ``--config`` is not given.
 DEFAULT_ANALYSIS_CONFIG = Path(__file__).resolve().parent.parent / "config" / "analysis.toml"
