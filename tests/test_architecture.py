@@ -192,7 +192,7 @@ def test_every_architecture_reference_names_a_section_that_exists():
             if p == Path(__file__).resolve():
                 continue
             for m in re.finditer(r'architecture\.md,\s*"([^"]+)"', p.read_text(encoding="utf-8")):
-                if m.group(1) not in headings:
+                if " ".join(m.group(1).split()) not in headings:
                     missing.append(f"{p.relative_to(ROOT)}: {m.group(1)!r}")
     assert missing == [], f"headings: {sorted(headings)}"
 
