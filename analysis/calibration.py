@@ -69,7 +69,7 @@ from experiment.observers.image import observer_config
 from analysis.fit import fit
 
 #: The paper's Table 3 (package data of ``analysis``).
-TABLE3_PATH = Path(__file__).resolve().parent / "data" / "filip2008_table3.csv"
+TABLE3_PATH = Path(__file__).resolve().parent / "paper_data" / "filip2008_table3.csv"
 
 #: Constants the 25 % thresholds cannot identify (see the module docstring).
 NOT_IDENTIFIED = ("beta", "alpha_log_sd", "guess", "lapse")

@@ -24,7 +24,7 @@ def setup(tmp_path_factory):
 
 
 def test_table3_data_file():
-    assert C.TABLE3_PATH.is_file() and C.TABLE3_PATH.parent.name == "data"
+    assert C.TABLE3_PATH.is_file() and C.TABLE3_PATH.parent.name == "paper_data"
     t = C.load_table3()
     assert len(t) == 40                                     # 8 materials x 5 object/illumination columns
     assert t[("alu", "bunny", "grassplain")] == (25.4, "extrapolated")
