@@ -86,14 +86,9 @@ def import_graph(root: Path):
         for target, names, line in imports_of(name, path, modules):
             mod = owner(target, modules)
             found.append((name, path, target, mod, names, line))
-            if mod and mod != name and not _is_parent_package(mod, name):
+            if mod and mod != name:
                 edges[name].add(mod)
     return modules, edges, found
-
-
-def _is_parent_package(mod: str, name: str) -> bool:
-    # importing a module runs its packages' __init__ first; that is not a dependency edge
-    return name.startswith(mod + ".")
 
 
 def layer_violations(root: Path) -> list[str]:
@@ -223,6 +218,13 @@ def test_checker_finds_a_cycle_through_relative_and_lazy_imports(tmp_path):
                             "stimuli/x/b.py": "def g():\n    from stimuli.x import c\n",
                             "stimuli/x/c.py": "from . import a\n", "stimuli/d.py": "from stimuli.x import a\n"})
     assert cycles(root) == [["stimuli.x.a", "stimuli.x.b", "stimuli.x.c"]]
+
+
+def test_checker_finds_a_cycle_with_a_package_init(tmp_path):
+    """A package that imports its submodule, which imports names back from the package."""
+    root = _tree(tmp_path, {"stimuli/r/__init__.py": "def f():\n    from stimuli.r import u\nX = 1\n",
+                            "stimuli/r/u.py": "from stimuli.r import X\n"})
+    assert cycles(root) == [["stimuli.r", "stimuli.r.u"]]
 
 
 def test_checker_finds_private_names(tmp_path):

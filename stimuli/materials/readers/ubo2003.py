@@ -31,8 +31,8 @@ import numpy as np
 
 from stimuli.materials.btf import BTF
 from stimuli.materials.directions import Directions
-from stimuli.materials.readers import VIEW_FOLDER as _FOLDER
-from stimuli.materials.readers import assemble, check_view_folder, decode_pillow_srgb, open_source
+from stimuli.materials.readers.source import VIEW_FOLDER as _FOLDER
+from stimuli.materials.readers.source import assemble, check_view_folder, decode_pillow_srgb, open_source
 
 _FILE = re.compile(r"^(\d+)\s+tl(\d+)\s+pl(\d+)\s+tv(\d+)\s+pv(\d+)\.jpe?g$", re.IGNORECASE)
 _IMAGE_EXT = (".jpg", ".jpeg")

@@ -38,7 +38,7 @@ import numpy as np
 
 from stimuli.materials.btf import BTF, BTFError
 from stimuli.materials.directions import Directions
-from stimuli.materials.readers import assemble, check_view_folder, decode_pillow_srgb, lut16, open_source
+from stimuli.materials.readers.source import assemble, check_view_folder, decode_pillow_srgb, lut16, open_source
 
 _FILE = re.compile(r"^tl(\d+)_pl(\d+)_tv(\d+)_pv(\d+)\.(png|exr)$", re.IGNORECASE)
 _IMAGE_EXT = (".png", ".exr")
