@@ -21,6 +21,8 @@ import numpy as np
 
 from stimuli.files import source_hash
 from stimuli.materials import btf as btf_mod
+from stimuli.materials import synth  # light: Mitsuba itself is imported when a recipe is traced
+from stimuli.materials.readers import read_btf
 from stimuli.materials.directions import Directions, ring_subset, ubo81
 
 log = logging.getLogger(__name__)
@@ -78,13 +80,8 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
     if path.exists():
         if path.is_dir() and (path / "meta.json").is_file():
             return btf_mod.load(path)
-        try:
-            from stimuli.materials.readers import read_btf
-        except ImportError:  # pragma: no cover - readers ship with the package
-            raise MaterialError(f"{path}: no reader for real BTF data is installed") from None
         return read_btf(path)
 
-    from stimuli.materials import synth  # Mitsuba is imported only when a recipe is needed
     if name not in synth.RECIPES:
         raise MaterialError(f"{name!r} is neither an existing file or folder nor a synthetic "
                             f"recipe (recipes: {', '.join(sorted(synth.RECIPES))})")

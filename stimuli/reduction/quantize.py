@@ -33,11 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
-from stimuli.files import atomic_write_bytes as _atomic_bytes
-from stimuli.files import npy_bytes
+from stimuli.files import atomic_write_bytes as _atomic_bytes, npy_bytes
 from stimuli.materials.btf import BTF, stored_hash
 from stimuli.reduction.similarity import similarity_from_btf
 from stimuli.reduction.substitution import check_index, preserved_count, substitution_indices
+from stimuli.reduction import figures as qf
 
 log = logging.getLogger("stimuli.quantize")
 
@@ -183,7 +183,6 @@ def _csv_bytes(rows: list[dict]) -> bytes:
 
 def write_outputs(name: str, result: QuantizeResult, out_dir, figures: bool = True) -> Path:
     """Write one material's indices, k(ε) CSV and figures; returns its folder."""
-    from stimuli.reduction import figures as qf
     folder = Path(out_dir) / "quantize" / name
     for e, I in zip(result.eps, result.indices):
         _atomic_bytes(folder / f"index_eps{_eps_tag(e)}.npy", npy_bytes(I))
@@ -201,7 +200,6 @@ def write_outputs(name: str, result: QuantizeResult, out_dir, figures: bool = Tr
 
 def write_summary(results: dict, out_dir, figures: bool = True) -> None:
     """k(ε) of all materials of a run: one CSV and Figure 4."""
-    from stimuli.reduction import figures as qf
     folder = Path(out_dir) / "quantize"
     rows = [r for name, res in results.items() for r in k_rows(name, res)]
     _atomic_bytes(folder / "k.csv", _csv_bytes(rows))

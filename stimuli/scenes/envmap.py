@@ -54,6 +54,10 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from stimuli.colour import luminance_y
+from stimuli.files import atomic_write_bytes  # a half-written probe must never look complete
+from stimuli.materials.btf import BTFError
+from stimuli.materials.readers.utia import decode_exr
 
 __all__ = [
     "EnvmapError", "PROCEDURAL", "angles", "direction", "direction_to_pixel", "pixel_directions",
@@ -363,14 +367,11 @@ def read_rgbe(path) -> np.ndarray:
 
 def write_rgbe(path, img, rle: bool = True) -> Path:
     """Write float linear RGB ``(H, W, 3)`` as a Radiance ``.hdr`` file; returns the path."""
-    from stimuli.files import atomic_write_bytes  # a half-written probe must never look complete
     return atomic_write_bytes(path, encode_rgbe(img, rle=rle))
 
 
 def read_exr(path) -> np.ndarray:
     """Read an OpenEXR file → float32 linear RGB ``(H, W, 3)`` (no shape check)."""
-    from stimuli.materials.btf import BTFError
-    from stimuli.materials.readers.utia import decode_exr
     path = Path(path)
     try:
         data = path.read_bytes()
@@ -412,7 +413,6 @@ def _smoothstep(e0, e1, x):
 
 
 def _normalise_luminance(rgb) -> np.ndarray:
-    from stimuli.colour import luminance_y
     rgb = np.asarray(rgb, np.float64)
     return rgb / luminance_y(rgb)
 
@@ -486,7 +486,6 @@ def sky_grass(height: int = 128, sun_elevation: float = 40.0, sun_azimuth: float
     Below the horizon lies grass, a Lambertian green (albedo ≈ 0.2 in green) lit by
     that sun and sky, with a deterministic low-frequency mottling.
     """
-    from stimuli.colour import luminance_y
     theta, phi = angles(height)
     T, P = np.meshgrid(theta, phi, indexing="ij")
     d = direction(T, P)

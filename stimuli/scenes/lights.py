@@ -52,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stimuli.scenes.envmap import angles, check_envmap, direction, pixel_directions, solid_angles
+from stimuli.colour import luminance_y
 
 __all__ = ["EnvLights", "median_cut", "median_cut_reference", "lights_irradiance",
            "map_irradiance", "sphere_normals", "DEFAULT_LIGHTS"]
@@ -105,7 +106,6 @@ class EnvLights:
 
 def _energies(env):
     """Float pixel energies ``Y · w`` (H, W) and their integer quantisation."""
-    from stimuli.colour import luminance_y
     h, w = env.shape[:2]
     e = luminance_y(env) * solid_angles(h, w)
     e = np.maximum(e, 0.0)                     # luminance of a saturated blue can dip below 0

@@ -53,6 +53,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from stimuli.variant import mitsuba as _pick
 
 #: Default BTF tiles per unit UV: 8 tiles around the sphere's equator, 4 from
 #: pole to pole, i.e. a 4 × 4 tile texture over each hemisphere (the paper mapped
@@ -563,7 +564,6 @@ def to_mitsuba(mesh: Mesh, name: str | None = None, uv_scale: float | None = Non
     """
     import mitsuba as mi
     if not mi.variant():
-        from stimuli.variant import mitsuba as _pick
         mi = _pick()[0]
     scale = mesh.uv_scale if uv_scale is None else float(uv_scale)
     args = dict(has_vertex_normals=True, has_vertex_texcoords=True)

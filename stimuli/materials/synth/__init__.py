@@ -29,6 +29,7 @@ from stimuli.materials.btf import BTF
 from stimuli.materials.directions import Directions, ubo81
 from stimuli.materials.synth.heightfield import Surface
 from stimuli.materials.synth.recipes import PAPER_SET, RECIPES, VALIDATION_SET, Recipe
+from stimuli.materials.synth import trace
 
 __all__ = ["RECIPES", "PAPER_SET", "VALIDATION_SET", "Recipe", "Surface", "synthesize",
            "synthesize_surface", "recipe_surface", "get_recipe", "grid_resolution"]
@@ -76,7 +77,6 @@ def synthesize_surface(surface: Surface, size: int = 64, lights: Directions | No
     ``out``: optional preallocated float32 array ``(nv, ni, size, size, 3)`` (a memmap
     keeps large BTFs out of memory); the returned BTF wraps it.
     """
-    from stimuli.materials.synth import trace
     lights, views = _directions(lights), _directions(views)
     info: dict = {}
     images = trace.render_btf(surface, int(size), lights, views, int(supersample), progress, desc,
