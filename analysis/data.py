@@ -1,17 +1,20 @@
 """Reading and validating the session files (``results/*.csv``) and their stimuli manifest.
 
-A session file is the contract of :mod:`experiment.records` (columns
-:data:`~experiment.records.FIELDS`, one row per trial), written by the runner
-and by the simulated observers alike.  :func:`load` checks, file by file:
+A session file is the contract of :mod:`experiment.session_file` (columns
+:data:`~experiment.session_file.FIELDS`, one row per trial), written by the runner
+and by the simulated observers alike, and read here only through it.  Its
+reader (:func:`experiment.session_file.check_files`) checks, file by file:
 
-* the header: every column of ``records.NAMES``, no other;
+* the header: every column of ``session_file.NAMES``, no other, in order;
 * every value: its type, required columns non-empty, the allowed values of
   ``trial_type``, ``response``, ``full_side`` and ``timed_out``, ε ≥ 0 and
-  finite, rt ≥ 0, a timed-out trial answered "no";
+  finite, rt ≥ 0, a timed-out trial answered "no", no trial number twice.
+
+:func:`load` then checks what only a set of files can show:
+
 * one session per file: the columns that describe the session (participant,
   session, seed, manifest, display, versions) do not change between rows;
-* duplicate trials: a trial number twice in a file, or a (participant,
-  session) that another file already holds;
+* duplicate sessions: a (participant, session) that another file already holds;
 * unknown stimuli: every ``stimulus_id`` is a row of the manifest, and the
   condition columns (pair_kind, material, object, illumination, ε) agree
   with that row — except that a catch trial (``trial_type`` "catch", the
@@ -24,7 +27,7 @@ and by the simulated observers alike.  :func:`load` checks, file by file:
   to the files' ``manifest_sha256``.
 
 Every problem names the file, the row (1 = first data row, as in
-:mod:`stimuli.manifest`) and the column.  A bad file stops the analysis
+:mod:`stimuli.typed_csv`) and the column.  A bad file stops the analysis
 (:class:`DataError` with all problems) unless ``skip_bad=True``, which drops
 it and records why in :attr:`Dataset.skipped`.
 
@@ -33,10 +36,6 @@ thousands of observers stay cheap.
 """
 from __future__ import annotations
 
-import csv
-import hashlib
-import io
-import math
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +43,8 @@ from typing import Sequence
 
 import numpy as np
 
-from experiment import records
+from experiment import session_file
+from stimuli.files import file_sha256
 from stimuli.manifest import ManifestError, read_manifest
 
 #: Columns that describe a session and must not change inside one file.
@@ -58,7 +58,6 @@ SHARED_COLUMNS = ("exp_name", "manifest_sha256", "screen_width_px", "screen_heig
 #: Condition columns checked against the manifest row of the stimulus.
 CONDITION_COLUMNS = ("pair_kind", "material", "object", "illumination", "eps")
 _MAX_PROBLEMS = 10
-_BY_NAME = {f.name: f for f in records.FIELDS}
 
 
 class DataError(ValueError):
@@ -134,137 +133,40 @@ class Dataset:
 # ----------------------------------------------------------------------------- one file
 
 
-def _parse_value(text: str, f: records.Field):
-    if text == "":
-        if f.required:
-            raise ValueError(f"empty, expected {f.doc}")
-        return None
-    if f.type is str:
-        return text
-    try:
-        v = f.type(text)
-    except ValueError:
-        kind = "an integer" if f.type is int else "a number"
-        raise ValueError(f"expected {kind}, got {text!r}") from None
-    if f.type is float and not math.isfinite(v):
-        raise ValueError(f"expected a finite number, got {text!r}")
-    return v
-
-
-def _check_row(row: dict) -> list:
-    """(column, message) of the value rules beyond types."""
-    bad = []
-    if row["trial_type"] is not None and row["trial_type"] not in records.TRIAL_TYPES:
-        bad.append(("trial_type", f"expected one of {', '.join(records.TRIAL_TYPES)}, got {row['trial_type']!r}"))
-    if row["response"] is not None and row["response"] not in records.RESPONSES:
-        bad.append(("response", f"expected yes or no, got {row['response']!r}"))
-    if row["full_side"] is not None and row["full_side"] not in records.SIDES:
-        bad.append(("full_side", f"expected left or right, got {row['full_side']!r}"))
-    if row["timed_out"] is not None and row["timed_out"] not in (0, 1):
-        bad.append(("timed_out", f"expected 0 or 1, got {row['timed_out']!r}"))
-    if row["eps"] is not None and row["eps"] < 0:
-        bad.append(("eps", f"expected a number >= 0, got {row['eps']!r}"))
-    if row["rt"] is not None and row["rt"] < 0:
-        bad.append(("rt", f"expected a time >= 0, got {row['rt']!r}"))
-    if row["timed_out"] == 1 and row["response"] == "yes":
-        bad.append(("response", "a timed-out trial must be recorded as 'no'"))
-    for name in ("session", "trial"):
-        if row[name] is not None and row[name] < 1:
-            bad.append((name, f"expected a number >= 1, got {row[name]!r}"))
-    return bad
-
-
 def read_session_file(path) -> tuple[FileReport, list]:
     """Parse and check one session file on its own; returns its report and typed rows."""
-    path = Path(path)
-    rep = FileReport(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        rep.add(f"cannot read ({e.strerror})")
-        return rep, []
-    except UnicodeDecodeError:
-        rep.add("not a UTF-8 text file")
-        return rep, []
-    reader = csv.reader(io.StringIO(text))
-    try:
-        header = next(reader)
-    except StopIteration:
-        rep.add("empty file, expected a header row")
-        return rep, []
-    except csv.Error as e:
-        rep.add(f"not a CSV file ({e})")
-        return rep, []
-    missing = [n for n in records.NAMES if n not in header]
-    unknown = [n for n in header if n not in _BY_NAME]
-    dup = [n for n, c in Counter(header).items() if c > 1]
-    if missing or unknown or dup:
-        if missing:
-            rep.add(f"header lacks column(s) {', '.join(missing)}")
-        if unknown:
-            rep.add(f"header has unknown column(s) {', '.join(unknown)}")
-        if dup:
-            rep.add(f"header repeats column(s) {', '.join(dup)}")
-        return rep, []
-    rows, seen_trial = [], {}
-    first = None
-    try:
-        for r, values in enumerate(reader, start=1):
-            if not values:
-                continue
-            if len(values) != len(header):
-                rep.add(f"row {r}: {len(values)} fields, expected {len(header)}")
-                continue
-            raw = dict(zip(header, values))
-            row, ok = {}, True
-            for name in records.NAMES:
-                try:
-                    row[name] = _parse_value(raw[name], _BY_NAME[name])
-                except ValueError as e:
-                    rep.add(f"row {r}, column {name!r}: {e}")
-                    ok = False
-            if not ok:
-                continue
-            for col, msg in _check_row(row):
-                rep.add(f"row {r}, column {col!r}: {msg}")
-                ok = False
+    return _session_reports([path])[0]
+
+
+def _session_reports(paths) -> list[tuple[FileReport, list]]:
+    """:func:`read_session_file` of each path (read together: one pandas call for many files)."""
+    out = []
+    for got in session_file.check_files(paths):
+        rep = FileReport(got.path)
+        problems = [(p.row or 0, str(p)) for p in got.problems]     # (row, message); 0: file or header
+        rows, first = [], None
+        for r, row in zip(got.numbers, got.rows):
             if first is None:
                 first = (r, row)
-            else:
-                for col in SESSION_COLUMNS:
-                    if row[col] != first[1][col]:
-                        rep.add(f"row {r}, column {col!r}: {row[col]!r} differs from {first[1][col]!r} on row "
-                                f"{first[0]} (one session per file)")
-                        ok = False
-            t = row["trial"]
-            if t in seen_trial:
-                rep.add(f"row {r}, column 'trial': duplicate trial {t} (also row {seen_trial[t]})")
-                ok = False
-            else:
-                seen_trial[t] = r
-            if ok:
+            changed = [col for col in SESSION_COLUMNS if row[col] != first[1][col]]
+            for col in changed:
+                problems.append((r, f"row {r}, column {col!r}: {row[col]!r} differs from {first[1][col]!r} on "
+                                    f"row {first[0]} (one session per file)"))
+            if not changed:
                 row["_row"] = r
                 rows.append(row)
-    except csv.Error as e:
-        rep.add(f"not a valid CSV file ({e})")
-        return rep, []
-    if first is None and rep.ok:
-        rep.add("no trials (a header but no data rows)")
-    rep.n_rows = len(rows)
-    if first is not None:
-        rep.session = {c: first[1][c] for c in SESSION_COLUMNS}
-    return rep, rows
+        if not got.rows and not got.problems:
+            problems.append((0, "no trials (a header but no data rows)"))
+        for _, msg in sorted(problems, key=lambda p: p[0]):          # stable: row by row, as in the file
+            rep.add(msg)
+        rep.n_rows = len(rows)
+        if first is not None:
+            rep.session = {c: first[1][c] for c in SESSION_COLUMNS}
+        out.append((rep, rows))
+    return out
 
 
 # ----------------------------------------------------------------------------- the manifest
-
-
-def sha256_file(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def find_manifest(named: str, session_file: Path) -> Path | None:
@@ -318,7 +220,7 @@ def load(paths: Sequence, manifest=None, skip_bad: bool = False, timeouts: str =
     dups = [p for p, c in Counter(p.resolve() for p in paths).items() if c > 1]
     if dups:
         raise DataError(f"{dups[0]}: given more than once")
-    parsed = [read_session_file(p) for p in paths]
+    parsed = _session_reports(paths)
     good = [(rep, rows) for rep, rows in parsed if rep.ok]
     bad = [rep for rep, _ in parsed if not rep.ok]
 
@@ -363,7 +265,7 @@ def load(paths: Sequence, manifest=None, skip_bad: bool = False, timeouts: str =
             mrows = read_manifest(mpath)
         except ManifestError as e:
             raise DataError(str(e)) from None
-        digest = sha256_file(mpath)
+        digest = file_sha256(mpath)
         by_id = {r["stimulus_id"]: r for r in mrows}
         for rep, rows in good:
             if rep.session["manifest_sha256"] != digest:
@@ -430,4 +332,4 @@ def _merge(good, bad, mpath, mrows, timeouts) -> Dataset:
 
 
 __all__ = ["DataError", "FileReport", "Trials", "Dataset", "load", "read_session_file", "find_manifest",
-           "sha256_file", "SESSION_COLUMNS", "SHARED_COLUMNS", "CONDITION_COLUMNS"]
+           "SESSION_COLUMNS", "SHARED_COLUMNS", "CONDITION_COLUMNS"]

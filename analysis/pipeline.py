@@ -27,7 +27,8 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from stimuli.files import atomic_write_bytes, atomic_write_text
+from experiment import predictions_file
+from stimuli.files import atomic_write_bytes, atomic_write_text, file_sha256
 
 from analysis import data as D
 from analysis import figures as F
@@ -135,7 +136,7 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
     if n_obs_nofit:
         note(f"{n_obs_nofit} per-observer fit(s) without a fit (all 'no', all 'yes' or too few levels)")
 
-    sha = D.sha256_file(ds.manifest_path)
+    sha = file_sha256(ds.manifest_path)
     try:
         sec = run_section7(records, ds.manifest, cfg, saved_scaling, sha, _version())
     except ValueError as e:
@@ -145,8 +146,11 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
     obs = observer_summary(t, ds.participants)
     spread = observer_spread(records)
     pred = {}
-    for f in P.find([rep.path for rep in ds.files]):
-        pred.update(P.read(f))
+    for f in predictions_file.find([rep.path for rep in ds.files]):
+        try:
+            pred.update(predictions_file.read(f))
+        except predictions_file.PredictionsFileError as e:
+            raise AnalysisError(str(e)) from None
         note(f"model predictions read from {f}")
     pred_rows = P.compare(records, pred, ds.manifest, sec.scaling) if pred else []
 
@@ -246,7 +250,7 @@ def _report(res: Result, cfg, figs, main_recs) -> str:
     S = []
     S.append(("Inputs", [
         H.para(f"{len(ds.files)} session file(s), {len(ds.participants)} participant(s), {len(t)} trials; "
-               f"manifest {ds.manifest_path} (SHA-256 {D.sha256_file(ds.manifest_path)[:16]}…)."),
+               f"manifest {ds.manifest_path} (SHA-256 {file_sha256(ds.manifest_path)[:16]}…)."),
         H.para(f"Fits: family {cfg.family} (families compared by AIC: {', '.join(cfg.families)}), "
                f"{cfg.n_boot} parametric-bootstrap refits, seed {cfg.seed}; timeouts count as "
                f"{'no' if cfg.timeouts == 'no' else 'missing'}."),

@@ -1,43 +1,14 @@
-"""Model predictions beside the fits: ``model/predicted_thresholds.csv`` of simulated observers.
+"""Model predictions beside the fits: the recovery check of simulated observers.
 
-``experiment simulate`` (and :func:`analysis.synthetic.simulate`) write, in a
-``model/`` folder beside the session files, the 25 % threshold that each
-condition's observer model predicts (columns material, object, illumination,
-eps_hat, status, model).  When the analysed files have such a file,
+The predictions file (``model/predicted_thresholds.csv``, the contract of
+:mod:`experiment.predictions_file`) holds the 25 % threshold that each
+condition's observer model predicts.  When the analysed files have one,
 :func:`compare` puts each prediction beside the fitted ε̂ at ψ = 0.25 and its
 95 % interval: a recovery check of the whole chain on simulated data.
 """
 from __future__ import annotations
 
-import csv
 import math
-from pathlib import Path
-
-#: Where the predictions lie relative to the session files (``experiment.run.PREDICTIONS_FILE``).
-PREDICTIONS_FILE = "model/predicted_thresholds.csv"
-
-
-def find(session_files) -> list[Path]:
-    """The prediction files beside the given session files (one per folder, if any)."""
-    out = []
-    for d in sorted({Path(p).resolve().parent for p in session_files}):
-        f = d / PREDICTIONS_FILE
-        if f.is_file():
-            out.append(f)
-    return out
-
-
-def read(path) -> dict:
-    """(material, object, illumination) → (eps_hat, status, model)."""
-    out = {}
-    with open(path, newline="", encoding="utf-8") as f:
-        for r in csv.DictReader(f):
-            try:
-                v = float(r["eps_hat"])
-            except (KeyError, ValueError):
-                continue
-            out[(r["material"], r["object"], r["illumination"])] = (v, r.get("status", ""), r.get("model", ""))
-    return out
 
 
 def compare(records, predictions: dict, manifest_rows=(), scaling=None) -> list[dict]:
@@ -84,4 +55,4 @@ def correlation(rows, a: str, b: str) -> float:
     return sxy / math.sqrt(sxx * syy) if sxx > 0 and syy > 0 else float("nan")
 
 
-__all__ = ["PREDICTIONS_FILE", "find", "read", "compare", "correlation"]
+__all__ = ["compare", "correlation"]

@@ -1,12 +1,13 @@
 """Simulated observers with known psychometric functions, writing real session files.
 
-Until ``experiment simulate`` lands this is what parameter-recovery tests, the
-benchmarks and ``make pilot`` analyse: a small stimuli manifest
-(:func:`make_manifest`, the columns of :mod:`stimuli.manifest`; images are not
-rendered, their paths and hashes are placeholders) and, per observer and
-session, a file exactly in the format of :mod:`experiment.records`
-(:func:`simulate`), and beside them, like ``experiment simulate``,
-``model/predicted_thresholds.csv`` with each condition's true ε̂25.  Every answer is a Bernoulli draw from the observer's
+This is what parameter-recovery tests, the benchmarks and ``make pilot`` (without
+rendered stimuli) analyse: a small stimuli manifest (:func:`make_manifest`, the
+columns of :mod:`stimuli.manifest`; images are not rendered, their paths and
+hashes are placeholders) and, per observer and session, a session file written
+by :mod:`experiment.session_file` (:func:`simulate`; the display and protocol
+columns are the experiment config's defaults, as the runner records them), and
+beside them, like ``experiment simulate``, the predictions file of
+:mod:`experiment.predictions_file` with each condition's true ε̂25.  Every answer is a Bernoulli draw from the observer's
 ψ(ε) = γ + (1 − γ − λ)(1 − exp(−(ε/α)^β)) (equations 3–4) for the trial's
 condition; catch trials (identical pairs, ε = 0) answer "yes" with
 probability γ.  Response times are log-normal; an answer slower than the
@@ -24,19 +25,18 @@ then the truth that :func:`true_thresholds` returns for recovery tests.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
-import platform
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from experiment import records
-from stimuli.files import atomic_write_text
-from stimuli.manifest import write_manifest
+from experiment import predictions_file, session_file
+from experiment.config import DisplaySection, TimingSection
+from stimuli.files import atomic_write_text, file_sha256
+from stimuli.manifest import read_manifest, write_manifest
 
 from analysis.psychometric import psi, threshold
 
@@ -140,22 +140,9 @@ def constant_world(psi_params: Weibull) -> Callable:
     return lambda material, obj, illumination: psi_params
 
 
-def _fmt(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
-
-
-def _sha256(path) -> str:
-    import hashlib
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def simulate(manifest_path, out_dir, truth: Callable, n_observers: int = 11, seed: int = 0, sessions: int = 2,
              spread: float = 0.0, compression_yes: Callable | None = None, exp_name: str = "btfred",
-             timeout_s: float = 10.0, rt_median: float = 2.5, rt_sigma: float = 0.6,
+             timeout_s: float | None = None, rt_median: float = 2.5, rt_sigma: float = 0.6,
              first_participant: int = 1) -> list[Path]:
     """Write one session file per observer and session, answers drawn from ``truth``.
 
@@ -168,12 +155,19 @@ def simulate(manifest_path, out_dir, truth: Callable, n_observers: int = 11, see
         ``sessions`` files.
     spread : observer variability (log-sd of α; γ and λ jitter proportionally); 0 = identical observers.
     compression_yes : (material, object, illumination) → P("yes") for compression pairs (default 0.15).
+    timeout_s : the response timeout (default: the experiment config's, ``[timing] timeout_s``); the
+        display and the pause are the config's defaults too (:class:`experiment.config.DisplaySection`).
 
     Returns the paths written.
     """
-    from stimuli.manifest import read_manifest
     mrows = read_manifest(manifest_path)
-    digest = _sha256(manifest_path)
+    digest = file_sha256(manifest_path)
+    display = DisplaySection()
+    timing = TimingSection() if timeout_s is None else TimingSection(timeout_s=timeout_s)
+    timeout_s = timing.timeout_s
+    # what the runner records of its configured display and software (window = screen)
+    setup = dict(session_file.setup_fields(display, timing), window_width_px=display.width_px,
+                 window_height_px=display.height_px, measured_refresh_hz=None)
     rng = np.random.default_rng(seed)
     out_dir = Path(out_dir)
     paths = []
@@ -203,7 +197,7 @@ def simulate(manifest_path, out_dir, truth: Callable, n_observers: int = 11, see
                 yes = rng.random() < p_yes
                 rt = float(rng.lognormal(math.log(rt_median), rt_sigma))
                 timed_out = rt > timeout_s
-                pause = None if t == 1 else 2.0 + float(rng.uniform(0.0, 0.016))
+                pause = None if t == 1 else timing.pause_s + float(rng.uniform(0.0, 0.016))
                 clock += 0.0 if pause is None else pause
                 row = dict(exp_name=exp_name, participant=pid, session=s, trial=t, trial_type=trial_type,
                            stimulus_id=m["stimulus_id"], pair_kind=m["pair_kind"], material=m["material"],
@@ -212,37 +206,25 @@ def simulate(manifest_path, out_dir, truth: Callable, n_observers: int = 11, see
                            response="no" if timed_out else ("yes" if yes else "no"),
                            rt=None if timed_out else round(rt, 4), timed_out=int(timed_out), onset=round(clock, 4),
                            pause_s=None if pause is None else round(pause, 4), schedule_seed=sched,
-                           manifest=str(manifest_path), manifest_sha256=digest, date=date,
-                           screen_width_px=1600, screen_height_px=1200, refresh_hz=60.0, gamma=2.2,
-                           viewing_distance_m=0.9, screen_width_cm=40.6, object_deg=9.0, window_width_px=1600,
-                           window_height_px=1200, measured_refresh_hz=None, timeout_s=timeout_s,
-                           pause_target_s=2.0, observer="simulated:weibull", psychopy_version=None,
-                           python_version=platform.python_version(), app_version="0.1.0",
-                           age=None, sex=None, vision=None)
+                           manifest=str(manifest_path), manifest_sha256=digest, date=date, **setup,
+                           observer="simulated:weibull", age=None, sex=None, vision=None)
                 clock += timeout_s if timed_out else rt
                 lines.append(row)
-            buf = io.StringIO()
-            w = csv.writer(buf, lineterminator="\n")
-            w.writerow(records.NAMES)
-            for row in lines:
-                w.writerow([_fmt(row[n]) for n in records.NAMES])
-            p = out_dir / records.result_filename(pid, exp_name, f"{date}-s{s}")
-            atomic_write_text(p, buf.getvalue())
-            paths.append(p)
+            p = out_dir / session_file.result_filename(pid, exp_name, f"{date}-s{s}")
+            paths.append(session_file.write_rows(p, lines))
     _write_predictions(out_dir, truth, mrows)
     return paths
 
 
 def _write_predictions(out_dir, truth, mrows):
-    """``model/predicted_thresholds.csv`` as ``experiment simulate`` writes it: the population ψ's ε̂25."""
-    from analysis.predictions import PREDICTIONS_FILE
+    """The predictions file as ``experiment simulate`` writes it: the population ψ's ε̂25."""
     conds = sorted({(m["material"], m["object"], m["illumination"]) for m in mrows if m["pair_kind"] == "reduction"})
-    lines = ["material,object,illumination,eps_hat,status,model"]
+    pred = {}
     for c in conds:
         w = truth(*c)
         t = threshold(0.25, w.alpha, w.beta, w.gamma, w.lam)
-        lines.append(f"{c[0]},{c[1]},{c[2]},{t.value!r},{t.status},synthetic:weibull")
-    return atomic_write_text(Path(out_dir) / PREDICTIONS_FILE, "\n".join(lines) + "\n")
+        pred[c] = (t.value, t.status)
+    return predictions_file.write(out_dir, pred, "synthetic:weibull")
 
 
 def true_thresholds(truth: Callable, conditions, p: float = 0.25) -> dict:

@@ -17,7 +17,7 @@ from stimuli.config import ConfigError
 from stimuli.manifest import ManifestError
 
 from experiment.config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
-from experiment.datafile import DataFileError
+from experiment.session_file import DataFileError
 from experiment.simulate import MODELS, ModelError
 
 _USER_ERRORS = (ConfigError, ManifestError, DataFileError, ModelError)

@@ -23,7 +23,6 @@ observers (:mod:`experiment.simulate`) and writes files of the same format.
 from __future__ import annotations
 
 import os
-import platform
 import sys
 from dataclasses import dataclass
 from datetime import datetime, timedelta
@@ -34,22 +33,15 @@ from PIL import Image
 
 from stimuli.manifest import ManifestError, file_sha256, image_path, read_manifest
 
-from experiment import datafile
+from experiment import predictions_file, session_file
 from experiment.config import SAFE_NAME, ExperimentConfig
-from experiment.datafile import DataFileError, SessionFile
 from experiment.schedule import Trial, build_schedule, schedule_seed, session_trials, stimulus_key
-from experiment.simulate import load_model
+from experiment.session_file import DataFileError, SessionFile
+from experiment.simulate import WeibullModel, load_model
 
 
 class SessionError(ValueError):
     """A session that cannot start or continue; the message says why and what to do."""
-
-
-try:
-    from importlib.metadata import version as _pkg_version
-    APP_VERSION = _pkg_version("btf-reduction-lab")
-except Exception:  # pragma: no cover - running from a checkout that was not installed
-    APP_VERSION = "0+unknown"
 
 
 def check_participant(pid: str) -> str:
@@ -106,15 +98,15 @@ def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: 
                                            e.practice_trials), session)
 
     mine, previous = [], []
-    for path in datafile.session_files(cfg.results_path, participant, e.name):
+    for path in session_file.session_files(cfg.results_path, participant, e.name):
         try:
-            rows_f = datafile.read_rows(path)
+            rows_f = session_file.read_rows(path)
         except DataFileError as e:
             if not repair:
                 raise SessionError(f"{e}\n(a session killed while writing leaves a torn last line: "
                                    f"'experiment run ... --resume' moves it aside and continues)") from None
-            datafile.repair_torn_tail(path, log=log)     # a torn last line; anything else raises
-            rows_f = datafile.read_rows(path)
+            session_file.repair_torn_tail(path, log=log)     # a torn last line; anything else raises
+            rows_f = session_file.read_rows(path)
         rows_f = [r for r in rows_f if r["participant"] == participant]
         if not rows_f:
             continue
@@ -191,18 +183,13 @@ def check_images(plan: Plan, trials=None) -> None:
 
 def _constant_fields(cfg: ExperimentConfig, plan: Plan, date_iso: str, observer: str,
                      window_size=None, frame_rate=None, psychopy_version=None, demographics=None) -> dict:
-    d, tm = cfg.display, cfg.timing
     demo = demographics or {}
     return dict(exp_name=cfg.experiment.name, participant=plan.participant, session=plan.session,
                 schedule_seed=plan.seed, manifest=str(plan.manifest), manifest_sha256=plan.manifest_sha256,
-                date=date_iso, screen_width_px=d.width_px, screen_height_px=d.height_px,
-                refresh_hz=d.refresh_hz, gamma=d.gamma, viewing_distance_m=d.viewing_distance_m,
-                screen_width_cm=d.screen_width_cm, object_deg=d.object_deg,
+                date=date_iso, **session_file.setup_fields(cfg.display, cfg.timing, psychopy_version),
                 window_width_px=window_size[0] if window_size else None,
                 window_height_px=window_size[1] if window_size else None,
-                measured_refresh_hz=frame_rate, timeout_s=tm.timeout_s, pause_target_s=tm.pause_s,
-                observer=observer, psychopy_version=psychopy_version,
-                python_version=platform.python_version(), app_version=APP_VERSION,
+                measured_refresh_hz=frame_rate, observer=observer,
                 age=demo.get("age"), sex=demo.get("sex") or None, vision=demo.get("vision") or None)
 
 
@@ -427,20 +414,10 @@ def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str,
 
 
 def _write_predictions(out_dir: Path, model, model_name: str, rows) -> Path | None:
-    """``model/predicted_thresholds.csv`` beside simulated session files: the 25 % threshold
-    each condition's model predicts, which ``analyze`` shows beside the fitted ones."""
+    """The predictions file beside simulated session files (:mod:`experiment.predictions_file`):
+    the 25 % threshold each condition's model predicts, which ``analyze`` shows beside the fitted ones."""
     if not hasattr(model, "predicted_thresholds"):
         return None
-    from experiment.simulate import WeibullModel
     # the image model knows its rows (and their image differences) already
     pred = model.predicted_thresholds(rows) if isinstance(model, WeibullModel) else model.predicted_thresholds()
-    from stimuli.files import atomic_write_text
-    lines = ["material,object,illumination,eps_hat,status,model"]
-    for (m, o, i), (value, status) in sorted(pred.items()):
-        lines.append(f"{m},{o},{i},{float(value)!r},{status},{model_name}")
-    return atomic_write_text(Path(out_dir) / PREDICTIONS_FILE, "\n".join(lines) + "\n")
-
-
-#: Written by ``experiment simulate`` in a sub-folder of its output (so that a
-#: glob ``*.csv`` of the session files does not take it in), read by ``analyze``.
-PREDICTIONS_FILE = "model/predicted_thresholds.csv"
+    return predictions_file.write(out_dir, pred, model_name)

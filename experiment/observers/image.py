@@ -40,7 +40,7 @@ rows)``)::
 (``config/observer.toml``), or the experiment's own config object, whose display
 geometry (``viewing_distance_m``, ``screen_width_cm``, ``screen_width_px``,
 ``gamma``, on the object itself or on its ``display`` / ``experiment``
-attribute, the names of :mod:`experiment.records`) then replaces the file's;
+attribute, the names of :mod:`experiment.session_file`) then replaces the file's;
 an ``image_observer`` attribute holding an :class:`ObserverConfig` is used as is.
 """
 from __future__ import annotations

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from analysis.data import DataError, load
-from experiment import records
+from experiment import session_file
 from fixtures.analysis import edit_cell, make_study, read_rows, set_column
 
 
@@ -25,7 +25,7 @@ def test_good_files_load_columnar(study):
     assert np.all(np.isnan(t.rt[t.timed_out]))
     assert ds.manifest_path.resolve() == m.resolve()          # found through the files' manifest column
     # header exactly as the contract
-    assert tuple(read_rows(files[0])[0]) == records.NAMES
+    assert tuple(read_rows(files[0])[0]) == session_file.NAMES
 
 
 def test_timeouts_as_missing(tmp_path):

@@ -149,7 +149,7 @@ def test_deterministic_and_independent_of_workers(tmp_path, monkeypatch):
     assert pools == [2]                                                # the pool path ran
     assert len(a.records) == len(b.records) == 4 + 2 + 2
     assert (tmp_path / "a" / "thresholds.csv").read_text() == (tmp_path / "b" / "thresholds.csv").read_text()
-    c = analyze(files, tmp_path / "c", dataclasses.replace(cfg, seed=1), figures=False)
+    analyze(files, tmp_path / "c", dataclasses.replace(cfg, seed=1), figures=False)
     assert (tmp_path / "c" / "thresholds.csv").read_text() != (tmp_path / "a" / "thresholds.csv").read_text()
 
 
@@ -299,10 +299,8 @@ def test_rerun_removes_stale_outputs(run, tmp_path):
 
 
 def test_predictions_beside_the_fits(run):
-    from analysis.predictions import PREDICTIONS_FILE
-    from experiment.run import PREDICTIONS_FILE as RUNNER_FILE
+    from experiment.predictions_file import PREDICTIONS_FILE
     root, m, files, res = run
-    assert PREDICTIONS_FILE == RUNNER_FILE
     assert (files[0].parent / PREDICTIONS_FILE).exists()                # written by the generator
     rows = read_rows(root / "out" / "predicted.csv")
     assert len(rows) == 9

@@ -20,10 +20,10 @@ from PIL import Image
 
 from experiment import cli
 from experiment.config import ExperimentConfig, load_experiment_config
-from experiment.datafile import HEADER, DataFileError, SessionFile, read_rows, repair_torn_tail, session_files
-from experiment.records import NAMES, RESPONSES, SIDES, TRIAL_TYPES
 from experiment.run import participant_seed, plan_session
 from experiment.schedule import build_schedule, schedule_seed, session_trials
+from experiment.session_file import (HEADER, NAMES, RESPONSES, SIDES, TRIAL_TYPES, DataFileError, SessionFile,
+                                     read_rows, repair_torn_tail, session_files, write_rows)
 from experiment.simulate import load_model
 from fixtures.experiment import make_stimuli, write_config
 from stimuli.config import ConfigError
@@ -175,7 +175,7 @@ def test_session_file_appends_complete_rows_and_never_overwrites(tmp_path):
     assert session_files(tmp_path, "P0", "exp") == [] and session_files(tmp_path, "P01", "ex") == []
     rows = read_rows(a.path)
     assert rows[1]["rt"] is None and rows[1]["timed_out"] == 1 and rows[0]["eps"] == 3.0
-    with pytest.raises(DataFileError, match="field 'response'"):
+    with pytest.raises(DataFileError, match="column 'response'"):
         a2 = SessionFile.open_append(a.path)
         a2.append(_full_row(response=None))
     assert a.path.read_bytes() == before                          # nothing half-written
@@ -190,7 +190,7 @@ def test_torn_last_line_goes_to_a_sidecar(tmp_path, tail):
     good = f.path.read_bytes()
     with open(f.path, "ab") as fh:
         fh.write(tail)
-    with pytest.raises(DataFileError, match=r"line 4"):
+    with pytest.raises(DataFileError, match=r"row 3"):
         read_rows(f.path)
     logged = []
     sidecar = repair_torn_tail(f.path, log=logged.append)
@@ -201,15 +201,42 @@ def test_torn_last_line_goes_to_a_sidecar(tmp_path, tail):
     with open(f.path, "ab") as fh:
         fh.write(b"broken\n" + good.splitlines(keepends=True)[-1])
     repair_torn_tail(f.path)
-    with pytest.raises(DataFileError, match="line 4"):
+    with pytest.raises(DataFileError, match="row 3"):
         read_rows(f.path)
 
 
-def test_header_is_the_records_contract(tmp_path):
+def test_header_is_the_session_file_contract(tmp_path):
     f = SessionFile.create(tmp_path, "P01", "exp", datetime(2026, 5, 1))
     f.close()
     assert f.path.read_text() == HEADER
     assert next(csv.reader(open(f.path))) == list(NAMES)
+
+
+def test_whole_file_writer_writes_the_runners_bytes(tmp_path):
+    rows = [_full_row(trial=1, rt=0.1 + 0.2), _full_row(trial=2, rt=None, timed_out=1, response="no",
+                                                          manifest="a,b.csv")]
+    with SessionFile.create(tmp_path, "P01", "exp", datetime(2026, 5, 1), durable=False) as f:
+        for r in rows:
+            f.append(r)
+    whole = write_rows(tmp_path / "whole.csv", rows)
+    assert whole.read_bytes() == f.path.read_bytes()
+    assert read_rows(whole)[0]["rt"] == 0.1 + 0.2 and read_rows(whole)[1]["manifest"] == "a,b.csv"
+
+
+@pytest.mark.parametrize("column, value, needle", [
+    ("trial_type", "warmup", "expected one of main, catch, practice, got 'warmup'"),
+    ("eps", "-1.0", "expected a number >= 0, got -1.0"),
+    ("trial", "1", "duplicate trial 1 (also row 1)"),
+])
+def test_session_file_reader_names_row_and_column(tmp_path, column, value, needle):
+    path = write_rows(tmp_path / "s.csv", [_full_row(trial=1), _full_row(trial=2)])
+    lines = path.read_text().splitlines()
+    cells = lines[2].split(",")
+    cells[NAMES.index(column)] = value
+    path.write_text("\n".join(lines[:2] + [",".join(cells)]) + "\n")
+    with pytest.raises(DataFileError) as e:
+        read_rows(path)
+    assert str(e.value) == f"{path}: row 2, column {column!r}: {needle}"
 
 
 # --- refusals before a session starts -----------------------------------------------------------

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from experiment.datafile import read_rows, session_files
+from experiment.session_file import read_rows, session_files
 from fixtures.experiment import (BG, SCREEN, XScreen, colour, make_stimuli, pair_probe_points, runner,
                                 write_config, xvfb)
 
