@@ -17,8 +17,8 @@ from stimuli.cliutil import add_config, run_command
 from stimuli.configfile import ConfigError
 
 from experiment.config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
-from experiment.datafile import DataFileError
 from experiment.run import SessionError
+from experiment.session_file import DataFileError
 from experiment.simulate import MODELS, ModelError
 
 #: The experiment's own user errors, besides those of :data:`stimuli.cliutil.USER_ERRORS`.

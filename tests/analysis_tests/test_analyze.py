@@ -328,10 +328,8 @@ def test_rerun_removes_stale_outputs(run, tmp_path):
 
 
 def test_predictions_beside_the_fits(run):
-    from analysis.predictions import PREDICTIONS_FILE
-    from experiment.run import PREDICTIONS_FILE as RUNNER_FILE
+    from experiment.predictions_file import PREDICTIONS_FILE
     root, m, files, res = run
-    assert PREDICTIONS_FILE == RUNNER_FILE
     assert (files[0].parent / PREDICTIONS_FILE).exists()                # written by the generator
     rows = read_rows(root / "out" / "predicted.csv")
     assert len(rows) == 9
