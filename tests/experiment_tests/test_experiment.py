@@ -51,7 +51,7 @@ def test_shipped_config_is_the_papers_protocol():
     d = cfg.display
     assert (d.width_px, d.height_px, d.refresh_hz, d.gamma, d.viewing_distance_m, d.object_deg) == \
         (1600, 1200, 60.0, 2.2, 0.9, 9.0)
-    assert abs(d.pixels_per_degree - 61.9) < 1.0         # DESIGN.md: "about 63"
+    assert abs(d.pixels_per_degree - 61.9) < 1.0         # 1600 px over 40.6 cm at 0.9 m
     assert cfg.text.question == "Can you spot any differences in the material covering the two objects?"
     assert cfg.simulate.params_for("alu", "sphere", "point")[0] == 14.0
     assert cfg.simulate.params_for("wool", "sphere", "point") == (9.0, 3.0, 0.05, 0.02)
