@@ -1,7 +1,7 @@
 """``analyze`` end to end: session files → fits → Sections 7–8 → tables, figures, report.
 
 Everything is computed in memory first and written only when every step has
-succeeded, each file atomically (:mod:`stimuli.atomic`), so a failed run
+succeeded, each file atomically (:mod:`stimuli.files`), so a failed run
 leaves the previous outputs as they were.  Files written into ``out_dir``:
 
 =========================  ==================================================================

@@ -2,7 +2,7 @@
 
 In one run it prints
 
-1. the time of ``stimuli.envlights.median_cut_reference`` (plain Python loops) and
+1. the time of ``stimuli.scenes.lights.median_cut_reference`` (plain Python loops) and
    of ``median_cut`` (int64 summed-area table + one ``bincount`` pass) for 144
    lights on a 256 × 128 and a 1024 × 512 map (the procedural interior, and the
    real ``grace.hdr`` probe when ../shared/assets has it), their ratio, and

@@ -4,7 +4,7 @@ Three tables, each measured in this one run:
 
 1. **Per stimulus pair at 800 × 800** (the paper's stimulus size) at the paper's
    61.9 px/deg: our S-CIELAB pipeline (mask, opponent transform, FFT
-   filtering, ΔE76; :func:`stimuli.image_difference.compare_images`) against
+   filtering, ΔE76; :func:`experiment.observers.difference.compare_images`) against
    NVIDIA ꟻLIP (``flip-evaluator``, the baseline) on the same pair.  Columns:
    best of ``--repeat`` wall times, peak traced memory, and the time ratio
    FLIP / ours.  The error column for ours is max |ΔE(fast) − ΔE(reference)|

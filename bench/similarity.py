@@ -7,7 +7,7 @@ textured albedo), so A spreads over roughly 0–50 L* as measured BTFs do.
 
 Per texel size it prints, in one run on the same input:
 
-* ``naive``: :func:`stimuli.similarity.similarity_naive` (blocked NumPy
+* ``naive``: :func:`stimuli.reduction.similarity.similarity_naive` (blocked NumPy
   broadcasting, every one of the N² entries).  Run on the first ``--naive-images``
   images and extrapolated by (N / n)² unless ``--naive-full`` (the table says
   which);

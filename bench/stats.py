@@ -1,4 +1,4 @@
-"""Benchmark: streaming σ1–σ3 (stimuli.statistics.btf_statistics) against the float64 brute force.
+"""Benchmark: streaming σ1–σ3 (stimuli.reduction.statistics.btf_statistics) against the float64 brute force.
 
 A 6561-image (81 × 81) BTF of 64×64 texels, float32, real-like: a smooth texture
 whose brightness and contrast vary with light and view elevation.  Both methods

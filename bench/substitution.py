@@ -3,7 +3,7 @@
 A comes from the fast similarity kernel (with its skips, as ``stimuli quantize``
 uses it) on the real-like L* stack of ``bench/similarity.py``.  Per case and ε
 the table shows the reference loop's time, the fast version's time (one run
-of :func:`stimuli.substitution.substitution_indices` for all ε together,
+of :func:`stimuli.reduction.substitution.substitution_indices` for all ε together,
 parallel over ε, so its time is given once per case), whether the two are
 identical, and k(ε).
 

@@ -29,7 +29,7 @@ class OutputConfig:
 
 @dataclass(frozen=True)
 class MaterialsConfig:
-    #: Recipe names of :mod:`stimuli.synth.recipes` or paths to real BTF data
+    #: Recipe names of :mod:`stimuli.materials.synth.recipes` or paths to real BTF data
     #: (a UBO2003 folder/zip, a UTIA folder, or a ``.btf`` cache folder).
     names: tuple[str, ...] = field(default=("alu", "corduroy", "fabric_dark", "leather_dark",
                                             "leather_light", "impalla", "wood_dark", "wool"),

@@ -3,7 +3,7 @@
 This is the front end of the computational observer (``experiment simulate
 --model image``): it turns a pair of 8-bit sRGB PNGs, *as the display shows
 them*, into one number, the pooled visible difference ``d``, which
-:mod:`experiment.image_observer` maps to P("yes, I see a difference").
+:mod:`experiment.observers.image` maps to P("yes, I see a difference").
 
 The metric (Zhang and Wandell 1996, "A spatial extension of CIELAB for digital
 color image reproduction", SID Digest 27; J. SID 5(1), 1997)
@@ -96,7 +96,7 @@ Pooling from a summary
 :func:`summarise` keeps, per pair, a log-spaced histogram of the per-pixel
 differences over the mask (400 bins per decade from 1e-4 to 1e4: ±0.29 % in
 d), so any pooling exponent or percentile is evaluated later without looking at
-the images again (:mod:`stimuli.difference_cache`, the calibration over p).
+the images again (:mod:`experiment.observers.difference_cache`, the calibration over p).
 Pooled values from the summary agree with :func:`pool_map` on the map to
 better than 0.3 % (tested).
 

@@ -2,7 +2,7 @@
 
 A simulated session of 11 observers × 240 stimuli asks for 2640 answers, but
 there are only 240 distinct pairs: the image comparison
-(:func:`stimuli.image_difference.compare_files`, ≈ 0.35 s at 800 × 800) is
+(:func:`experiment.observers.difference.compare_files`, ≈ 0.35 s at 800 × 800) is
 done once per pair and stored here; every observer then pools the stored
 summary (microseconds).  The calibration re-pools the same summaries for every
 trial pooling exponent without reading an image again.
@@ -13,7 +13,7 @@ truncation, mask margin and the code version).  For S-CIELAB, which is
 symmetric by construction, the two hashes are sorted, so a pair shown the
 other way round hits the same entry.  Pooling is applied after the cache, so it
 is not part of the key.  Entries are small JSON files
-``ROOT/ab/abcdef….json`` written atomically (:mod:`stimuli.atomic`); a
+``ROOT/ab/abcdef….json`` written atomically (:mod:`stimuli.files`); a
 corrupt or foreign entry is recomputed, never trusted.
 
 A byte-identical pair (equal hashes; the catch trials) needs no comparison:

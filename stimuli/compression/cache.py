@@ -5,15 +5,15 @@ of 19 683-long rows and ~30 refit-and-reassign iterations), so a compression
 is computed once per input and kept under ``CACHE/compress/KEY.npz``.  KEY
 hashes everything that determines the model: the BTF's content hash, the
 substitution index (LPCA+) or "full" (LPCA), r, c, the iteration cap, the
-seed, the weight type, the source of :mod:`stimuli.lpca` (editing the
+seed, the weight type, the source of :mod:`stimuli.compression.lpca` (editing the
 algorithm recomputes) and :data:`CACHE_VERSION`, to be bumped when the data
-matrix or the ΔE of :mod:`stimuli.compress` change (that module also holds the
+matrix or the ΔE of :mod:`stimuli.compression.lpca_plus` change (that module also holds the
 reports, whose edits should not cost minutes of recomputation).
 
 The entry holds the model (labels, weights, means, eigenvectors) and what was
 measured when it was computed: seconds, traced peak bytes and ΔE against the
-full BTF (:func:`stimuli.compress.delta_e`).  The storage accounting is redone
-on load (:func:`stimuli.compress.assemble`), so it always follows the current
+full BTF (:func:`stimuli.compression.lpca_plus.delta_e`).  The storage accounting is redone
+on load (:func:`stimuli.compression.lpca_plus.assemble`), so it always follows the current
 code.  A cached result reports the measured numbers, flagged ``from_cache``.
 """
 from __future__ import annotations
@@ -78,12 +78,12 @@ def _load(path: Path, btf: BTF, index):
 
 def cached_compress(btf: BTF, index=None, r: int = 5, c: int = 10, max_iter: int = 50, seed: int = 0,
                     weight_dtype=np.float32, cache_dir=None):
-    """:func:`stimuli.compress.compress_btf` plus its ΔE, read from the cache when there.
+    """:func:`stimuli.compression.lpca_plus.compress_btf` plus its ΔE, read from the cache when there.
 
     Returns
     -------
     (result, delta_e, from_cache) : CompressionResult, dict, bool
-        ``delta_e`` is :func:`stimuli.compress.delta_e` of the result (mean, p95, max).
+        ``delta_e`` is :func:`stimuli.compression.lpca_plus.delta_e` of the result (mean, p95, max).
     """
     key = compression_key(stored_hash(btf), index, r, c, max_iter, seed, weight_dtype)
     path = Path(cache_dir) / "compress" / f"{key}.npz" if cache_dir is not None else None

@@ -1,6 +1,6 @@
 """LPCA and LPCA+ compression of a BTF (Filip et al. 2008, Section 9.1, Table 4).
 
-* **LPCA**: the local PCA of Müller et al. 2003 (:mod:`stimuli.lpca`) on every
+* **LPCA**: the local PCA of Müller et al. 2003 (:mod:`stimuli.compression.lpca`) on every
   texel's apparent BRDF over all ``ni·nv`` images (RGB), eigen-BRDF
   representation (eq. 6).
 * **LPCA+**: the same on the ``k`` preserved images of a substitution index I
@@ -157,7 +157,7 @@ def compress_btf(btf: BTF, r: int = 5, c: int = 10, index=None, max_iter: int = 
         Substitution index I (-1 = preserved).  Given, only the preserved images
         are compressed (LPCA+) and the rest are restored through I.
     max_iter, seed, weight_dtype
-        Passed to :func:`stimuli.lpca.lpca_fit`.
+        Passed to :func:`stimuli.compression.lpca.lpca_fit`.
 
     Returns
     -------

@@ -9,7 +9,7 @@ exposure (taken from the full-data render, as for every stimulus pair):
   images, the others restored through the substitution index (eq. 2).
 
 A reconstruction is rendered as a BTF of its own (the reconstructed images,
-float32, negative values clipped to 0 like the ΔE of :mod:`stimuli.compress`).
+float32, negative values clipped to 0 like the ΔE of :mod:`stimuli.compression.lpca_plus`).
 Each (scene, material) folder ends with ``render.json`` holding the key of each
 image (renderer source, scene, BTF hash, and the compression's cache key), the
 SHA-256 of each file, the shared exposure and the ΔE76 of the displayed images
@@ -59,8 +59,8 @@ class CompressedMaterial:
     eps: float
     index: np.ndarray         # substitution index of LPCA+
     n_images: int
-    lpca: object              # stimuli.compress.CompressionResult
-    lpca_key: str             # its cache key (stimuli.compress_cache)
+    lpca: object              # stimuli.compression.lpca_plus.CompressionResult
+    lpca_key: str             # its cache key (stimuli.compression.cache)
     plus: object
     plus_key: str
     directions_key: str

@@ -24,7 +24,7 @@ Lookup
     (i, v) is image ``I[v*ni + i]`` where that is ≥ 0).
 
 Conventions: vectors are in the tangent frame (s, t, n) of
-:mod:`stimuli.directions`, θ from n, φ from s towards t; a query with z < 0 is
+:mod:`stimuli.materials.directions`, θ from n, φ from s towards t; a query with z < 0 is
 clamped to the horizon (its azimuth kept).  Weights below ``WEIGHT_TOL`` are
 dropped (and the rest renormalised) so that a measured direction returns its
 image exactly; that changes any value by at most ``3·WEIGHT_TOL`` of its range.

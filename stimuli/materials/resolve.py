@@ -2,9 +2,9 @@
 
 A material is one of
 
-* a ``.btf`` cache folder (:func:`stimuli.btf.load`);
-* real measured data, a UBO2003 folder or zip or a UTIA folder (:mod:`stimuli.readers`);
-* the name of a synthetic recipe (:mod:`stimuli.synth`), synthesised once and
+* a ``.btf`` cache folder (:func:`stimuli.materials.btf.load`);
+* real measured data, a UBO2003 folder or zip or a UTIA folder (:mod:`stimuli.materials.readers`);
+* the name of a synthetic recipe (:mod:`stimuli.materials.synth`), synthesised once and
   then kept in the cache under a key made of everything that determines it
   (recipe, size, directions, supersampling, seed and the synthesis code itself),
   so a changed recipe is re-made and an unchanged one is loaded memory-mapped.

@@ -92,7 +92,7 @@ def lstar_stack(btf, dtype=np.float32, chunk_images: int = 256, out=None) -> np.
 
     Parameters
     ----------
-    btf : stimuli.btf.BTF
+    btf : stimuli.materials.btf.BTF
     dtype : numpy dtype, optional
         float32 (default, what the kernels take) or float64 (for brute force).
     chunk_images : int, optional

@@ -1,6 +1,6 @@
 """The substitution index I of BTF subset selection (Filip et al. 2008, Table 2).
 
-Given the similarity matrix A (:mod:`stimuli.similarity`), a luminance
+Given the similarity matrix A (:mod:`stimuli.reduction.similarity`), a luminance
 threshold ε and a view-distance limit η, every image ``n`` that is closer than
 ε to a *preserved* image ``m`` whose view lies within η of its own is replaced
 by the closest such ``m``.  The project's canonical reading of Table 2

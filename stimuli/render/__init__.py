@@ -12,5 +12,5 @@
 * :mod:`stimuli.render.pipeline` — ``make stimuli``: jobs, caching, manifest.
 
 Only these modules import Mitsuba/drjit (lazily, through
-:func:`stimuli.synth.trace.mitsuba`, which picks the variant).
+:func:`stimuli.variant.mitsuba`, which picks the variant).
 """

@@ -1,9 +1,9 @@
-"""The BTF lookup of :mod:`stimuli.interp` written in drjit, for the renderers.
+"""The BTF lookup of :mod:`stimuli.materials.interp` written in drjit, for the renderers.
 
 Both the deferred shader (:mod:`stimuli.render.shade`) and the Mitsuba BSDF
 plugin (:mod:`stimuli.render.plugin`) read the BTF through these functions, so
 the two renderers differ only in how they integrate over lights and pixels.
-The numpy functions of :mod:`stimuli.interp` are the reference they are tested
+The numpy functions of :mod:`stimuli.materials.interp` are the reference they are tested
 against (``tests/test_drlookup.py``).
 
 * :class:`DrTriangulation` — barycentric weights of a direction inside one fixed
@@ -37,7 +37,7 @@ TOL = 1e-6
 
 
 class DrTriangulation:
-    """A :class:`~stimuli.interp.DirectionTriangulation` uploaded for drjit.
+    """A :class:`~stimuli.materials.triangulation.DirectionTriangulation` uploaded for drjit.
 
     Parameters
     ----------
@@ -178,7 +178,7 @@ def _snap(w):
 def texel_weights(u, v, H: int, W: int):
     """Periodic bilinear texels: ``(texel numbers y*W + x, weights)``, 4 of each.
 
-    Same definition as :func:`stimuli.interp.bilinear_weights` (texel centres
+    Same definition as :func:`stimuli.materials.interp.bilinear_weights` (texel centres
     at ``((x + 0.5)/W, (y + 0.5)/H)``, period 1), order (y0,x0),(y0,x1),(y1,x0),(y1,x1).
     """
     mi, dr = mitsuba()
@@ -249,7 +249,7 @@ class DrBTF:
 
     def eval(self, wi, wo, uv, active=True):
         """Interpolated BTF at light ``wi`` and view ``wo`` (local frame) and ``uv``:
-        3 lights × 3 views × 4 texels (the drjit twin of :func:`stimuli.interp.btf_lookup`)."""
+        3 lights × 3 views × 4 texels (the drjit twin of :func:`stimuli.materials.interp.btf_lookup`)."""
         mi, dr = mitsuba()
         li, lw = self.lights.locate(wi, active)
         vi, vw = self.views.locate(wo, active)

@@ -9,9 +9,9 @@ Illuminations
     orbited up by ``point_light_elevation`` degrees, same distance), on a dark
     grey background; its intensity gives irradiance 1 at the object's centre.
     Any other name: an environment map (procedural ``interior_windows`` /
-    ``sky_grass`` or an ``.hdr``/``.exr`` file, see :func:`stimuli.envmap.get_envmap`)
+    ``sky_grass`` or an ``.hdr``/``.exr`` file, see :func:`stimuli.scenes.envmap.get_envmap`)
     approximated by ``n_lights`` directional lights by median cut (Debevec 2005,
-    :mod:`stimuli.envlights`) and visible behind the object.
+    :mod:`stimuli.scenes.lights`) and visible behind the object.
 
 Camera
     On the +z side of the object looking at its centre, orbited up by the

@@ -14,7 +14,7 @@ mean over its ``supersample²`` samples, the background filling the missing ones
 
 :func:`shade` is the drjit kernel (one symbolic loop over ``a``, compiled once
 per texture size); :func:`shade_reference` is the plain
-per-light numpy version through :func:`stimuli.interp.btf_lookup`, which shares
+per-light numpy version through :func:`stimuli.materials.interp.btf_lookup`, which shares
 none of its code (neither the drjit lookup nor the light weights) and is what
 the tests compare it with.
 """

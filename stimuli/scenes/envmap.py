@@ -2,7 +2,7 @@
 
 The paper lights its objects by two measured environments, *grace* and
 *grassplain*, "approximated by a set of 144 discrete point-lights [Havran et
-al. 2005]" (Section 6).  This module holds the map itself; ``stimuli.envlights``
+al. 2005]" (Section 6).  This module holds the map itself; ``stimuli.scenes.lights``
 turns a map into directional lights.
 
 Convention (Mitsuba 3.9's ``envmap`` emitter, checked against it in the tests)
@@ -34,7 +34,7 @@ pole rows get ``(2π/W)(1 − sin Δ/Δ)``, and the weights sum to 4π exactly.
 
 Files: Radiance RGBE ``.hdr`` (own reader/writer: the installed imageio has no
 HDR backend without downloads) and OpenEXR ``.exr`` (the ``openexr`` package,
-through ``stimuli.readers.utia.decode_exr``).  Errors name the file.
+through ``stimuli.materials.readers.utia.decode_exr``).  Errors name the file.
 
 References
 ----------
@@ -342,7 +342,7 @@ def encode_rgbe(img, rle: bool = True) -> bytes:
         raise EnvmapError("RGBE cannot store values of 2^127 or more")
     h, w = a.shape[:2]
     q = _float_to_rgbe(a)
-    head = (b"#?RADIANCE\n# Written by stimuli.envmap\nFORMAT=32-bit_rle_rgbe\n\n"
+    head = (b"#?RADIANCE\n# Written by stimuli.scenes.envmap\nFORMAT=32-bit_rle_rgbe\n\n"
             + f"-Y {h} +X {w}\n".encode())
     parts = [head]
     if rle and 8 <= w < 32768:

@@ -11,7 +11,7 @@ power exactly by construction.
 Algorithm (Debevec 2005, with the changes marked *):
 
 1. Pixel energy ``e = Y(L) · w`` (luminance of linear sRGB times the pixel's
-   solid angle from ``stimuli.envmap.solid_angles``; Debevec's cos-latitude
+   solid angle from ``stimuli.scenes.envmap.solid_angles``; Debevec's cos-latitude
    scaling of the summed-area table is the same thing).
 2. Start with the whole map as one region.  *Split the region of highest energy
    next* (ties: the older region), until there are N regions, so N need not be
@@ -31,7 +31,7 @@ Algorithm (Debevec 2005, with the changes marked *):
 Exactness: the cuts are decided on integer energies (``e`` quantised to 60-bit
 fixed point), so the plain-loop reference and the summed-area-table version
 make the *same* decisions regardless of summation order, and the tests can
-demand identical regions.  Powers sum to ``stimuli.envmap.total_power`` because
+demand identical regions.  Powers sum to ``stimuli.scenes.envmap.total_power`` because
 the regions partition the map.
 
 References
@@ -254,7 +254,7 @@ def median_cut(env, n: int = DEFAULT_LIGHTS) -> EnvLights:
     Parameters
     ----------
     env : (H, 2H, 3) array
-        Linear RGB radiance in the ``stimuli.envmap`` convention.
+        Linear RGB radiance in the ``stimuli.scenes.envmap`` convention.
     n : int
         Number of lights (any 1 ≤ n ≤ H·W; default 144, the paper's count).
 

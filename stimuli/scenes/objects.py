@@ -559,7 +559,7 @@ def to_mitsuba(mesh: Mesh, name: str | None = None, uv_scale: float | None = Non
     interpolation inside a triangle).
 
     Uses the active Mitsuba variant; with none set it picks the project's JIT
-    variant (:func:`stimuli.synth.trace.mitsuba`).
+    variant (:func:`stimuli.variant.mitsuba`).
     ``props`` (an ``mi.Properties``, e.g. holding a ``bsdf``) is passed through.
     """
     import mitsuba as mi

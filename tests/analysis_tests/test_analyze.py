@@ -198,6 +198,7 @@ def test_a_saved_scaling_without_cap_is_capped_at_the_default(run, tmp_path):
     alike: the documented DEFAULT_CAP, not uncapped."""
     from analysis import predictions as P
     from analysis import section7 as S7
+    from experiment import predictions_file
     from stimuli.scaling_file import DEFAULT_CAP
     root, m, files, res = run
     d = json.loads((root / "out" / "scaling.json").read_text())
@@ -216,8 +217,8 @@ def test_a_saved_scaling_without_cap_is_capped_at_the_default(run, tmp_path):
     assert capped and sec.validation
     assert all(v["eps_sigma"] == sc.eps_sigma(v["sigma3"], v["illumination"]) for v in sec.validation)
     pred = {}
-    for f in P.find(files):
-        pred.update(P.read(f))
+    for f in predictions_file.find(files):
+        pred.update(predictions_file.read(f))
     rows = P.compare(res.records, pred, res.dataset.manifest, sc)
     assert rows and all(r["eps_sigma"] <= DEFAULT_CAP for r in rows)
 

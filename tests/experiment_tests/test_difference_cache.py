@@ -1,4 +1,4 @@
-"""stimuli.difference_cache: one comparison per distinct pair, keyed by image hashes and metric parameters."""
+"""experiment.observers.difference_cache: one comparison per distinct pair, keyed by image hashes and metric parameters."""
 import json
 
 import pytest

@@ -1,4 +1,4 @@
-"""stimuli.image_difference: S-CIELAB at the display's pixels per degree, masks, pooling, FLIP beside it."""
+"""experiment.observers.difference: S-CIELAB at the display's pixels per degree, masks, pooling, FLIP beside it."""
 import math
 
 import numpy as np

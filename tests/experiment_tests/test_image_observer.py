@@ -1,4 +1,4 @@
-"""experiment.image_observer: the simulated participant who answers from the images."""
+"""experiment.observers.image: the simulated participant who answers from the images."""
 import dataclasses
 from types import SimpleNamespace
 

@@ -1,4 +1,4 @@
-"""stimuli.compress: LPCA and LPCA+ of a BTF (Filip et al. 2008, Section 9.1, Table 4)."""
+"""stimuli.compression.lpca_plus: LPCA and LPCA+ of a BTF (Filip et al. 2008, Section 9.1, Table 4)."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""stimuli.envlights: median cut to N directional lights, power, irradiance, Mitsuba."""
+"""stimuli.scenes.lights: median cut to N directional lights, power, irradiance, Mitsuba."""
 import math
 from pathlib import Path
 

@@ -1,4 +1,4 @@
-"""stimuli.envmap: the lat-long convention, solid angles, RGBE/EXR I/O, procedural maps."""
+"""stimuli.scenes.envmap: the lat-long convention, solid angles, RGBE/EXR I/O, procedural maps."""
 import math
 from pathlib import Path
 

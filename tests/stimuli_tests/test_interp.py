@@ -1,4 +1,4 @@
-"""Tests of stimuli.interp: triangulated direction weights, periodic bilinear texels,
+"""Tests of stimuli.materials.interp: triangulated direction weights, periodic bilinear texels,
 and the full BTF lookup through a substitution index."""
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""stimuli.lpca: local PCA after Müller et al. 2003 (Filip et al. 2008, Section 9.1)."""
+"""stimuli.compression.lpca: local PCA after Müller et al. 2003 (Filip et al. 2008, Section 9.1)."""
 import numpy as np
 import pytest
 

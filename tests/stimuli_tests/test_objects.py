@@ -1,4 +1,4 @@
-"""Geometry of the stimulus objects (stimuli.objects): charts, frames, seams, assets."""
+"""Geometry of the stimulus objects (stimuli.scenes.objects): charts, frames, seams, assets."""
 import numpy as np
 import pytest
 

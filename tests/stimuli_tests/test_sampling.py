@@ -1,4 +1,4 @@
-"""stimuli.sampling: where the preserved (i, v) pairs lie (Section 9.2, Figure 15)."""
+"""stimuli.compression.sampling: where the preserved (i, v) pairs lie (Section 9.2, Figure 15)."""
 import numpy as np
 import pytest
 

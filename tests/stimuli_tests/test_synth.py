@@ -1,4 +1,4 @@
-"""Synthetic BTFs (stimuli.synth): determinism, periodicity, scale, orientation,
+"""Synthetic BTFs (stimuli.materials.synth): determinism, periodicity, scale, orientation,
 shadowing, parallax and the σ3 ordering of the recipes.
 
 Tiny sizes (8-32 texels) and ring subsets of the 81 directions, with ni != nv.
@@ -40,7 +40,7 @@ def test_unknown_recipe_lists_names():
 
 
 def test_import_is_light():
-    code = "import sys, stimuli.synth; assert 'mitsuba' not in sys.modules and 'drjit' not in sys.modules"
+    code = "import sys, stimuli.materials.synth; assert 'mitsuba' not in sys.modules and 'drjit' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
@@ -209,7 +209,7 @@ def test_fills_a_preallocated_memmap(tmp_path):
 
 def test_bad_variant_gives_a_remedy():
     code = ("import numpy as np\n"
-            "from stimuli.synth import synthesize_surface, Surface\n"
+            "from stimuli.materials.synth import synthesize_surface, Surface\n"
             "synthesize_surface(Surface.flat(8), size=2)\n")
     env = dict(__import__("os").environ, STIMULI_VARIANT="llvm_no_such_variant")
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)

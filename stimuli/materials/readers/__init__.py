@@ -67,7 +67,7 @@ def read_btf(path, lights: Directions | None = None, views: Directions | None = 
     path : str or Path
         A UBO2003 folder or zip, a UTIA folder (or zip), or a ``.btf`` cache.
     lights, views : Directions, optional
-        Direction sets (default :func:`~stimuli.directions.ubo81`).  For a
+        Direction sets (default :func:`~stimuli.materials.directions.ubo81`).  For a
         cache, the subset of its directions to keep (each must be in it).
     ignore_extra : bool
         Database layouts: skip images outside ``lights``/``views``.

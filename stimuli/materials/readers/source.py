@@ -232,7 +232,7 @@ def assemble(source: Source, *, reader: str, parse: Callable[[str], "tuple | Non
         ``bytes -> (H, W, 3)`` linear float array; any exception is reported
         as an undecodable file.
     lights, views : Directions or None
-        Direction sets; ``None`` means :func:`stimuli.directions.ubo81`.
+        Direction sets; ``None`` means :func:`stimuli.materials.directions.ubo81`.
     ignore_extra : bool
         Skip images whose directions are not in the sets (read a subset of a
         database) instead of failing.

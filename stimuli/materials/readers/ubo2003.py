@@ -85,7 +85,7 @@ def read_ubo2003(path, lights: Directions | None = None, views: Directions | Non
         folder that does) or a ``.zip`` of it.
     lights, views : Directions, optional
         The direction sets the images are indexed by; default
-        :func:`stimuli.directions.ubo81` for both.  ``ni != nv`` is fine.
+        :func:`stimuli.materials.directions.ubo81` for both.  ``ni != nv`` is fine.
     ignore_extra : bool
         Skip images whose directions are not in ``lights``/``views``, so a
         subset of the database can be read; by default they are an error.

@@ -211,7 +211,7 @@ def read_utia(path, lights: Directions | None = None, views: Directions | None =
         The material's folder of per-view folders.
     lights, views : Directions, optional
         The direction sets the images are indexed by; default
-        :func:`stimuli.directions.ubo81` for both.  ``ni != nv`` is fine.
+        :func:`stimuli.materials.directions.ubo81` for both.  ``ni != nv`` is fine.
     ignore_extra : bool
         Skip images whose directions are not in ``lights``/``views``.
     workers : int, optional
@@ -229,7 +229,7 @@ def read_utia(path, lights: Directions | None = None, views: Directions | None =
     ------
     BTFError
         Naming the files and ``(θi, φi, θv, φv)`` concerned, as
-        :func:`stimuli.readers.ubo2003.read_ubo2003` does.
+        :func:`stimuli.materials.readers.ubo2003.read_ubo2003` does.
     """
     with open_source(path) as src:
         return assemble(src, reader="utia", parse=parse_name, decode=decode,

@@ -16,7 +16,7 @@ Public API::
 
 Modules: :mod:`.heightfield` (pure numpy periodic height fields and maps),
 :mod:`.recipes` (the named materials), :mod:`.trace` (Mitsuba; imported only
-when something is synthesised, so ``import stimuli.synth`` stays light).
+when something is synthesised, so ``import stimuli.materials.synth`` stays light).
 """
 from __future__ import annotations
 
@@ -81,7 +81,7 @@ def synthesize_surface(surface: Surface, size: int = 64, lights: Directions | No
     info: dict = {}
     images = trace.render_btf(surface, int(size), lights, views, int(supersample), progress, desc,
                               info, out)
-    prov = {"source": "synthetic", "generator": f"stimuli.synth v{GENERATOR_VERSION}",
+    prov = {"source": "synthetic", "generator": f"stimuli.materials.synth v{GENERATOR_VERSION}",
             "size": int(size), "supersample": int(supersample), "resolution": surface.n,
             "variant": trace.mitsuba()[0].variant(), "missed_rays": info["missed_rays"]}
     prov.update(provenance or {})

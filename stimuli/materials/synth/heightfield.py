@@ -36,7 +36,7 @@ class Surface:
     """One periodic tile of micro-geometry with its spatially varying BRDF.
 
     The BRDF at a surface point is Lambert plus an anisotropic GGX microfacet
-    lobe (Smith masking, Schlick Fresnel), see :mod:`stimuli.synth.trace`.
+    lobe (Smith masking, Schlick Fresnel), see :mod:`stimuli.materials.synth.trace`.
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
 """The synthetic material recipes: stand-ins for the paper's BTF samples.
 
 Each recipe is a frozen dataclass of parameters whose :meth:`Recipe.surface`
-builds one periodic tile (:class:`~stimuli.synth.heightfield.Surface`) at a
+builds one periodic tile (:class:`~stimuli.materials.synth.heightfield.Surface`) at a
 given grid resolution from a seeded generator.  Lengths and heights are in
 tile units (the tile is 1 wide and maps onto ``size × size`` texels), so a
 recipe looks the same at every spatial size, only sampled more finely.

@@ -5,7 +5,7 @@ drjit (lazily, in :func:`mitsuba`).
 
 Geometry
 --------
-The height field of a :class:`~stimuli.synth.heightfield.Surface` becomes a
+The height field of a :class:`~stimuli.materials.synth.heightfield.Surface` becomes a
 triangle mesh (two triangles per grid cell, smooth vertex normals from periodic
 central differences) that covers the unit tile plus a margin of its periodic
 neighbours wide enough that no ray leaves it: every ray starts inside the

@@ -10,7 +10,7 @@ The package's ``index.js`` is two CommonJS assignments, ``exports.positions=[...
 and ``exports.cells=[...]``, whose right-hand sides are plain JSON, so no
 JavaScript engine is needed.  Positions are stored as float64 (the source has six
 decimals, float32 would round them) and triangles as int32, unchanged: scaling,
-centring and the UV parameterisation happen in :func:`stimuli.objects.bunny`, so
+centring and the UV parameterisation happen in :func:`stimuli.scenes.objects.bunny`, so
 the asset stays a faithful copy of the source.
 """
 import json
