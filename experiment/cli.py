@@ -17,7 +17,9 @@ from stimuli.cliutil import add_config, run_command
 from stimuli.configfile import ConfigError
 
 from experiment.config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
-from experiment.run import SessionError
+from experiment.run import (Plan, SessionError, check_demographics, check_images, load_stimuli,
+                            plan_session, run_session, simulate_sessions)
+from experiment.schedule import build_schedule
 from experiment.session_file import DataFileError
 from experiment.simulate import MODELS, ModelError
 
@@ -83,7 +85,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run(args) -> int:
-    from experiment.run import SessionError, check_demographics, run_session
 
     cfg = load_experiment_config(args.config)
     participant, session = args.participant, args.session
@@ -109,7 +110,6 @@ def _run(args) -> int:
 
 
 def _simulate(args) -> int:
-    from experiment.run import simulate_sessions
 
     cfg = load_experiment_config(args.config)
     sim = cfg.simulate
@@ -125,8 +125,6 @@ def _simulate(args) -> int:
 
 
 def _check(args) -> int:
-    from experiment.run import Plan, check_images, load_stimuli, plan_session
-    from experiment.schedule import build_schedule
 
     cfg = load_experiment_config(args.config)
     if args.participant is not None or args.session is not None:
