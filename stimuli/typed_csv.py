@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 import math
 import re
 from collections import Counter
@@ -378,9 +379,16 @@ def _csv_line(cells) -> str:
     return buf.getvalue()
 
 
+def _pandas():
+    """pandas, imported on first use (it is heavy); its numexpr start-up note is not ours to log."""
+    logging.getLogger("numexpr").setLevel(logging.WARNING)
+    import pandas as pd
+    return pd
+
+
 def _read_csv(text: str, nrows: int | None = None) -> list:
     """The records of ``text`` as columns of cells (``None`` where a record is short)."""
-    import pandas as pd                                   # heavy: only when a file is read
+    pd = _pandas()
     df = pd.read_csv(io.StringIO(text), header=None, dtype=str, keep_default_na=False,
                      skip_blank_lines=False, engine="python", nrows=nrows)
     return [[v if isinstance(v, str) else None for v in df[j].tolist()] for j in df.columns]
@@ -389,7 +397,7 @@ def _read_csv(text: str, nrows: int | None = None) -> list:
 def _tokenize_one(text: str):
     """The records of one text, or a :class:`Problem`, or (the header record alone, a Problem)
     when a later record cannot be read: the header is still checked first."""
-    import pandas as pd
+    pd = _pandas()
     if not text.strip():
         return Problem(None, None, "empty file, expected a header row")
     try:
