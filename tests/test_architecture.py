@@ -192,6 +192,67 @@ def test_every_architecture_reference_names_a_section_that_exists():
     assert missing == [], f"headings: {sorted(headings)}"
 
 
+def _layout_rows(text: str, heading: str) -> dict[str, str]:
+    """``folder/ -> row text`` of the first table under ``heading``."""
+    import re
+    section = text.split(heading, 1)[1]
+    rows = {}
+    for line in section.splitlines():
+        m = re.match(r"^\| `([a-z_/]+/)`(?:, [^|]*)? \|(.*)\|$", line)
+        if m:
+            rows[m.group(1)] = line
+        elif rows and not line.startswith("|"):
+            break
+    return rows
+
+
+def test_the_design_document_lists_every_module():
+    """docs/architecture.md, "Packages": each module and subpackage of a folder is named in its row."""
+    rows = _layout_rows((ROOT / "docs" / "architecture.md").read_text(encoding="utf-8"), "## Packages")
+    missing = []
+    for folder, row in rows.items():
+        d = ROOT / folder
+        if folder.split("/")[0] not in PACKAGES or not d.is_dir():
+            continue
+        for p in sorted(d.iterdir()):
+            name = p.stem if p.suffix == ".py" else p.name
+            if p.name == "__init__.py" or p.name.startswith((".", "__")) or (p.is_file() and p.suffix != ".py"):
+                continue
+            if p.is_dir() and f"{folder}{p.name}/" in rows:
+                continue                                   # a subpackage with a row of its own
+            if f"`{name}`" not in row and f"`{name}/`" not in row:
+                missing.append(f"{folder}{p.name}")
+    assert rows and missing == []
+
+
+def test_the_readme_layout_table_names_every_folder_and_module():
+    """Every subpackage is named, and every module of a folder that has a row of its own."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    table = text.split("## Project layout", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in table.splitlines():
+        if line.startswith("| `"):
+            for cell in line.split("|")[1].split(","):
+                cell = cell.strip().strip("`")
+                folder = cell if cell.endswith("/") else cell.rpartition("/")[0] + "/"
+                rows.setdefault(folder, "")
+                rows[folder] += line
+    missing = []
+    for pkg in PACKAGES:
+        for p in sorted((ROOT / pkg).rglob("*")):
+            rel = p.relative_to(ROOT).as_posix()
+            if "__pycache__" in rel or p.name == "__init__.py" or p.name.startswith("."):
+                continue
+            if p.is_dir() and (p / "__init__.py").exists():
+                if f"`{rel}/`" not in table and f"`{p.name}/`" not in table:
+                    missing.append(f"{rel}/")
+            elif p.suffix == ".py":
+                folder = rel.rpartition("/")[0] + "/"
+                if folder in rows and f"`{p.name}`" not in rows[folder] and f"`{rel}`" not in rows[folder]:
+                    missing.append(rel)
+    assert rows and missing == []
+
+
 # ----------------------------------------------------------------------------- the checker itself
 
 
