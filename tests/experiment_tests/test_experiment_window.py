@@ -308,8 +308,9 @@ def test_practice_then_catch_trials_are_shown_and_marked(tmp_path, screen, env):
         time.sleep(0.15)
         screen.press("y")                         # the practice trial
         obs.wait_gone()
-        time.sleep(0.3)                           # "the practice is over": start key
-        screen.press("space")
+        # "the practice is over": the start key, pressed until the next pair shows (a press
+        # before that message is up is not the answer to it, and under load it comes late)
+        obs.start()
         for key in ("n", "y"):
             obs.wait_pair()
             seen.append(obs.pair())
