@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from stimuli.manifest import ManifestError, file_sha256, image_path, read_manifest
+from stimuli.files import file_sha256
+from stimuli.manifest import ManifestError, image_path, read_manifest
 
 from experiment import predictions_file, session_file
 from experiment.config import SAFE_NAME, ExperimentConfig

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from stimuli.files import atomic_write_text, file_sha256  # noqa: F401  (file_sha256: the *_sha256 columns)
+from stimuli.files import atomic_write_text
 from stimuli.typed_csv import Column, Table, TableError
 
 PAIR_KINDS = ("reduction", "compression", "identical")

@@ -34,7 +34,7 @@ from pathlib import Path
 
 from stimuli.files import atomic_write_text
 from experiment.observers.difference import DifferenceSummary, MetricParams, compare_files
-from stimuli.manifest import file_sha256 as sha256_file
+from stimuli.files import file_sha256
 from stimuli.manifest import image_path
 
 
@@ -54,7 +54,7 @@ def compute_entry(reference_png, test_png, reference_sha256: str, test_sha256: s
                   params: MetricParams) -> DifferenceSummary:
     """Compare one pair of files after checking their hashes (the unit of work)."""
     for path, want in ((reference_png, reference_sha256), (test_png, test_sha256)):
-        got = sha256_file(path)
+        got = file_sha256(path)
         if got != want:
             raise StaleManifestError(f"{path}: SHA-256 {got[:12]}… does not match the manifest's "
                                      f"{want[:12]}…; re-run `make stimuli` or fix the manifest")

@@ -80,7 +80,7 @@ def _rows(path):
 def test_compress_end_to_end_renders_manifest_and_caches(setup, capsys):
     pytest.importorskip("mitsuba")
     from stimuli.manifest import image_path, read_manifest
-    from stimuli.render.pipeline import file_sha256
+    from stimuli.files import file_sha256
     cfg, mats, root = setup
     argv = ["compress", *map(str, mats), "--eps", "3", "--config", str(cfg)]
     assert cli.main(argv) == 0

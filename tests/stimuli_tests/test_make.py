@@ -72,7 +72,7 @@ def test_make_renders_stimuli_incrementally(tiny_config, caplog):
     """Section 6's stimuli: 2 scenes x 2 materials x 2 eps pairs, a manifest that
     points at real images, and a second run that renders nothing."""
     from stimuli.manifest import image_path, read_manifest
-    from stimuli.manifest import file_sha256
+    from stimuli.files import file_sha256
 
     root = tiny_config.parent.parent
     caplog.set_level(logging.INFO)
