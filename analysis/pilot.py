@@ -27,6 +27,7 @@ import logging
 import sys
 from pathlib import Path
 
+from stimuli.cliutil import run_command
 from stimuli.config import load_config
 from stimuli.configfile import ConfigError
 from stimuli.manifest import ManifestError
@@ -40,6 +41,10 @@ from analysis.pipeline import analyze
 
 #: What ``experiment simulate`` reports as a user error (a message, not a traceback).
 _SIMULATE_ERRORS = (ConfigError, ManifestError, ModelError, SessionError)
+
+
+class PilotError(ValueError):
+    """A pilot that cannot run as asked; the message says why."""
 
 
 def experiment_manifest(exp_config=None) -> Path | None:
@@ -81,14 +86,13 @@ def main(argv=None) -> int:
                          "config/observer.toml looks at the renders)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="pilot: %(message)s", stream=sys.stderr, force=True)
+    return run_command("pilot", lambda: _pilot(args), (PilotError,))
+
+
+def _pilot(args) -> int:
     if args.observers < 1:
-        print(f"pilot: error: --observers: expected at least 1, got {args.observers}", file=sys.stderr)
-        return 2
-    try:
-        scfg = load_config(args.config)
-    except ConfigError as e:
-        print(f"pilot: error: {e}", file=sys.stderr)
-        return 2
+        raise PilotError(f"--observers: expected at least 1, got {args.observers}")
+    scfg = load_config(args.config)
     out_root = scfg.resolve(scfg.output.dir)
     out = Path(args.out) if args.out else out_root / "pilot"
     results = out / "results"
@@ -103,8 +107,7 @@ def main(argv=None) -> int:
             paths = run_experiment_simulate(results, args.observers, args.seed, args.experiment_config,
                                             args.model)
         except _SIMULATE_ERRORS as e:
-            print(f"pilot: error: experiment simulate: {e}", file=sys.stderr)
-            return 2
+            raise PilotError(f"experiment simulate: {e}") from None
     else:
         mats = tuple(scfg.materials.names) + tuple(scfg.materials.validation)
         stats = out_root / "statistics.csv"
@@ -116,8 +119,7 @@ def main(argv=None) -> int:
             src = "nominal values (make stimuli has not written statistics.csv)"
         missing = [m for m in mats if m not in known]
         if missing:
-            print(f"pilot: error: no sigma for material(s) {', '.join(missing)} in {src}", file=sys.stderr)
-            return 2
+            raise PilotError(f"no sigma for material(s) {', '.join(missing)} in {src}")
         sig = {m: known[m] for m in mats}
         manifest = out / "manifest.csv"
         Y.make_manifest(manifest, sig, Y.PAPER_SCENES, tuple(scfg.quantize.eps), catch=True,
