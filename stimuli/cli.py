@@ -51,7 +51,7 @@ def _compression_inputs(args):
     """Config, materials, η and the ε rule of ``compress`` / ``sampling``, checked in that order."""
     cfg = config_from(args)
     names, eta = compression.materials_and_eta(cfg, args.materials, args.eta)
-    return cfg, names, eta, compression.threshold_of(cfg, args)
+    return cfg, names, eta, compression.threshold_of(cfg, args.eps, args.scaling, args.illumination)
 
 
 def cmd_compress(args) -> int:

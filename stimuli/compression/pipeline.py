@@ -81,21 +81,32 @@ class Threshold:
         return self.scaling.eps_sigma(sigma3, self.illumination), self.scaling.describe(sigma3, self.illumination)
 
 
-def threshold_of(cfg, args) -> Threshold:
-    """The ε rule from the command line, else the config; user errors raise before any work."""
-    illum = args.illumination if args.illumination is not None else (cfg.compress.illumination or None)
-    if args.eps is not None:
-        if not (math.isfinite(args.eps) and args.eps >= 0):
-            raise CompressError(f"--eps {args.eps:g}: expected a finite threshold >= 0 (L* units)")
-        if args.illumination is not None:
-            raise CompressError("--illumination needs --scaling (it picks the scale s of one illumination)")
-        return Threshold(eps=float(args.eps))
-    path = args.scaling if args.scaling is not None else cfg.compress.scaling
+def threshold_of(cfg, eps: float | None = None, scaling=None, illumination: str | None = None) -> Threshold:
+    """The ε rule: ``--eps``, else ``--scaling`` (with ``--illumination``), else the config's
+    ``[compress]`` scaling or ε; user errors raise before any work.
+
+    Parameters
+    ----------
+    cfg : Config
+        ``[compress] eps``, ``scaling`` and ``illumination``: the defaults.
+    eps : float, optional
+        A fixed threshold (L*) for every material.
+    scaling : path, optional
+        A scaling file of ``analyze`` (as given: relative to the working folder).
+    illumination : str, optional
+        Whose s of the scaling file; only with a scaling.
+    """
+    if eps is not None and not (math.isfinite(eps) and eps >= 0):
+        raise CompressError(f"--eps {eps:g}: expected a finite threshold >= 0 (L* units)")
+    path = None if eps is not None else (scaling if scaling is not None else cfg.compress.scaling)
+    if illumination is not None and not path:
+        raise CompressError("--illumination needs --scaling (it picks the scale s of one illumination)")
+    if eps is not None:
+        return Threshold(eps=float(eps))
     if not path:
-        if args.illumination is not None:
-            raise CompressError("--illumination needs --scaling (it picks the scale s of one illumination)")
         return Threshold(eps=float(cfg.compress.eps))
-    sc = load_scaling(path if args.scaling is not None else cfg.resolve(path))
+    illum = illumination if illumination is not None else (cfg.compress.illumination or None)
+    sc = load_scaling(path if scaling is not None else cfg.resolve(path))
     if illum is not None:
         sc.s_for(illum)              # fails now, naming the file and s.NAME
     return Threshold(scaling=sc, illumination=illum)

@@ -142,7 +142,6 @@ def test_one_scaling_module_and_cap():
 def test_a_file_without_cap_gives_one_eps_sigma_on_every_path(tmp_path, units):
     """``analyze --scaling`` (Section 8 rows), ``stimuli compress --scaling`` and the file's own
     ``eps_sigma`` read one file without ``cap`` the same way: capped at DEFAULT_CAP."""
-    import argparse
     import json
 
     from stimuli.compression.pipeline import threshold_of
@@ -152,7 +151,7 @@ def test_a_file_without_cap_gives_one_eps_sigma_on_every_path(tmp_path, units):
     p.write_text(json.dumps({"format": "btf-reduction-scaling", "version": 1, "metric_units": units, "s": s}))
     sc = load_scaling(p)
     assert sc.cap == DEFAULT_CAP
-    rule = threshold_of(None, argparse.Namespace(eps=None, scaling=str(p), illumination="point"))
+    rule = threshold_of(None, scaling=str(p), illumination="point")
     for sigma3 in (400.0, 1.0):
         m = sigma_metric(sigma3, units)
         want = min(0.5 * m, DEFAULT_CAP)
