@@ -22,12 +22,11 @@ from stimuli.cliutil import add_config, run_command
 from stimuli.scaling_file import load_scaling
 
 from analysis.config import load_analysis_config
-from analysis.data import DataError
 from analysis.pipeline import AnalysisError, analyze
 
-#: The analysis' own user errors, besides those of :data:`stimuli.cliutil.USER_ERRORS`; any
-#: OSError, e.g. an output folder that cannot be written, is one too.
-USER_ERRORS = (DataError, AnalysisError, OSError)
+#: Besides :data:`stimuli.cliutil.USER_ERRORS`, any OSError (e.g. an output folder that
+#: cannot be written) is the user's to fix.
+USER_ERRORS = (OSError,)
 
 
 def build_parser() -> argparse.ArgumentParser:

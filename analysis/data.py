@@ -44,6 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from experiment import session_file
+from stimuli.errors import UserError
 from stimuli.files import file_sha256
 from stimuli.manifest import ManifestError, read_manifest
 
@@ -60,7 +61,7 @@ CONDITION_COLUMNS = ("pair_kind", "material", "object", "illumination", "eps")
 _MAX_PROBLEMS = 10
 
 
-class DataError(ValueError):
+class DataError(UserError):
     """Session files that cannot be analysed; the message lists file, row and column of each problem."""
 
 

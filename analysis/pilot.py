@@ -29,21 +29,15 @@ from pathlib import Path
 
 from stimuli.cliutil import run_command
 from stimuli.config import load_config
-from stimuli.configfile import ConfigError
-from stimuli.manifest import ManifestError
+from stimuli.errors import UserError
 from experiment.config import load_experiment_config
-from experiment.run import SessionError, simulate_sessions
-from experiment.simulate import ModelError
+from experiment.run import simulate_sessions
 
 from analysis import synthetic as Y
 from analysis.config import load_analysis_config
 from analysis.pipeline import analyze
 
-#: What ``experiment simulate`` reports as a user error (a message, not a traceback).
-_SIMULATE_ERRORS = (ConfigError, ManifestError, ModelError, SessionError)
-
-
-class PilotError(ValueError):
+class PilotError(UserError):
     """A pilot that cannot run as asked; the message says why."""
 
 
@@ -106,7 +100,7 @@ def _pilot(args) -> int:
         try:
             paths = run_experiment_simulate(results, args.observers, args.seed, args.experiment_config,
                                             args.model)
-        except _SIMULATE_ERRORS as e:
+        except UserError as e:                             # what experiment simulate says, and how
             raise PilotError(f"experiment simulate: {e}") from None
     else:
         mats = tuple(scfg.materials.names) + tuple(scfg.materials.validation)

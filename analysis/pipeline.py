@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from experiment import predictions_file
+from stimuli.errors import UserError
 from stimuli.files import atomic_write_bytes, atomic_write_text, file_sha256
 from stimuli.scaling_file import Scaling, dumps
 
@@ -52,7 +53,7 @@ OUTPUTS = ("thresholds.csv", "fits.csv", "table3.csv", "observers.csv", "observe
            "analysis.log")
 
 
-class AnalysisError(ValueError):
+class AnalysisError(UserError):
     """A user error of ``analyze`` (bad inputs); the message says what and where."""
 
 

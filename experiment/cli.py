@@ -20,11 +20,7 @@ from experiment.config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
 from experiment.run import (Plan, SessionError, check_demographics, check_images, load_stimuli,
                             plan_session, run_session, simulate_sessions)
 from experiment.schedule import build_schedule
-from experiment.session_file import DataFileError
-from experiment.simulate import MODELS, ModelError
-
-#: The experiment's own user errors, besides those of :data:`stimuli.cliutil.USER_ERRORS`.
-USER_ERRORS = (DataFileError, ModelError, SessionError)
+from experiment.simulate import MODELS
 
 
 def _session_number(text: str) -> int:
@@ -148,7 +144,7 @@ def _check(args) -> int:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     command = {"run": _run, "simulate": _simulate, "check": _check}[args.command]
-    return run_command("experiment", lambda: command(args), user_errors=USER_ERRORS,
+    return run_command("experiment", lambda: command(args),
                        interrupted="interrupted; every answered trial is saved (continue with --resume)")
 
 

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from stimuli.errors import UserError
 from stimuli.files import file_sha256
 from stimuli.manifest import ManifestError, image_path, read_manifest
 
@@ -42,7 +43,7 @@ from experiment.session_file import DataFileError, SessionFile
 from experiment.simulate import load_model
 
 
-class SessionError(ValueError):
+class SessionError(UserError):
     """A session that cannot start or continue; the message says why and what to do."""
 
 

@@ -25,12 +25,13 @@ import math
 import os
 
 from stimuli.configfile import ConfigError, load_toml
+from stimuli.errors import UserError
 from experiment.observers.weibull import WeibullModel
 
 MODELS = ("weibull", "image")
 
 
-class ModelError(ValueError):
+class ModelError(UserError):
     """A model that cannot be used (unknown, or not available yet)."""
 
 

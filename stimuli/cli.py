@@ -20,9 +20,6 @@ import sys
 
 from stimuli import pipeline
 from stimuli.cliutil import add_cache_dir, add_common, add_config, config_from, run_command
-from stimuli.compression import pipeline as compression
-from stimuli.compression.pipeline import CompressError
-from stimuli.pipeline import PipelineError
 
 
 # --------------------------------------------------------------------------- commands
@@ -49,12 +46,14 @@ def cmd_quantize(args) -> int:
 
 def _compression_inputs(args):
     """Config, materials, η and the ε rule of ``compress`` / ``sampling``, checked in that order."""
+    from stimuli.compression import pipeline as compression    # lazy: scipy.linalg, for these two only
     cfg = config_from(args)
     names, eta = compression.materials_and_eta(cfg, args.materials, args.eta)
     return cfg, names, eta, compression.threshold_of(cfg, args.eps, args.scaling, args.illumination)
 
 
 def cmd_compress(args) -> int:
+    from stimuli.compression import pipeline as compression
     cfg, names, eta, rule = _compression_inputs(args)
     compression.compress(cfg, names, rule, eta, args.cache_dir, args.out, scene=args.scene,
                          experiment_scenes=args.experiment_scenes, render=not args.no_render)
@@ -62,6 +61,7 @@ def cmd_compress(args) -> int:
 
 
 def cmd_sampling(args) -> int:
+    from stimuli.compression import pipeline as compression
     cfg, names, eta, rule = _compression_inputs(args)
     compression.sampling(cfg, names, rule, eta, args.cache_dir, args.out)
     return 0
@@ -154,7 +154,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
     logging.basicConfig(level=level, format="%(name)s: %(message)s")
-    return run_command("stimuli", lambda: args.func(args), user_errors=(CompressError, PipelineError),
+    return run_command("stimuli", lambda: args.func(args),
                        interrupted="interrupted; finished outputs are kept, nothing partial is left")
 
 

@@ -8,9 +8,10 @@ into one line on stderr and exit status 2, never a traceback::
     stimuli: error: config/my.toml: quantize.eps[1]: expected a number >= 0.0, got -3
 
 A user error is an exception whose message already says what is wrong with
-the user's input (a file, a key, an argument): :data:`USER_ERRORS`, the ones
-the stimuli layer raises, plus each program's own.  Anything else is a bug and
-keeps its traceback.  Ctrl-C is exit status 130 with a line saying what was kept.
+the user's input (a file, a key, an argument): a :class:`stimuli.errors.UserError`
+of any layer, or a path that does not exist (:data:`USER_ERRORS`), plus what a
+program adds.  Anything else is a bug and keeps its traceback.  Ctrl-C is exit
+status 130 with a line saying what was kept.
 """
 from __future__ import annotations
 
@@ -20,17 +21,12 @@ import sys
 from typing import Callable
 
 from stimuli.config import Config, load_config
-from stimuli.configfile import ConfigError
-from stimuli.manifest import ManifestError
-from stimuli.materials.btf import BTFError
-from stimuli.materials.resolve import MaterialError
-from stimuli.scaling_file import ScalingFileError
+from stimuli.errors import UserError
 
-#: Errors of the stimuli layer whose message is about the user's input: a
-#: configuration, a BTF, a material name, a manifest, a scaling file, a path
-#: that does not exist (its message names it).
-USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, BTFError, MaterialError, ManifestError,
-                                                ScalingFileError, FileNotFoundError)
+#: What every command reports as the user's mistake: a :class:`~stimuli.errors.UserError`
+#: of any layer (a configuration, a BTF, a material name, a manifest, a scaling file, a
+#: session file, ...) and a path that does not exist (its message names it).
+USER_ERRORS: tuple[type[BaseException], ...] = (UserError, FileNotFoundError)
 
 #: The ``[materials]`` keys that ``--size``, ``--per-ring`` and ``--seed`` override.
 MATERIAL_OVERRIDES = ("size", "per_ring", "seed")

@@ -24,13 +24,15 @@ import sys
 import typing
 from pathlib import Path
 
+from stimuli.errors import UserError
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError):
     """A configuration file that cannot be used; the message says where and why."""
 
 

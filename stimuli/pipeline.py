@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 from stimuli.config import Config
+from stimuli.errors import UserError
 from stimuli.files import atomic_write_text
 from stimuli.manifest import write_manifest
 from stimuli.materials.btf import BTF, BTFError, stored_hash
@@ -39,7 +40,7 @@ from stimuli.render.pipeline import MaterialEntry, directions_key, render_all, s
 log = logging.getLogger("stimuli")
 
 
-class PipelineError(ValueError):
+class PipelineError(UserError):
     """A request the pipeline cannot carry out (a bad threshold, two materials with one
     output name); the message says which, before any work."""
 

@@ -65,6 +65,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stimuli.errors import UserError
 from stimuli.files import atomic_write_text
 
 FORMAT = "btf-reduction-scaling"
@@ -78,7 +79,7 @@ DEFAULT_CAP = 6.0
 SIGMA_UNITS = ("sd", "variance")
 
 
-class ScalingFileError(ValueError):
+class ScalingFileError(UserError):
     """A scaling file that cannot be used; the message names the file and the key."""
 
 

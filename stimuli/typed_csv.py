@@ -37,11 +37,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
+from stimuli.errors import UserError
+
 #: The cell types a column may have.
 TYPES = (str, int, float)
 
 
-class TableError(ValueError):
+class TableError(UserError):
     """A CSV file that does not follow its contract; the message names file, row and column."""
 
 

@@ -69,6 +69,34 @@ def test_run_command_turns_user_errors_into_one_line_and_exit_2(capsys):
         run_command("prog", fail(ZeroDivisionError()))
 
 
+@pytest.mark.parametrize("where", [
+    "stimuli.configfile:ConfigError", "stimuli.materials.btf:BTFError", "stimuli.materials.resolve:MaterialError",
+    "stimuli.manifest:ManifestError", "stimuli.scaling_file:ScalingFileError", "stimuli.pipeline:PipelineError",
+    "stimuli.compression.pipeline:CompressError", "experiment.session_file:DataFileError",
+    "experiment.predictions_file:PredictionsFileError", "experiment.simulate:ModelError",
+    "experiment.run:SessionError", "analysis.data:DataError", "analysis.pipeline:AnalysisError",
+    "analysis.pilot:PilotError"])
+def test_every_layers_user_error_is_one_line_and_exit_2(where, capsys):
+    """Each layer's user errors derive from stimuli.errors.UserError, which run_command reports."""
+    import importlib
+
+    from stimuli.cliutil import run_command
+    mod, _, name = where.partition(":")
+    exc = getattr(importlib.import_module(mod), name)
+
+    def command():
+        raise exc("f.csv: row 3, column 'eps': expected a number")
+    assert run_command("prog", command) == 2
+    assert capsys.readouterr().err == "prog: error: f.csv: row 3, column 'eps': expected a number\n"
+
+
+def test_stimuli_help_loads_no_compression_solver():
+    """``stimuli --help`` (and every non-compression command) does not pay for scipy.linalg."""
+    code = "import sys, stimuli.cli; print('scipy.linalg' in sys.modules)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.stdout.strip() == "False", r.stderr
+
+
 def test_common_arguments_override_the_materials_of_the_config(tmp_config):
     import argparse
 

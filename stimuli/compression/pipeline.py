@@ -50,6 +50,7 @@ from stimuli.compression import renders as rc
 from stimuli.compression.cache import cached_compress, compression_key
 from stimuli.compression.lpca_plus import result_row, side_by_side
 from stimuli.compression.sampling import format_summary, plot_sampling, sampling_summary, summary_csv
+from stimuli.errors import UserError
 from stimuli.files import atomic_write_bytes, atomic_write_text, npy_bytes
 from stimuli.manifest import write_manifest
 from stimuli.materials.btf import stored_hash
@@ -62,7 +63,7 @@ from stimuli.scaling_file import load_scaling
 log = logging.getLogger("stimuli.compress")
 
 
-class CompressError(ValueError):
+class CompressError(UserError):
     """A command-line mistake of ``stimuli compress`` / ``sampling``; the message says which."""
 
 

@@ -24,13 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
+from stimuli.errors import UserError
 from stimuli.materials.directions import Directions
 
 CACHE_SUFFIX = ".btf"
 FORMAT_VERSION = 1
 
 
-class BTFError(ValueError):
+class BTFError(UserError):
     """A BTF file or folder that cannot be used; the message names it."""
 
 

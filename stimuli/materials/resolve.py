@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stimuli.errors import UserError
 from stimuli.files import source_hash
 from stimuli.materials import btf as btf_mod
 from stimuli.materials import synth  # light: Mitsuba itself is imported when a recipe is traced
@@ -28,7 +29,7 @@ from stimuli.materials.directions import Directions, ring_subset, ubo81
 log = logging.getLogger(__name__)
 
 
-class MaterialError(ValueError):
+class MaterialError(UserError):
     """A material that cannot be found or read; the message names it."""
 
 
