@@ -2,34 +2,29 @@
 
 A session file is the contract of :mod:`experiment.session_file` (columns
 :data:`~experiment.session_file.FIELDS`, one row per trial), written by the runner
-and by the simulated observers alike, and read here only through it.  Its
-reader (:func:`experiment.session_file.check_files`) checks, file by file:
+and by the simulated observers alike, and read here only through it.  Its one
+reader (:func:`experiment.session_file.check_files`), which the runner's
+``--resume`` uses too, checks each file on its own: the header, every value, a
+torn last line, one session per file, no trial twice (see that module).
 
-* the header: every column of ``session_file.NAMES``, no other, in order;
-* every value: its type, required columns non-empty, the allowed values of
-  ``trial_type``, ``response``, ``full_side`` and ``timed_out``, ε ≥ 0 and
-  finite, rt ≥ 0, a timed-out trial answered "no", no trial number twice.
+:func:`load` then checks what only a set of files and the manifest can show:
 
-:func:`load` then checks what only a set of files can show:
-
-* one session per file: the columns that describe the session (participant,
-  session, seed, manifest, display, versions) do not change between rows;
 * duplicate sessions: a (participant, session) that another file already holds;
-* unknown stimuli: every ``stimulus_id`` is a row of the manifest, and the
-  condition columns (pair_kind, material, object, illumination, ε) agree
-  with that row — except that a catch trial (``trial_type`` "catch", the
-  row's reference image shown twice) is "identical" at ε = 0;
 * mixed configurations: every file names the same manifest (by SHA-256), the
   same experiment and the same display/protocol settings; the files in the
   minority are the bad ones;
 * the manifest itself: found through ``--manifest`` or the files' ``manifest``
   column, read by :func:`stimuli.manifest.read_manifest`, its SHA-256 equal
-  to the files' ``manifest_sha256``.
+  to the files' ``manifest_sha256``;
+* unknown stimuli and conditions, by
+  :func:`experiment.session_file.manifest_problems` (the runner's check too).
 
-Every problem names the file, the row (1 = first data row, as in
-:mod:`stimuli.typed_csv`) and the column.  A bad file stops the analysis
-(:class:`DataError` with all problems) unless ``skip_bad=True``, which drops
-it and records why in :attr:`Dataset.skipped`.
+Every problem names the file, the line (the header is line 1) and the column.  A
+bad file stops the analysis (:class:`DataError` with all problems) unless
+``skip_bad=True``, which drops it and records why in :attr:`Dataset.skipped`.  A
+file that holds no trial (the header alone: a session stopped before its first
+answer) is not bad: it is left out and named in :attr:`Dataset.empty`, which
+``analyze`` logs as a warning.
 
 The result is columnar (:class:`Trials`: one numpy array per column) so that
 thousands of observers stay cheap.
@@ -44,20 +39,15 @@ from typing import Sequence
 import numpy as np
 
 from experiment import session_file
+from experiment.session_file import SESSION_COLUMNS
 from stimuli.errors import UserError
 from stimuli.files import file_sha256
 from stimuli.manifest import ManifestError, read_manifest
+from stimuli.typed_csv import Problem, where
 
-#: Columns that describe a session and must not change inside one file.
-SESSION_COLUMNS = ("exp_name", "participant", "session", "schedule_seed", "manifest", "manifest_sha256", "date",
-                   "screen_width_px", "screen_height_px", "refresh_hz", "gamma", "viewing_distance_m",
-                   "screen_width_cm", "object_deg", "timeout_s", "pause_target_s", "observer",
-                   "psychopy_version", "python_version", "app_version", "age", "sex", "vision")
 #: Columns that must agree across all files analysed together (one experiment, one manifest, one display).
 SHARED_COLUMNS = ("exp_name", "manifest_sha256", "screen_width_px", "screen_height_px", "refresh_hz", "gamma",
                   "viewing_distance_m", "screen_width_cm", "object_deg", "timeout_s", "pause_target_s")
-#: Condition columns checked against the manifest row of the stimulus.
-CONDITION_COLUMNS = ("pair_kind", "material", "object", "illumination", "eps")
 _MAX_PROBLEMS = 10
 
 
@@ -73,13 +63,14 @@ class FileReport:
     problems: list = field(default_factory=list)
     n_rows: int = 0
     session: dict = field(default_factory=dict)      # the SESSION_COLUMNS values of its first row
+    first_line: int = 2                              # the line of its first row (the header is line 1)
 
     @property
     def ok(self) -> bool:
         return not self.problems
 
-    def add(self, msg: str):
-        self.problems.append(f"{self.path}: {msg}")
+    def add(self, problem: Problem):
+        self.problems.append(f"{self.path}: {problem}")
 
     def message(self) -> str:
         extra = len(self.problems) - _MAX_PROBLEMS
@@ -122,6 +113,7 @@ class Dataset:
     trials: Trials
     files: tuple              # FileReport of each file analysed
     skipped: tuple            # FileReport of each bad file left out (skip_bad=True)
+    empty: tuple              # (path, why) of each file that holds no trial, left out
     manifest_path: Path
     manifest: tuple           # rows of stimuli.manifest.read_manifest
     participants: dict        # participant → dict of optional start-dialog answers and observer kind
@@ -140,30 +132,23 @@ def read_session_file(path) -> tuple[FileReport, list]:
 
 
 def _session_reports(paths) -> list[tuple[FileReport, list]]:
-    """:func:`read_session_file` of each path (read together: one pandas call for many files)."""
+    """:func:`read_session_file` of each path (read together: one pandas call for many files);
+    a file that holds no trial comes back as (None, why)."""
     out = []
     for got in session_file.check_files(paths):
+        if got.empty:
+            out.append((None, got))
+            continue
         rep = FileReport(got.path)
-        problems = [(p.row or 0, str(p)) for p in got.problems]     # (row, message); 0: file or header
-        rows, first = [], None
-        for r, row in zip(got.numbers, got.rows):
-            if first is None:
-                first = (r, row)
-            changed = [col for col in SESSION_COLUMNS if row[col] != first[1][col]]
-            for col in changed:
-                problems.append((r, f"row {r}, column {col!r}: {row[col]!r} differs from {first[1][col]!r} on "
-                                    f"row {first[0]} (one session per file)"))
-            if not changed:
-                row["_row"] = r
-                rows.append(row)
-        if not got.rows and not got.problems:
-            problems.append((0, "no trials (a header but no data rows)"))
-        for _, msg in sorted(problems, key=lambda p: p[0]):          # stable: row by row, as in the file
-            rep.add(msg)
-        rep.n_rows = len(rows)
-        if first is not None:
-            rep.session = {c: first[1][c] for c in SESSION_COLUMNS}
-        out.append((rep, rows))
+        for p in got.problems:
+            rep.add(p)
+        rep.n_rows = len(got.rows)
+        if got.rows:
+            rep.session = {c: got.rows[0][c] for c in SESSION_COLUMNS}
+            rep.first_line = got.lines[0]
+        for row, k in zip(got.rows, got.lines):
+            row["_line"] = k
+        out.append((rep, got.rows))
     return out
 
 
@@ -222,6 +207,8 @@ def load(paths: Sequence, manifest=None, skip_bad: bool = False, timeouts: str =
     if dups:
         raise DataError(f"{dups[0]}: given more than once")
     parsed = _session_reports(paths)
+    empty = tuple((got.path, got.no_trial) for rep, got in parsed if rep is None)
+    parsed = [(rep, rows) for rep, rows in parsed if rep is not None]
     good = [(rep, rows) for rep, rows in parsed if rep.ok]
     bad = [rep for rep, _ in parsed if not rep.ok]
 
@@ -232,15 +219,15 @@ def load(paths: Sequence, manifest=None, skip_bad: bool = False, timeouts: str =
             ref = _majority(reports, col)
             for rep in reports:
                 if rep.ok and rep.session[col] != ref:
-                    rep.add(f"row 1, column {col!r}: {rep.session[col]!r}, but the other files have {ref!r} "
-                            "(mixed configurations cannot be analysed together)")
+                    rep.add(Problem(rep.first_line, col, f"{rep.session[col]!r}, but the other files have {ref!r} "
+                                                         "(mixed configurations cannot be analysed together)"))
         # the same session twice
         owner = {}
         for rep in reports:
             key = (rep.session["participant"], rep.session["session"])
             if key in owner and rep.ok:
-                rep.add(f"row 1, column 'session': participant {key[0]!r} session {key[1]} is already in "
-                        f"{owner[key]} (duplicate trials)")
+                rep.add(Problem(rep.first_line, "session", f"participant {key[0]!r} session {key[1]} is already "
+                                                           f"in {owner[key]} (duplicate trials)"))
             elif rep.ok:
                 owner[key] = rep.path
         bad += [rep for rep, _ in good if not rep.ok]
@@ -260,36 +247,22 @@ def load(paths: Sequence, manifest=None, skip_bad: bool = False, timeouts: str =
                     break
             if mpath is None:
                 rep = good[0][0]
-                raise DataError(f"{rep.path}: row 1, column 'manifest': manifest {rep.session['manifest']!r} not "
-                                "found (from the working folder or beside the session files); give it with --manifest")
+                raise DataError(f"{rep.path}: {where(rep.first_line, 'manifest')}: manifest {rep.session['manifest']!r} "
+                                "not found (from the working folder or beside the session files); give it with "
+                                "--manifest")
         try:
             mrows = read_manifest(mpath)
         except ManifestError as e:
             raise DataError(str(e)) from None
         digest = file_sha256(mpath)
-        by_id = {r["stimulus_id"]: r for r in mrows}
         for rep, rows in good:
             if rep.session["manifest_sha256"] != digest:
-                rep.add(f"row 1, column 'manifest_sha256': the session ran with manifest "
-                        f"{rep.session['manifest_sha256'][:12]}…, but {mpath} has SHA-256 {digest[:12]}…")
+                rep.add(Problem(rep.first_line, "manifest_sha256",
+                                f"the session ran with manifest {rep.session['manifest_sha256'][:12]}…, but "
+                                f"{mpath} has SHA-256 {digest[:12]}…"))
                 continue
-            for row in rows:
-                m = by_id.get(row["stimulus_id"])
-                if m is None:
-                    rep.add(f"row {row['_row']}, column 'stimulus_id': {row['stimulus_id']!r} is not in {mpath}")
-                    continue
-                catch = row["trial_type"] == "catch"
-                for col in CONDITION_COLUMNS:
-                    # the runner's catch trials show a row's reference image twice: identical, ε = 0
-                    if catch and col in ("pair_kind", "eps"):
-                        ok = row["pair_kind"] == "identical" and row["eps"] == 0 if col == "pair_kind" else True
-                        if not ok:
-                            rep.add(f"row {row['_row']}, column 'pair_kind': a catch trial must be 'identical' "
-                                    f"with eps 0, got {row['pair_kind']!r} at eps {row['eps']!r}")
-                        continue
-                    if row[col] != m[col]:
-                        rep.add(f"row {row['_row']}, column {col!r}: {row[col]!r}, but {mpath} has {m[col]!r} for "
-                                f"{row['stimulus_id']!r}")
+            for p in session_file.manifest_problems(rows, [r["_line"] for r in rows], mrows, mpath):
+                rep.add(p)
         bad += [rep for rep, _ in good if not rep.ok]
         good = [(rep, rows) for rep, rows in good if rep.ok]
 
@@ -297,11 +270,12 @@ def load(paths: Sequence, manifest=None, skip_bad: bool = False, timeouts: str =
         raise DataError("\n".join(rep.message() for rep in bad)
                         + f"\n{len(bad)} bad file(s); nothing was written (--skip-bad analyses the others)")
     if not good:
-        raise DataError("no usable session file" + ("s:\n" + "\n".join(r.message() for r in bad) if bad else ""))
-    return _merge(good, bad, mpath, mrows, timeouts)
+        raise DataError("no usable session file" + ("s:\n" + "\n".join(r.message() for r in bad) if bad else "")
+                        + "".join(f"\n{p}: no trials ({why})" for p, why in empty))
+    return _merge(good, bad, empty, mpath, mrows, timeouts)
 
 
-def _merge(good, bad, mpath, mrows, timeouts) -> Dataset:
+def _merge(good, bad, empty, mpath, mrows, timeouts) -> Dataset:
     cols = {k: [] for k in ("participant", "session", "trial", "trial_type", "stimulus_id", "pair_kind", "material",
                             "object", "illumination", "eps", "yes", "rt", "timed_out", "file")}
     participants = {}
@@ -329,8 +303,9 @@ def _merge(good, bad, mpath, mrows, timeouts) -> Dataset:
             arr[k] = np.asarray(v, bool)
         else:
             arr[k] = np.asarray(v, dtype=object)
-    return Dataset(Trials(**arr), tuple(rep for rep, _ in good), tuple(bad), Path(mpath), tuple(mrows), participants)
+    return Dataset(Trials(**arr), tuple(rep for rep, _ in good), tuple(bad), empty, Path(mpath), tuple(mrows),
+                   participants)
 
 
 __all__ = ["DataError", "FileReport", "Trials", "Dataset", "load", "read_session_file", "find_manifest",
-           "SESSION_COLUMNS", "SHARED_COLUMNS", "CONDITION_COLUMNS"]
+           "SHARED_COLUMNS"]

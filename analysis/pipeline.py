@@ -108,6 +108,8 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
     ds = D.load(paths, manifest, skip_bad, cfg.timeouts)
     for rep in ds.skipped:
         note(f"skipped bad file {rep.path}:\n  " + rep.message().replace("\n", "\n  "), logging.WARNING)
+    for path, why in ds.empty:
+        note(f"left out {path}: no trials ({why}: a session stopped before its first answer)", logging.WARNING)
     t = ds.trials
     note(f"read {len(ds.files)} session file(s): {len(t)} trials of {len(ds.participants)} participant(s); "
          f"manifest {ds.manifest_path}")

@@ -17,9 +17,8 @@ from stimuli.cliutil import add_config, run_command
 from stimuli.configfile import ConfigError
 
 from experiment.config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
-from experiment.run import (Plan, SessionError, check_demographics, check_images, load_stimuli,
-                            plan_session, run_session, simulate_sessions)
-from experiment.schedule import build_schedule
+from experiment.run import (SessionError, check_demographics, check_images, check_stimuli, plan_session,
+                            run_session, simulate_sessions)
 from experiment.simulate import MODELS
 
 
@@ -126,16 +125,13 @@ def _check(args) -> int:
     if args.participant is not None or args.session is not None:
         if args.participant is None or args.session is None:
             raise ConfigError("check: give both --participant and --session, or neither")
-        plan = plan_session(cfg, args.participant, args.session, resume=True, repair=False)
+        # As --resume would see it, changing nothing (a torn last line stays until the resume moves it).
+        plan = plan_session(cfg, args.participant, args.session, resume=True, dry_run=True)
         check_images(plan)
         print(f"experiment: {args.participant} session {args.session}: {len(plan.trials)} trials, "
               f"{len(plan.todo)} not yet answered; its images are fine")
         return 0
-    manifest, rows = load_stimuli(cfg)
-    trials = build_schedule(rows, "check", cfg.experiment.sessions, 0,
-                            cfg.experiment.catch_per_condition, cfg.experiment.practice_trials)
-    plan = Plan(cfg, "check", 0, manifest, "", 0, trials, trials, None, [])
-    check_images(plan)
+    manifest, rows, trials = check_stimuli(cfg)
     print(f"experiment: {manifest}: {len(rows)} stimuli, every image present at its size; "
           f"{cfg.experiment.sessions} session(s) of about {len(trials) // cfg.experiment.sessions} trials")
     return 0

@@ -7,25 +7,43 @@ A session (``run_session``):
    (:mod:`experiment.schedule`), refusing to go on if the participant's earlier
    session files were drawn from a different schedule (their sessions would
    overlap);
-3. finds what is already answered: without ``--resume`` an existing session is
-   an error (a session is never run twice by accident); with ``--resume`` a
-   torn last line is repaired and exactly the unanswered trials remain;
+3. finds what is already answered, reading each of the participant's files with
+   the reader the analysis uses (:func:`experiment.session_file.check_files`):
+   a file that ``analyze`` would refuse is refused here too, before anything is
+   appended to it; without ``--resume`` an existing session is an error (a
+   session is never run twice by accident); with ``--resume`` a torn last line
+   is repaired and exactly the unanswered trials remain; a file that holds no
+   trial (a run stopped before its first answer) is ignored;
 4. checks every image still to be shown: it exists, decodes, has the manifest's
    size and fits the display; anything wrong is listed and nothing starts;
-5. opens the window, warns where it differs from the configured display,
+5. takes the session's lock (:func:`experiment.session_file.session_lock`): a
+   second run of the same session is refused, naming the lock file; under the
+   lock it reads the files again (and repairs), and refuses a resume whose rows
+   would not match the session's (:data:`~experiment.session_file.SESSION_COLUMNS`:
+   another config, manifest or software version since the session started);
+6. opens the window, warns where it differs from the configured display,
    shows the instructions, and runs the trials: each answered trial is one
    fsynced row before the next trial starts; Escape aborts the trial on screen
    and asks whether to stop; going on shows that trial again after the pause.
+
+The run stops cleanly, its rows kept and the resume command logged, when the
+operator stops it (Escape, then Q; exit status 0), when a stimulus image cannot
+be read any more (status 2), on Ctrl-C (130) and on SIGTERM (143).
 
 ``simulate_sessions`` runs the same schedules without a window for simulated
 observers (:mod:`experiment.simulate`) and writes files of the same format.
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import shlex
+import signal
 import sys
 from dataclasses import dataclass
 from datetime import datetime, timedelta
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _pkg_version
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +57,7 @@ from experiment import predictions_file, session_file
 from experiment.config import SAFE_NAME, ExperimentConfig
 from experiment.schedule import Trial, build_schedule, schedule_seed, session_trials, stimulus_key
 from experiment.observers.weibull import WeibullModel
-from experiment.session_file import DataFileError, SessionFile
+from experiment.session_file import SessionFile
 from experiment.simulate import load_model
 
 
@@ -83,12 +101,12 @@ def participant_seed(cfg: ExperimentConfig, participant: str, rows) -> int:
 
 
 def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: bool,
-                 log=print, repair: bool | None = None) -> Plan:
+                 log=print, dry_run: bool = False) -> Plan:
     """What session ``session`` of ``participant`` still has to show (see the module doc).
 
-    ``repair`` (default: ``resume``) allows cutting a torn last line off a session file.
+    With ``resume`` a torn last line is moved aside (:func:`~experiment.session_file.repair_torn_tail`);
+    ``dry_run`` changes nothing on disk and leaves a torn last line out as the repair would.
     """
-    repair = resume if repair is None else repair
     check_participant(participant)
     n = cfg.experiment.sessions
     if not (isinstance(session, int) and 1 <= session <= n):
@@ -102,27 +120,28 @@ def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: 
 
     mine, previous = [], []
     for path in session_file.session_files(cfg.results_path, participant, e.name):
-        try:
-            rows_f = session_file.read_rows(path)
-        except DataFileError as e:
-            if not repair:
-                raise SessionError(f"{e}\n(a session killed while writing leaves a torn last line: "
-                                   f"'experiment run ... --resume' moves it aside and continues)") from None
-            session_file.repair_torn_tail(path, log=log)     # a torn last line; anything else raises
-            rows_f = session_file.read_rows(path)
-        rows_f = [r for r in rows_f if r["participant"] == participant]
-        if not rows_f:
+        got = _read_session_file(path, repair=resume and not dry_run, keep_torn=resume and dry_run, log=log)
+        if got.empty or got.rows[0]["participant"] != participant:
             continue
-        seeds = {r["schedule_seed"] for r in rows_f}
-        if seeds != {seed}:
+        first = got.rows[0]                          # one session per file: every row alike
+        if first["schedule_seed"] != seed:
             raise SessionError(
-                f"{path} was drawn from another schedule (schedule_seed {sorted(seeds)[0]}, now {seed}): "
+                f"{path} was drawn from another schedule (schedule_seed {first['schedule_seed']}, now {seed}): "
                 f"the stimuli, experiment.sessions, seed_salt, catch or practice settings changed "
                 f"since {participant}'s earlier session, and the sessions would overlap. Restore "
                 f"them, or use another experiment.name for a new experiment")
-        if any(r["session"] == session for r in rows_f):
-            mine.append(path)
-            previous += [r for r in rows_f if r["session"] == session]
+        if first["session"] != session:
+            continue
+        bad = session_file.manifest_problems(got.rows, got.lines, rows, manifest)
+        if bad:
+            raise SessionError("\n".join(f"{path}: {p}" for p in bad[:10]) + f"\n{_refused(path)}")
+        mine.append(path)
+        previous += got.rows
+    if len(mine) > 1:
+        raise SessionError(f"{participant} session {session} has answers in {len(mine)} files ("
+                           + ", ".join(str(m) for m in mine) + "); analyze refuses a session held twice. "
+                           "Keep the one file that holds the session and move the other(s) out of "
+                           f"{cfg.results_path}")
 
     by_trial = {t.trial: t for t in trials}
     for r in previous:
@@ -141,18 +160,41 @@ def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: 
                 mine[-1] if mine else None, previous)
 
 
-def check_images(plan: Plan, trials=None) -> None:
-    """Every image of the trials exists, decodes and has the manifest's size; else list them all."""
-    d = plan.cfg.display
+def _refused(path) -> str:
+    """Why the runner refuses a file with problems other than a torn last line, and what to do."""
+    return (f"analyze refuses this file too, so the runner does not continue it: correct the line(s) named "
+            f"({Path(path).with_suffix('.log').name} beside it records what the runs did), or move the file "
+            f"out of the results folder")
+
+
+def _read_session_file(path, repair: bool, keep_torn: bool, log) -> session_file.SessionRead:
+    """A participant's session file read as the analysis reads it; a torn last line is
+    repaired (``repair``) or left out (``keep_torn``: the file as the repair would leave it);
+    any other problem is a :class:`SessionError`."""
+    got = session_file.check_files([path])[0]
+    if got.torn is not None and repair:
+        session_file.repair_torn_tail(path, log=log)
+        got = session_file.check_files([path])[0]
+    problems = [p for p in got.problems if not (keep_torn and p is got.torn)]
+    if problems:
+        only_torn = problems == [got.torn]
+        raise SessionError(got.message() + ("" if only_torn else f"\n{_refused(path)}"))
+    return got
+
+
+def image_problems(manifest: Path, trials, display) -> list[str]:
+    """What is wrong with the images of ``trials``: each exists, decodes, has the
+    manifest's size and SHA-256, and a pair fits the display at native size."""
+    d = display
     problems, seen = [], set()
-    for t in plan.todo if trials is None else trials:
+    for t in trials:
         r = t.row
         for col in ("reference_png", "test_png"):
             rel = r[col]
             if (rel, r["width"], r["height"]) in seen:
                 continue
             seen.add((rel, r["width"], r["height"]))
-            p = image_path(plan.manifest, rel)
+            p = image_path(manifest, rel)
             what = f"{r['stimulus_id']} {col} {rel}"
             if not p.is_file():
                 problems.append(f"{what}: missing ({p})")
@@ -177,11 +219,35 @@ def check_images(plan: Plan, trials=None) -> None:
         if 2 * r["width"] + d.gap_px > d.width_px or r["height"] > d.height_px:
             problems.append(f"{r['stimulus_id']}: a pair of {r['width']}x{r['height']} px images does not "
                             f"fit the {d.width_px}x{d.height_px} display at native size")
+    return problems
+
+
+def _listed(problems: list[str]) -> str:
+    shown = problems[:50] + ([f"... and {len(problems) - 50} more"] if len(problems) > 50 else [])
+    return "\n  " + "\n  ".join(shown)
+
+
+def check_images(plan: Plan, trials=None) -> None:
+    """Every image the session still shows is usable (:func:`image_problems`); else a
+    :class:`SessionError` that lists them all."""
+    problems = image_problems(plan.manifest, plan.todo if trials is None else trials, plan.cfg.display)
     if problems:
-        shown = problems[:50] + ([f"... and {len(problems) - 50} more"] if len(problems) > 50 else [])
         raise SessionError(f"{plan.participant} session {plan.session} cannot start: "
-                           f"{len(problems)} problem(s) with the stimuli of {plan.manifest}:\n  "
-                           + "\n  ".join(shown))
+                           f"{len(problems)} problem(s) with the stimuli of {plan.manifest}:" + _listed(problems))
+
+
+def check_stimuli(cfg: ExperimentConfig) -> tuple[Path, list, list]:
+    """Every image of every session of the study (``experiment check`` without a
+    participant); returns (manifest, its rows, all trials), else a :class:`SessionError`."""
+    manifest, rows = load_stimuli(cfg)
+    e = cfg.experiment
+    # Any participant's schedule shows every manifest row and its catch trials: the order does not matter here.
+    trials = build_schedule(rows, "check", e.sessions, 0, e.catch_per_condition, e.practice_trials)
+    problems = image_problems(manifest, trials, cfg.display)
+    if problems:
+        raise SessionError(f"{manifest}: {len(problems)} problem(s) with its stimuli; no session can start "
+                           f"until they are fixed:" + _listed(problems))
+    return manifest, rows, trials
 
 
 def _constant_fields(cfg: ExperimentConfig, plan: Plan, date_iso: str, observer: str,
@@ -248,50 +314,132 @@ class _Log:
         self._pending = []
 
 
+class Terminated(BaseException):
+    """SIGTERM during a session, raised in the main thread so that the run stops as on Ctrl-C.
+
+    A BaseException like KeyboardInterrupt: no ``except Exception`` on the way swallows it."""
+
+
+@contextlib.contextmanager
+def _sigterm_raises():
+    """SIGTERM raises :class:`Terminated` inside the block (the default would end the process
+    without a word); the previous handler comes back after it."""
+    def handler(signum, frame):
+        raise Terminated()
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:                           # not the main thread: signals stay as they are
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _psychopy_version() -> str | None:
+    """The installed PsychoPy, known before the window (and PsychoPy) is opened."""
+    try:
+        return _pkg_version("psychopy")
+    except PackageNotFoundError:
+        return None
+
+
+def resume_command(cfg: ExperimentConfig, plan: Plan) -> str:
+    """The command line that continues ``plan``'s session."""
+    return (f"experiment run --config {shlex.quote(str(cfg.source))} --participant {plan.participant} "
+            f"--session {plan.session} --resume")
+
+
+@dataclass
+class _Progress:
+    """How far a run got, and the one message that says so when it stops before the end."""
+    cfg: ExperimentConfig
+    plan: Plan
+    log: object
+    answered: int
+
+    def stop(self, why: str) -> None:
+        total = len(self.plan.trials)
+        self.log(f"{why}: {self.answered} of {total} trials answered, {total - self.answered} left; "
+                 f"continue with: {resume_command(self.cfg, self.plan)}")
+
+
 def run_session(cfg: ExperimentConfig, participant: str, session: int, resume: bool = False,
                 demographics: dict | None = None, screenshot_dir=None) -> int:
-    """Run (or resume) one session with a real observer.  Returns a process exit code."""
+    """Run (or resume) one session with a real observer.  Returns a process exit code:
+    0 when complete or stopped by the operator, 2 when a stimulus image could not be
+    read mid-session, 130 after Ctrl-C, 143 after SIGTERM (rows kept in every case)."""
     log = _Log()
-    plan = plan_session(cfg, participant, session, resume, log=log)
+    # A first look that changes nothing, so that a refusal (a bad image, a bad file) writes nothing.
+    plan = plan_session(cfg, participant, session, resume, log=log, dry_run=True)
     if not plan.todo:
-        print(f"experiment: {participant} session {session} is already complete "
-              f"({len(plan.trials)} trials in {plan.file}); nothing to do", file=sys.stderr)
-        return 0
+        return _complete(plan)
     check_images(plan)
+    with session_file.session_lock(cfg.results_path, participant, cfg.experiment.name, session):
+        # Under the lock: the repair, and whatever another run added before it let go.
+        plan = plan_session(cfg, participant, session, resume, log=log)
+        if not plan.todo:
+            return _complete(plan)
+        return _run_locked(cfg, plan, log, demographics, screenshot_dir)
+
+
+def _complete(plan: Plan) -> int:
+    print(f"experiment: {plan.participant} session {plan.session} is already complete "
+          f"({len(plan.trials)} trials in {plan.file}); nothing to do", file=sys.stderr)
+    return 0
+
+
+def _run_locked(cfg: ExperimentConfig, plan: Plan, log, demographics, screenshot_dir) -> int:
+    participant, session = plan.participant, plan.session
     demo = dict(demographics or {})
     if plan.previous:                            # keep what the start dialog recorded the first time
         last = plan.previous[-1]
         for key in ("age", "sex", "vision"):
             if demo.get(key) in (None, "") and last.get(key) not in (None, ""):
                 demo[key] = last[key]
-
-    win = open_window(cfg, screenshot_dir)       # before any file: a failure leaves nothing behind
-    try:
-        now = datetime.now().astimezone()
-        if plan.file is not None:
-            out = SessionFile.open_append(plan.file)
-            date_iso = plan.previous[0]["date"]  # the session's start, kept across resumes
-            log.attach(out.path)
-            log(f"resuming {participant} session {session} in {out.path.name}: "
-                f"{len(plan.todo)} of {len(plan.trials)} trials left")
-        else:
-            out = SessionFile.create(cfg.results_path, participant, cfg.experiment.name, now)
-            date_iso = now.isoformat(timespec="milliseconds")
-            log.attach(out.path)
-            log(f"{participant} session {session}: {len(plan.todo)} trials, writing {out.path}")
-        with out:
-            for w in win.check():
-                log(f"display check: {w}")
-            # Onsets are seconds since the session's start (its `date`) on the wall clock, so
-            # they keep increasing across a resume; within a run they follow PsychoPy's clock.
-            session_start = datetime.fromisoformat(date_iso).timestamp()
-            to_session_clock = datetime.now().timestamp() - win.now() - session_start
-            from experiment.window import PSYCHOPY_VERSION
-            const = _constant_fields(cfg, plan, date_iso, "human", win.size, win.frame_rate,
-                                     PSYCHOPY_VERSION, demo)
-            return _trial_loop(cfg, plan, win, out, const, to_session_clock, log)
-    finally:
-        win.close()
+    now = datetime.now().astimezone()
+    date_iso = plan.previous[0]["date"] if plan.previous else now.isoformat(timespec="milliseconds")
+    const = _constant_fields(cfg, plan, date_iso, "human", psychopy_version=_psychopy_version(),
+                             demographics=demo)
+    changed = session_file.continuation_problems(plan.previous, const)
+    if changed:
+        raise SessionError(f"{participant} session {session} cannot go on in {plan.file}: the rows of this run "
+                           f"would differ from the session's in {'; '.join(changed)}. analyze reads a file as "
+                           f"one session only when these agree: run with the configuration, stimuli and "
+                           f"software the session started with")
+    progress = _Progress(cfg, plan, log, len(plan.trials) - len(plan.todo))
+    with _sigterm_raises():
+        try:
+            win = open_window(cfg, screenshot_dir)   # before any file: a failure leaves nothing behind
+            try:
+                if plan.file is not None:
+                    out = SessionFile.open_append(plan.file)
+                    log.attach(out.path)
+                    log(f"resuming {participant} session {session} in {out.path.name}: "
+                        f"{len(plan.todo)} of {len(plan.trials)} trials left")
+                else:
+                    out = SessionFile.create(cfg.results_path, participant, cfg.experiment.name, now)
+                    log.attach(out.path)
+                    log(f"{participant} session {session}: {len(plan.todo)} trials, writing {out.path}")
+                with out:
+                    for w in win.check():
+                        log(f"display check: {w}")
+                    # Onsets are seconds since the session's start (its `date`) on the wall clock, so
+                    # they keep increasing across a resume; within a run they follow PsychoPy's clock.
+                    session_start = datetime.fromisoformat(date_iso).timestamp()
+                    to_session_clock = datetime.now().timestamp() - win.now() - session_start
+                    const = dict(const, window_width_px=win.size[0], window_height_px=win.size[1],
+                                 measured_refresh_hz=win.frame_rate)
+                    return _trial_loop(cfg, plan, win, out, const, to_session_clock, log, progress)
+            finally:
+                win.close()
+        except KeyboardInterrupt:
+            progress.stop("interrupted (Ctrl-C)")
+            return 130
+        except Terminated:
+            progress.stop("terminated (SIGTERM)")
+            return 143
 
 
 def open_window(cfg: ExperimentConfig, screenshot_dir=None):
@@ -305,16 +453,33 @@ def open_window(cfg: ExperimentConfig, screenshot_dir=None):
                            f"the libraries PsychoPy needs on Debian") from None
 
 
-def _trial_loop(cfg, plan: Plan, win, out: SessionFile, const: dict, to_session_clock: float, log) -> int:
+class StimulusImageError(UserError):
+    """A stimulus image that cannot be read during a session; the message names it and its trial."""
+
+
+def read_pair(manifest: Path, t: Trial) -> tuple:
+    """The left and right images of trial ``t``, decoded to RGB; :class:`StimulusImageError`
+    when one cannot be read (deleted, broken, a disk gone since the check before the start)."""
+    out = []
+    for rel in (t.left_png, t.right_png):
+        path = image_path(manifest, rel)
+        try:
+            with Image.open(path) as im:
+                out.append(im.convert("RGB"))
+        except Exception as e:                   # any OS or decoder error: the file is not usable
+            raise StimulusImageError(f"stimulus image {path} of trial {t.trial} ({t.stimulus_id}) cannot be "
+                                     f"read ({type(e).__name__}: {e}); restore it (`experiment check` "
+                                     f"lists every image problem)") from None
+    return tuple(out)
+
+
+def _trial_loop(cfg, plan: Plan, win, out: SessionFile, const: dict, to_session_clock: float, log,
+                progress: _Progress) -> int:
     k, tm = cfg.keys, cfg.timing
     todo = list(plan.todo)
-    answered = len(plan.trials) - len(todo)
 
     def stop() -> int:
-        left = len(plan.trials) - answered
-        log(f"stopped by the operator: {answered} of {len(plan.trials)} trials answered, {left} left; "
-            f"continue with: experiment run --config {cfg.source} --participant {plan.participant} "
-            f"--session {plan.session} --resume")
+        progress.stop("stopped by the operator")
         return 0
 
     while True:
@@ -328,8 +493,12 @@ def _trial_loop(cfg, plan: Plan, win, out: SessionFile, const: dict, to_session_
     i = 0
     while i < len(todo):
         t = todo[i]
-        win.load(image_path(plan.manifest, t.left_png), image_path(plan.manifest, t.right_png),
-                 shot_name=f"{plan.participant}_s{plan.session}_t{t.trial:03d}")
+        try:
+            left, right = read_pair(plan.manifest, t)
+        except StimulusImageError as e:
+            progress.stop(f"stopped: {e}")
+            return 2
+        win.load(left, right, shot_name=f"{plan.participant}_s{plan.session}_t{t.trial:03d}")
         win.prepare()
         if not win.wait_until(t_blank + tm.pause_s):
             if win.confirm_quit():
@@ -348,10 +517,10 @@ def _trial_loop(cfg, plan: Plan, win, out: SessionFile, const: dict, to_session_
                    timed_out=int(res.timed_out), onset=res.onset + to_session_clock,
                    pause_s=res.onset - t_blank)
         out.append(row)                          # on disk before the next trial starts
+        progress.answered += 1
         if row["pause_s"] > tm.pause_s + 0.1:
             log(f"trial {t.trial}: the pause before it was {row['pause_s']:.3f} s, "
                 f"not {tm.pause_s:g} s (recorded in pause_s)")
-        answered += 1
         t_blank = res.offset
         i += 1
         if t.trial_type == "practice":

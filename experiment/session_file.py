@@ -15,30 +15,60 @@ exit, so a crash, a kill -9 or a power cut during the paper's 40-minute sessions
   overwritten; a clash of names gets a new name, never the old file;
 * writes the header, then each trial as one ``write`` of one complete line,
   followed by ``fsync`` of the file (and, once, of its folder, so the new
-  name itself survives a power cut) before the next trial starts;
-* on ``--resume`` repairs a torn last line (a write cut short): the partial
+  name itself survives a power cut) before the next trial starts; SIGINT and
+  SIGTERM wait until that line is written;
+* on ``--resume`` repairs a torn last line (:func:`torn_tail`): the partial
   bytes are moved to a sidecar file ``NAME.csv.torn-TIME`` and logged, the
   file is cut back to its last complete line, and appending continues
   (:func:`repair_torn_tail`).
 
+One session has one writer: :func:`session_lock` holds an ``fcntl.flock`` on
+``{participant}_{expName}_session{N}.lock`` beside the files for the whole run.
+
+One reader, :func:`check_files`, states what a valid session file is, for the
+runner's ``--resume`` and for the analysis alike, every problem collected:
+
+* the typed cells and row rules of :data:`TABLE` (types, allowed values, ε ≥ 0,
+  rt ≥ 0, a timed-out trial answered "no");
+* a torn last line (:func:`torn_tail`) is a problem of its own, which the runner
+  repairs and the analysis refuses;
+* one session per file: the :data:`SESSION_COLUMNS` do not change between rows;
+* no trial twice: not the same trial number, not the same main or practice
+  stimulus twice (the schedule shows a main stimulus once per participant and a
+  practice stimulus once per session), not the same catch stimulus at the same
+  onset (catch trials may repeat a stimulus; one onset flip is one presentation).
+
+A file that holds no trial (the header alone, or less: a run stopped before its
+first answer) is not bad: :attr:`SessionRead.empty`, which the runner ignores and
+the analysis leaves out with a warning.  :func:`manifest_problems` checks rows
+against the manifest they name; :func:`continuation_problems` checks that the rows
+a resumed run will add keep the session's :data:`SESSION_COLUMNS`.  A message
+points into a file by its line (the header is line 1), through
+:func:`stimuli.typed_csv.where`.
+
 A generator that has a whole session at once (``analysis.synthetic``) writes the
-same lines with :func:`write_rows`.  :func:`read_rows` (the runner) and
-:func:`check_files` (the analysis, every problem collected) read them back.
+same lines with :func:`write_rows`.
 
 Pure I/O: importing it pulls in neither PsychoPy nor a renderer (pandas only when
 a file is read).
 """
 from __future__ import annotations
 
+import contextlib
+import csv
 import os
 import platform
 import re
+import signal
+import socket
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Iterable, Sequence
 
+from stimuli.errors import UserError
 from stimuli.files import atomic_write_text
-from stimuli.typed_csv import Column, Read, Table, TableError
+from stimuli.typed_csv import Column, Problem, Read, Table, TableError, where
 
 from experiment.config import DisplaySection, TimingSection
 
@@ -91,9 +121,22 @@ FIELDS: tuple[Column, ...] = (
 )
 NAMES = tuple(f.name for f in FIELDS)
 
+#: Columns that describe the session and keep one value in all rows of a file (one
+#: session per file): a resumed run must write the same values (:func:`continuation_problems`).
+SESSION_COLUMNS = ("exp_name", "participant", "session", "schedule_seed", "manifest", "manifest_sha256", "date",
+                   "screen_width_px", "screen_height_px", "refresh_hz", "gamma", "viewing_distance_m",
+                   "screen_width_cm", "object_deg", "timeout_s", "pause_target_s", "observer",
+                   "psychopy_version", "python_version", "app_version", "age", "sex", "vision")
+#: Condition columns that repeat the manifest row of the stimulus (:func:`manifest_problems`).
+CONDITION_COLUMNS = ("pair_kind", "material", "object", "illumination", "eps")
+
 
 class DataFileError(TableError):
-    """A session file that cannot be used; the message names the file, row and column."""
+    """A session file that cannot be used; the message names the file, line and column."""
+
+
+class SessionLockedError(UserError):
+    """Another run holds the session's lock; the message names the lock file and its holder."""
 
 
 def _rules(row: dict):
@@ -170,6 +213,21 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+@contextlib.contextmanager
+def _signals_held():
+    """SIGINT and SIGTERM wait (are blocked) inside the block and arrive when it ends."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    except (AttributeError, OSError):     # pragma: no cover - no POSIX signal masks (Windows)
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def _write_all(fd: int, data: bytes) -> None:
     view = memoryview(data)
     while view:
@@ -217,11 +275,16 @@ class SessionFile:
         return cls(path, fd, durable)
 
     def append(self, row: dict) -> None:
-        """Write one complete row; it is on disk when this returns (``durable``)."""
+        """Write one complete row; it is on disk when this returns (``durable``).
+
+        Ctrl-C and SIGTERM are held back while the line is written and synced: the
+        runner stops on them by raising, and a raise between two ``write`` calls of
+        one line would tear it."""
         line = format_row(row).encode("utf-8")
-        _write_all(self._fd, line)
-        if self.durable:
-            os.fsync(self._fd)
+        with _signals_held():
+            _write_all(self._fd, line)
+            if self.durable:
+                os.fsync(self._fd)
 
     def close(self) -> None:
         if self._fd is not None:
@@ -236,29 +299,62 @@ class SessionFile:
         self.close()
 
 
-def repair_torn_tail(path, log=None) -> Path | None:
-    """Cut a torn last line off ``path`` into a sidecar file; return the sidecar or None.
+def torn_tail(data: bytes) -> int | None:
+    """Where the torn last line of a session file's bytes starts, or None when it has none.
 
-    A line is torn when the file does not end with a newline (a ``write`` cut
-    short), or when its last line does not parse as a complete row (a power cut
-    can leave NUL bytes).  Only the last line can be torn: each row is fsynced
-    before the next is written.  A broken line further up is not ours to fix
-    and raises :class:`DataFileError`.
+    The one rule, for the repair (:func:`repair_torn_tail`) and the reader alike.  The
+    last line is torn when
+
+    * the file does not end with a newline: every line is written with its newline in
+      one ``write``, so a missing newline is a write cut short or a power cut, even
+      when the fields look complete (the last field, ``vision``, may have lost letters);
+    * it holds NUL bytes (a power cut can leave the new size with blocks of zeros); or
+    * it has fewer fields than the header (a prefix of a row).
+
+    A last line with every field and its newline is a row, never torn: a bad value
+    in it is a problem of that row, refused like any other.  Blank lines are skipped
+    by the reader and are not torn.  Only the last line can be torn: each row is
+    fsynced before the next is written.
+    """
+    header = HEADER.encode()
+    if not data.startswith(header) or len(data) == len(header):
+        return None
+    if not data.endswith(b"\n"):
+        return data.rfind(b"\n") + 1
+    start = data.rfind(b"\n", 0, len(data) - 1) + 1
+    line = data[start:]
+    if b"\x00" in line:
+        return start
+    try:
+        text = line.decode("utf-8")
+    except UnicodeDecodeError:
+        return start
+    if not text.strip():
+        return None
+    return start if len(next(csv.reader([text]))) < len(NAMES) else None
+
+
+def holds_no_trial(data: bytes) -> bool:
+    """Whether a file's bytes are the header or less (a prefix of it, NULs after it):
+    what :meth:`SessionFile.create` leaves when the run stops before the first answer."""
+    return HEADER.encode().startswith(data.rstrip(b"\x00"))
+
+
+def repair_torn_tail(path, log=None) -> Path | None:
+    """Cut a torn last line (:func:`torn_tail`) off ``path`` into a sidecar file; return
+    the sidecar or None when there was nothing to cut.
+
+    A file whose first line is not the header is not ours to fix and raises
+    :class:`DataFileError`; so does anything wrong above the last line (the reader
+    names it).
     """
     path = Path(path)
     data = path.read_bytes()
     if not data.startswith(HEADER.encode()):
-        raise DataFileError(f"{path}: line 1 is not the session-file header; not a file of this runner "
+        raise DataFileError(f"{path}: {where(1)}: not the session-file header; not a file of this runner "
                             f"(or from another version of experiment/session_file.py)")
-    body = data[len(HEADER):]
-    cut = len(data)
-    if body and not body.endswith(b"\n"):
-        cut = len(HEADER) + body.rfind(b"\n") + 1
-    else:
-        lines = body.splitlines(keepends=True)
-        if lines and not _parses(lines[-1]):
-            cut = len(data) - len(lines[-1])
-    if cut == len(data):
+    cut = torn_tail(data)
+    if cut is None:
         return None
     stamp = datetime.now().strftime("%Y%m%dT%H%M%S")
     sidecar = path.with_name(f"{path.name}.torn-{stamp}")
@@ -277,30 +373,189 @@ def repair_torn_tail(path, log=None) -> Path | None:
         os.fsync(f.fileno())
     _fsync_dir(path.parent)
     if log is not None:
-        log(f"{path}: torn last line ({len(data) - cut} bytes) moved to {sidecar.name}")
+        at = where(data[:cut].count(b"\n") + 1)
+        log(f"{path}: torn last line ({at}, {len(data) - cut} bytes) moved to {sidecar.name}")
     return sidecar
 
 
-def _parses(line: bytes) -> bool:
-    """Whether ``line`` (with its newline) is one complete, valid row."""
-    try:
-        text = line.decode("utf-8")
-    except UnicodeDecodeError:
-        return False
-    if not text.strip():                  # a blank last line is cut as well
-        return False
-    got = TABLE.check_text(HEADER + text)
-    return got.ok and len(got.rows) == 1
+@dataclass
+class SessionRead(Read):
+    """What :func:`check_files` found in one session file: its valid rows and their lines,
+    every problem, the torn last line (also among the problems) and whether the file
+    holds no trial at all."""
+
+    torn: Problem | None = None
+    no_trial: str | None = None     # why the file holds no trial (None: it has rows or problems)
+
+    @property
+    def empty(self) -> bool:
+        """No trial and nothing wrong: the header alone (or less), left by a run that
+        stopped before its first answer."""
+        return self.no_trial is not None
+
+    def message(self, limit: int = 10) -> str:
+        """Every problem on its own line, ``FILE: line L, column 'NAME': ...`` (at most ``limit``)."""
+        lines = [f"{self.path}: {p}" for p in self.problems[:limit]]
+        if len(self.problems) > limit:
+            lines.append(f"{self.path}: ... and {len(self.problems) - limit} more problem(s)")
+        return "\n".join(lines)
+
+
+#: What a torn last line is called, and what to do about it.
+TORN_ADVICE = ("a torn last line, as a kill or power cut while writing leaves; `experiment run ... --resume` "
+               "moves it to a sidecar file and shows that trial again")
+
+
+def _file_rules(rows: list, lines: list):
+    """The rules of a whole file: one session, no trial twice; yields Problems."""
+    if not rows:
+        return
+    first, first_line = rows[0], lines[0]
+    seen = {}
+    for row, k in zip(rows, lines):
+        for col in SESSION_COLUMNS:
+            if row[col] != first[col]:
+                yield Problem(k, col, f"{row[col]!r} differs from {first[col]!r} on line {first_line} "
+                                      f"(one session per file)")
+        kind = row["trial_type"]
+        # Where the schedule puts a stimulus: a main one once per participant, a practice one
+        # once per session; catch trials may repeat a stimulus, but not at the same onset flip.
+        key = (kind, row["stimulus_id"]) + ((row["onset"],) if kind == "catch" else ())
+        if key in seen:
+            what = f"the same {kind} stimulus {row['stimulus_id']!r}" + (" at the same onset" if kind == "catch"
+                                                                           else "")
+            yield Problem(k, "stimulus_id", f"{what} as line {seen[key]} (trial {row['trial']}: a duplicated "
+                                            f"row with a new trial number?)")
+        else:
+            seen[key] = k
+
+
+def check_files(paths: Sequence) -> list[SessionRead]:
+    """Read and validate session files by the rules of the module docstring, every
+    problem of each collected (each names its line, the header being line 1)."""
+    paths = [Path(p) for p in paths]
+    data = []
+    for p in paths:
+        try:
+            data.append(p.read_bytes())
+        except OSError:
+            data.append(None)                             # the table reader names the error
+    out = []
+    for raw, got in zip(data, TABLE.check_many(paths, data=data)):
+        r = SessionRead(got.path, got.rows, got.lines, got.problems)
+        out.append(r)
+        if raw is None:
+            continue
+        if holds_no_trial(raw) and raw.rstrip(b"\x00") != HEADER.encode():
+            r.problems = []                               # the table reader saw a broken header
+            r.no_trial = "an empty file" if not raw.strip(b"\x00") else "a header cut short"
+            continue
+        cut = torn_tail(raw)
+        if cut is not None:
+            k = raw[:cut].count(b"\n") + 1
+            r.torn = Problem(k, None, TORN_ADVICE)
+            r.problems = [p for p in r.problems if p.line != k] + [r.torn]
+            keep = [i for i, line in enumerate(r.lines) if line != k]
+            r.rows, r.lines = [r.rows[i] for i in keep], [r.lines[i] for i in keep]
+        r.problems += list(_file_rules(r.rows, r.lines))
+        r.problems.sort(key=lambda p: p.line or 0)        # stable: file, then line by line
+        if not r.rows and not r.problems:
+            r.no_trial = "a header but no data rows"
+    return out
 
 
 def read_rows(path) -> list[dict]:
-    """The typed rows of a session file; an error names the file, row and column."""
-    return TABLE.read(path)
+    """The typed rows of a valid session file; else :class:`DataFileError` with every
+    problem (see :func:`check_files`)."""
+    got = check_files([path])[0]
+    if got.problems:
+        raise DataFileError(got.message())
+    return got.rows
 
 
-def check_files(paths: Sequence) -> list[Read]:
-    """Read and validate session files, every problem of each collected (rows 1-based)."""
-    return TABLE.check_many(paths)
+def manifest_problems(rows: list, lines: list, manifest_rows, manifest_path) -> list[Problem]:
+    """Problems of rows against the manifest they were drawn from: every ``stimulus_id``
+    is a manifest row, and the condition columns repeat it, except that a catch trial
+    (the row's reference shown twice) is "identical" at ε = 0."""
+    by_id = {m["stimulus_id"]: m for m in manifest_rows}
+    out = []
+    for row, k in zip(rows, lines):
+        m = by_id.get(row["stimulus_id"])
+        if m is None:
+            out.append(Problem(k, "stimulus_id", f"{row['stimulus_id']!r} is not in {manifest_path}"))
+            continue
+        if row["trial_type"] == "catch":
+            if not (row["pair_kind"] == "identical" and row["eps"] == 0):
+                out.append(Problem(k, "pair_kind", f"a catch trial must be 'identical' with eps 0, got "
+                                                   f"{row['pair_kind']!r} at eps {row['eps']!r}"))
+            cols = [c for c in CONDITION_COLUMNS if c not in ("pair_kind", "eps")]
+        else:
+            cols = CONDITION_COLUMNS
+        for col in cols:
+            if row[col] != m[col]:
+                out.append(Problem(k, col, f"{row[col]!r}, but {manifest_path} has {m[col]!r} for "
+                                           f"{row['stimulus_id']!r}"))
+    return out
+
+
+def continuation_problems(rows: list, new: dict) -> list[str]:
+    """What would change if a row with the session columns of ``new`` were appended to a
+    file of ``rows``: one message per :data:`SESSION_COLUMNS` column that differs."""
+    if not rows:
+        return []
+    first = rows[0]
+    return [f"column {col!r}: {new.get(col)!r} now, {first[col]!r} in the session's rows"
+            for col in SESSION_COLUMNS if new.get(col) != first[col]]
+
+
+def lock_filename(participant: str, exp_name: str, session: int) -> str:
+    """``{participant}_{exp_name}_session{N}.lock``: the lock of one session (:func:`session_lock`)."""
+    return f"{participant}_{exp_name}_session{session}.lock"
+
+
+@contextlib.contextmanager
+def session_lock(folder, participant: str, exp_name: str, session: int):
+    """Hold the session's lock file for the block, or raise :class:`SessionLockedError`.
+
+    ``fcntl.flock`` (exclusive, non-blocking) on :func:`lock_filename` in ``folder``:
+    one session has one writer.  The kernel releases the lock when the process ends,
+    however it ends, so a killed run never blocks its ``--resume``.  The file stays
+    (removing it could let a third run lock a new file while the second still holds
+    the old one); it holds the holder's host, pid and start, for the refusal message.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / lock_filename(participant, exp_name, session)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        _lock(fd)
+    except OSError:
+        try:
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "unknown"
+        finally:
+            os.close(fd)
+        raise SessionLockedError(
+            f"{participant} session {session} is being run already: {path} is locked by {holder}. "
+            f"One session has one writer; finish or stop that run first (a run that was killed "
+            f"holds no lock)") from None
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since "
+                      f"{datetime.now().astimezone().isoformat(timespec='seconds')}\n".encode(), 0)
+        yield path
+    finally:
+        os.close(fd)                                      # closing releases the lock
+
+
+def _lock(fd: int) -> None:
+    """An exclusive lock on ``fd`` without waiting; OSError when another process holds it."""
+    try:
+        import fcntl
+    except ImportError:                   # pragma: no cover - Windows: a lock on the first byte
+        import msvcrt
+        msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+        return
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
 
 
 def session_files(folder, participant: str, exp_name: str) -> list[Path]:
@@ -323,6 +578,8 @@ def session_files(folder, participant: str, exp_name: str) -> list[Path]:
     return [p for _, p in sorted(found)]
 
 
-__all__ = ["TRIAL_TYPES", "RESPONSES", "SIDES", "FIELDS", "NAMES", "TABLE", "HEADER", "FILE_DATE", "APP_VERSION",
-           "DataFileError", "result_filename", "file_date", "setup_fields", "format_row", "write_rows",
-           "SessionFile", "repair_torn_tail", "read_rows", "check_files", "session_files"]
+__all__ = ["TRIAL_TYPES", "RESPONSES", "SIDES", "FIELDS", "NAMES", "SESSION_COLUMNS", "CONDITION_COLUMNS", "TABLE",
+           "HEADER", "FILE_DATE", "APP_VERSION", "TORN_ADVICE", "DataFileError", "SessionLockedError",
+           "SessionRead", "result_filename", "file_date", "setup_fields", "format_row", "write_rows",
+           "SessionFile", "torn_tail", "holds_no_trial", "repair_torn_tail", "check_files", "read_rows",
+           "manifest_problems", "continuation_problems", "lock_filename", "session_lock", "session_files"]

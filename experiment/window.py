@@ -16,10 +16,13 @@ What the paper's procedure needs from the screen, and how it is done here:
 * "a pause of two seconds between stimulus presentations": a blank screen from
   the offset flip until the next onset flip, which is called at the target
   time, so the pause lies in [pause, pause + 1 frame]; the caller loads the
-  next images meanwhile.
+  next images meanwhile;
+* an answer key pressed before the onset flip (its time stamp before the onset)
+  is not an answer to the pair and is dropped.
 
-The protocol itself (what happens in which order, what is written when) is in
-:mod:`experiment.run`; this class only draws, flips and reads keys.
+The protocol itself (what happens in which order, what is written when, and
+reading the images) is in :mod:`experiment.run`; this class only draws, flips and
+reads keys.
 """
 from __future__ import annotations
 
@@ -27,14 +30,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from PIL import Image
-
 from psychopy import core, logging, monitors, visual  # noqa: E402  (the reason this module exists)
 from psychopy.hardware import keyboard
 
-import psychopy
-
-PSYCHOPY_VERSION = psychopy.__version__
 _POLL_S = 0.002           # key polling interval; key times come from the backend, not from polling
 
 
@@ -170,13 +168,10 @@ class SessionWindow:
 
     # --- the trial ---------------------------------------------------------------------
 
-    def load(self, left: Path, right: Path, shot_name: str | None = None) -> None:
-        """Decode the pair and place it: side by side, centred, at native size."""
+    def load(self, left, right, shot_name: str | None = None) -> None:
+        """Place the pair (two decoded RGB PIL images): side by side, centred, at native size."""
         d = self.cfg.display
-        imgs = []
-        for path in (left, right):
-            with Image.open(path) as im:
-                imgs.append(im.convert("RGB"))
+        imgs = [left, right]
         (wl, hl), (wr, hr) = imgs[0].size, imgs[1].size
         half_gap = d.gap_px / 2.0
         for stim, im, x in zip(self._stims, imgs, (-(half_gap + wl / 2.0), half_gap + wr / 2.0)):

@@ -19,11 +19,22 @@ nothing is converted or taken for missing behind our back ("NA", "nan" and "" st
 text), and the header is read as a row (``header=None``) so that a repeated column
 name is seen rather than renamed.  pandas' Python engine leaves NaN where a row is
 short of fields, so a short row is refused instead of being padded with empty
-cells; blank lines are kept as rows (``skip_blank_lines=False``) so that row numbers
+cells; blank lines are kept as rows (``skip_blank_lines=False``) so that line numbers
 stay those of the file.  Then each cell is converted by Python's own ``int`` or
 ``float`` (exactly what the writer's text reads back as) and checked against its
-column.  Every problem names the file, the row (1 = first data row) and the
-column: ``FILE: row R, column 'NAME': what is wrong``.
+column.  Every problem names the file, the line and the column:
+``FILE: line L, column 'NAME': what is wrong``.
+
+Lines are the file's own line numbers (the header is line 1, so the first data row
+is line 2): what an editor, ``sed -n Lp`` and a spreadsheet's row numbers show.
+Every message that points into a CSV file, here or in a contract built on this
+module, is written by :class:`Problem` (or :func:`where`), so that the runner, the
+analysis and the stimuli commands number the same line alike.  A record that spans
+lines (a quoted cell with a line break) is numbered by its first line.
+
+A header cell that is no column of the contract is shown quoted (``repr``), with
+what it most likely is: a byte-order mark (a spreadsheet's "CSV UTF-8"), an empty
+name (trailing commas), or spaces around a name.
 """
 from __future__ import annotations
 
@@ -34,6 +45,7 @@ import math
 import re
 from collections import Counter
 from dataclasses import dataclass, field
+from itertools import dropwhile
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
@@ -128,28 +140,34 @@ def parse_value(text: str, column: Column):
     return v
 
 
+def where(line: int | None = None, column: str | None = None) -> str:
+    """``line L, column 'NAME'`` (either part may be absent): the one way a message
+    points into a CSV file (``line`` is the file's line number, the header is line 1)."""
+    return ", ".join(([f"line {line}"] if line is not None else [])
+                     + ([f"column {column!r}"] if column is not None else []))
+
+
 @dataclass(frozen=True)
 class Problem:
-    """One thing wrong with a file: its data row (1-based) and column where it has them."""
+    """One thing wrong with a file: its line (the header is line 1) and column where it has them."""
 
-    row: int | None
+    line: int | None
     column: str | None
     message: str
 
     def __str__(self) -> str:
-        where = ", ".join(([f"row {self.row}"] if self.row is not None else [])
-                          + ([f"column {self.column!r}"] if self.column is not None else []))
-        return f"{where}: {self.message}" if where else self.message
+        at = where(self.line, self.column)
+        return f"{at}: {self.message}" if at else self.message
 
 
 @dataclass
 class Read:
-    """What reading one file found: its valid rows (typed dicts in column order), their
-    1-based data-row numbers, and every problem."""
+    """What reading one file found: its valid rows (typed dicts in column order), the
+    line number of each in the file, and every problem."""
 
     path: Path | None
     rows: list = field(default_factory=list)
-    numbers: list = field(default_factory=list)
+    lines: list = field(default_factory=list)
     problems: list = field(default_factory=list)
 
     @property
@@ -198,35 +216,35 @@ class Table:
 
     # ------------------------------------------------------------------ writing
 
-    def cells(self, row: Mapping, number: int | None = None) -> list[str]:
+    def cells(self, row: Mapping, lineno: int | None = None) -> list[str]:
         """The cell texts of ``row`` (a dict by column name; absent columns are empty);
-        ``number`` is its row in messages."""
+        ``lineno`` is its line in the file, for messages."""
         unknown = sorted(set(row) - set(self.names))
         if unknown:
-            raise self.error(str(Problem(number, None, f"unknown column {unknown[0]!r}")))
+            raise self.error(str(Problem(lineno, None, f"unknown column {unknown[0]!r}")))
         out = []
         for c in self.columns:
             try:
                 out.append(format_value(row.get(c.name), c))
             except ValueError as e:
-                raise self.error(str(Problem(number, c.name, str(e)))) from None
+                raise self.error(str(Problem(lineno, c.name, str(e)))) from None
         return out
 
-    def line(self, row: Mapping, number: int | None = None) -> str:
+    def line(self, row: Mapping, lineno: int | None = None) -> str:
         """One complete CSV line of ``row``, with its newline."""
-        return _csv_line(self.cells(row, number))
+        return _csv_line(self.cells(row, lineno))
 
     def text(self, rows: Iterable[Mapping]) -> str:
         """The whole file of ``rows``: the header, then one line per row."""
         lines = [self.header]
         seen = {c.name: {} for c in self.columns if c.unique}
-        for r, row in enumerate(rows, start=1):
-            lines.append(self.line(row, r))
+        for k, row in enumerate(rows, start=2):        # line 1 is the header
+            lines.append(self.line(row, k))
             for name, first in seen.items():
                 v = row.get(name)
                 if v in first:
-                    raise self.error(str(Problem(r, name, f"duplicate {name} {v!r} (also row {first[v]})")))
-                first[v] = r
+                    raise self.error(str(Problem(k, name, f"duplicate {name} {v!r} (also line {first[v]})")))
+                first[v] = k
         return "".join(lines)
 
     # ------------------------------------------------------------------ reading
@@ -243,41 +261,45 @@ class Table:
         """Read and validate one file, collecting every problem."""
         return self.check_many([path])[0]
 
-    def check_many(self, paths: Sequence) -> list[Read]:
+    def check_many(self, paths: Sequence, data: Sequence | None = None) -> list[Read]:
         """:meth:`check` of each file; files without quotes are tokenised by one pandas call
-        (a pandas call costs milliseconds, and an analysis reads thousands of small files)."""
+        (a pandas call costs milliseconds, and an analysis reads thousands of small files).
+
+        ``data`` (optional) holds the bytes of each file where the caller has read them
+        already (``None``: read here), so that a contract with rules of its own on the raw
+        bytes reads each file once."""
         reads = [Read(Path(p)) for p in paths]
         texts = [None] * len(reads)
         for i, got in enumerate(reads):
             try:
-                data = got.path.read_bytes()
+                raw = data[i] if data is not None and data[i] is not None else got.path.read_bytes()
             except OSError as e:
                 got.problems.append(Problem(None, None, f"cannot read {self.what} ({e.strerror})"))
                 continue
             try:
-                texts[i] = data.decode("utf-8")
+                texts[i] = raw.decode("utf-8")
             except UnicodeDecodeError as e:
                 got.problems.append(Problem(None, None, f"not UTF-8 text ({e.reason} at byte {e.start})"))
-        for got, records in zip(reads, _tokenize(texts)):
+        for got, text, records in zip(reads, texts, _tokenize(texts)):
             if records is not None:
-                self._validate(records, got)
+                self._validate(records, got, _record_lines(text))
         return reads
 
     def check_text(self, text: str, path=None) -> Read:
         """:meth:`check` of a file's text (``path`` is only its name in messages)."""
         got = Read(Path(path) if path is not None else None)
-        self._validate(_tokenize([text])[0], got)
+        self._validate(_tokenize([text])[0], got, _record_lines(text))
         return got
 
     def _check_header(self, header: list) -> list[Problem]:
         missing = [n for n in self.names if n not in header]
         unknown = [] if self.extra_columns else [h for h in header if h not in self.by_name]
-        dup = [n for n, k in Counter(header).items() if k > 1]
+        dup = [n for n, k in Counter(header).items() if k > 1 and n not in unknown]
         out = []
         if missing:
             out.append(Problem(None, None, f"header lacks column(s) {', '.join(missing)}"))
         if unknown:
-            out.append(Problem(None, None, f"header has unknown column(s) {', '.join(unknown)}"))
+            out.append(Problem(None, None, f"header has unknown column(s) {_unknown_names(unknown, header, self.names)}"))
         if dup:
             out.append(Problem(None, None, f"header repeats column(s) {', '.join(dup)}"))
         if not out and self.ordered and tuple(header) != self.names:
@@ -286,15 +308,21 @@ class Table:
                                            f"has {self.names[j]!r} (the columns are in another order)"))
         return out
 
-    def _validate(self, records, got: Read) -> None:
+    def _validate(self, records, got: Read, starts=None) -> None:
         """Check the tokenised ``records`` (columns of cells, record 0 the header; see
-        :func:`_tokenize`) into ``got``."""
+        :func:`_tokenize`) into ``got``; ``starts[k]`` is the first line of record ``k``
+        (``None``: record ``k`` is line ``k + 1``, a file without quoted line breaks)."""
+        def line(k: int) -> int:
+            return starts[k] if starts is not None and k < len(starts) else k + 1
+
         if isinstance(records, Problem):
             got.problems.append(records)
             return
         problem = None
         if isinstance(records, tuple):                   # the header, then a record that cannot be read
             records, problem = records
+            if problem.line is not None:                 # _tokenize_one numbers by record
+                problem = Problem(line(problem.line), problem.column, problem.message)
         width = len(records)
         n_rec = len(records[0]) if width else 0
         if n_rec == 0:
@@ -318,31 +346,31 @@ class Table:
             n = next((j for j in range(width) if records[j][k] is None), width)
             if n == 0:
                 continue                                  # a blank line
-            by_row[k] = [Problem(k, None, f"{n} fields, expected {h}")]
+            by_row[k] = [Problem(line(k), None, f"{n} fields, expected {h}")]
         typed = []                                        # per column, the values of the valid records
         for c in self.columns:
             cells = records[header.index(c.name)]
             values, bad = _parse_column([cells[k] for k in valid], c)
             for i, msg in bad:
-                by_row.setdefault(valid[i], []).append(Problem(valid[i], c.name, msg))
+                by_row.setdefault(valid[i], []).append(Problem(line(valid[i]), c.name, msg))
             typed.append(values)
         seen = {c.name: {} for c in self.columns if c.unique}
         for k, values in zip(valid, zip(*typed)):
             if k in by_row:                               # a cell of this row is bad
                 continue
             row = dict(zip(self.names, values))
-            bad = [Problem(k, col, msg) for col, msg in (self.rule(row) if self.rule else ())]
+            bad = [Problem(line(k), col, msg) for col, msg in (self.rule(row) if self.rule else ())]
             for name, first in seen.items():
                 v = row[name]
                 if v in first:
-                    bad.append(Problem(k, name, f"duplicate {name} {v!r} (also row {first[v]})"))
+                    bad.append(Problem(line(k), name, f"duplicate {name} {v!r} (also line {first[v]})"))
                 else:
-                    first[v] = k
+                    first[v] = line(k)
             if bad:
                 by_row[k] = bad
             else:
                 got.rows.append(row)
-                got.numbers.append(k)
+                got.lines.append(line(k))
         for k in sorted(by_row):
             got.problems.extend(by_row[k])
 
@@ -373,6 +401,45 @@ def _parse_column(texts: list, column: Column) -> tuple[list, list]:
             values.append(None)
             bad.append((i, str(e)))
     return values, bad
+
+
+def _unknown_names(unknown: list, header: list, names: Sequence) -> str:
+    """The unknown header cells, each quoted (so that an invisible character shows), with
+    what it most likely is where that can be told."""
+    trailing = len(header) - len(list(dropwhile(lambda h: h == "", reversed(header))))
+    out = []
+    for h in dict.fromkeys(unknown):                    # several trailing commas: said once
+        if h.startswith("\ufeff"):
+            hint = (f"a byte-order mark before {h[1:]!r}: the file was saved as UTF-8 with a BOM, as a "
+                    f"spreadsheet's 'CSV UTF-8' does, which may also have rewritten numbers; use the "
+                    f"file as written, or save it as plain UTF-8")
+        elif h == "" and trailing:
+            hint = (f"{trailing} empty column name(s) at the end of the header: trailing commas, as a "
+                    f"spreadsheet leaves after empty columns; delete them")
+        elif h == "":
+            hint = "an empty column name: two commas in a row"
+        elif h.strip() in names:
+            hint = f"spaces around {h.strip()!r}"
+        else:
+            hint = None
+        out.append(f"{h!r} ({hint})" if hint else repr(h))
+    return ", ".join(out)
+
+
+def _record_lines(text: str | None) -> list | None:
+    """The first line of each record of ``text``, or None where each record is one line
+    (no quotes and no carriage returns: the case :func:`_tokenize` reads in one batch)."""
+    if text is None or ('"' not in text and "\r" not in text):
+        return None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    starts, done = [], 0
+    try:
+        for _ in reader:
+            starts.append(done + 1)
+            done = reader.line_num
+    except csv.Error:                                     # unreadable from here on: pandas says where
+        pass
+    return starts
 
 
 def _csv_line(cells) -> str:
@@ -408,7 +475,7 @@ def _tokenize_one(text: str):
         return Problem(None, None, "empty file, expected a header row")
     except pd.errors.ParserError as e:
         m = _FIELDS_ERROR.search(str(e))
-        if m:                                             # the record number counts the header as 1
+        if m:                        # pandas counts records from 1 (the header): record index + 1
             problem = Problem(int(m.group(2)) - 1, None, f"{m.group(3)} fields, expected {m.group(1)}")
         else:
             problem = Problem(None, None, f"not a valid CSV file ({e})")
@@ -445,7 +512,13 @@ def _tokenize(texts: list) -> list:
     for i, t in enumerate(texts):
         if t is not None and out[i] is None:
             out[i] = _tokenize_one(t)
+        # pandas drops a byte-order mark at the start of its input, but not inside a batch: put
+        # it back, so that a file reads the same alone and in a batch and the header check sees it
+        rec = out[i][0] if isinstance(out[i], tuple) else out[i]
+        if t is not None and t.startswith("\ufeff") and isinstance(rec, list) and rec and rec[0] \
+                and rec[0][0] is not None and not rec[0][0].startswith("\ufeff"):
+            rec[0][0] = "\ufeff" + rec[0][0]
     return out
 
 
-__all__ = ["TableError", "Column", "Problem", "Read", "Table", "format_value", "parse_value", "TYPES"]
+__all__ = ["TableError", "Column", "Problem", "Read", "Table", "format_value", "parse_value", "where", "TYPES"]

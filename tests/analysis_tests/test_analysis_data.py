@@ -54,7 +54,7 @@ def test_bad_value_names_file_row_column(study, column, value, needle):
     with pytest.raises(DataError) as e:
         load(files)
     msg = str(e.value)
-    assert str(files[1]) in msg and "row 4" in msg and needle in msg
+    assert str(files[1]) in msg and "line 5" in msg and needle in msg
     assert "nothing was written" in msg and "--skip-bad" in msg
 
 
@@ -62,7 +62,7 @@ def test_timed_out_yes_is_an_error(study):
     root, m, files = study
     edit_cell(files[0], 2, "timed_out", "1")
     edit_cell(files[0], 2, "response", "yes")
-    with pytest.raises(DataError, match="row 2, column 'response': a timed-out trial"):
+    with pytest.raises(DataError, match="line 3, column 'response': a timed-out trial"):
         load(files)
 
 
@@ -72,23 +72,20 @@ def test_header_problems(study):
     files[0].write_text("\n".join([text[0].replace("eps,", "epsilon,")] + text[1:]) + "\n")
     with pytest.raises(DataError, match="lacks column.*eps") as e:
         load(files)
-    assert "unknown column(s) epsilon" in str(e.value)
-    files[2].write_text("")
-    with pytest.raises(DataError, match="empty file"):
-        load(files)
+    assert "unknown column(s) 'epsilon'" in str(e.value)
 
 
 def test_duplicate_trials_within_and_across_files(study):
     root, m, files = study
     edit_cell(files[0], 3, "trial", "1")
-    with pytest.raises(DataError, match=r"row 3, column 'trial': duplicate trial 1 \(also row 1\)"):
+    with pytest.raises(DataError, match=r"line 4, column 'trial': duplicate trial 1 \(also line 2\)"):
         load(files)
     edit_cell(files[0], 3, "trial", "3")        # undo
     copy = files[2].with_name("copy.csv")
     copy.write_text(files[3].read_text())       # the same participant and session again
     with pytest.raises(DataError, match="duplicate trials") as e:
         load(files + [copy])
-    assert f"{copy}: row 1, column 'session'" in str(e.value) and str(files[3]) in str(e.value)
+    assert f"{copy}: line 2, column 'session'" in str(e.value) and str(files[3]) in str(e.value)
     with pytest.raises(DataError, match="given more than once"):
         load([files[0], files[0]])
 
@@ -100,8 +97,8 @@ def test_unknown_stimulus_and_condition_mismatch(study):
     with pytest.raises(DataError) as e:
         load(files)
     msg = str(e.value)
-    assert f"{files[0]}: row 5, column 'stimulus_id': 'nosuch-stimulus' is not in" in msg
-    assert f"{files[1]}: row 6, column 'material'" in msg
+    assert f"{files[0]}: line 6, column 'stimulus_id': 'nosuch-stimulus' is not in" in msg
+    assert f"{files[1]}: line 7, column 'material'" in msg
 
 
 def test_mixed_configurations_minority_is_bad_and_skip_bad(study):
@@ -153,5 +150,5 @@ def test_runner_catch_trials_reuse_a_reduction_row(study):
     t = ds.trials
     assert np.sum((t.trial_type == "catch") & (t.stimulus_id == rows[i - 1]["stimulus_id"])) == 1
     edit_cell(files[0], i, "eps", "6.0")
-    with pytest.raises(DataError, match=f"row {i}, column 'pair_kind': a catch trial must be 'identical'"):
+    with pytest.raises(DataError, match=f"line {i + 1}, column 'pair_kind': a catch trial must be 'identical'"):
         load(files)

@@ -106,7 +106,7 @@ def test_cli_exit_codes_and_messages(run, tmp_path, capsys):
     out2 = tmp_path / "o2"
     assert main([str(bad), *map(str, files[1:]), "--out", str(out2), "-q"]) == 2
     err = capsys.readouterr().err
-    assert f"{bad}: row 3, column 'eps'" in err and "Traceback" not in err
+    assert f"{bad}: line 4, column 'eps'" in err and "Traceback" not in err
     assert not out2.exists()                                              # nothing written
     assert main([str(bad), *map(str, files[1:]), "--out", str(out2), "--skip-bad", "-q", "--n-boot", "0",
                  "--no-figures"]) == 0

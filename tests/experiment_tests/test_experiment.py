@@ -155,6 +155,8 @@ def _full_row(**kw):
                window_height_px=1200, measured_refresh_hz=None, timeout_s=10.0, pause_target_s=2.0,
                age=None, sex=None, vision=None, response="yes", trial_type="main", full_side="left")
     row.update(kw)
+    if "stimulus_id" not in kw:                  # the schedule shows a main stimulus once
+        row["stimulus_id"] = f"s{row['trial']}"
     return row
 
 
@@ -190,7 +192,7 @@ def test_torn_last_line_goes_to_a_sidecar(tmp_path, tail):
     good = f.path.read_bytes()
     with open(f.path, "ab") as fh:
         fh.write(tail)
-    with pytest.raises(DataFileError, match=r"row 3"):
+    with pytest.raises(DataFileError, match=r"line 4: a torn last line"):
         read_rows(f.path)
     logged = []
     sidecar = repair_torn_tail(f.path, log=logged.append)
@@ -201,7 +203,7 @@ def test_torn_last_line_goes_to_a_sidecar(tmp_path, tail):
     with open(f.path, "ab") as fh:
         fh.write(b"broken\n" + good.splitlines(keepends=True)[-1])
     repair_torn_tail(f.path)
-    with pytest.raises(DataFileError, match="row 3"):
+    with pytest.raises(DataFileError, match="line 4: 1 fields, expected 40"):
         read_rows(f.path)
 
 
@@ -213,8 +215,8 @@ def test_header_is_the_session_file_contract(tmp_path):
 
 
 def test_whole_file_writer_writes_the_runners_bytes(tmp_path):
-    rows = [_full_row(trial=1, rt=0.1 + 0.2), _full_row(trial=2, rt=None, timed_out=1, response="no",
-                                                          manifest="a,b.csv")]
+    rows = [_full_row(trial=1, rt=0.1 + 0.2, manifest="a,b.csv"),     # quoted: a comma in a cell
+            _full_row(trial=2, rt=None, timed_out=1, response="no", manifest="a,b.csv")]
     with SessionFile.create(tmp_path, "P01", "exp", datetime(2026, 5, 1), durable=False) as f:
         for r in rows:
             f.append(r)
@@ -226,7 +228,7 @@ def test_whole_file_writer_writes_the_runners_bytes(tmp_path):
 @pytest.mark.parametrize("column, value, needle", [
     ("trial_type", "warmup", "expected one of main, catch, practice, got 'warmup'"),
     ("eps", "-1.0", "expected a number >= 0, got -1.0"),
-    ("trial", "1", "duplicate trial 1 (also row 1)"),
+    ("trial", "1", "duplicate trial 1 (also line 2)"),
 ])
 def test_session_file_reader_names_row_and_column(tmp_path, column, value, needle):
     path = write_rows(tmp_path / "s.csv", [_full_row(trial=1), _full_row(trial=2)])
@@ -236,7 +238,7 @@ def test_session_file_reader_names_row_and_column(tmp_path, column, value, needl
     path.write_text("\n".join(lines[:2] + [",".join(cells)]) + "\n")
     with pytest.raises(DataFileError) as e:
         read_rows(path)
-    assert str(e.value) == f"{path}: row 2, column {column!r}: {needle}"
+    assert str(e.value) == f"{path}: line 3, column {column!r}: {needle}"
 
 
 # --- refusals before a session starts -----------------------------------------------------------

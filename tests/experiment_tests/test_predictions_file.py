@@ -35,7 +35,7 @@ def test_a_bad_file_names_row_and_column(tmp_path):
     path = PF.write(tmp_path, {("alu", "sphere", "point"): (3.0, "ok"), ("wool", "sphere", "point"): (4.0, "ok")},
                     "weibull")
     path.write_text(path.read_text().replace("4.0,ok", "four,ok"))
-    with pytest.raises(PF.PredictionsFileError, match=r"predicted_thresholds.csv: row 2, column 'eps_hat': "
+    with pytest.raises(PF.PredictionsFileError, match=r"predicted_thresholds.csv: line 3, column 'eps_hat': "
                                                       r"expected a number, got 'four'"):
         PF.read(path)
     path.write_text("material,object,eps_hat\nalu,sphere,3.0\n")

@@ -25,8 +25,8 @@ def test_round_trip(tmp_path):
 
 
 @pytest.mark.parametrize("field, value, needle", [
-    ("eps", "abc", "row 1, column 'eps': expected a number"),
-    ("k", "1.5", "row 1, column 'k': expected an integer"),
+    ("eps", "abc", "line 2, column 'eps': expected a number"),
+    ("k", "1.5", "line 2, column 'k': expected an integer"),
     ("pair_kind", "other", "column 'pair_kind'"),
     ("material", "", "column 'material': empty"),
     ("sigma3", "nan", "expected a finite number"),

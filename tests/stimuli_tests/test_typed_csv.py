@@ -1,4 +1,4 @@
-"""stimuli.typed_csv: exact formatting, and reading that names file, row and column of a problem."""
+"""stimuli.typed_csv: exact formatting, and reading that names file, line and column of a problem."""
 import math
 
 import numpy as np
@@ -73,24 +73,24 @@ def test_round_trip_is_bit_exact(tmp_path):
     ("x", "", "column 'x': empty, expected a finite number"),
     ("name", "", "column 'name': empty, expected a name"),
     ("kind", "c", "column 'kind': expected a or b, got 'c'"),
-    ("name", "r1", "column 'name': duplicate name 'r1' (also row 1)"),
+    ("name", "r1", "column 'name': duplicate name 'r1' (also line 2)"),
 ])
-def test_a_bad_cell_names_file_row_and_column(tmp_path, column, text, needle):
+def test_a_bad_cell_names_file_line_and_column(tmp_path, column, text, needle):
     lines = TABLE.text([_row(), _row(name="r2")]).splitlines()
     cells = lines[2].split(",")
     cells[COLS.index(next(c for c in COLS if c.name == column))] = text
     p = _write(tmp_path, "\n".join(lines[:2] + [",".join(cells)]) + "\n")
     with pytest.raises(SampleError) as e:
         TABLE.read(p)
-    assert str(e.value) == f"{p}: row 2, {needle}"
+    assert str(e.value) == f"{p}: line 3, {needle}"        # line 1 is the header
 
 
-def test_writing_names_the_row_and_column():
-    with pytest.raises(SampleError, match=r"^row 2, column 'x': a value is required \(a finite number\)"):
+def test_writing_names_the_line_and_column():
+    with pytest.raises(SampleError, match=r"^line 3, column 'x': a value is required \(a finite number\)"):
         TABLE.text([_row(), _row(name="r2", x=None)])
-    with pytest.raises(SampleError, match="^row 1: unknown column 'z'"):
+    with pytest.raises(SampleError, match="^line 2: unknown column 'z'"):
         TABLE.text([_row(z=1)])
-    with pytest.raises(SampleError, match="^row 2, column 'name': duplicate name 'r1'"):
+    with pytest.raises(SampleError, match="^line 3, column 'name': duplicate name 'r1'"):
         TABLE.text([_row(), _row()])
     with pytest.raises(SampleError, match="^column 'x': expected a finite number"):
         TABLE.line(_row(x=math.nan))
@@ -100,7 +100,7 @@ def test_header_problems_are_named(tmp_path):
     body = TABLE.text([_row()])[len(HEADER):]
     got = TABLE.check(_write(tmp_path, "name,n,x,note,kind,y,extra,n\n" + body))
     msgs = [str(p) for p in got.problems]
-    assert msgs == ["header has unknown column(s) extra", "header repeats column(s) n"] and not got.rows
+    assert msgs == ["header has unknown column(s) 'extra'", "header repeats column(s) n"] and not got.rows
     got = TABLE.check(_write(tmp_path, "name,n,note,kind,y\n" + body))
     assert str(got.problems[0]) == "header lacks column(s) x"
     got = TABLE.check(_write(tmp_path, "n,name,x,note,kind,y\n" + body))
@@ -114,13 +114,13 @@ def test_header_problems_are_named(tmp_path):
 def test_field_counts_blank_lines_and_file_problems(tmp_path):
     good = TABLE.text([_row()])[len(HEADER):]
     short = _write(tmp_path, HEADER + good + "r2,3,1.0,,a\n")      # one field short: not padded
-    with pytest.raises(SampleError, match=r"row 2: 5 fields, expected 6"):
+    with pytest.raises(SampleError, match=r"line 3: 5 fields, expected 6"):
         TABLE.read(short)
     long = _write(tmp_path, HEADER + good + "r2,3,1.0,,a,,7\n")
-    with pytest.raises(SampleError, match=r"row 2: 7 fields, expected 6"):
+    with pytest.raises(SampleError, match=r"line 3: 7 fields, expected 6"):
         TABLE.read(long)
     blank = _write(tmp_path, HEADER + good + "\n" + "r2,x,1.0,,a,\n")
-    with pytest.raises(SampleError, match=r"row 3, column 'n'"):  # the blank line keeps its number
+    with pytest.raises(SampleError, match=r"line 4, column 'n'"):  # the blank line keeps its number
         TABLE.read(blank)
     assert [r["name"] for r in TABLE.read(_write(tmp_path, HEADER + good + "\n\n"))] == ["r1"]
     assert [str(p) for p in TABLE.check(_write(tmp_path, "")).problems] == ["empty file, expected a header row"]
@@ -138,10 +138,10 @@ def test_row_rule_and_all_problems_collected(tmp_path):
     p = _write(tmp_path, t.text([_row(), _row(name="r2", x=-1.0), _row(name="r3")]).replace(",a,", ",c,", 1)
                .replace("r3,3", "r3,z"))
     got = t.check(p)
-    assert [str(q) for q in got.problems] == ["row 1, column 'kind': expected a or b, got 'c'",
-                                              "row 2, column 'x': expected a number >= 0, got -1.0",
-                                              "row 3, column 'n': expected an integer, got 'z'"]
-    assert got.rows == [] and got.numbers == []
+    assert [str(q) for q in got.problems] == ["line 2, column 'kind': expected a or b, got 'c'",
+                                              "line 3, column 'x': expected a number >= 0, got -1.0",
+                                              "line 4, column 'n': expected an integer, got 'z'"]
+    assert got.rows == [] and got.lines == []
 
 
 def test_many_files_read_together_as_one_by_one(tmp_path):
@@ -155,12 +155,42 @@ def test_many_files_read_together_as_one_by_one(tmp_path):
     paths = [_write(tmp_path, t, f"f{i}.csv") for i, t in enumerate(texts)]
     together = TABLE.check_many(paths)
     alone = [TABLE.check(p) for p in paths]
-    assert [(g.rows, g.numbers, [str(q) for q in g.problems]) for g in together] == \
-           [(g.rows, g.numbers, [str(q) for q in g.problems]) for g in alone]
+    assert [(g.rows, g.lines, [str(q) for q in g.problems]) for g in together] == \
+           [(g.rows, g.lines, [str(q) for q in g.problems]) for g in alone]
     assert [g.ok for g in together] == [True, True, False, False, False, True]
     wide = _write(tmp_path, HEADER.rstrip("\n") + ",more\n" + "r1,3,1.0,,a,,m\n", "wide.csv")  # forces the fallback
     assert [str(q) for q in TABLE.check_many([paths[0], wide])[1].problems] == \
-           ["header has unknown column(s) more"]
+           ["header has unknown column(s) 'more'"]
+
+
+def test_line_numbers_are_the_files_own(tmp_path):
+    """One numbering: the file's line (header = line 1), also after a quoted cell with a line break."""
+    text = HEADER + 'r1,3,1.0,"two\nlines",a,\n' + "r2,3,1.0,,c,\n"
+    got = TABLE.check(_write(tmp_path, text))
+    assert [str(q) for q in got.problems] == ["line 4, column 'kind': expected a or b, got 'c'"]
+    assert got.lines == [2]
+    p = _write(tmp_path, TABLE.text([_row(), _row(name="r2")]).replace("r2,3", "r2,x"))
+    assert "line 3, column 'n'" in str(TABLE.check(p).problems[0])
+    assert p.read_text().splitlines()[3 - 1].startswith("r2,x")           # line 3 is that line
+
+
+@pytest.mark.parametrize("header, needle", [
+    ("\ufeff" + HEADER, "header has unknown column(s) '\\ufeffname' (a byte-order mark before 'name'"),
+    (HEADER.rstrip("\n") + ",,\n", "header has unknown column(s) '' (2 empty column name(s) at the end of the "
+                                   "header: trailing commas"),
+    (HEADER.replace("x,", " x,"), "header has unknown column(s) ' x' (spaces around 'x')"),
+])
+def test_invisible_header_names_are_shown_and_explained(tmp_path, header, needle):
+    body = TABLE.text([_row()])[len(HEADER):]
+    if header.endswith(",,\n"):
+        body = body.replace("\n", ",,\n")
+    got = TABLE.check(_write(tmp_path, header + body))
+    msgs = [str(q) for q in got.problems]
+    assert any(needle in m for m in msgs), msgs
+    assert not any("repeats" in m for m in msgs)                  # two empty names are not "repeated"
+    good = _write(tmp_path, TABLE.text([_row()]), "good.csv")
+    batch = TABLE.check_many([good, tmp_path / "s.csv"])[1]      # the same inside a batch as alone
+    assert [str(q) for q in batch.problems] == msgs
 
 
 def test_parse_value_is_pythons_own_conversion():
