@@ -19,11 +19,12 @@ import pytest
 from PIL import Image
 
 from experiment import cli
+from experiment import run as run_mod
 from experiment.config import ExperimentConfig, load_experiment_config
-from experiment.run import participant_seed, plan_session
+from experiment.run import SessionError, participant_seed, plan_session
 from experiment.schedule import build_schedule, schedule_seed, session_trials
 from experiment.session_file import (HEADER, NAMES, RESPONSES, SIDES, TRIAL_TYPES, DataFileError, SessionFile,
-                                     read_rows, repair_torn_tail, session_files, write_rows)
+                                     lock_filename, read_rows, repair_torn_tail, session_files, write_rows)
 from experiment.simulate import load_model
 from fixtures.experiment import make_stimuli, write_config
 from stimuli.configfile import ConfigError
@@ -401,3 +402,118 @@ def test_image_observers_write_the_same_files_and_compare_each_pair_once(study, 
     assert cli.main(["simulate", "--config", str(cfg), "--model", "image", "--participants", "2",
                      "--out", str(root / "again")]) == 0
     assert [p.stat().st_mtime_ns for p in cached] == mtimes
+
+
+# --- one session, one writer, one reader ---------------------------------------------------------
+
+def _answered(cfg, participant, n, session=1, **fields):
+    """A session file of ``n`` answered trials, written as the runner writes them."""
+    from experiment.run import _constant_fields, _trial_fields
+    plan = plan_session(cfg, participant, session, resume=False)
+    f = SessionFile.create(cfg.results_path, participant, cfg.experiment.name, datetime.now())
+    const = _constant_fields(cfg, plan, datetime.now().isoformat(), "human")
+    for k, t in enumerate(plan.trials[:n]):
+        f.append(dict(const, **_trial_fields(t), response="yes", rt=0.5, timed_out=0, onset=1.0 + k,
+                      pause_s=2.0, **fields))
+    f.close()
+    return f.path, plan
+
+
+def _next_row(cfg, plan, t):
+    from experiment.run import _constant_fields, _trial_fields
+    const = _constant_fields(cfg, plan, plan.previous[0]["date"], "human")
+    return dict(const, **_trial_fields(t), response="no", rt=0.7, timed_out=0, onset=50.0, pause_s=2.0)
+
+
+def test_a_last_row_that_lost_only_its_newline_is_torn_before_anything_is_appended(study):
+    """What a power cut can leave: the last complete row without its newline.  --resume must not
+    append the next row onto that line (79 fields), and analyze must not take it as complete."""
+    root, cfg_path = study
+    cfg = load_experiment_config(cfg_path)
+    path, _ = _answered(cfg, "P01", 2)
+    whole = path.read_bytes()
+    path.write_bytes(whole[:-1])                                   # truncate -s -1
+    with pytest.raises(DataFileError, match=r"line 3: a torn last line"):
+        read_rows(path)
+    logged = []
+    plan = plan_session(cfg, "P01", 1, resume=True, log=logged.append)
+    assert [r["trial"] for r in plan.previous] == [1] and plan.todo[0].trial == 2   # trial 2 is shown again
+    sidecar, = path.parent.glob(path.name + ".torn-*")
+    assert sidecar.read_bytes() == whole.splitlines(keepends=True)[-1][:-1]
+    assert "torn last line (line 3" in logged[0]
+    with SessionFile.open_append(plan.file) as f:
+        f.append(_next_row(cfg, plan, plan.todo[0]))
+    assert [r["trial"] for r in read_rows(path)] == [1, 2]
+
+
+def test_a_complete_last_row_with_a_bad_value_is_refused_not_cut_as_torn(study):
+    """Only a torn line is moved aside; a whole row that analyze refuses ("maybe") stays and stops --resume."""
+    root, cfg_path = study
+    cfg = load_experiment_config(cfg_path)
+    path, _ = _answered(cfg, "P01", 2)
+    lines = path.read_text().splitlines(keepends=True)
+    lines[-1] = lines[-1].replace(",yes,", ",maybe,")
+    path.write_text("".join(lines))
+    before = path.read_bytes()
+    with pytest.raises(SessionError) as e:
+        plan_session(cfg, "P01", 1, resume=True)
+    msg = str(e.value)
+    assert f"{path}: line 3, column 'response': expected yes or no, got 'maybe'" in msg
+    assert "analyze refuses this file too" in msg and "--resume" not in msg
+    assert path.read_bytes() == before and not list(path.parent.glob("*.torn-*"))
+
+
+def test_resume_refuses_rows_that_would_change_the_session(study, monkeypatch, capsys):
+    """A resume after the config changed would write rows that analyze refuses (one session per file)."""
+    root, cfg_path = study
+    cfg = load_experiment_config(cfg_path)
+    path, _ = _answered(cfg, "P01", 1)
+    cfg_path.write_text(cfg_path.read_text().replace("timeout_s = 3.0", "timeout_s = 5.0"))
+    monkeypatch.setattr(run_mod, "open_window", lambda *a, **k: pytest.fail("the window opened"))
+    argv = ["run", "--config", str(cfg_path), "--participant", "P01", "--session", "1", "--no-gui", "--resume"]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"cannot go on in {path}" in err and "column 'timeout_s': 5.0 now, 3.0 in the session's rows" in err
+
+
+def test_a_second_run_of_a_session_is_refused_before_its_window_opens(study, monkeypatch, capsys):
+    root, cfg_path = study
+    cfg = load_experiment_config(cfg_path)
+    lock = cfg.results_path / lock_filename("P01", "test", 1)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time\nfrom experiment.session_file import session_lock\n"
+         f"with session_lock({str(cfg.results_path)!r}, 'P01', 'test', 1):\n"
+         "    print('locked', flush=True)\n    time.sleep(60)\n"],
+        stdout=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        opened = []
+
+        def no_window(*a, **k):
+            opened.append(1)
+            raise run_mod.SessionError("no window in this test")
+        monkeypatch.setattr(run_mod, "open_window", no_window)
+        argv = ["run", "--config", str(cfg_path), "--participant", "P01", "--session", "1", "--no-gui"]
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"{lock} is locked by pid {holder.pid}" in err and "Traceback" not in err
+        assert not opened and session_files(cfg.results_path, "P01", "test") == []
+        # another session of the same participant is not this one
+        assert cli.main([*argv[:-3], "--session", "2", "--no-gui"]) == 2
+        assert "no window in this test" in capsys.readouterr().err
+    finally:
+        holder.kill()                                # SIGKILL: the kernel releases the lock
+        holder.wait()
+    assert cli.main(argv) == 2                       # a killed run never blocks the next one
+    err = capsys.readouterr().err
+    assert "no window in this test" in err and "locked" not in err
+
+
+def test_check_without_a_participant_names_no_session(study, capsys):
+    root, cfg = study
+    rows = read_manifest(root / "manifest.csv")
+    (root / rows[0]["test_png"]).unlink()
+    assert cli.main(["check", "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "session 0" not in err and "cannot start" not in err
+    assert f"{root / 'manifest.csv'}: 1 problem(s) with its stimuli; no session can start" in err
