@@ -1,4 +1,6 @@
-"""analysis.data: session files are validated and every problem names file, row and column."""
+"""analysis.data: session files are validated and every problem names file, line and column."""
+import csv
+
 import numpy as np
 import pytest
 
@@ -152,3 +154,62 @@ def test_runner_catch_trials_reuse_a_reduction_row(study):
     edit_cell(files[0], i, "eps", "6.0")
     with pytest.raises(DataError, match=f"line {i + 1}, column 'pair_kind': a catch trial must be 'identical'"):
         load(files)
+
+
+def _append_copy(path, row, trial):
+    """Row ``row`` (1 = first data row) appended again with a new trial number."""
+    rows = read_rows(path)
+    copy = dict(rows[row - 1], trial=str(trial))
+    with open(path, "a", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerow([copy[c] for c in session_file.NAMES])
+
+
+def test_a_row_copied_with_a_new_trial_number_is_a_duplicate(study):
+    root, m, files = study
+    rows = read_rows(files[0])
+    main = next(i for i, r in enumerate(rows, start=1) if r["trial_type"] == "main")
+    _append_copy(files[0], main, len(rows) + 1)
+    with pytest.raises(DataError) as e:
+        load(files)
+    assert (f"{files[0]}: line {len(rows) + 2}, column 'stimulus_id': the same main stimulus "
+            f"{rows[main - 1]['stimulus_id']!r} as line {main + 1}") in str(e.value)
+    # catch trials may show one stimulus twice, but not at the same onset flip
+    rows = read_rows(files[1])
+    catch = next(i for i, r in enumerate(rows, start=1) if r["trial_type"] == "catch")
+    _append_copy(files[1], catch, len(rows) + 1)
+    with pytest.raises(DataError, match=f"line {len(rows) + 2}, column 'stimulus_id': the same catch stimulus "
+                                        f".* at the same onset as line {catch + 1}"):
+        load(files[1:])
+
+
+def test_a_file_whose_last_line_lost_its_newline_is_torn(study):
+    root, m, files = study
+    n = len(read_rows(files[0]))
+    files[0].write_bytes(files[0].read_bytes()[:-1])
+    with pytest.raises(DataError) as e:
+        load(files)
+    assert f"{files[0]}: line {n + 1}: a torn last line" in str(e.value) and "--resume" in str(e.value)
+
+
+def test_files_without_trials_are_left_out_with_a_warning(study, caplog):
+    """A run stopped before its first answer leaves the header alone (or less): no trial, no error."""
+    root, m, files = study
+    header_only = root / "results" / "S009_x_2008-09-01_10h00.00.000.csv"
+    header_only.write_text(session_file.HEADER)
+    cut = root / "results" / "cut.csv"
+    cut.write_text(session_file.HEADER[:25])
+    zero = root / "results" / "zero.csv"
+    zero.write_bytes(b"")
+    ds = load(files + [header_only, cut, zero])
+    assert ds.empty == ((header_only, "a header but no data rows"), (cut, "a header cut short"),
+                        (zero, "an empty file"))
+    assert len(ds.trials) == len(load(files).trials) and not ds.skipped
+    with pytest.raises(DataError, match=f"no usable session file\n{header_only}: no trials"):
+        load([header_only])
+    from analysis.config import AnalysisConfig
+    from analysis.pipeline import analyze
+    cfg = AnalysisConfig(n_boot=0, workers=1, observer_fits="none")
+    with caplog.at_level("WARNING"):
+        analyze(files + [header_only], root / "out", cfg, figures=False)
+    assert f"left out {header_only}: no trials (a header but no data rows" in caplog.text
+    assert f"left out {header_only}" in (root / "out" / "analysis.log").read_text()

@@ -24,9 +24,9 @@ from experiment.config import ExperimentConfig, load_experiment_config
 from experiment.run import SessionError, participant_seed, plan_session
 from experiment.schedule import build_schedule, schedule_seed, session_trials
 from experiment.session_file import (HEADER, NAMES, RESPONSES, SIDES, TRIAL_TYPES, DataFileError, SessionFile,
-                                     lock_filename, read_rows, repair_torn_tail, session_files, write_rows)
+                                     read_rows, repair_torn_tail, session_files, write_rows)
 from experiment.simulate import load_model
-from fixtures.experiment import make_stimuli, write_config
+from fixtures.experiment import answered_session, make_stimuli, write_config
 from stimuli.configfile import ConfigError
 from stimuli.manifest import read_manifest
 
@@ -406,19 +406,6 @@ def test_image_observers_write_the_same_files_and_compare_each_pair_once(study, 
 
 # --- one session, one writer, one reader ---------------------------------------------------------
 
-def _answered(cfg, participant, n, session=1, **fields):
-    """A session file of ``n`` answered trials, written as the runner writes them."""
-    from experiment.run import _constant_fields, _trial_fields
-    plan = plan_session(cfg, participant, session, resume=False)
-    f = SessionFile.create(cfg.results_path, participant, cfg.experiment.name, datetime.now())
-    const = _constant_fields(cfg, plan, datetime.now().isoformat(), "human")
-    for k, t in enumerate(plan.trials[:n]):
-        f.append(dict(const, **_trial_fields(t), response="yes", rt=0.5, timed_out=0, onset=1.0 + k,
-                      pause_s=2.0, **fields))
-    f.close()
-    return f.path, plan
-
-
 def _next_row(cfg, plan, t):
     from experiment.run import _constant_fields, _trial_fields
     const = _constant_fields(cfg, plan, plan.previous[0]["date"], "human")
@@ -430,7 +417,7 @@ def test_a_last_row_that_lost_only_its_newline_is_torn_before_anything_is_append
     append the next row onto that line (79 fields), and analyze must not take it as complete."""
     root, cfg_path = study
     cfg = load_experiment_config(cfg_path)
-    path, _ = _answered(cfg, "P01", 2)
+    path, _ = answered_session(cfg, "P01", 2)
     whole = path.read_bytes()
     path.write_bytes(whole[:-1])                                   # truncate -s -1
     with pytest.raises(DataFileError, match=r"line 3: a torn last line"):
@@ -450,7 +437,7 @@ def test_a_complete_last_row_with_a_bad_value_is_refused_not_cut_as_torn(study):
     """Only a torn line is moved aside; a whole row that analyze refuses ("maybe") stays and stops --resume."""
     root, cfg_path = study
     cfg = load_experiment_config(cfg_path)
-    path, _ = _answered(cfg, "P01", 2)
+    path, _ = answered_session(cfg, "P01", 2)
     lines = path.read_text().splitlines(keepends=True)
     lines[-1] = lines[-1].replace(",yes,", ",maybe,")
     path.write_text("".join(lines))
@@ -467,7 +454,7 @@ def test_resume_refuses_rows_that_would_change_the_session(study, monkeypatch, c
     """A resume after the config changed would write rows that analyze refuses (one session per file)."""
     root, cfg_path = study
     cfg = load_experiment_config(cfg_path)
-    path, _ = _answered(cfg, "P01", 1)
+    path, _ = answered_session(cfg, "P01", 1)
     cfg_path.write_text(cfg_path.read_text().replace("timeout_s = 3.0", "timeout_s = 5.0"))
     monkeypatch.setattr(run_mod, "open_window", lambda *a, **k: pytest.fail("the window opened"))
     argv = ["run", "--config", str(cfg_path), "--participant", "P01", "--session", "1", "--no-gui", "--resume"]
@@ -479,7 +466,7 @@ def test_resume_refuses_rows_that_would_change_the_session(study, monkeypatch, c
 def test_a_second_run_of_a_session_is_refused_before_its_window_opens(study, monkeypatch, capsys):
     root, cfg_path = study
     cfg = load_experiment_config(cfg_path)
-    lock = cfg.results_path / lock_filename("P01", "test", 1)
+    lock = cfg.results_path / "P01_test_session1.lock"
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time\nfrom experiment.session_file import session_lock\n"
          f"with session_lock({str(cfg.results_path)!r}, 'P01', 'test', 1):\n"
