@@ -7,7 +7,10 @@ pause) with an independent clock.  Tolerance: −1 frame / +0.3 s (docs/architec
 """
 from __future__ import annotations
 
+import json
 import os
+import signal
+import subprocess
 import sys
 import time
 
@@ -326,3 +329,118 @@ def test_practice_then_catch_trials_are_shown_and_marked(tmp_path, screen, env):
             assert left == right == colour("ref", 0) and r["eps"] == 0.0 and r["pair_kind"] == "identical"
         else:
             assert {left, right} == {colour("ref", 0), colour("test", 0)}
+
+
+def test_an_image_that_becomes_unreadable_stops_the_session_cleanly(tmp_path, screen, env):
+    """The disk with the stimuli goes away mid-session: a clean stop, rows kept, the image and the
+    resume command named (as Escape, then Q), no traceback."""
+    make_stimuli(tmp_path, materials=("alu",), eps=(3.0, 9.0, 15.0))            # 3 trials
+    cfg = write_config(tmp_path, timing={"timeout_s": 5.0, "pause_s": 0.3})
+    proc = runner(cfg, "--participant", "P07", "--session", "1", "--no-gui", env=env)
+    obs = Observer(screen, proc)
+    try:
+        obs.start()                               # trial 1 on screen: its images are decoded
+        for png in (tmp_path / "stimuli").glob("*.png"):
+            png.unlink()
+        time.sleep(0.15)
+        screen.press("y")                         # (if lost under load, the timeout answers "no")
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 2 and "Traceback" not in err, err
+    assert f"stimulus image {tmp_path / 'stimuli'}" in err and "cannot be read (FileNotFoundError" in err
+    assert "of trial 2" in err and "1 of 3 trials answered, 2 left" in err
+    assert "continue with: experiment run --config" in err and "--participant P07 --session 1 --resume" in err
+    path = session_files(tmp_path / "results", "P07", "test")[0]
+    assert [r["trial"] for r in read_rows(path)] == [1]
+    assert "cannot be read" in path.with_suffix(".log").read_text()
+
+
+@pytest.mark.parametrize("sig, status, said", [(signal.SIGTERM, 143, "terminated (SIGTERM)"),
+                                                (signal.SIGINT, 130, "interrupted (Ctrl-C)")])
+def test_sigterm_and_ctrl_c_keep_the_rows_and_print_the_resume_command(tmp_path, screen, env, sig, status, said):
+    make_stimuli(tmp_path, materials=("alu",), eps=(3.0, 9.0, 15.0))
+    cfg = write_config(tmp_path, timing={"timeout_s": 5.0, "pause_s": 0.3})
+    proc = runner(cfg, "--participant", "P08", "--session", "1", "--no-gui", env=env)
+    obs = Observer(screen, proc)
+    try:
+        obs.start()
+        time.sleep(0.15)
+        screen.press("y")
+        obs.wait_gone()
+        obs.wait_pair()                           # trial 2 on screen, trial 1 on disk
+        proc.send_signal(sig)
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == status and "Traceback" not in err, err
+    assert f"{said}: 1 of 3 trials answered, 2 left; continue with: experiment run --config" in err
+    assert "--participant P08 --session 1 --resume" in err
+    path = session_files(tmp_path / "results", "P08", "test")[0]
+    assert [r["trial"] for r in read_rows(path)] == [1]
+    assert said in path.with_suffix(".log").read_text()
+
+
+#: Drives one SessionWindow: an answer key pressed while the pair is in the back buffer but
+#: not yet flipped onto the screen, then one pressed after the onset flip.  The key is pressed
+#: (XTest) inside the onset flip, before the real flip, and the flip waits until the keyboard
+#: backend holds the press: no sleep decides the order.
+_EARLY_KEY_DRIVER = r"""
+import json, os, sys, time
+from PIL import Image
+from experiment.config import load_experiment_config
+from experiment.window import SessionWindow
+from fixtures.experiment import XScreen, colour
+
+win = SessionWindow(load_experiment_config(sys.argv[1]))
+screen = XScreen(os.environ["DISPLAY"])
+img = Image.new("RGB", (100, 100), colour("ref", 0))
+
+def press_and_wait():
+    # Pressed again until the backend holds a press: a press whose release is also past
+    # before the backend is polled can be lost (a first press, or under load).  Every press
+    # here is on the same side of the flip, so which one is seen does not matter.
+    end = time.monotonic() + 30
+    while time.monotonic() < end:
+        screen.press("y")                     # released 40 ms later, from another thread
+        t = time.monotonic()
+        while time.monotonic() - t < 0.5:
+            if win.kb.getKeys(keyList=["y"], waitRelease=False, clear=False):
+                return
+            time.sleep(0.002)
+        screen.flush()
+    sys.exit("the key press never reached the keyboard backend")
+
+out = {}
+for when in ("before", "after"):
+    win.load(img, img)
+    win.prepare()
+    real_flip = win.win.flip
+    def onset_flip(*a, **k):
+        win.win.flip = real_flip
+        if when == "before":
+            press_and_wait()                  # the pair is drawn, not yet on screen
+            return real_flip(*a, **k)
+        t = real_flip(*a, **k)
+        press_and_wait()                      # the pair is on screen
+        return t
+    win.win.flip = onset_flip
+    res = win.present()
+    out[when] = dict(response=res.response, rt=res.rt, timed_out=res.timed_out)
+    screen.flush()
+    win.blank()
+win.close()
+print(json.dumps(out))
+"""
+
+
+def test_an_answer_pressed_before_the_pair_is_on_screen_is_dropped(tmp_path, env):
+    """experiment/window.py drops an answer whose key went down before the onset flip: it
+    cannot be an answer to the pair.  Without that check the early key would be the answer."""
+    cfg = write_config(tmp_path, timing={"timeout_s": 1.0})
+    driver = tmp_path / "driver.py"
+    driver.write_text(_EARLY_KEY_DRIVER)
+    r = subprocess.run([sys.executable, str(driver), str(cfg)], capture_output=True, text=True, timeout=120,
+                       env=dict(env, PYTHONPATH=os.pathsep.join(sys.path)))
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got["before"] == dict(response="no", rt=None, timed_out=True)    # dropped: the trial timed out
+    assert got["after"]["response"] == "yes" and got["after"]["rt"] >= 0 and not got["after"]["timed_out"]
