@@ -215,17 +215,30 @@ def _fsync_dir(path: Path) -> None:
 
 @contextlib.contextmanager
 def _signals_held():
-    """SIGINT and SIGTERM wait (are blocked) inside the block and arrive when it ends."""
-    held = {signal.SIGINT, signal.SIGTERM}
+    """SIGINT and SIGTERM that come inside the block are handled when it ends.
+
+    Python runs signal handlers in the main thread between bytecodes, whichever thread
+    the signal reached (PsychoPy's keyboard backend has threads of its own, so masking
+    the main thread would not do): the block swaps in handlers that only take note,
+    then puts the old ones back and calls them for what came meanwhile."""
+    held = (signal.SIGINT, signal.SIGTERM)
+    came = []
     try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    except (AttributeError, OSError):     # pragma: no cover - no POSIX signal masks (Windows)
+        old = {s: signal.signal(s, lambda signum, frame: came.append(signum)) for s in held}
+    except ValueError:                   # not the main thread: no handler can be swapped here
         yield
         return
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        for s in dict.fromkeys(came):
+            handler = old[s]
+            if callable(handler):
+                handler(s, None)         # e.g. KeyboardInterrupt, or the runner's stop on SIGTERM
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(s)   # the default action (end the process), now that the line is whole
 
 
 def _write_all(fd: int, data: bytes) -> None:

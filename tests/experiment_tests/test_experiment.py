@@ -504,3 +504,21 @@ def test_check_without_a_participant_names_no_session(study, capsys):
     err = capsys.readouterr().err
     assert "session 0" not in err and "cannot start" not in err
     assert f"{root / 'manifest.csv'}: 1 problem(s) with its stimuli; no session can start" in err
+
+
+def test_ctrl_c_during_a_write_waits_until_the_line_is_whole(tmp_path, monkeypatch):
+    """The runner stops on Ctrl-C and SIGTERM by raising; a raise inside a row's write would tear it."""
+    import signal
+    from experiment import session_file as SF
+    f = SessionFile.create(tmp_path, "P01", "exp", datetime(2026, 5, 1))
+    real = SF._write_all
+
+    def interrupted_write(fd, data):
+        real(fd, data[:10])
+        os.kill(os.getpid(), signal.SIGINT)          # Ctrl-C half-way through the line
+        real(fd, data[10:])
+    monkeypatch.setattr(SF, "_write_all", interrupted_write)
+    with pytest.raises(KeyboardInterrupt):
+        f.append(_full_row(trial=1))
+    f.close()
+    assert [r["trial"] for r in read_rows(f.path)] == [1]
