@@ -64,6 +64,7 @@ class FileReport:
     n_rows: int = 0
     session: dict = field(default_factory=dict)      # the SESSION_COLUMNS values of its first row
     first_line: int = 2                              # the line of its first row (the header is line 1)
+    no_trial: str | None = None                      # why the file holds no trial (it is left out, not bad)
 
     @property
     def ok(self) -> bool:
@@ -132,14 +133,10 @@ def read_session_file(path) -> tuple[FileReport, list]:
 
 
 def _session_reports(paths) -> list[tuple[FileReport, list]]:
-    """:func:`read_session_file` of each path (read together: one pandas call for many files);
-    a file that holds no trial comes back as (None, why)."""
+    """:func:`read_session_file` of each path (read together: one pandas call for many files)."""
     out = []
     for got in session_file.check_files(paths):
-        if got.empty:
-            out.append((None, got))
-            continue
-        rep = FileReport(got.path)
+        rep = FileReport(got.path, no_trial=got.no_trial)
         for p in got.problems:
             rep.add(p)
         rep.n_rows = len(got.rows)
@@ -207,8 +204,8 @@ def load(paths: Sequence, manifest=None, skip_bad: bool = False, timeouts: str =
     if dups:
         raise DataError(f"{dups[0]}: given more than once")
     parsed = _session_reports(paths)
-    empty = tuple((got.path, got.no_trial) for rep, got in parsed if rep is None)
-    parsed = [(rep, rows) for rep, rows in parsed if rep is not None]
+    empty = tuple((rep.path, rep.no_trial) for rep, _ in parsed if rep.no_trial)
+    parsed = [(rep, rows) for rep, rows in parsed if not rep.no_trial]
     good = [(rep, rows) for rep, rows in parsed if rep.ok]
     bad = [rep for rep, _ in parsed if not rep.ok]
 

@@ -459,9 +459,11 @@ def check_files(paths: Sequence) -> list[SessionRead]:
         out.append(r)
         if raw is None:
             continue
-        if holds_no_trial(raw) and raw.rstrip(b"\x00") != HEADER.encode():
-            r.problems = []                               # the table reader saw a broken header
-            r.no_trial = "an empty file" if not raw.strip(b"\x00") else "a header cut short"
+        if holds_no_trial(raw):
+            r.problems = []                               # (the table reader saw a broken header)
+            text = raw.rstrip(b"\x00")
+            r.no_trial = ("an empty file" if not text else
+                          "a header but no data rows" if text == HEADER.encode() else "a header cut short")
             continue
         cut = torn_tail(raw)
         if cut is not None:

@@ -74,7 +74,8 @@ def test_run_command_turns_user_errors_into_one_line_and_exit_2(capsys):
     "stimuli.manifest:ManifestError", "stimuli.scaling_file:ScalingFileError", "stimuli.pipeline:PipelineError",
     "stimuli.compression.pipeline:CompressError", "experiment.session_file:DataFileError",
     "experiment.predictions_file:PredictionsFileError", "experiment.simulate:ModelError",
-    "experiment.run:SessionError", "analysis.data:DataError", "analysis.pipeline:AnalysisError",
+    "experiment.run:SessionError", "experiment.run:StimulusImageError", "experiment.session_file:SessionLockedError",
+    "analysis.data:DataError", "analysis.pipeline:AnalysisError",
     "analysis.pilot:PilotError"])
 def test_every_layers_user_error_is_one_line_and_exit_2(where, capsys):
     """Each layer's user errors derive from stimuli.errors.UserError, which run_command reports."""
