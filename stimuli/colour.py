@@ -22,18 +22,36 @@ import numpy as np
 #: CIE xy chromaticities of the sRGB primaries and of the D65 white (IEC 61966-2-1).
 SRGB_PRIMARIES_XY = np.array([[0.64, 0.33], [0.30, 0.60], [0.15, 0.06]])
 D65_XY = np.array([0.3127, 0.3290])
+#: The CIE XYZ "primaries" (X, Y, Z themselves), as an OpenEXR ``chromaticities``
+#: attribute states that a file holds XYZ: red (1, 0), green (0, 1), blue (0, 0).
+XYZ_PRIMARIES_XY = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
 
 
-def _rgb_to_xyz_matrix(primaries_xy: np.ndarray, white_xy: np.ndarray) -> np.ndarray:
-    """The normalised primary matrix (SMPTE RP 177): RGB (1, 1, 1) maps to the white with Y = 1."""
-    def xyz(xy):
-        return np.array([xy[0] / xy[1], 1.0, (1.0 - xy[0] - xy[1]) / xy[1]])
-    P = np.stack([xyz(p) for p in primaries_xy], axis=1)
-    return P * np.linalg.solve(P, xyz(white_xy))
+def rgb_to_xyz_matrix(primaries_xy, white_xy) -> np.ndarray:
+    """The normalised primary matrix (SMPTE RP 177): RGB → CIE XYZ, RGB (1, 1, 1) → the white with Y = 1.
+
+    Parameters
+    ----------
+    primaries_xy : array (3, 2)
+        CIE xy of the red, green and blue primaries.  A primary may have y = 0
+        (the XYZ primaries: blue = (0, 0)): its column is built from (x, y, 1 − x − y),
+        not from (x/y, 1, z/y).
+    white_xy : array (2,)
+        CIE xy of RGB (1, 1, 1); y > 0.
+
+    Returns
+    -------
+    ndarray (3, 3)
+        ``XYZ = M @ RGB``, float64.
+    """
+    prim = np.asarray(primaries_xy, np.float64)
+    x, y = np.asarray(white_xy, np.float64)
+    P = np.stack([prim[:, 0], prim[:, 1], 1.0 - prim[:, 0] - prim[:, 1]])   # columns: primaries
+    return P * np.linalg.solve(P, np.array([x / y, 1.0, (1.0 - x - y) / y]))
 
 
 #: Linear sRGB → XYZ for the D65 white, derived from the primaries in float64.
-RGB_TO_XYZ = _rgb_to_xyz_matrix(SRGB_PRIMARIES_XY, D65_XY)
+RGB_TO_XYZ = rgb_to_xyz_matrix(SRGB_PRIMARIES_XY, D65_XY)
 XYZ_TO_RGB = np.linalg.inv(RGB_TO_XYZ)
 #: D65 white in XYZ with Y_n = 1 (the row sums of RGB_TO_XYZ).
 WHITE_D65 = RGB_TO_XYZ.sum(axis=1)

@@ -18,6 +18,14 @@ from stimuli.configfile import check, load_toml, resolve_path
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "default.toml"
 
+#: How the colour channels of a measured material's OpenEXR images are read
+#: (:func:`stimuli.materials.readers.utia.decode_exr`): ``"auto"`` lets the header
+#: decide where it says (channels X, Y, Z; a ``chromaticities`` attribute) and takes
+#: the layout's convention where it is silent (UTIA: CIE XYZ, D65); ``"xyz"`` and
+#: ``"linear_srgb"`` take channels R, G, B as CIE XYZ or as linear sRGB whatever
+#: the header says (channels named X, Y, Z are XYZ in every case).
+EXR_COLOUR = ("auto", "xyz", "linear_srgb")
+
 
 @dataclass(frozen=True)
 class OutputConfig:
@@ -46,6 +54,8 @@ class MaterialsConfig:
     seed: int = field(default=2008, metadata=check(lo=0))
     #: Storage type of the BTF cache.
     dtype: str = field(default="float32", metadata=check(choices=("float32", "float16")))
+    #: Colour of the OpenEXR images of real (UTIA) materials: one of :data:`EXR_COLOUR`.
+    exr_colour: str = field(default="auto", metadata=check(choices=EXR_COLOUR))
 
 
 @dataclass(frozen=True)

@@ -73,7 +73,8 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
     name : str
         A path (cache folder, UBO2003 folder/zip, UTIA folder) or a recipe name.
     materials_cfg : stimuli.config.MaterialsConfig
-        Size, directions, supersampling, seed and dtype for synthetic recipes.
+        Size, directions, supersampling, seed and dtype for synthetic recipes;
+        ``exr_colour`` for the EXR images of a UTIA folder.
     cache_dir : Path
         Where synthesised materials are kept.
     """
@@ -81,7 +82,7 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
     if path.exists():
         if path.is_dir() and (path / "meta.json").is_file():
             return btf_mod.load(path)
-        return read_btf(path)
+        return read_btf(path, exr_colour=materials_cfg.exr_colour)
 
     if name not in synth.RECIPES:
         raise MaterialError(f"{name!r} is neither an existing file or folder nor a synthetic "

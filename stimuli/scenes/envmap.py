@@ -34,7 +34,8 @@ pole rows get ``(2π/W)(1 − sin Δ/Δ)``, and the weights sum to 4π exactly.
 
 Files: Radiance RGBE ``.hdr`` (own reader/writer: the installed imageio has no
 HDR backend without downloads) and OpenEXR ``.exr`` (the ``openexr`` package,
-through ``stimuli.materials.readers.utia.decode_exr``).  Errors name the file.
+through ``stimuli.materials.readers.utia.decode_exr``: linear sRGB unless the header
+says XYZ or other primaries).  Errors name the file.
 
 References
 ----------

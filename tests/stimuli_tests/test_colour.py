@@ -74,3 +74,18 @@ def test_lstar_float32_and_uint8():
 def test_to_uint8_clips_not_wraps():
     out = colour.to_uint8(np.array([-0.2, 0.0, 0.5, 1.0, 1.7, np.nan]))
     assert out.tolist() == [0, 0, 128, 255, 255, 0]
+
+
+def test_primary_matrix_of_any_primaries():
+    """rgb_to_xyz_matrix is colour-science's normalised primary matrix, and takes the XYZ
+    "primaries" of an OpenEXR header, whose blue (0, 0) has y = 0 (the old private one
+    divided by it)."""
+    for name in ("ITU-R BT.2020", "ACES2065-1", "Display P3"):
+        sp = cs.RGB_COLOURSPACES[name]
+        np.testing.assert_allclose(colour.rgb_to_xyz_matrix(sp.primaries, sp.whitepoint),
+                                   cs.normalised_primary_matrix(sp.primaries, sp.whitepoint),
+                                   rtol=0, atol=1e-12)
+    np.testing.assert_allclose(colour.rgb_to_xyz_matrix(colour.XYZ_PRIMARIES_XY, (1 / 3, 1 / 3)),
+                               np.eye(3), atol=1e-15)
+    d65 = colour.rgb_to_xyz_matrix(colour.XYZ_PRIMARIES_XY, colour.D65_XY)
+    np.testing.assert_allclose(d65, np.diag(colour.WHITE_D65), atol=1e-15)

@@ -347,10 +347,179 @@ def test_utia_exr_linear(tmp_path):
             with OpenEXR.File(header, chans) as out:
                 out.write(str(f))
             want[(i, v)] = a if i % 2 else a.astype(np.float16).astype(np.float32)
-    btf = read_utia(tmp_path, LIGHTS, VIEWS)
+    # Told that the channels are linear sRGB (the header says nothing): taken as stored.
+    btf = read_utia(tmp_path, LIGHTS, VIEWS, exr_colour="linear_srgb")
     assert btf.images.max() > 1.0
     for (i, v), a in want.items():
         np.testing.assert_array_equal(btf.images[v, i], a)
+    assert btf.provenance["exr_colour"] == ["linear_srgb (exr_colour of the config)"]
+
+
+# --- UTIA EXR colour: CIE XYZ (D65) unless the header or the config says otherwise -----
+
+def write_exr(f, channels, chromaticities=None):
+    """An EXR of the named (H, W) channels; ``chromaticities`` = 8 floats or None."""
+    OpenEXR = pytest.importorskip("OpenEXR")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    if chromaticities is not None:
+        header["chromaticities"] = tuple(float(c) for c in np.ravel(chromaticities))
+    f.parent.mkdir(parents=True, exist_ok=True)
+    with OpenEXR.File(header, {k: np.ascontiguousarray(a) for k, a in channels.items()}) as out:
+        out.write(str(f))
+
+
+def stored_values(i, v):
+    """(H, W, 3) half-float tristimulus values unique to (i, v), some above 1."""
+    return (pattern(i, v).astype(np.float64) / 180.0).astype(np.float16)
+
+
+def make_utia_exr(root, names="RGB", chromaticities=None, values=stored_values):
+    """A UTIA folder of EXRs whose channels ``names`` hold ``values(i, v)``; returns them."""
+    stored = {}
+    for v in range(len(VIEWS)):
+        for i in range(len(LIGHTS)):
+            a = values(i, v)
+            chans = {"Y": a[..., 1]} if names == "Y" else {n: a[..., k] for k, n in enumerate(names)}
+            write_exr(root / utia_name(i, v, "exr"), chans, chromaticities)
+            stored[(i, v)] = a.astype(np.float64)
+    return stored
+
+
+def _npm(space):
+    """RGB → XYZ of a colour-science colourspace, derived by colour-science itself."""
+    colour = pytest.importorskip("colour")
+    cs = colour.RGB_COLOURSPACES[space]
+    return colour.normalised_primary_matrix(cs.primaries, cs.whitepoint), cs
+
+
+XYZ_CHROMA = [1, 0, 0, 1, 0, 0, 1 / 3, 1 / 3]          # OpenEXR's statement "this file is XYZ"
+
+
+@pytest.mark.parametrize("case", ["rgb_silent", "xyz_channels", "y_only", "chroma_xyz",
+                                  "chroma_srgb", "chroma_bt2020"])
+def test_utia_exr_header_cases(tmp_path, case):
+    """Each way an EXR header can say (or not say) what its channels hold, against
+    matrices colour-science derives itself.  On the old reader every case but the
+    two that were linear sRGB already (Y alone, sRGB chromaticities) read wrong:
+    XYZ as RGB, and channels X, Y, Z as a grey of Y."""
+    srgb, cs = _npm("sRGB")
+    to_srgb = np.linalg.inv(srgb)                       # XYZ → linear sRGB
+    y_only = case == "y_only"
+    if case in ("rgb_silent", "chroma_xyz", "xyz_channels", "y_only"):
+        convert = to_srgb
+        chroma = XYZ_CHROMA if case == "chroma_xyz" else None
+        names = {"xyz_channels": "XYZ", "y_only": "Y"}.get(case, "RGB")
+        how = {"rgb_silent": "xyz (header silent)", "chroma_xyz": "xyz (chromaticities: XYZ primaries)",
+               "xyz_channels": "xyz (channels X, Y, Z)", "y_only": "luminance (channel Y alone)"}[case]
+    elif case == "chroma_srgb":
+        convert, names, how = np.eye(3), "RGB", "linear_srgb (chromaticities: sRGB primaries, D65)"
+        chroma = np.concatenate([cs.primaries.ravel(), cs.whitepoint])
+    else:
+        bt2020, b = _npm("ITU-R BT.2020")
+        convert, names, how = to_srgb @ bt2020, "RGB", None
+        chroma = np.concatenate([b.primaries.ravel(), b.whitepoint])
+    stored = make_utia_exr(tmp_path / "mat", names, chroma)
+    btf = read_utia(tmp_path / "mat", LIGHTS, VIEWS)
+    for (i, v), a in stored.items():
+        want = np.repeat(a[..., 1:2], 3, axis=2) if y_only else a @ convert.T
+        np.testing.assert_allclose(btf.images[v, i], want, rtol=1e-5, atol=1e-6,
+                                   err_msg=f"{case}: image (i={i}, v={v})")
+    if how is not None:
+        assert btf.provenance["exr_colour"] == [how]
+    else:
+        assert btf.provenance["exr_colour"][0].endswith("(chromaticities) -> linear sRGB")
+
+
+def test_utia_exr_config_override(tmp_path, monkeypatch):
+    """``[materials] exr_colour`` says otherwise: R, G, B taken as linear sRGB even where
+    the UTIA convention would read XYZ, or as XYZ against the header's sRGB chromaticities;
+    channels named X, Y, Z stay XYZ.  The config reaches the reader through resolve_material."""
+    from stimuli.config import load_config
+    from stimuli.configfile import ConfigError
+    from stimuli.materials import resolve
+
+    cfg = tmp_path / "config" / "c.toml"
+    cfg.parent.mkdir()
+    cfg.write_text('[materials]\nexr_colour = "linear_srgb"\n')
+    materials = load_config(cfg).materials
+    assert materials.exr_colour == "linear_srgb"
+    stored = make_utia_exr(tmp_path / "silent")
+    btf = read_btf(tmp_path / "silent", LIGHTS, VIEWS, exr_colour=materials.exr_colour)
+    for (i, v), a in stored.items():
+        np.testing.assert_array_equal(btf.images[v, i], a.astype(np.float32))
+    xyz = make_utia_exr(tmp_path / "xyz", "XYZ")
+    to_srgb = np.linalg.inv(_npm("sRGB")[0])
+    btf = read_btf(tmp_path / "xyz", LIGHTS, VIEWS, exr_colour="linear_srgb")
+    np.testing.assert_allclose(btf.images[2, 3], xyz[(3, 2)] @ to_srgb.T, rtol=1e-5, atol=1e-6)
+
+    srgb_chroma = [0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290]
+    stored = make_utia_exr(tmp_path / "lying", chromaticities=srgb_chroma)
+    btf = read_btf(tmp_path / "lying", LIGHTS, VIEWS, exr_colour="xyz")
+    np.testing.assert_allclose(btf.images[1, 4], stored[(4, 1)] @ to_srgb.T, rtol=1e-5, atol=1e-6)
+    assert btf.provenance["exr_colour"] == ["xyz (exr_colour of the config)"]
+
+    seen = {}
+    monkeypatch.setattr(resolve, "read_btf", lambda path, **kw: seen.update(kw) or "btf")
+    assert resolve.resolve_material(str(tmp_path / "silent"), materials, tmp_path / "cache") == "btf"
+    assert seen == {"exr_colour": "linear_srgb"}
+    cfg.write_text('[materials]\nexr_colour = "rgb"\n')
+    with pytest.raises(ConfigError, match=r"c\.toml: materials\.exr_colour: expected one of 'auto', 'xyz'"):
+        load_config(cfg)
+
+
+def test_utia_exr_known_white_and_colour_to_lstar(tmp_path):
+    """End to end: half-float XYZ (D65) as UTIA stores it (header silent) → read_btf → BTF
+    → the project's L*a*b*.  The D65 white of Y = 1 is L* = 100, a* = b* = 0; sRGB red
+    (XYZ of the IEC 61966-2-1 primary) is L*a*b* = (53.24, 80.09, 67.20); an 18 % grey
+    is L* = 49.50.  Read as RGB, the white came out at L* = 99.84 and the red at 56.2."""
+    from stimuli.colour import RGB_TO_XYZ, linear_to_lab, linear_to_lstar
+
+    patches = np.array([RGB_TO_XYZ.sum(axis=1), RGB_TO_XYZ[:, 0], 0.18 * RGB_TO_XYZ.sum(axis=1)])
+    want = np.array([[100.0, 0.0, 0.0], [53.24, 80.09, 67.20], [49.50, 0.0, 0.0]])
+
+    def values(i, v):                                    # columns: white, red, grey, ...
+        return patches[np.arange(W) % 3][None].repeat(H, axis=0).astype(np.float16)
+
+    make_utia_exr(tmp_path / "mat", values=values)
+    btf = read_btf(tmp_path / "mat", LIGHTS, VIEWS)
+    lab = linear_to_lab(btf.images[:, :, :, :3])           # (nv, ni, H, 3 patches, 3)
+    # Half floats keep 11 bits: about 0.005 L* and 0.05 a*, b* at these values.
+    np.testing.assert_allclose(lab[..., 0], np.broadcast_to(want[:, 0], lab.shape[:-1]), atol=0.01)
+    np.testing.assert_allclose(lab[..., 1:], np.broadcast_to(want[:, 1:], lab.shape[:-1] + (2,)),
+                               atol=0.06)
+    np.testing.assert_allclose(linear_to_lstar(btf.images[:, :, :, :3]), lab[..., 0], atol=1e-9)
+
+
+def test_utia_exr_unreadable_channel_sets(tmp_path):
+    """Luminance-chroma files and files with both R, G, B and X, Y, Z are refused, naming
+    the file (the old reader took the first as a grey of Y, silently)."""
+    a = stored_values(0, 0)
+    make_utia_exr(tmp_path / "yc")
+    f = tmp_path / "yc" / utia_name(5, 3, "exr")
+    write_exr(f, {"Y": a[..., 1], "RY": a[..., 0], "BY": a[..., 2]})
+    with pytest.raises(BTFError, match="expected R, G, B, or X, Y, Z, or Y alone") as e:
+        read_utia(tmp_path / "yc", LIGHTS, VIEWS)
+    assert str(f) in str(e.value)
+    write_exr(f, {n: a[..., k % 3] for k, n in enumerate("RGBXYZ")})
+    with pytest.raises(BTFError, match="both R, G, B and X, Y, Z"):
+        read_utia(tmp_path / "yc", LIGHTS, VIEWS)
+    write_exr(f, {"R": a[..., 0], "G": a[..., 1], "B": a[..., 2]}, [0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0])
+    with pytest.raises(BTFError, match="do not define a colour space"):
+        read_utia(tmp_path / "yc", LIGHTS, VIEWS)
+
+
+def test_light_probe_exr_stays_linear_unless_its_header_says(tmp_path):
+    """The same decoder reads light probes: a silent header is linear sRGB there
+    (OpenEXR's default), while channels X, Y, Z are converted as for UTIA."""
+    from stimuli.materials.readers.utia import decode_exr
+
+    a = stored_values(1, 2)
+    write_exr(tmp_path / "p.exr", {n: a[..., k] for k, n in enumerate("RGB")})
+    np.testing.assert_array_equal(decode_exr((tmp_path / "p.exr").read_bytes()), a.astype(np.float32))
+    write_exr(tmp_path / "x.exr", {n: a[..., k] for k, n in enumerate("XYZ")})
+    np.testing.assert_allclose(decode_exr((tmp_path / "x.exr").read_bytes()),
+                               a.astype(np.float64) @ np.linalg.inv(_npm("sRGB")[0]).T,
+                               rtol=1e-5, atol=1e-6)
 
 
 def test_utia_errors(tmp_path):

@@ -9,7 +9,8 @@
     folder or a ``.zip`` (optionally with one extra top-level folder).
 ``UTIA`` (:mod:`stimuli.materials.readers.utia`)
     The UTIA BTF database (Filip and Haindl 2009): per-view folders of
-    ``tlTTT_plPPP_tvTTT_pvPPP.png`` (8 or 16 bit sRGB) or ``.exr`` (linear).
+    ``tlTTT_plPPP_tvTTT_pvPPP.png`` (8 or 16 bit sRGB) or ``.exr`` (half-float
+    CIE XYZ, D65, unless the header or ``exr_colour`` says otherwise).
 ``.btf`` cache
     A folder written by :meth:`stimuli.materials.btf.BTF.save`, loaded memory-mapped.
 
@@ -59,7 +60,8 @@ def detect_layout(path) -> str:
 
 
 def read_btf(path, lights: Directions | None = None, views: Directions | None = None, *,
-             ignore_extra: bool = False, workers: int | None = None, dtype=np.float32) -> BTF:
+             ignore_extra: bool = False, workers: int | None = None, dtype=np.float32,
+             exr_colour: str = "auto") -> BTF:
     """Read a measured BTF, whatever its layout (see the module docstring).
 
     Parameters
@@ -75,6 +77,9 @@ def read_btf(path, lights: Directions | None = None, views: Directions | None = 
         Database layouts: decoding threads.
     dtype : numpy dtype
         Database layouts: float32 or float16.  A cache keeps its stored dtype.
+    exr_colour : str
+        UTIA: how EXR colour channels are read (:data:`stimuli.config.EXR_COLOUR`,
+        :func:`stimuli.materials.readers.utia.exr_colour_matrix`).
 
     Returns
     -------
@@ -90,8 +95,11 @@ def read_btf(path, lights: Directions | None = None, views: Directions | None = 
     layout = detect_layout(path)
     if layout == "btf":
         return _read_cache(Path(path), lights, views)
-    reader = read_ubo2003 if layout == "ubo2003" else read_utia
-    return reader(path, lights, views, ignore_extra=ignore_extra, workers=workers, dtype=dtype)
+    if layout == "ubo2003":
+        return read_ubo2003(path, lights, views, ignore_extra=ignore_extra, workers=workers,
+                            dtype=dtype)
+    return read_utia(path, lights, views, ignore_extra=ignore_extra, workers=workers, dtype=dtype,
+                     exr_colour=exr_colour)
 
 
 def _read_cache(path: Path, lights, views) -> BTF:
