@@ -229,6 +229,54 @@ def test_plugin_matches_deferred_within_delta_e(btf, tmp_path):
     assert de.mean() < 0.5 and de.max() < 3.0
 
 
+def test_plugin_sample_weight_and_pdf(tmp_path):
+    """``BTFBSDF.sample`` in Mitsuba (the project's JIT variant), on a BTF constant in
+    every direction, c = (0.2, 0.5, 0.8): the BSDF Mitsuba wants (cosine included) is
+    c / π, the sampled directions are cosine-weighted (pdf = cos θ / π, so E[cos θ] = 2/3
+    and E[cos² θ] = 1/2), and the weight is value / pdf = c / cos θ, which with the pdf
+    gives back ``eval`` of the sampled direction.  Called both on the plugin object and
+    through a ``BSDFPtr`` (the virtual call Mitsuba's integrators make); a view below
+    the surface gives weight 0 and pdf 0."""
+    from stimuli.render.plugin import register
+    register()
+    c = np.array([0.2, 0.5, 0.8], np.float32)
+    imgs = np.broadcast_to(c, (len(VIEWS), len(LIGHTS), 4, 4, 3)).copy()
+    path = BTF(imgs, LIGHTS, VIEWS, {"source": "test"}).save(tmp_path / "c.btf")
+    bsdf = mi.load_dict({"type": "btf", "filename": str(path)})
+    n = 24                                                 # a stratified 24 × 24 grid of samples
+    g = (np.arange(n) + 0.5) / n
+    u1, u2 = (a.ravel().astype(np.float32) for a in np.meshgrid(g, g))
+    N = len(u1)
+    wi = np.array([0.3, -0.2, 0.9]) / np.linalg.norm([0.3, -0.2, 0.9])
+    wi = np.where(np.arange(N)[:, None] < N - 8, wi, [0.3, 0.1, -0.5])   # the last 8 from below
+    si = dr.zeros(mi.SurfaceInteraction3f, N)
+    si.wi = _vec(wi / np.linalg.norm(wi, axis=1, keepdims=True))
+    si.uv = mi.Point2f(mi.Float(u2), mi.Float(u1))
+    si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
+    ctx = mi.BSDFContext()
+    sample2 = mi.Point2f(mi.Float(u1), mi.Float(u2))
+    bs, weight = bsdf.sample(ctx, si, mi.Float(np.full(N, 0.5, np.float32)), sample2)
+    ptr = dr.gather(mi.BSDFPtr, mi.BSDFPtr(bsdf), mi.UInt32(np.zeros(N, np.uint32)))
+    bs_v, weight_v = ptr.sample(ctx, si, mi.Float(np.full(N, 0.5, np.float32)), sample2)
+    wo, pdf, w = _np3(bs.wo), np.array(bs.pdf), _np3(weight)
+    np.testing.assert_array_equal(_np3(weight_v), w)
+    np.testing.assert_array_equal(np.array(bs_v.pdf), pdf)
+    up, down = slice(0, N - 8), slice(N - 8, N)
+    np.testing.assert_allclose(np.linalg.norm(wo, axis=1), 1.0, atol=1e-6)
+    z_all = wo[:, 2]                                   # the whole grid: its moments are the pdf's
+    assert z_all.min() > 0
+    assert abs(z_all.mean() - 2 / 3) < 5e-3 and abs((z_all ** 2).mean() - 0.5) < 5e-3
+    z = z_all[up]
+    np.testing.assert_allclose(pdf[up], z / math.pi, rtol=1e-5)
+    np.testing.assert_allclose(w[up], c / z[:, None], rtol=1e-4)
+    value = _np3(bsdf.eval(ctx, si, bs.wo))
+    np.testing.assert_allclose(value[up], np.broadcast_to(c / math.pi, (len(z), 3)), rtol=1e-5)
+    np.testing.assert_allclose(w[up] * pdf[up, None], value[up], rtol=1e-4)
+    np.testing.assert_allclose(np.array(bsdf.pdf(ctx, si, bs.wo)), pdf, rtol=1e-6)
+    assert (w[down] == 0).all() and (pdf[down] == 0).all()
+    assert int(np.array(bs.sampled_type)[0]) == int(mi.BSDFFlags.DiffuseReflection)
+
+
 def test_orientation_phi_zero_points_along_u():
     """Clarifications, orientation: φ from s (along u) towards t.  On the sphere's
     front u (east) runs to world +x, which the camera shows on the image's right.
