@@ -5,9 +5,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fixtures.probes import write_probe
 from stimuli.scenes import envmap as E
 from stimuli.scenes import lights as L
 
+#: The measured probes beside the project, when a checkout has them (a bare clone does not).
 ASSETS = Path(__file__).resolve().parents[2].parent / "shared" / "assets"
 NS = (16, 36, 144, 576)
 
@@ -25,21 +27,28 @@ def maps():
     }
 
 
-def grace():
-    p = ASSETS / "grace.hdr"
-    if not p.exists():
-        pytest.skip(f"{p} absent (the shared assets are not part of the project)")
-    return E.read_envmap(p)
+@pytest.fixture(scope="module")
+def probe(tmp_path_factory):
+    """A measured-looking HDR probe (:mod:`fixtures.probes`), written to a file and read back."""
+    return E.read_envmap(write_probe(tmp_path_factory.mktemp("probe") / "probe.hdr"))
+
+
+def env_named(name, request):
+    if name == "probe":
+        return request.getfixturevalue("probe")
+    return E.PROCEDURAL["interior_windows" if name == "interior" else "sky_grass"](64)
 
 
 def rel_rms(a, b):
     return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)))
 
 
-@pytest.mark.parametrize("name", ["interior", "sky", "grace"])
-def test_power_is_conserved(name):
-    env = grace() if name == "grace" else E.PROCEDURAL["interior_windows" if name == "interior"
-                                                       else "sky_grass"](64)
+@pytest.mark.parametrize("name", ["interior", "sky", "probe"])
+def test_power_is_conserved(name, request):
+    check_power_is_conserved(env_named(name, request))
+
+
+def check_power_is_conserved(env):
     total = E.total_power(env)
     for n in NS:
         lights = L.median_cut(env, n)
@@ -110,13 +119,27 @@ def _irradiance_errors(env):
     return [rel_rms(L.lights_irradiance(L.median_cut(env, n), normals), exact) for n in NS]
 
 
-@pytest.mark.parametrize("name", ["interior", "sky", "grace"])
-def test_irradiance_converges_to_the_map(name):
-    env = grace() if name == "grace" else E.PROCEDURAL["interior_windows" if name == "interior"
-                                                       else "sky_grass"](64)
+@pytest.mark.parametrize("name", ["interior", "sky", "probe"])
+def test_irradiance_converges_to_the_map(name, request):
+    check_irradiance_converges(env_named(name, request))
+
+
+def check_irradiance_converges(env):
     err = _irradiance_errors(env)
     assert all(a > b for a, b in zip(err, err[1:])), err
     assert err[0] > 10 * err[-1] and err[2] < 0.01, err
+
+
+def test_real_probe_lights():
+    """The measured grace probe, where a checkout has it: power conserved, irradiance
+    converging, as on the synthetic one."""
+    p = ASSETS / "grace.hdr"
+    if not p.exists():
+        pytest.skip(f"{p}: the measured probes are not part of the project "
+                    "(the 'probe' cases cover a synthetic one)")
+    env = E.read_envmap(p)
+    check_power_is_conserved(env)
+    check_irradiance_converges(env)
 
 
 def test_irradiance_of_a_constant_map():

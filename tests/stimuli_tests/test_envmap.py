@@ -5,16 +5,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fixtures.probes import HEIGHT, synthetic_probe, write_probe
 from stimuli.scenes import envmap as E
 
+#: The measured probes beside the project, when a checkout has them (a bare clone does not).
 ASSETS = Path(__file__).resolve().parents[2].parent / "shared" / "assets"
+REAL_PROBES = ("grace.hdr", "wells.hdr")
 
 
-def probe(name):
-    p = ASSETS / name
-    if not p.exists():
-        pytest.skip(f"{p} absent (the shared assets are not part of the project)")
-    return p
+@pytest.fixture(scope="module")
+def probe_file(tmp_path_factory):
+    """The synthetic probe of :mod:`fixtures.probes`, RLE RGBE written by Mitsuba."""
+    return write_probe(tmp_path_factory.mktemp("probe") / "probe.hdr")
 
 
 def random_map(h, seed=0, scale=1.0):
@@ -228,17 +230,40 @@ def test_procedural_maps():
         E.get_envmap("grace")
 
 
-@pytest.mark.parametrize("name", ["grace.hdr", "wells.hdr"])
-def test_real_probes(name):
-    a = E.read_envmap(probe(name))
-    assert a.shape == (128, 256, 3) and a.dtype == np.float32
-    assert np.isfinite(a).all() and a.min() >= 0 and a.max() > 1.0
+def test_probe_file(probe_file):
+    """A probe file as a third-party tool writes it (run-length RGBE, zeros, 10⁵ of
+    dynamic range) reads back as the map that was written, within RGBE's precision."""
+    a = E.read_envmap(probe_file)
+    assert a.shape == (HEIGHT, 2 * HEIGHT, 3) and a.dtype == np.float32
+    assert np.isfinite(a).all() and a.min() == 0 and a.max() > 1000.0
     assert (E.total_power(a) > 0).all()
+    want = synthetic_probe()
+    # RGBE keeps 8 mantissa bits of a pixel's largest channel.
+    assert np.all(np.abs(a - want) <= want.max(axis=-1, keepdims=True) * 2.0 ** -7)
+    np.testing.assert_array_equal(a[want.max(axis=-1) == 0], 0.0)
 
 
-def test_mitsuba_sees_the_same_map(tmp_path):
+def test_real_probes():
+    """The measured probes beside the project, where a checkout has them: readable, HDR,
+    and read exactly as Mitsuba reads them."""
+    paths = [ASSETS / n for n in REAL_PROBES]
+    if not all(p.exists() for p in paths):
+        pytest.skip(f"{ASSETS}: the measured probes are not part of the project "
+                    "(test_probe_file covers a synthetic one)")
+    from stimuli.variant import mitsuba
+    mi, _ = mitsuba()
+    for p in paths:
+        a = E.read_envmap(p)
+        assert a.shape == (128, 256, 3) and a.dtype == np.float32, p.name
+        assert np.isfinite(a).all() and a.min() >= 0 and a.max() > 1.0, p.name
+        assert (E.total_power(a) > 0).all(), p.name
+        np.testing.assert_array_equal(np.array(mi.Bitmap(str(p))), a, err_msg=p.name)
+
+
+def test_mitsuba_sees_the_same_map(tmp_path, probe_file):
     """The convention is Mitsuba's: its envmap returns pixel (y, x) in the direction
-    ``pixel_directions`` gives, and its RGBE reader agrees with ours."""
+    ``pixel_directions`` gives, and its RGBE reader agrees with ours, on a file we wrote
+    and on a probe file Mitsuba wrote."""
     from stimuli.variant import mitsuba
     mi, dr = mitsuba()
     env = random_map(8, seed=6)
@@ -251,6 +276,4 @@ def test_mitsuba_sees_the_same_map(tmp_path):
     np.testing.assert_allclose(got, env[1:-1], rtol=1e-4, atol=1e-5 * env.max())  # float32 lerp
     f = E.write_rgbe(tmp_path / "m.hdr", env)
     np.testing.assert_array_equal(np.array(mi.Bitmap(str(f))), E.read_rgbe(f))
-    p = ASSETS / "grace.hdr"
-    if p.exists():
-        np.testing.assert_array_equal(np.array(mi.Bitmap(str(p))), E.read_envmap(p))
+    np.testing.assert_array_equal(np.array(mi.Bitmap(str(probe_file))), E.read_envmap(probe_file))
