@@ -508,6 +508,20 @@ def test_utia_exr_unreadable_channel_sets(tmp_path):
         read_utia(tmp_path / "yc", LIGHTS, VIEWS)
 
 
+def test_utia_exr_mixed_headers_are_logged(tmp_path, caplog):
+    """A material whose EXRs are read in different ways (here one file names its channels
+    X, Y, Z, the rest are silent) says so: each way with its count, and a warning."""
+    make_utia_exr(tmp_path / "mat")
+    a = stored_values(2, 1)
+    write_exr(tmp_path / "mat" / utia_name(2, 1, "exr"), {n: a[..., k] for k, n in enumerate("XYZ")})
+    with caplog.at_level("INFO", logger="stimuli.materials.readers.utia"):
+        btf = read_utia(tmp_path / "mat", LIGHTS, VIEWS)
+    assert btf.provenance["exr_colour"] == ["xyz (channels X, Y, Z)", "xyz (header silent)"]
+    assert f"{len(LIGHTS) * len(VIEWS) - 1} EXR images read as xyz (header silent)" in caplog.text
+    assert any(r.levelname == "WARNING" and "not all read the same way" in r.getMessage()
+               for r in caplog.records)
+
+
 def test_light_probe_exr_stays_linear_unless_its_header_says(tmp_path):
     """The same decoder reads light probes: a silent header is linear sRGB there
     (OpenEXR's default), while channels X, Y, Z are converted as for UTIA."""
