@@ -51,14 +51,15 @@ import argparse
 import csv
 import io
 import math
-import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from scipy import optimize
 
+from stimuli.cliutil import add_verbosity, run_command, setup_logging_from
 from stimuli.files import atomic_write_text
+from stimuli.progress import bar as progress_bar
 from stimuli.manifest import read_manifest
 from experiment.observers.calibration_model import (Condition, Constants, Curve, condition_curves,
                                                     critical_difference, invert_curve, population_p_yes,
@@ -329,8 +330,12 @@ def calibrate(curves: dict[Condition, Curve], targets: dict[Condition, tuple[flo
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m analysis.calibration",
-                                 description="Calibrate the image observer's constants against Table 3.")
+    """``calibrate``: fit the image observer's free constants to Table 3 (or another thresholds CSV)."""
+    ap = argparse.ArgumentParser(prog="calibrate",
+                                 description="Calibrate the image observer's constants (config/observer.toml) "
+                                             "against the paper's Table 3: the observer compares every pair "
+                                             "of the manifest, then its free constants are fitted so that "
+                                             "its thresholds match the published ones.")
     ap.add_argument("--manifest", required=True, help="stimuli manifest.csv (from make stimuli)")
     ap.add_argument("--config", default=None, help="observer config (default config/observer.toml)")
     ap.add_argument("--targets", default=str(TABLE3_PATH), help="thresholds CSV (default: the paper's Table 3)")
@@ -339,14 +344,25 @@ def main(argv=None) -> int:
                     help="leave out published thresholds with these statuses")
     ap.add_argument("--jobs", type=int, default=1, help="processes for the image comparisons")
     ap.add_argument("--out", default=None, help="also write the report and TOML snippet to this file")
+    add_verbosity(ap)
     a = ap.parse_args(argv)
+    setup_logging_from(a, "calibrate: %(message)s")
+    return run_command("calibrate", lambda: _calibrate(a))
 
+
+def _calibrate(a) -> int:
     cfg = observer_config(a.config)
     rows = read_manifest(a.manifest)
     cache = DifferenceCache(cfg.resolve(cfg.cache_dir))
-    summaries = cache.summaries(a.manifest, rows, cfg.metric_params(), jobs=a.jobs,
-                                progress=lambda i, n: print(f"\rcompared {i}/{n} pairs", end="", file=sys.stderr))
-    print(file=sys.stderr)
+    bar = progress_bar(total=len(rows), desc="calibrate: pair differences", unit="pair")
+
+    def progress(done, total):
+        bar.total = total
+        bar.update(done - bar.n)
+    try:
+        summaries = cache.summaries(a.manifest, rows, cfg.metric_params(), jobs=a.jobs, progress=progress)
+    finally:
+        bar.close()
     curves = condition_curves(rows, summaries)
     cal = calibrate(curves, load_table3(a.targets), Constants.from_config(cfg), free=a.free, drop=tuple(a.drop))
     fit_pred = fit_thresholds({c: curves[c] for c in cal.conditions}, cal.constants)

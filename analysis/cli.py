@@ -15,10 +15,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import logging
 import sys
 
-from stimuli.cliutil import add_config, run_command
+from stimuli.cliutil import add_config, add_verbosity, run_command, setup_logging_from
 from stimuli.scaling_file import load_scaling
 
 from analysis.config import load_analysis_config
@@ -42,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--n-boot", type=int, metavar="B", help="bootstrap refits per fit (overrides the config)")
     ap.add_argument("--workers", type=int, metavar="N", help="worker processes (0 = one per core)")
     ap.add_argument("--no-figures", action="store_true", help="tables and report without figures")
-    ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar, warnings only")
+    add_verbosity(ap)
     return ap
 
 
@@ -60,7 +59,7 @@ def _analyze(args) -> int:
     cfg = dataclasses.replace(cfg, **over)
     saved = load_scaling(args.scaling) if args.scaling else None
     res = analyze(args.results, args.out, cfg, manifest=args.manifest, skip_bad=args.skip_bad,
-                  saved_scaling=saved, progress=not args.quiet and sys.stderr.isatty(),
+                  saved_scaling=saved, progress=not args.quiet,
                   figures=not args.no_figures)
     print(f"analyze: wrote {len(res.written)} files to {res.out_dir}; report: {res.report}")
     return 0
@@ -68,8 +67,7 @@ def _analyze(args) -> int:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, format="analyze: %(message)s",
-                        stream=sys.stderr, force=True)
+    setup_logging_from(args, "analyze: %(message)s")
     return run_command("analyze", lambda: _analyze(args), user_errors=USER_ERRORS)
 
 

@@ -30,6 +30,7 @@ from analysis.bootstrap import COVERAGES, LEVELS, bootstrap
 from analysis.config import AnalysisConfig
 from analysis.groups import Group
 from analysis.fit import compare_families
+from stimuli.progress import bar as progress_bar
 
 _NAN = float("nan")
 #: A process pool pays once the jobs hold this many bootstrap refits (or this many jobs, /100).
@@ -120,11 +121,10 @@ def _job(args):
 
 def fit_all(groups, cfg: AnalysisConfig, progress: bool = True) -> list[FitRecord]:
     """Fit every group (observer groups without bootstrap), in parallel when it pays; same order as ``groups``."""
-    from tqdm import tqdm
     jobs = [(g, cfg, 0 if g.level.startswith("observer") else None) for g in groups]
     workers = cfg.workers or (os.cpu_count() or 1)
     heavy = sum(1 for _, _, nb in jobs if nb is None) * max(cfg.n_boot, 1)
-    bar = tqdm(total=len(jobs), desc="fits + bootstrap", unit="fit", disable=not progress, leave=False)
+    bar = progress_bar(total=len(jobs), desc="fits + bootstrap", unit="fit", disable=not progress, leave=False)
     out = [None] * len(jobs)
     try:
         if workers > 1 and len(jobs) >= 4 and (heavy >= PARALLEL_MIN_REFITS or len(jobs) >= PARALLEL_MIN_REFITS // 100):

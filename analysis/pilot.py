@@ -1,6 +1,10 @@
 """``make pilot``: the whole analysis chain on simulated observers; prints where the report is.
 
-    python -m analysis.pilot [--config config/default.toml] [--out out/pilot] [--observers 11]
+    pilot [--config config/default.toml] [--model weibull|image] [--out DIR] [--observers 11]
+
+Each observer model has its own folder, ``<output.dir>/pilot/<model>/`` (``weibull``,
+``image``, or ``synthetic`` when there is no manifest or ``--synthetic`` is given), so
+``make pilot`` and ``make pilot MODEL=image`` never replace each other's report.
 
 1. The stimuli: the manifest of ``make stimuli`` that the experiment config
    names (``[experiment] manifest``, ``out/default/manifest.csv``) when it
@@ -23,11 +27,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import logging
 import sys
 from pathlib import Path
 
-from stimuli.cliutil import run_command
+from stimuli.cliutil import add_verbosity, run_command, setup_logging_from
 from stimuli.config import load_config
 from stimuli.errors import UserError
 from experiment.config import load_experiment_config
@@ -39,6 +42,11 @@ from analysis.pipeline import analyze
 
 class PilotError(UserError):
     """A pilot that cannot run as asked; the message says why."""
+
+
+def pilot_dir(out_root: Path, model: str) -> Path:
+    """The folder of one observer model's pilot: ``<out_root>/pilot/<model>``."""
+    return Path(out_root) / "pilot" / model
 
 
 def experiment_manifest(exp_config=None) -> Path | None:
@@ -70,7 +78,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pilot", description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default=None, help="stimuli config (default config/default.toml)")
     ap.add_argument("--experiment-config", default=None, help="experiment config (default config/experiment.toml)")
-    ap.add_argument("--out", default=None, help="pilot folder (default <output.dir>/pilot)")
+    ap.add_argument("--out", default=None, help="pilot folder (default <output.dir>/pilot/MODEL, "
+                                                "MODEL weibull, image or synthetic)")
     ap.add_argument("--observers", type=int, default=11)
     ap.add_argument("--seed", type=int, default=2008)
     ap.add_argument("--n-boot", type=int, default=None, help="bootstrap refits (default: the analysis config)")
@@ -78,8 +87,9 @@ def main(argv=None) -> int:
     ap.add_argument("--model", choices=("weibull", "image"), default="weibull",
                     help="observer model of experiment simulate (image: the S-CIELAB observer of "
                          "config/observer.toml looks at the renders)")
+    add_verbosity(ap)
     args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="pilot: %(message)s", stream=sys.stderr, force=True)
+    setup_logging_from(args, "pilot: %(message)s")
     return run_command("pilot", lambda: _pilot(args), (PilotError,))
 
 
@@ -88,12 +98,12 @@ def _pilot(args) -> int:
         raise PilotError(f"--observers: expected at least 1, got {args.observers}")
     scfg = load_config(args.config)
     out_root = scfg.resolve(scfg.output.dir)
-    out = Path(args.out) if args.out else out_root / "pilot"
+    real_manifest = None if args.synthetic else experiment_manifest(args.experiment_config)
+    out = Path(args.out) if args.out else pilot_dir(out_root, args.model if real_manifest else "synthetic")
     results = out / "results"
     if results.exists():                                  # a pilot's simulated sessions are redone each time
         for p in results.glob("*.csv"):
             p.unlink()
-    real_manifest = None if args.synthetic else experiment_manifest(args.experiment_config)
     truth_s = None
     if real_manifest is not None:
         print(f"pilot: experiment simulate --model {args.model} on {real_manifest}")
@@ -129,7 +139,7 @@ def _pilot(args) -> int:
     acfg = dataclasses.replace(acfg, validation=tuple(m for m in scfg.materials.validation))
     if args.n_boot is not None:
         acfg = dataclasses.replace(acfg, n_boot=args.n_boot)
-    res = analyze(paths, out / "analysis", acfg, progress=sys.stderr.isatty())
+    res = analyze(paths, out / "analysis", acfg, progress=not args.quiet)
     if res.section7 is not None and res.section7.scaling is not None:
         s = res.section7.scaling.s
         line = ", ".join(f"{k} {v:.3f}" + (f" (true {truth_s[k]:.2f})" if truth_s and k in truth_s else "")

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from stimuli.cliutil import add_config, run_command
+from stimuli.cliutil import add_config, add_verbosity, run_command, setup_logging_from
 from stimuli.configfile import ConfigError
 
 from experiment.config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
@@ -34,10 +34,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="experiment", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="Run 'experiment COMMAND --help' for the options of a command.")
+    add_verbosity(ap)
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     def common(p):
         add_config(p, default=str(DEFAULT_EXPERIMENT_CONFIG), help="experiment TOML (default: config/experiment.toml)")
+        add_verbosity(p, sub=True)
 
     r = sub.add_parser("run", help="run (or resume) one session with an observer",
                        description="Run one session: instructions, then every trial of the session "
@@ -143,6 +145,7 @@ def _check(args) -> int:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    setup_logging_from(args, "%(name)s: %(message)s")
     command = {"run": _run, "simulate": _simulate, "check": _check}[args.command]
     return run_command("experiment", lambda: command(args),
                        interrupted="interrupted; every answered trial is saved (continue with --resume)")

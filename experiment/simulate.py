@@ -26,6 +26,7 @@ import os
 
 from stimuli.configfile import ConfigError, load_toml
 from stimuli.errors import UserError
+from stimuli.progress import bar as progress_bar
 from experiment.observers.weibull import WeibullModel
 
 MODELS = ("weibull", "image")
@@ -62,13 +63,11 @@ def _image_model(cfg, manifest_path, rows):
     ocfg = dataclasses.replace(ocfg, display=dataclasses.replace(
         ocfg.display, viewing_distance_m=d.viewing_distance_m, screen_width_cm=d.screen_width_cm,
         screen_width_px=d.width_px, gamma=d.gamma))
-    from tqdm import tqdm
-    bar = tqdm(total=len(rows), desc="image observer: pair differences", unit="pair", leave=False)
+    bar = progress_bar(total=len(rows), desc="image observer: pair differences", unit="pair", leave=False)
 
     def progress(done, total):
         bar.total = total
-        bar.n = done
-        bar.refresh()
+        bar.update(done - bar.n)
     try:
         model = ImageObserverModel(ocfg, manifest_path, rows, jobs=os.cpu_count() or 1, progress=progress)
     except FileNotFoundError as e:

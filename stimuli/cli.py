@@ -15,11 +15,11 @@ line on stderr naming what is wrong, and exit status 2; never a traceback.
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 
 from stimuli import pipeline
-from stimuli.cliutil import add_cache_dir, add_common, add_config, config_from, run_command
+from stimuli.cliutil import (add_cache_dir, add_common, add_verbosity, config_from, run_command,
+                             setup_logging_from)
 
 
 # --------------------------------------------------------------------------- commands
@@ -78,7 +78,7 @@ def add_quantize_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParse
                    help="view-distance limit η of hemiDist (default: [quantize] eta, 0.8)")
     p.add_argument("--out", default=None, help="output folder (default: [output] dir)")
     add_cache_dir(p)
-    add_config(p)
+    add_common(p)
     p.add_argument("--no-figures", action="store_true", help="write indices and k(ε) only")
     return p
 
@@ -112,39 +112,56 @@ def add_compression_arguments(p: argparse.ArgumentParser, render: bool = True) -
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="stimuli", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
-    ap.add_argument("-q", "--quiet", action="store_true", help="warnings only")
+    add_verbosity(ap)
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    p = sub.add_parser("make", help="everything `make stimuli` runs: materials, statistics, "
-                                    "substitution indices, renders of every scene, manifest.csv")
+    def command(name, help, description):
+        return sub.add_parser(name, help=help, description=description)
+
+    p = command("make", "everything `make stimuli` runs: materials, statistics, substitution indices, "
+                        "renders of every scene, manifest.csv",
+                "Bring every output of the config up to date: synthesise or import the materials "
+                "(cached), their statistics (Table 1), the substitution indices at each ε (Section 5), "
+                "the renders of every scene (Section 6) and manifest.csv. What is up to date is skipped, "
+                "and the log says so.")
     add_common(p)
     p.add_argument("--no-render", action="store_true",
                    help="stop after statistics and substitution indices")
     p.set_defaults(func=cmd_make)
 
-    p = sub.add_parser("synth", help="synthesise recipes into the cache")
+    p = command("synth", "synthesise recipes into the cache",
+                "Synthesise the named recipes (config/recipes) into BTF caches of the config's size "
+                "and directions; a cached material is not synthesised again.")
     p.add_argument("names", nargs="+", metavar="NAME", help="recipe names")
     add_common(p)
     p.set_defaults(func=cmd_synth)
 
-    p = sub.add_parser("stats", help="Table 1: sigma1-3 and L, a, b variances of materials")
+    p = command("stats", "Table 1: sigma1-3 and L, a, b variances of materials",
+                "Print Table 1 of the paper for the materials (sigma1, sigma2, sigma3 and the L*, a*, b* "
+                "variances, equations 1-2) and write them to a CSV.")
     p.add_argument("materials", nargs="+", metavar="MATERIAL",
                    help="recipe name, .btf cache folder, or UBO2003/UTIA folder or zip")
     p.add_argument("--csv", default=None, help="CSV output (default: OUTPUT_DIR/statistics.csv)")
     add_common(p)
     p.set_defaults(func=cmd_stats)
 
-    p = sub.add_parser("quantize", help="Section 5: substitution indices I(eps), k(eps), maps")
+    p = command("quantize", "Section 5: substitution indices I(eps), k(eps), maps",
+                "Reduce the materials by the vector quantisation of Section 5 (Table 2) at each ε: "
+                "the substitution indices, k(ε) (Figure 5) and the substitution maps (Figure 4).")
     add_quantize_arguments(p)
     p.set_defaults(func=cmd_quantize)
 
-    p = sub.add_parser("compress", help="Section 9: LPCA vs LPCA+ compression (Table 4), Figure 14 "
-                                        "renders, Figure 13 manifest, Figure 15 sampling maps")
+    p = command("compress", "Section 9: LPCA vs LPCA+ compression (Table 4), Figure 14 renders, "
+                            "Figure 13 manifest, Figure 15 sampling maps",
+                "Compress each material by LPCA with all images and with only the images its threshold "
+                "preserves (LPCA+, Section 9): Table 4, the Figure 14 renders and the Figure 13 manifest. "
+                "The threshold is --eps or each material's εσ from the analysis' scaling.json.")
     add_compression_arguments(p)
     p.set_defaults(func=cmd_compress)
-    p = sub.add_parser("sampling", help="Section 9.2: preserved (i, v) pairs at each material's threshold "
-                                        "(Figure 15) and where they concentrate")
+    p = command("sampling", "Section 9.2: preserved (i, v) pairs at each material's threshold "
+                            "(Figure 15) and where they concentrate",
+                "Map which (light, view) pairs each material's threshold preserves (Figure 15) and "
+                "summarise where they concentrate (Section 9.2), without compressing.")
     add_compression_arguments(p, render=False)
     p.set_defaults(func=cmd_sampling)
     return ap
@@ -152,8 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
-    logging.basicConfig(level=level, format="%(name)s: %(message)s")
+    setup_logging_from(args, "%(name)s: %(message)s")
     return run_command("stimuli", lambda: args.func(args),
                        interrupted="interrupted; finished outputs are kept, nothing partial is left")
 

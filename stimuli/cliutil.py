@@ -22,6 +22,7 @@ from typing import Callable
 
 from stimuli.config import Config, load_config
 from stimuli.errors import UserError
+from stimuli.progress import setup_logging, verbosity_level
 
 #: What every command reports as the user's mistake: a :class:`~stimuli.errors.UserError`
 #: of any layer (a configuration, a BTF, a material name, a manifest, a scaling file, a
@@ -40,6 +41,28 @@ def add_config(parser: argparse.ArgumentParser, default: str | None = None,
     return parser
 
 
+def add_verbosity(parser: argparse.ArgumentParser, sub: bool = False) -> argparse.ArgumentParser:
+    """``-v/--verbose`` (debug log, inner loops' progress too) and ``-q/--quiet`` (warnings only, no progress).
+
+    Every command has both, on its top-level parser and on each sub-command
+    (``sub=True``: there the default is ``argparse.SUPPRESS``, so ``stimuli -v make``
+    and ``stimuli make -v`` mean the same).  Read back by :func:`setup_logging_from`.
+    """
+    default = argparse.SUPPRESS if sub else False
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("-v", "--verbose", action="store_true", default=default,
+                       help="debug logging, with the progress of inner loops")
+    group.add_argument("-q", "--quiet", action="store_true", default=default,
+                       help="warnings and errors only, no progress bars")
+    return parser
+
+
+def setup_logging_from(args: argparse.Namespace, fmt: str) -> None:
+    """Logging of a command at the level its ``-v``/``-q`` ask for, routed around its progress bars
+    (:func:`stimuli.progress.setup_logging`)."""
+    setup_logging(fmt, verbosity_level(getattr(args, "verbose", False), getattr(args, "quiet", False)))
+
+
 def add_material_overrides(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """``--size``, ``--per-ring``, ``--seed``: the materials of the config made smaller or different.
 
@@ -56,6 +79,7 @@ def add_common(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The arguments of every ``stimuli`` sub-command that reads materials:
     ``--config`` and the materials overrides (:func:`add_material_overrides`)."""
     add_config(parser)
+    add_verbosity(parser, sub=True)
     return add_material_overrides(parser)
 
 

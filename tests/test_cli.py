@@ -117,5 +117,38 @@ def test_every_subcommand_reads_config(command, capsys):
         cli.main([command, "--help"])
     usage = capsys.readouterr().out
     assert "--config FILE" in usage
-    for opt in ("--size", "--per-ring", "--seed"):
-        assert (opt in usage) == (command != "quantize")
+    for opt in ("--size", "--per-ring", "--seed"):         # the same common arguments everywhere
+        assert opt in usage
+
+
+#: Every console command of pyproject.toml, each with its sub-commands.
+COMMANDS = {"stimuli.cli": ["make", "synth", "stats", "quantize", "compress", "sampling"],
+            "experiment.cli": ["run", "simulate", "check"], "analysis.cli": [],
+            "analysis.pilot": [], "analysis.calibration": []}
+
+
+@pytest.mark.parametrize("module,sub", [(m, s) for m, subs in COMMANDS.items() for s in [None, *subs]])
+def test_every_command_has_verbosity_and_a_description(module, sub):
+    """``-v``/``-q`` in every command's and sub-command's --help, and a description that says what it does."""
+    argv = [sub, "--help"] if sub else ["--help"]
+    r = subprocess.run([sys.executable, "-m", module, *argv], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "-v, --verbose" in r.stdout and "-q, --quiet" in r.stdout
+    body = r.stdout.split("\n\n")
+    assert len(body) >= 3 and len(body[1].split()) >= 6, r.stdout      # usage, description, options
+
+
+def test_console_scripts_name_every_command():
+    import tomllib
+    from pathlib import Path
+    scripts = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
+    assert {v.split(":")[0] for v in scripts.values()} == set(COMMANDS)
+    assert scripts["pilot"] == "analysis.pilot:main" and scripts["calibrate"] == "analysis.calibration:main"
+
+
+def test_verbosity_on_the_command_or_its_sub_command_means_the_same():
+    for argv in (["-v", "make"], ["make", "-v"]):
+        args = cli.build_parser().parse_args(argv)
+        assert args.verbose is True and args.quiet is False
+    args = cli.build_parser().parse_args(["make"])
+    assert args.verbose is False and args.quiet is False

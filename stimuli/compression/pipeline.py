@@ -44,7 +44,6 @@ import os
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from stimuli.compression import renders as rc
 from stimuli.compression.cache import cached_compress, compression_key
@@ -56,6 +55,7 @@ from stimuli.manifest import write_manifest
 from stimuli.materials.btf import stored_hash
 from stimuli.materials.resolve import material_name, resolve_material
 from stimuli.pipeline import statistics_of
+from stimuli.progress import bar as progress_bar
 from stimuli.reduction.quantize import quantize_btf
 from stimuli.render.pipeline import directions_key, scene_specs
 from stimuli.scaling_file import load_scaling
@@ -299,7 +299,7 @@ def _compress_materials(cfg, names, rule, eta, cache, out, render):
     """Each material's index, LPCA and LPCA+ (cached); with ``render``, what the renders need."""
     cc = cfg.compress
     wdt = np.float16 if cc.weights == "float16" else np.float32
-    bar = tqdm(total=2 * len(names), desc="stimuli compress", unit="step", disable=None, dynamic_ncols=True)
+    bar = progress_bar(total=2 * len(names), desc="stimuli compress", unit="step")
     preps, mats, results = [], [], {}
     for name in names:
         bar.set_postfix_str(f"{name}: index")
@@ -330,8 +330,7 @@ def _render_compressed(cfg, specs, preps, mats, out, exp_scenes) -> dict:
     if cfg.render.variant != "auto":
         os.environ.setdefault("STIMULI_VARIANT", cfg.render.variant)
     by_label = {p.label: p for p in preps}
-    rbar = tqdm(total=len(specs) * len(mats), desc="stimuli compress: rendering", unit="group",
-                disable=None, dynamic_ncols=True)
+    rbar = progress_bar(total=len(specs) * len(mats), desc="stimuli compress: rendering", unit="group")
     groups = rc.render_all(cfg, specs, mats, out, lambda m: by_label[m.label].btf, rbar)
     rbar.close()
     render_de, rows_de = {}, []

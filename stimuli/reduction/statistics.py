@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from stimuli import colour
+from stimuli.progress import bar as progress_bar
 
 #: Column order of the statistics table (Table 1 of the paper, variances first).
 FIELDS = ("var_L", "var_a", "var_b", "sigma1", "sigma2", "sigma3")
@@ -119,8 +120,7 @@ def btf_statistics(images: np.ndarray, chunk_images: int = 256, progress: bool =
 
     starts = range(0, n_img, chunk_images)
     if progress:
-        from tqdm import tqdm
-        starts = tqdm(starts, desc=label, unit="chunk", leave=False)
+        starts = progress_bar(starts, desc=label, unit="chunk", leave=False)
     for s in starts:
         lab = _to_lab(flat[s:s + chunk_images])              # (c, H, W, 3) float64
         if not np.all(np.isfinite(lab)):

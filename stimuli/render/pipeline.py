@@ -41,6 +41,7 @@ from stimuli.render.geometry import trace
 from stimuli.render.shade import object_mean, shade
 from stimuli.render.tonemap import add_grey_background, exposure_of, to_srgb8, write_exr, write_png
 from stimuli.scenes import envmap
+from stimuli.progress import bar as progress_bar
 
 log = logging.getLogger("stimuli.render")
 
@@ -230,8 +231,6 @@ def render_all(cfg, materials: list[MaterialEntry], out: Path, load_btf, progres
 
     ``load_btf(entry)`` returns the BTF of a material (from its cache).
     """
-    from tqdm import tqdm
-
     if cfg.render.variant != "auto" and not os.environ.get("STIMULI_VARIANT"):
         os.environ["STIMULI_VARIANT"] = cfg.render.variant
     groups = plan(cfg, materials, out)
@@ -243,8 +242,7 @@ def render_all(cfg, materials: list[MaterialEntry], out: Path, load_btf, progres
     else:
         log.info("stimuli: %d of %d (scene, material) groups to render (%d images); %d up to date",
                  len(todo), len(groups), n_images, len(groups) - len(todo))
-    bar = tqdm(total=n_images, desc="stimuli: rendering", unit="img", disable=not progress or not todo,
-               dynamic_ncols=True)
+    bar = progress_bar(total=n_images, desc="stimuli: rendering", unit="img", disable=not progress or not todo)
     with ThreadPoolExecutor(max_workers=1) as writer:
         for geom, gs in traced(todo, load_btf, lambda spec: bar.set_postfix_str(f"{spec.name}: geometry")):
             for g in gs:

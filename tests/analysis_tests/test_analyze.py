@@ -311,8 +311,8 @@ def test_pilot_runs_on_synthetic_observers(tmp_path, capsys):
                    '[quantize]\neps = [3, 9, 15]\n')
     assert pilot.main(["--config", str(cfg), "--observers", "3", "--n-boot", "20", "--synthetic"]) == 0
     out = capsys.readouterr().out
-    assert "report:" in out and (tmp_path / "out" / "pilot" / "analysis" / "report.html").exists()
-    truth = json.loads((tmp_path / "out" / "pilot" / "truth.json").read_text())
+    assert "report:" in out and (tmp_path / "out" / "pilot" / "synthetic" / "analysis" / "report.html").exists()
+    truth = json.loads((tmp_path / "out" / "pilot" / "synthetic" / "truth.json").read_text())
     assert len(truth["conditions"]) == 3 * 5
 
 
@@ -377,4 +377,14 @@ def test_pilot_calls_experiment_simulate_when_a_manifest_exists(tmp_path, capsys
     assert pilot.main(["--config", str(cfg), "--experiment-config", str(exp), "--observers", "2",
                        "--n-boot", "10"]) == 0
     out = capsys.readouterr().out
-    assert "experiment simulate --model weibull on" in out and (tmp_path / "out" / "pilot" / "analysis" / "report.html").exists()
+    assert "experiment simulate --model weibull on" in out
+    report = tmp_path / "out" / "pilot" / "weibull" / "analysis" / "report.html"
+    assert report.exists()
+    # another model's pilot has its own folder: the weibull one is left as it was
+    before = report.read_bytes()
+    files = sorted((tmp_path / "out" / "pilot" / "weibull" / "results").glob("*.csv"))
+    assert pilot.main(["--config", str(cfg), "--experiment-config", str(exp), "--observers", "2",
+                       "--n-boot", "10", "--synthetic"]) == 0
+    assert report.read_bytes() == before
+    assert sorted((tmp_path / "out" / "pilot" / "weibull" / "results").glob("*.csv")) == files
+    assert (tmp_path / "out" / "pilot" / "synthetic" / "analysis" / "report.html").exists()

@@ -120,3 +120,24 @@ def test_bad_scene_is_a_clear_error_before_any_work(tiny_config, capsys):
     err = capsys.readouterr().err
     assert "render.scenes[1]" in err and "teapot" in err and "Traceback" not in err
     assert not (tiny_config.parent.parent / "cache").exists()
+
+
+def test_a_log_file_has_whole_lines_only(tiny_config):
+    """With stderr a file (a batch job, ``make stimuli 2>build.log``) no progress bar redraws into the
+    log: every line is one whole log record, none glued onto a bar (``…leather_light]stimuli.render: …``)."""
+    import re
+    import subprocess
+    import sys
+    log_path = tiny_config.parent / "build.log"
+    with log_path.open("w") as err:
+        r = subprocess.run([sys.executable, "-m", "stimuli.cli", "make", "-v", "--config", str(tiny_config)],
+                           stdout=subprocess.DEVNULL, stderr=err, cwd=tiny_config.parent.parent)
+    text = log_path.read_text()
+    assert r.returncode == 0, text
+    assert "\r" not in text and "\x1b[" not in text
+    lines = text.splitlines()
+    record = re.compile(r"^[A-Za-z_][\w.]*: \S")
+    assert lines and all(record.match(line) for line in lines), [ln for ln in lines if not record.match(ln)]
+    assert not [ln for ln in lines if re.search(r"\w\]?stimuli\.\w+: ", ln[1:])]   # no record inside a line
+    # the progress is still there, as whole lines: the render bar's last line
+    assert any(re.match(r"stimuli\.progress: stimuli: rendering: \d+/\d+ img \(100 %\)", ln) for ln in lines)

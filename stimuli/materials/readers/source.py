@@ -24,6 +24,7 @@ import numpy as np
 from stimuli.materials.btf import BTF, BTFError, CACHE_SUFFIX
 from stimuli.colour import srgb_to_linear
 from stimuli.materials.directions import Directions, ubo81
+from stimuli.progress import bar as progress_bar
 
 #: What :func:`read_btf` recognises, for error messages.
 LAYOUTS = (
@@ -340,11 +341,8 @@ def assemble(source: Source, *, reader: str, parse: Callable[[str], "tuple | Non
                            f"{source.display(order[0].name)} is {W}x{H}")
         images[item.v, item.i] = arr  # written in place: no decoded image outlives its task
 
-    from tqdm import tqdm
-
     rest = order[1:]
-    with tqdm(total=len(order), initial=1, desc=f"{reader} {source.path.name}", unit="img",
-              disable=None) as bar:
+    with progress_bar(total=len(order), initial=1, desc=f"{reader} {source.path.name}", unit="img") as bar:
         pool = ThreadPoolExecutor(max_workers=workers)
         try:
             futures = [pool.submit(fill, item) for item in rest]

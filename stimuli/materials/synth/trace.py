@@ -48,6 +48,7 @@ import numpy as np
 
 from stimuli.materials.directions import Directions
 from stimuli.materials.synth.heightfield import Surface
+from stimuli.progress import bar as progress_bar
 from stimuli.variant import mitsuba
 
 #: Largest θ (degrees) used to size the tiling margin; steeper rays are clamped there.
@@ -321,8 +322,7 @@ def render_btf(surface: Surface, size: int, lights: Directions, views: Direction
         raise ValueError(f"out has shape {out.shape}, expected {shape}")
     it = range(len(views))
     if progress:
-        from tqdm import tqdm
-        it = tqdm(it, desc=desc, unit="view", leave=False)
+        it = progress_bar(it, desc=desc, unit="view", leave=False)
     ss = supersample
     missed = 0
     for v in it:
