@@ -20,11 +20,10 @@ config.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 
-from stimuli.configfile import ConfigError, load_toml
+from stimuli.configfile import ConfigError
 from stimuli.errors import UserError
 from stimuli.progress import bar as progress_bar
 from experiment.observers.weibull import WeibullModel
@@ -53,16 +52,11 @@ def load_model(name: str, cfg, manifest_path, rows):
 def _image_model(cfg, manifest_path, rows):
     """The image observer (issue 8) with this experiment's display geometry."""
     # Lazy: the image observer pulls in scipy's FFT and ndimage, which `experiment run` never needs.
-    from experiment.observers.image import ImageObserverModel, ObserverConfig
-    path = cfg.resolve(cfg.simulate.observer_config)
-    try:
-        ocfg = load_toml(ObserverConfig, path)
+    from experiment.observers.image import ImageObserverModel, load_observer_config
+    try:                                   # the observers look at this experiment's own display
+        ocfg = load_observer_config(cfg.resolve(cfg.simulate.observer_config), display=cfg.display)
     except ConfigError as e:
         raise ModelError(str(e)) from None
-    d = cfg.display
-    ocfg = dataclasses.replace(ocfg, display=dataclasses.replace(
-        ocfg.display, viewing_distance_m=d.viewing_distance_m, screen_width_cm=d.screen_width_cm,
-        screen_width_px=d.width_px, gamma=d.gamma))
     bar = progress_bar(total=len(rows), desc="image observer: pair differences", unit="pair", leave=False)
 
     def progress(done, total):

@@ -8,6 +8,7 @@ Sub-commands::
     stimuli quantize MATERIAL... --eps ...   Section 5: substitution indices, k(ε), maps
     stimuli compress MATERIAL... --eps E | --scaling F   Section 9: LPCA vs LPCA+, Figures 13-15
     stimuli sampling MATERIAL... --eps E | --scaling F   Section 9.2: Figure 15 maps and summary
+    stimuli probe    [NAME|FILE...]          preview of a light probe with its 144 lights marked
 
 A user's mistake (a bad config key, a missing file, an unknown recipe) is one
 line on stderr naming what is wrong, and exit status 2; never a traceback.
@@ -41,6 +42,11 @@ def cmd_stats(args) -> int:
 def cmd_quantize(args) -> int:
     pipeline.quantize(config_from(args), args.materials, args.eps, args.eta, args.out, args.cache_dir,
                       figures=not args.no_figures)
+    return 0
+
+
+def cmd_probe(args) -> int:
+    pipeline.probe(config_from(args), args.probes, args.out)
     return 0
 
 
@@ -164,6 +170,17 @@ def build_parser() -> argparse.ArgumentParser:
                 "summarise where they concentrate (Section 9.2), without compressing.")
     add_compression_arguments(p, render=False)
     p.set_defaults(func=cmd_sampling)
+
+    p = command("probe", "preview a light probe with the point lights it becomes (Section 6)",
+                "Write NAME.png for each light probe: the lat-long map as the renderer reads it "
+                "(+Y up, θ from the zenith, φ = 0 along -Z at the left edge) with the [render] n_lights "
+                "median-cut lights marked, circles sized by their power, and print its irradiance. "
+                "Check a new .hdr/.exr with it before naming it in [illuminations].")
+    p.add_argument("probes", nargs="*", metavar="NAME|FILE",
+                   help="[illuminations] names or .hdr/.exr files (default: every configured illumination)")
+    p.add_argument("--out", default=None, help="output folder (default: OUTPUT_DIR/illuminations)")
+    add_common(p)
+    p.set_defaults(func=cmd_probe)
     return ap
 
 

@@ -10,7 +10,9 @@ The stages behind ``stimuli make``, ``synth``, ``stats`` and ``quantize``
   some materials (:mod:`stimuli.reduction.quantize`);
 * :func:`make`: all of it for every configured material, then Section 6's
   stimuli of every scene, ``manifest.csv`` and the contact sheet
-  (:mod:`stimuli.render.pipeline`).
+  (:mod:`stimuli.render.pipeline`);
+* :func:`probe`: a preview of each light probe with the point lights the
+  renderer derives from it (:mod:`stimuli.scenes.preview`).
 
 Every expensive step is cached by content, and each says on the ``stimuli``
 logger whether it was computed or taken from the cache, and what was skipped
@@ -36,6 +38,8 @@ from stimuli.reduction.statistics import BTFStatistics, btf_statistics
 from stimuli.reduction.statistics_table import format_table, plot_statistics, write_csv
 from stimuli.render.contact_sheet import contact_sheet
 from stimuli.render.pipeline import MaterialEntry, directions_key, render_all, scene_specs
+from stimuli.scenes import envmap, lights as envlights
+from stimuli.scenes.preview import summary, write_preview
 
 log = logging.getLogger("stimuli")
 
@@ -236,4 +240,51 @@ def _render(cfg, entries, out, cache) -> None:
              out / "contact_sheet.png", time.perf_counter() - t0)
 
 
-__all__ = ["PipelineError", "statistics_of", "stats", "synth", "quantize", "make"]
+# --------------------------------------------------------------------------- light probes
+def probe(cfg: Config, probes, out=None) -> list[Path]:
+    """``stimuli probe``: a preview PNG of each light probe with its point lights marked (Section 6).
+
+    Parameters
+    ----------
+    cfg : Config
+        ``[illuminations]`` (names), ``[render] n_lights`` and ``env_height`` (the
+        size procedural maps are made at), ``[output] dir``.
+    probes : list of str
+        ``[illuminations]`` names, or ``.hdr``/``.exr`` files (relative to the
+        current folder); empty: every configured illumination.
+    out : str or Path, optional
+        Output folder (default ``<output.dir>/illuminations``).
+
+    Returns
+    -------
+    list of Path
+        The preview files, ``NAME.png``.
+    """
+    probes = list(probes) or list(cfg.illuminations)
+    folder = Path(out) if out else cfg.resolve(cfg.output.dir) / "illuminations"
+    written = []
+    for p in probes:
+        if p in cfg.illuminations:
+            spec = cfg.illuminations[p]
+            source = spec if spec in envmap.PROCEDURAL else str(cfg.resolve(spec))
+            name = p
+        else:
+            source, name = p, Path(p).stem
+        if any(w.stem == name for w in written):
+            raise PipelineError(f"probe {p!r}: a second probe named {name!r} in one call (its preview would "
+                                f"replace the first one's); give --out another folder for it")
+        if source not in envmap.PROCEDURAL and not Path(source).is_file():
+            raise PipelineError(f"probe {p!r}: not an [illuminations] name of {cfg.source} "
+                                f"({', '.join(cfg.illuminations)}) and no such file")
+        env = envmap.get_envmap(source, cfg.render.env_height)
+        lights = envlights.median_cut(env, cfg.render.n_lights)
+        path = write_preview(folder / f"{name}.png", env, lights, title=f"{name} ({source})")
+        s = summary(env, lights)
+        print(f"{name}: {s['width']}x{s['height']} px, {s['lights']} lights, irradiance Y {s['irradiance_Y']:.4g}, "
+              f"brightest light {100 * s['brightest_share']:.1f} %, upper hemisphere "
+              f"{100 * s['upper_share']:.0f} % -> {path}")
+        written.append(path)
+    return written
+
+
+__all__ = ["PipelineError", "statistics_of", "stats", "synth", "quantize", "make", "probe"]

@@ -37,15 +37,18 @@ rows)``)::
         p = obs.p_yes(row)            # row: a manifest row dict
 
 ``cfg`` may be an :class:`ObserverConfig`, a path to such a TOML file, None
-(``config/observer.toml``), or the experiment's own config object, whose display
-geometry (``viewing_distance_m``, ``screen_width_cm``, ``screen_width_px``,
-``gamma``, on the object itself or on its ``display`` / ``experiment``
-attribute, the names of :mod:`experiment.session_file`) then replaces the file's;
-an ``image_observer`` attribute holding an :class:`ObserverConfig` is used as is.
+(``config/observer.toml``), or the experiment's own config object (its
+``[simulate] observer_config`` file, seen on its ``[display]``); an object with an
+``image_observer`` attribute holding an :class:`ObserverConfig` gives that one.
+
+The display is set in one place, ``[display]`` of the experiment config: the
+observer's TOML names that file (``experiment_config``) and has no display of
+its own, so the simulated observers always look at the screen the real ones do.
 """
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -53,6 +56,7 @@ import numpy as np
 
 from stimuli.configfile import ConfigError, check, load_toml, resolve_path
 from stimuli.manifest import read_manifest
+from experiment.config import DisplaySection, load_experiment_config
 from experiment.observers.calibration_model import (Constants, condition_curves, population_p_yes,
                                                     predict_thresholds)
 from experiment.observers.difference_cache import DifferenceCache
@@ -78,6 +82,11 @@ class DisplayConfig:
 
     def display(self) -> Display:
         return Display(self.viewing_distance_m, self.screen_width_cm, self.screen_width_px, self.gamma)
+
+    @classmethod
+    def of(cls, d: DisplaySection) -> "DisplayConfig":
+        """The geometry and gamma of an experiment config's ``[display]``."""
+        return cls(d.viewing_distance_m, d.screen_width_cm, d.width_px, d.gamma)
 
 
 @dataclass(frozen=True)
@@ -116,7 +125,10 @@ class PopulationConfig:
 
 @dataclass(frozen=True)
 class ObserverConfig:
-    display: DisplayConfig = DisplayConfig()
+    #: The experiment config whose ``[display]`` the observer looks at (relative to the
+    #: project root); :func:`load_observer_config` fills :attr:`display` from it.
+    experiment_config: str = "config/experiment.toml"
+    display: DisplayConfig = field(default=DisplayConfig(), metadata={"internal": True})
     metric: MetricConfig = MetricConfig()
     population: PopulationConfig = PopulationConfig()
     #: Where the difference summaries are cached (relative to the project root).
@@ -146,28 +158,53 @@ class ObserverConfig:
                                    metric=dataclasses.replace(self.metric, **met))
 
 
-_DISPLAY_FIELDS = ("viewing_distance_m", "screen_width_cm", "screen_width_px")
+def load_observer_config(path=None, display: DisplaySection | None = None) -> ObserverConfig:
+    """Read an observer TOML (default ``config/observer.toml``) and give it its display.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The observer's TOML file.
+    display : experiment.config.DisplaySection, optional
+        The display to look at; default: ``[display]`` of the file's ``experiment_config``.
+
+    Raises
+    ------
+    ConfigError
+        The file does not fit the schema, or it has a ``[display]`` table of its own.
+    """
+    path = Path(path) if path is not None else DEFAULT_OBSERVER_CONFIG
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        raw = {}                                   # load_toml says what is wrong with the file
+    if "display" in raw:
+        exp = raw.get("experiment_config", ObserverConfig.experiment_config)
+        raise ConfigError(f"{path}: display: the display is set in one place, [display] of the experiment "
+                          f"config ({exp}, the experiment_config key here); remove [display] from this file")
+    cfg = load_toml(ObserverConfig, path)
+    if display is None:
+        exp = cfg.resolve(cfg.experiment_config)
+        if not exp.is_file():
+            raise ConfigError(f"{path}: experiment_config: {exp} does not exist (the observer looks at "
+                              f"the [display] of that experiment config)")
+        display = load_experiment_config(exp).display
+    return dataclasses.replace(cfg, display=DisplayConfig.of(display))
 
 
 def observer_config(cfg=None) -> ObserverConfig:
     """An :class:`ObserverConfig` from whatever the caller has (see the module docstring)."""
     if isinstance(cfg, ObserverConfig):
         return cfg
-    if cfg is None:
-        return load_toml(ObserverConfig, DEFAULT_OBSERVER_CONFIG)
-    if isinstance(cfg, (str, Path)):
-        return load_toml(ObserverConfig, cfg)
+    if cfg is None or isinstance(cfg, (str, Path)):
+        return load_observer_config(cfg)
     own = getattr(cfg, "image_observer", None)
     if isinstance(own, ObserverConfig):
         return own
-    base = load_toml(ObserverConfig, DEFAULT_OBSERVER_CONFIG)
-    for holder in (cfg, getattr(cfg, "display", None), getattr(cfg, "experiment", None)):
-        if holder is not None and all(hasattr(holder, f) for f in _DISPLAY_FIELDS):
-            kw = {f: getattr(holder, f) for f in _DISPLAY_FIELDS}
-            if hasattr(holder, "gamma"):
-                kw["gamma"] = getattr(holder, "gamma")
-            return dataclasses.replace(base, display=dataclasses.replace(base.display, **kw))
-    return base
+    if isinstance(getattr(cfg, "display", None), DisplaySection) and hasattr(cfg, "simulate"):
+        return load_observer_config(cfg.resolve(cfg.simulate.observer_config), display=cfg.display)
+    raise TypeError(f"observer_config: expected an ObserverConfig, a path or an experiment config, "
+                    f"got {type(cfg).__name__}")
 
 
 # ----------------------------------------------------------------------------- the model
@@ -264,5 +301,6 @@ def ppd_of(cfg=None) -> float:
     return observer_config(cfg).display.display().ppd()
 
 
-__all__ = ["DisplayConfig", "MetricConfig", "PopulationConfig", "ObserverConfig", "observer_config",
+__all__ = ["DisplayConfig", "MetricConfig", "PopulationConfig", "ObserverConfig", "load_observer_config",
+           "observer_config",
            "ImageObserver", "ImageObserverModel", "ppd_of", "DEFAULT_OBSERVER_CONFIG"]

@@ -96,7 +96,8 @@ def test_command_line(setup, tmp_path, capsys):
         f"{m},{o},{i},{v!r},{s}\n" for (m, o, i), (v, s) in targets.items()))
     cfile = tmp_path / "config" / "observer.toml"
     cfile.parent.mkdir()
-    cfile.write_text(f'cache_dir = "{cfg.cache_dir}"\n[display]\nscreen_width_px = 400\n')
+    (cfile.parent / "experiment.toml").write_text("[display]\nwidth_px = 400\n")
+    cfile.write_text(f'cache_dir = "{cfg.cache_dir}"\nexperiment_config = "config/experiment.toml"\n')
     out = tmp_path / "report.txt"
     assert C.main(["--manifest", str(manifest), "--config", str(cfile), "--targets", str(tfile),
                    "--out", str(out)]) == 0

@@ -1,5 +1,6 @@
 """experiment.observers.image: the simulated participant who answers from the images."""
 import dataclasses
+import tomllib
 from types import SimpleNamespace
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 from experiment.observers.image import (DEFAULT_OBSERVER_CONFIG, DisplayConfig, ImageObserverModel,
                                         ObserverConfig, observer_config)
 from stimuli.configfile import ConfigError, load_toml
+from experiment.config import load_experiment_config
 from stimuli.manifest import read_manifest
 from fixtures.pairs import write_synthetic_manifest
 
@@ -44,14 +46,36 @@ def test_config_errors_name_the_key(tmp_path):
         load_toml(ObserverConfig, p)
 
 
-def test_display_geometry_comes_from_an_experiment_config():
-    exp = SimpleNamespace(display=SimpleNamespace(viewing_distance_m=0.45, screen_width_cm=40.6,
-                                                  screen_width_px=1600, gamma=2.0))
-    c = observer_config(exp)
+def test_display_geometry_comes_from_an_experiment_config(tmp_path):
+    """The display is set once, in the experiment config: the observer's TOML names that file,
+    an experiment config object gives its own, and a [display] in the observer's TOML is refused."""
+    root = tmp_path / "lab"
+    (root / "config").mkdir(parents=True)
+    (root / "config" / "experiment.toml").write_text(
+        "[display]\nviewing_distance_m = 0.45\ngamma = 2.0\nwidth_px = 1600\n")
+    obs = root / "config" / "observer.toml"
+    obs.write_text('experiment_config = "config/experiment.toml"\n')
+    c = observer_config(obs)
     assert c.display.viewing_distance_m == 0.45 and c.display.gamma == 2.0
-    assert c.metric_params().ppd == pytest.approx(61.9 / 2, abs=0.05)
+    assert c.metric_params().ppd == pytest.approx(61.9 / 2, abs=0.05)     # half the distance: half the px/deg
+    exp = load_experiment_config(root / "config" / "experiment.toml")
+    exp = dataclasses.replace(exp, simulate=dataclasses.replace(exp.simulate, observer_config=str(obs)))
+    assert observer_config(exp).display == c.display
+    obs.write_text('experiment_config = "config/experiment.toml"\n[display]\nviewing_distance_m = 0.9\n')
+    with pytest.raises(ConfigError, match=r"observer.toml: display: the display is set in one place"):
+        observer_config(obs)
+    obs.write_text('experiment_config = "config/none.toml"\n')
+    with pytest.raises(ConfigError, match="experiment_config: .*none.toml does not exist"):
+        observer_config(obs)
     own = observer_config(None)
     assert observer_config(SimpleNamespace(image_observer=own)) is own
+
+
+def test_the_shipped_observer_looks_at_the_shipped_experiment_display():
+    from experiment.config import DEFAULT_EXPERIMENT_CONFIG
+    assert "display" not in tomllib.loads(DEFAULT_OBSERVER_CONFIG.read_text())
+    d = load_experiment_config(DEFAULT_EXPERIMENT_CONFIG).display
+    assert observer_config().display == DisplayConfig(d.viewing_distance_m, d.screen_width_cm, d.width_px, d.gamma)
 
 
 def test_identical_pair_gives_the_guess_rate_exactly(manifest, cfg):
