@@ -12,6 +12,12 @@
   illumination against the 25 % criterion (Figure 13);
 * :func:`fig_observers` — per-observer ε̂ at 0.25 per scene.
 
+Bar charts of thresholds share one axis rule (:func:`axis_top`): the y-axis ends a
+little above the largest tested ε, and a bar, interval or εσ beyond it is drawn up
+to the edge and marked with an arrow and its value (:func:`draw_clipped`).  One
+extrapolated bootstrap bound of ε = 1000 would otherwise set the axis and flatten
+every bar.
+
 matplotlib is imported inside each function, so ``import analysis`` stays light.
 """
 from __future__ import annotations
@@ -23,6 +29,9 @@ import numpy as np
 
 from experiment.psychometric import psi
 
+#: The y-axis of a threshold bar chart ends at this multiple of the largest tested ε.
+AXIS_HEADROOM = 1.25
+
 _COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 
 
@@ -33,14 +42,41 @@ def _plt():
     return plt
 
 
-def _png(fig) -> bytes:
+def figure_png(fig) -> bytes:
+    """PNG bytes of a finished figure, which is then closed (every ``fig_*`` ends here)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
     _plt().close(fig)
     return buf.getvalue()
 
 
-def _curve(ax, rec, x_max, colour, label, lw=1.5, ls="-", ci_levels=(0.25,), coverage="ci95", points=True):
+def axis_top(eps_max: float) -> float:
+    """Upper end of a threshold bar chart's y-axis: :data:`AXIS_HEADROOM` × the largest tested ε."""
+    return AXIS_HEADROOM * float(eps_max) if eps_max and math.isfinite(eps_max) and eps_max > 0 else 1.0
+
+
+def tested_max(records) -> float:
+    """The largest ε tested in any of the ``records``' groups (0 when none has data)."""
+    xm = [float(r.group.x.max()) for r in records if len(r.group.x)]
+    return max(xm) if xm else 0.0
+
+
+def draw_clipped(ax, x: float, value: float, top: float, colour="black") -> bool:
+    """Mark a value that lies above the axis at ``top``: an arrow at the edge and the value.
+
+    Returns True when ``value`` was beyond the axis (and so marked)."""
+    if not (math.isfinite(value) or value == math.inf) or value <= top:
+        return False
+    text = "∞" if value == math.inf else f"{value:.3g}"
+    ax.annotate(f"↑{text}", (x, top), xytext=(0, -2), textcoords="offset points", ha="center", va="top",
+                fontsize=6, color=colour, clip_on=False)
+    return True
+
+
+def _curve(ax, rec, x_max, colour, label, lw=1.5, ls="-", ci_levels=(0.25,), coverage="ci95", points=True,
+           bar_offset=0.0):
+    """One fit: data points (area ∝ trials), the curve, and its threshold intervals drawn at
+    ψ + ``bar_offset`` (curves of one panel get different offsets so their bars do not overlap)."""
     g = rec.group
     if points and len(g.x):
         p = g.k / np.maximum(g.n, 1)
@@ -53,10 +89,13 @@ def _curve(ax, rec, x_max, colour, label, lw=1.5, ls="-", ci_levels=(0.25,), cov
             t = rec.threshold(pl)
             lo, hi = t[coverage]
             if t["status"] in ("ok", "extrapolated", "below") and math.isfinite(t["value"]):
+                y = pl + bar_offset
                 if math.isfinite(lo):
-                    ax.plot([lo, min(hi, x_max) if math.isfinite(hi) else x_max], [pl, pl], color=colour, lw=3,
+                    ax.plot([lo, min(hi, x_max) if math.isfinite(hi) else x_max], [y, y], color=colour, lw=3,
                             alpha=0.45, solid_capstyle="butt")
-                ax.plot([t["value"]], [pl], marker="|", color=colour, ms=10)
+                    if not hi <= x_max:                       # the interval runs on past the panel
+                        ax.plot([x_max], [y], marker=">", color=colour, ms=4, clip_on=False)
+                ax.plot([t["value"]], [y], marker="|", color=colour, ms=10)
     else:
         ax.plot([], [], color=colour, ls=":", label=f"{label} (no fit)")
 
@@ -74,15 +113,19 @@ def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "
     illums = sorted({r.group.illumination for r in cond})
     ncol = min(4, len(mats)) or 1
     nrow = math.ceil(len(mats) / ncol) or 1
-    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False, sharey=True)
+    # constrained layout keeps each row's title clear of the tick labels of the row above
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.8 * nrow), squeeze=False, sharey=True,
+                             layout="constrained")
     x_max = _x_max(cond)
+    n_bars = len(illums) + bool(pooled)
+    offsets = [0.05 * (j - (n_bars - 1) / 2) for j in range(n_bars)]     # one ψ row per curve's 95 % bar
     for ax, m in zip(axes.flat, mats):
         for j, ill in enumerate(illums):
             for r in cond:
                 if r.group.material == m and r.group.illumination == ill:
-                    _curve(ax, r, x_max, _COLOURS[j % len(_COLOURS)], ill)
+                    _curve(ax, r, x_max, _COLOURS[j % len(_COLOURS)], ill, bar_offset=offsets[j])
         if pooled and m in pooled:
-            _curve(ax, pooled[m], x_max, "black", "all (pooled)", lw=2.0, points=False)
+            _curve(ax, pooled[m], x_max, "black", "all (pooled)", lw=2.0, points=False, bar_offset=offsets[-1])
         ax.axhline(0.25, color="grey", lw=0.6, ls="--")
         ax.set_title(m, fontsize=9)
         ax.set_ylim(-0.03, 1.03)
@@ -94,8 +137,9 @@ def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "
     for ax in axes[:, 0]:
         ax.set_ylabel("P(yes)")
     axes.flat[0].legend(fontsize=7, loc="lower right")
-    fig.suptitle(title or f"{obj}: psychometric functions per material (bars: 95 % CI of ε̂ at 0.25)", fontsize=10)
-    return _png(fig)
+    fig.suptitle(title or f"{obj}: psychometric functions per material (bars: 95 % CI of ε̂ at ψ = 0.25, "
+                          f"one row per curve around the dashed line)", fontsize=10)
+    return figure_png(fig)
 
 
 def fig_pooled(records, scaling_object: str = "sphere") -> bytes:
@@ -129,7 +173,7 @@ def fig_pooled(records, scaling_object: str = "sphere") -> bytes:
         ax.legend(fontsize=8, loc="lower right")
     axes[0, 0].set_ylabel("P(yes), all materials")
     fig.suptitle("Psychometric functions pooled over materials (bars: 68 % CIs)", fontsize=10)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def _bar_value(t):
@@ -149,6 +193,7 @@ def fig_thresholds(records, scenes) -> bytes:
     mats = sorted({m for m, _, _ in cond})
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(mats) * max(1, len(scenes)) / 3), 3.8))
     w = 0.8 / max(len(scenes), 1)
+    top = axis_top(tested_max(cond.values()))
     for j, (o, i) in enumerate(scenes):
         xs, hs, lo, hi, marks = [], [], [], [], []
         for a, m in enumerate(mats):
@@ -158,10 +203,12 @@ def fig_thresholds(records, scenes) -> bytes:
             t = r.threshold(0.25)
             h, st = _bar_value(t)
             xs.append(a + (j - (len(scenes) - 1) / 2) * w)
-            hs.append(h)
+            hs.append(min(h, top) if math.isfinite(h) else h)
             l_, u_ = t["ci95"]
-            lo.append(h - l_ if math.isfinite(l_) and math.isfinite(h) else 0.0)
-            hi.append((min(u_, 1e3) - h) if math.isfinite(h) and not math.isnan(u_) else 0.0)
+            lo.append(min(h, top) - l_ if math.isfinite(l_) and math.isfinite(h) else 0.0)
+            hi.append((min(u_, top) - min(h, top)) if math.isfinite(h) and not math.isnan(u_) else 0.0)
+            if math.isfinite(h):
+                draw_clipped(ax, xs[-1], h if h > top else u_, top)
             marks.append(st)
         hs_arr = np.nan_to_num(np.array(hs, float))
         bars = ax.bar(xs, hs_arr, w, color=_COLOURS[j % len(_COLOURS)], label=f"{o}/{i}",
@@ -176,16 +223,24 @@ def fig_thresholds(records, scenes) -> bytes:
     ax.set_xticklabels(mats, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("ε̂ (ψ = 0.25)")
     ax.legend(fontsize=7, ncol=3)
-    top = [r.group.x.max() for r in cond.values() if len(r.group.x)]
-    if top:
-        ax.set_ylim(0, 1.6 * max(top))
-    ax.set_title("Thresholds per condition (hatched: extrapolated; b: below the tested range; a: above)", fontsize=9)
-    return _png(fig)
+    ax.set_ylim(0, top)
+    ax.set_title("Thresholds per condition (hatched: extrapolated; b: below the tested range; a: above; "
+                 "↑: beyond the axis, value printed)", fontsize=9)
+    return figure_png(fig)
 
 
-def fig_scaling(rows, s: dict, title: str) -> bytes:
-    """Measured ε̂ (95 % bars) beside εσ per material, per illumination and on average (Figures 9, 11)."""
+def fig_scaling(rows, s: dict, title: str, eps_max: float | None = None) -> bytes:
+    """Measured ε̂ (95 % bars) beside εσ per material, per illumination and on average (Figures 9, 11).
+
+    ``eps_max``: the largest tested ε; the y-axis ends at :func:`axis_top` of it and what
+    lies beyond (an extrapolated ε̂, a bootstrap bound) is marked at the edge.  None: the
+    axis fits the finite ε̂ and εσ (a caller without the tested range).
+    """
     plt = _plt()
+    if eps_max is None:
+        vals = [v for r in rows for v in (r["eps_hat_input"], r["eps_sigma"]) if math.isfinite(v)]
+        eps_max = max(vals, default=1.0) / AXIS_HEADROOM * 1.1
+    top = axis_top(eps_max)
     illums = [i for i in dict.fromkeys(r["illumination"] for r in rows) if i != "average"] + ["average"]
     mats = list(dict.fromkeys(r["material"] for r in rows))
     by = {(r["material"], r["illumination"]): r for r in rows}
@@ -197,17 +252,20 @@ def fig_scaling(rows, s: dict, title: str) -> bytes:
             if r is None:
                 continue
             e = r["eps_hat_input"]
-            h = e if math.isfinite(e) else 0.0
+            h = min(e, top) if math.isfinite(e) else 0.0
             yerr = None
             if math.isfinite(r["ci95_lo"]) and math.isfinite(e):
-                yerr = [[max(e - r["ci95_lo"], 0)], [max(min(r["ci95_hi"], 1e3) - e, 0)]]
+                yerr = [[max(h - r["ci95_lo"], 0)], [max(min(r["ci95_hi"], top) - h, 0)]]
             ax.bar(a - 0.2, h, 0.4, color="#1f77b4" if ill != "average" else "#444444", yerr=yerr, capsize=2,
                    error_kw={"lw": 0.8}, label="ε̂ measured" if a == 0 else None)
+            draw_clipped(ax, a - 0.2, e if math.isfinite(e) and e > top else r["ci95_hi"], top)
             es = r["eps_sigma"]
-            ax.bar(a + 0.2, es if math.isfinite(es) else 0.0, 0.4, color="#ffbf00" if ill == "average" else "#ff7f0e",
-                   label="εσ = s·σ3" if a == 0 else None)
+            ax.bar(a + 0.2, min(es, top) if math.isfinite(es) else 0.0, 0.4,
+                   color="#ffbf00" if ill == "average" else "#ff7f0e", label="εσ = s·σ3" if a == 0 else None)
+            draw_clipped(ax, a + 0.2, es, top)
             if r["conservative"] is False:
-                ax.text(a + 0.2, (es if math.isfinite(es) else 0) + 0.2, "!", ha="center", color="red", fontsize=9)
+                ax.text(a + 0.2, (min(es, top) if math.isfinite(es) else 0) + 0.2, "!", ha="center", color="red",
+                        fontsize=9)
         labels = list(mats)
         if ill == "average":          # Figure 9's bottom rows: sd σ3 and kA at the average εσ
             for a, m in enumerate(mats):
@@ -221,9 +279,11 @@ def fig_scaling(rows, s: dict, title: str) -> bytes:
         sv = s.get(ill)
         ax.set_title(f"{ill}" + (f" (s={sv:.3g})" if sv is not None and math.isfinite(sv) else ""), fontsize=9)
     axes[0, 0].set_ylabel("ε")
+    axes[0, 0].set_ylim(0, top)
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle(title + "  (!: εσ above the measured ε̂, not conservative)", fontsize=9)
-    return _png(fig)
+    fig.suptitle(title + "  (!: εσ above the measured ε̂, not conservative; ↑: beyond the axis, value printed)",
+                 fontsize=9)
+    return figure_png(fig)
 
 
 def fig_compression(rows, criterion: float = 0.25) -> bytes:
@@ -245,7 +305,7 @@ def fig_compression(rows, criterion: float = 0.25) -> bytes:
         ax.set_ylim(0, 1)
     axes[0, 0].set_ylabel("mean response ± 2 SE")
     fig.suptitle(f"Compression pairs (LPCA vs LPCA+): dashed line = the {criterion:.0%} criterion", fontsize=9)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def fig_observers(records) -> bytes:
@@ -269,7 +329,8 @@ def fig_observers(records) -> bytes:
     ax.set_xticklabels([f"{o}/{i}" for o, i in scenes], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("observer's ε̂ (ψ = 0.25)")
     ax.set_title("Per-observer thresholds, pooled over materials (line: median)", fontsize=9)
-    return _png(fig)
+    return figure_png(fig)
 
 
-__all__ = ["fig_conditions", "fig_pooled", "fig_thresholds", "fig_scaling", "fig_compression", "fig_observers"]
+__all__ = ["AXIS_HEADROOM", "axis_top", "tested_max", "draw_clipped", "figure_png", "fig_conditions", "fig_pooled",
+           "fig_thresholds", "fig_scaling", "fig_compression", "fig_observers"]

@@ -226,12 +226,13 @@ def _figures(main_recs, obs_recs, sec, comp, cfg):
         s = sec.scaling.s if sec.scaling is not None else {}
         fit_rows = [r for r in sec.rows if r["role"] != "validation"]
         val_rows = [r for r in sec.rows if r["role"] == "validation"]
+        eps_max = F.tested_max(r for r in main_recs if r.group.level == "condition")
         if fit_rows:
             figs.append(("scaling.png", "Measured ε̂ beside εσ = s·σ3 for the scaling samples (Figure 9)",
-                         F.fig_scaling(fit_rows, s, "Scaling samples: measured ε̂ and εσ")))
+                         F.fig_scaling(fit_rows, s, "Scaling samples: measured ε̂ and εσ", eps_max)))
         if val_rows:
             figs.append(("validation.png", "Measured ε̂ beside predicted εσ for the validation samples (Figure 11)",
-                         F.fig_scaling(val_rows, s, "Validation samples: measured ε̂ and predicted εσ")))
+                         F.fig_scaling(val_rows, s, "Validation samples: measured ε̂ and predicted εσ", eps_max)))
     if comp:
         figs.append(("compression.png", "Compression pairs: mean response ± 2 SE (Figure 13)",
                      F.fig_compression(comp)))
