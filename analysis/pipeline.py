@@ -83,6 +83,19 @@ class Result:
         raise KeyError((level, material, object, illumination, participant))
 
 
+def observer_kinds(participants: dict) -> dict[str, list[str]]:
+    """Participants by kind: ``"human"`` or the simulated model (``simulated:weibull``, ...).
+
+    The kind is the ``observer`` column of their session files; a simulated observer
+    is one whose column starts with ``simulated``.
+    """
+    kinds: dict[str, list[str]] = {}
+    for p, info in sorted(participants.items()):
+        obs = str(info.get("observer", "") or "")
+        kinds.setdefault(obs if obs.startswith("simulated") else "human", []).append(p)
+    return kinds
+
+
 def _version():
     try:
         from importlib.metadata import version
@@ -111,6 +124,10 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
     t = ds.trials
     note(f"read {len(ds.files)} session file(s): {len(t)} trials of {len(ds.participants)} participant(s); "
          f"manifest {ds.manifest_path}")
+    kinds = observer_kinds(ds.participants)
+    if len(kinds) > 1:
+        note("these sessions mix real and simulated observers; every fit pools them: "
+             + "; ".join(f"{k}: {', '.join(ps)}" for k, ps in kinds.items()), logging.WARNING)
     n_prac = int((t.trial_type == "practice").sum())
     if n_prac:
         note(f"left out {n_prac} practice trial(s)")
@@ -250,9 +267,13 @@ def _report(res: Result, cfg, figs, main_recs) -> str:
     t = ds.trials
     fig = {name: (cap, png) for name, cap, png in figs}
     S = []
+    kinds = observer_kinds(ds.participants)
     S.append(("Inputs", [
         H.para(f"{len(ds.files)} session file(s), {len(ds.participants)} participant(s), {len(t)} trials; "
                f"manifest {ds.manifest_path} (SHA-256 {file_sha256(ds.manifest_path)[:16]}…)."),
+        H.para("Observers: " + "; ".join(f"{k} ({len(ps)}): {', '.join(ps)}" for k, ps in kinds.items())
+               + (". WARNING: real and simulated observers are mixed, and every fit pools them."
+                  if len(kinds) > 1 else ".")),
         H.para(f"Fits: family {cfg.family} (families compared by AIC: {', '.join(cfg.families)}), "
                f"{cfg.n_boot} parametric-bootstrap refits, seed {cfg.seed}; timeouts count as "
                f"{'no' if cfg.timeouts == 'no' else 'missing'}."),

@@ -388,3 +388,26 @@ def test_pilot_calls_experiment_simulate_when_a_manifest_exists(tmp_path, capsys
     assert report.read_bytes() == before
     assert sorted((tmp_path / "out" / "pilot" / "weibull" / "results").glob("*.csv")) == files
     assert (tmp_path / "out" / "pilot" / "synthetic" / "analysis" / "report.html").exists()
+
+
+def test_mixed_real_and_simulated_observers_are_named(tmp_path, caplog):
+    """analyze warns when real and simulated sessions are pooled, and the report says who is which."""
+    import logging
+    from fixtures.analysis import set_column
+    m, files = make_study(tmp_path, observers=3)
+    human = sorted({f.name.split("_")[0] for f in files})[0]
+    for f in files:
+        if f.name.startswith(human + "_"):
+            set_column(f, "observer", "human")
+    caplog.set_level(logging.WARNING, logger="analysis")
+    res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=0), figures=False)
+    warned = [r.getMessage() for r in caplog.records if "mix real and simulated" in r.getMessage()]
+    assert len(warned) == 1 and f"human: {human}" in warned[0] and "simulated:weibull: " in warned[0]
+    html = (tmp_path / "o" / "report.html").read_text()
+    assert f"human (1): {human}" in html and "real and simulated observers are mixed" in html
+    assert any("mix real and simulated" in n for n in res.notes)
+    # all simulated: no warning
+    caplog.clear()
+    m2, files2 = make_study(tmp_path / "b", observers=2)
+    analyze(files2, tmp_path / "o2", dataclasses.replace(CFG, n_boot=0), figures=False)
+    assert not [r for r in caplog.records if "mix real and simulated" in r.getMessage()]
