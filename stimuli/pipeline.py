@@ -14,7 +14,10 @@ The stages behind ``stimuli make``, ``synth``, ``stats`` and ``quantize``
 
 Every expensive step is cached by content, and each says on the ``stimuli``
 logger whether it was computed or taken from the cache, and what was skipped
-and why.  The compression stages of Section 9 are in :mod:`stimuli.compression.pipeline`.
+and why.  Each command holds the build lock of its cache and output folders while
+it runs and first removes the temporary files of killed builds there
+(:func:`stimuli.files.build_lock`); every number of one material in a build comes
+from one version of it (:func:`load_entry`).  The compression stages of Section 9 are in :mod:`stimuli.compression.pipeline`.
 """
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ from pathlib import Path
 
 from stimuli.config import Config
 from stimuli.errors import UserError
-from stimuli.files import atomic_write_text
+from stimuli.files import atomic_write_text, build_lock
 from stimuli.manifest import write_manifest
 from stimuli.materials.btf import BTF, BTFError, stored_hash
 from stimuli.materials.resolve import material_name, resolve_material
@@ -93,22 +96,24 @@ def stats(cfg: Config, names, csv_path=None) -> Path:
     """``stimuli stats``: Table 1 of ``names``, printed and written to ``csv_path``
     (default ``OUTPUT_DIR/statistics.csv``); returns the CSV's path."""
     rows, extra = {}, {}
-    for name in names:
-        btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir), True)
-        label = material_name(name)
-        rows[label], extra[label] = statistics_of(cfg, name, btf, True)
-    print(format_table(rows))
     out = Path(csv_path) if csv_path else cfg.resolve(cfg.output.dir) / "statistics.csv"
-    write_csv(rows, out, extra)
+    with build_lock(cfg.resolve(cfg.output.cache_dir), out.parent):
+        for name in names:
+            btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir), True)
+            label = material_name(name)
+            rows[label], extra[label] = statistics_of(cfg, name, btf, True)
+        print(format_table(rows))
+        write_csv(rows, out, extra)
     log.info("wrote %s", out)
     return out
 
 
 def synth(cfg: Config, names) -> None:
     """``stimuli synth``: synthesise (or load from the cache) each recipe and say what it is."""
-    for name in names:
-        btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir))
-        print(f"{name}: {btf.nv} views x {btf.ni} lights, {btf.shape_xy[0]}x{btf.shape_xy[1]} texels")
+    with build_lock(cfg.resolve(cfg.output.cache_dir)):
+        for name in names:
+            btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir))
+            print(f"{name}: {btf.nv} views x {btf.ni} lights, {btf.shape_xy[0]}x{btf.shape_xy[1]} texels")
 
 
 # --------------------------------------------------------------------------- Section 5
@@ -153,6 +158,11 @@ def quantize(cfg: Config, materials, eps=None, eta=None, out=None, cache=None,
     names = [material_name(m) for m in materials]
     if len(set(names)) != len(names):
         raise PipelineError(f"two materials share an output name: {names}")
+    with build_lock(cache, out):
+        return _quantize(cfg, materials, names, eps, eta, out, cache, figures)
+
+
+def _quantize(cfg, materials, names, eps, eta, out, cache, figures) -> dict[str, QuantizeResult]:
     results = {}
     for arg, name in zip(materials, names):
         btf = resolve_material(str(arg), cfg.materials, cache)
@@ -191,6 +201,11 @@ def make(cfg: Config, render: bool = True) -> Path:
              cfg.materials.size, out)
     if render:
         scene_specs(cfg)                      # a bad scene entry fails before any work
+    with build_lock(cache, out):
+        return _make(cfg, names, out, cache, render)
+
+
+def _make(cfg, names, out, cache, render) -> Path:
     rows, extra, results, entries = {}, {}, {}, []
     for name in names:
         label = material_name(name)
@@ -228,12 +243,31 @@ def _material_entry(label, name, btf, stats, res) -> MaterialEntry:
 def _render(cfg, entries, out, cache) -> None:
     """Section 6's stimuli: every scene x material x eps, the manifest, the contact sheet."""
     t0 = time.perf_counter()
-    rows = render_all(cfg, entries, out,
-                      lambda m: resolve_material(m.source, cfg.materials, cache, progress=False))
+    rows = render_all(cfg, entries, out, lambda m: load_entry(cfg, m, cache))
     write_manifest(out / "manifest.csv", rows)
     contact_sheet(rows, out, out / "contact_sheet.png", cfg.render.thumbnail)
     log.info("wrote %s (%d stimuli) and %s in %.1f s", out / "manifest.csv", len(rows),
              out / "contact_sheet.png", time.perf_counter() - t0)
 
 
-__all__ = ["PipelineError", "statistics_of", "stats", "synth", "quantize", "make"]
+def load_entry(cfg: Config, entry: MaterialEntry, cache: Path) -> BTF:
+    """The BTF of ``entry`` for rendering: the same version its statistics and indices are of.
+
+    The renders load each material again (one in memory at a time); a material that
+    changed since (its verified content hash is not ``entry.btf_hash``) would give
+    images that the manifest pairs with the old σ and k, so it stops the build.
+
+    Raises
+    ------
+    BTFError
+        The material's content changed during the build.
+    """
+    btf = resolve_material(entry.source, cfg.materials, cache, progress=False)
+    got = stored_hash(btf)
+    if got != entry.btf_hash:
+        raise BTFError(f"{entry.source}: its content changed during the build (hash {got[:12]}…, its "
+                       f"statistics and indices are of {entry.btf_hash[:12]}…); run the build again")
+    return btf
+
+
+__all__ = ["PipelineError", "statistics_of", "stats", "synth", "quantize", "make", "load_entry"]

@@ -51,7 +51,7 @@ from stimuli.compression.cache import cached_compress, compression_key
 from stimuli.compression.lpca_plus import result_row, side_by_side
 from stimuli.compression.sampling import format_summary, plot_sampling, sampling_summary, summary_csv
 from stimuli.errors import UserError
-from stimuli.files import atomic_write_bytes, atomic_write_text, npy_bytes
+from stimuli.files import atomic_write_bytes, atomic_write_text, build_lock, npy_bytes
 from stimuli.manifest import write_manifest
 from stimuli.materials.btf import stored_hash
 from stimuli.materials.resolve import material_name, resolve_material
@@ -242,8 +242,9 @@ def sampling(cfg, names, rule: Threshold, eta: float, cache=None, out=None) -> P
     """
     cache = _cache_dir(cfg, cache)
     out = Path(out) if out is not None else cfg.resolve(cfg.output.dir) / "sampling"
-    preps = [prepare(cfg, n, rule, eta, cache) for n in names]
-    print(_write_sampling(preps, cfg.compress.near_specular_deg, out))
+    with build_lock(cache, out):
+        preps = [prepare(cfg, n, rule, eta, cache) for n in names]
+        print(_write_sampling(preps, cfg.compress.near_specular_deg, out))
     log.info("wrote %s", out)
     return out
 
@@ -287,9 +288,10 @@ def compress(cfg, names, rule: Threshold, eta: float, cache=None, out=None, scen
     if render:
         # scenes are checked before any work; the figure scene first, each scene once
         specs = _scene_specs(cfg, list(dict.fromkeys([scene] + exp_scenes)))
-    preps, results, mats = _compress_materials(cfg, names, rule, eta, cache, out, render)
-    render_de = _render_compressed(cfg, specs, preps, mats, out, exp_scenes) if specs else {}
-    report = _report(cfg, preps, results, render_de, specs[0].name if specs else None, out)
+    with build_lock(cache, out):
+        preps, results, mats = _compress_materials(cfg, names, rule, eta, cache, out, render)
+        render_de = _render_compressed(cfg, specs, preps, mats, out, exp_scenes) if specs else {}
+        report = _report(cfg, preps, results, render_de, specs[0].name if specs else None, out)
     print(report, end="")
     log.info("wrote %s", out)
     return out

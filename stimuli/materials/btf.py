@@ -8,31 +8,70 @@ index ``m = v * ni + i`` of the paper's Table 2 is simply the C order of the
 first two axes.
 
 The cache is a folder ``NAME.btf/`` holding ``images.npy`` (memory-mapped on
-load, so 6561 images are never decoded twice) and ``meta.json`` (directions,
-provenance, content hash).  It is written to a temporary folder and renamed, so
-a half-written cache never looks complete.
+load, so 6561 images are never decoded twice), ``meta.json`` (directions,
+provenance, content hash; :data:`META_SCHEMA`) and ``fingerprint.json`` (the stat
+fingerprints of both files when their content hash was last computed,
+:class:`stimuli.files.HashRecord`).  It is written to a temporary folder and
+renamed, so a half-written cache never looks complete.
+
+:func:`load` checks the whole schema (every key of ``meta.json`` and its type, the
+array's shape and dtype against the directions) and then that the content hash
+``meta.json`` claims is the hash of what is there, re-hashing only when a file's
+stat fingerprint changed: every cache key downstream (statistics, indices,
+renders, compressions) is a hash of the data actually read.  A cache that fails
+raises :class:`BTFCacheError` naming the file and field; what happens then is
+the caller's decision (:func:`stimuli.materials.resolve.resolve_material`: a
+synthetic material is made again, a user's cache is never replaced).
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
+import re
 import shutil
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from stimuli.errors import UserError
+from stimuli.files import HashRecord, hash_unless_unchanged, temp_path
 from stimuli.materials.directions import Directions
 
 CACHE_SUFFIX = ".btf"
 FORMAT_VERSION = 1
+IMAGES_FILE, META_FILE, FINGERPRINT_FILE = "images.npy", "meta.json", "fingerprint.json"
+
+#: ``meta.json``: every key, its JSON type and what it holds.  ``lights`` and ``views``
+#: are ``{"theta": [...], "phi": [...]}`` in degrees, one entry per direction, the
+#: order of the images' axes 1 and 0; ``content_hash`` is :meth:`BTF.content_hash`
+#: of the stored images (after any float16 rounding) and those directions.
+META_SCHEMA = {"format": (int, f"the cache format, {FORMAT_VERSION}"),
+               "lights": (dict, "the ni light directions"),
+               "views": (dict, "the nv view directions"),
+               "provenance": (dict, "where the data came from"),
+               "content_hash": (str, "32 hex digits")}
+
+#: Element types a cache may store.
+CACHE_DTYPES = (np.float32, np.float16)
 
 
 class BTFError(UserError):
     """A BTF file or folder that cannot be used; the message names it."""
+
+
+class BTFCacheError(BTFError):
+    """A BTF cache whose files break its schema; ``file`` and ``field`` say where."""
+
+    def __init__(self, file, field: str, problem: str):
+        self.file, self.field = Path(file), field
+        super().__init__(f"{file}: {field}: {problem}" if field else f"{file}: {problem}")
+
+
+class BTFStaleError(BTFCacheError):
+    """A BTF cache whose content does not hash to what its ``meta.json`` records."""
 
 
 @dataclass
@@ -114,7 +153,8 @@ class BTF:
         h.update(json.dumps([self.lights.to_dict(), self.views.to_dict(),
                              list(self.images.shape), str(self.images.dtype)]).encode())
         for v in range(self.nv):  # one view at a time keeps memory bounded
-            h.update(np.ascontiguousarray(self.images[v]).tobytes())
+            # the buffer itself, not a .tobytes() copy: a memory-mapped view is read once
+            h.update(memoryview(np.ascontiguousarray(self.images[v])).cast("B"))
         return h.hexdigest()
 
     # --- cache -----------------------------------------------------------
@@ -123,24 +163,34 @@ class BTF:
         path = Path(path)
         if path.suffix != CACHE_SUFFIX:
             path = path.with_name(path.name + CACHE_SUFFIX)
-        tmp = path.with_name(f".{path.name}.tmp-{uuid.uuid4().hex[:8]}")
-        tmp.mkdir(parents=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = temp_path(path, suffix="")
+        tmp.mkdir()
         try:
-            out = np.lib.format.open_memmap(tmp / "images.npy", mode="w+",
+            out = np.lib.format.open_memmap(tmp / IMAGES_FILE, mode="w+",
                                             dtype=dtype, shape=self.images.shape)
             for v in range(self.nv):
                 out[v] = self.images[v]
             out.flush()
             del out
             # hash what was written, after any float16 rounding
-            stored = BTF(np.load(tmp / "images.npy", mmap_mode="r"), self.lights, self.views)
-            meta = {"format": FORMAT_VERSION, "lights": self.lights.to_dict(),
-                    "views": self.views.to_dict(), "provenance": self.provenance,
-                    "content_hash": stored.content_hash()}
+            record = HashRecord(tmp / FINGERPRINT_FILE)
+            before = record.fingerprints([tmp / IMAGES_FILE])
+            stored = BTF(np.load(tmp / IMAGES_FILE, mmap_mode="r"), self.lights, self.views)
+            content_hash = stored.content_hash()
             del stored
-            (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
-            if path.exists():
+            meta = {"format": FORMAT_VERSION, "lights": self.lights.to_dict(),
+                    "views": self.views.to_dict(), "provenance": derived_provenance(self.provenance),
+                    "content_hash": content_hash}
+            (tmp / META_FILE).write_text(json.dumps(meta, indent=1))
+            # the fingerprints the hash was computed from: the first load hashes nothing
+            if record.fingerprints([tmp / IMAGES_FILE]) == before:
+                record.remember("content_hash", [tmp / IMAGES_FILE, tmp / META_FILE], content_hash)
+                record.save()
+            if path.is_dir() and not path.is_symlink():
                 shutil.rmtree(path)
+            elif path.exists() or path.is_symlink():
+                path.unlink()
             os.replace(tmp, path)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -153,26 +203,122 @@ def derived_provenance(provenance: dict) -> dict:
     return {k: v for k, v in provenance.items() if k != "content_hash"}
 
 
-def load(path, mmap: bool = True) -> BTF:
-    """Load a cache folder written by :meth:`BTF.save` (memory-mapped by default)."""
-    path = Path(path)
-    meta_file, img_file = path / "meta.json", path / "images.npy"
-    if not meta_file.is_file() or not img_file.is_file():
-        raise BTFError(f"{path}: not a BTF cache (expected meta.json and images.npy inside)")
+def read_meta(path) -> dict:
+    """``meta.json`` of the cache folder ``path``, checked against :data:`META_SCHEMA`.
+
+    Returns the dict with ``lights`` and ``views`` as :class:`Directions`.
+
+    Raises
+    ------
+    BTFCacheError
+        Naming the file and the first key that is missing, of the wrong type or value.
+    """
+    f = Path(path) / META_FILE
     try:
-        meta = json.loads(meta_file.read_text())
-        images = np.load(img_file, mmap_mode="r" if mmap else None)
-    except (ValueError, OSError) as e:
-        raise BTFError(f"{path}: unreadable BTF cache ({e})") from None
-    if meta.get("format") != FORMAT_VERSION:
-        raise BTFError(f"{meta_file}: format {meta.get('format')!r}, expected {FORMAT_VERSION}")
-    btf = BTF(images, Directions.from_dict(meta["lights"]), Directions.from_dict(meta["views"]),
-              meta.get("provenance", {}))
-    if "content_hash" in meta:
-        btf.provenance.setdefault("content_hash", meta["content_hash"])
+        meta = json.loads(f.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise BTFCacheError(f, "", f"unreadable BTF cache metadata ({e})") from None
+    if not isinstance(meta, dict):
+        raise BTFCacheError(f, "", f"expected a JSON object, got {type(meta).__name__}")
+    for key, (kind, what) in META_SCHEMA.items():
+        if key not in meta:
+            raise BTFCacheError(f, key, f"missing ({what})")
+        if not isinstance(meta[key], kind) or isinstance(meta[key], bool):
+            raise BTFCacheError(f, key, f"expected a JSON {_json_type(kind)} ({what}), "
+                                        f"got {type(meta[key]).__name__}")
+    if meta["format"] != FORMAT_VERSION:
+        raise BTFCacheError(f, "format", f"{meta['format']!r}, expected {FORMAT_VERSION}")
+    if not re.fullmatch(r"[0-9a-f]{32}", meta["content_hash"]):
+        raise BTFCacheError(f, "content_hash", f"{meta['content_hash']!r} is not 32 hex digits")
+    out = dict(meta)
+    for key in ("lights", "views"):
+        out[key] = _directions(f, key, meta[key])
+    return out
+
+
+def _json_type(kind) -> str:
+    return {int: "integer", dict: "object", str: "string"}[kind]
+
+
+def _directions(f: Path, key: str, d: dict) -> Directions:
+    for part in ("theta", "phi"):
+        vals = d.get(part)
+        if not isinstance(vals, list) or not all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in vals):
+            raise BTFCacheError(f, f"{key}.{part}", "expected a list of finite numbers (degrees)")
+    try:
+        dirs = Directions.from_dict(d)
+    except ValueError as e:
+        raise BTFCacheError(f, key, str(e)) from None
+    # two entries for one direction would make the index of a direction ambiguous
+    for k in range(len(dirs)):
+        j = dirs.index_of(float(dirs.theta[k]), float(dirs.phi[k]))
+        if j != k:
+            raise BTFCacheError(f, key, f"entries {j} and {k} are the same direction "
+                                        f"(θ, φ) = ({dirs.theta[k]:g}, {dirs.phi[k]:g})")
+    return dirs
+
+
+def load(path, mmap: bool = True, verify: bool = True) -> BTF:
+    """Load a cache folder written by :meth:`BTF.save` (memory-mapped by default).
+
+    Parameters
+    ----------
+    path : path
+        The ``NAME.btf`` folder.
+    mmap : bool
+        Memory-map ``images.npy`` instead of reading it.
+    verify : bool
+        Check that the content hash ``meta.json`` records is that of the files (by
+        their stat fingerprints, re-hashing only when one changed).  Only a verified
+        hash is put in the provenance (:func:`stored_hash`); without ``verify`` the
+        hash is computed when asked for.
+
+    Raises
+    ------
+    BTFCacheError
+        A missing file, a ``meta.json`` that breaks :data:`META_SCHEMA`, an array
+        whose shape or dtype does not fit it (naming file and field);
+        :class:`BTFStaleError` when the content does not match its hash.
+    """
+    path = Path(path)
+    meta_file, img_file = path / META_FILE, path / IMAGES_FILE
+    for f in (meta_file, img_file):
+        if not f.is_file():
+            raise BTFCacheError(f, "", "missing: not a BTF cache (expected meta.json and images.npy "
+                                       "inside)")
+    meta = read_meta(path)
+    try:
+        images = np.load(img_file, mmap_mode="r" if mmap else None, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as e:
+        raise BTFCacheError(img_file, "", f"unreadable BTF cache images ({e})") from None
+    lights, views = meta["lights"], meta["views"]
+    want = f"(nv, ni, H, W, 3) = ({len(views)}, {len(lights)}, H, W, 3) by meta.json's directions"
+    if images.ndim != 5 or images.shape[:2] != (len(views), len(lights)) or images.shape[4] != 3 \
+            or 0 in images.shape:
+        raise BTFCacheError(img_file, "shape", f"{images.shape}, expected {want}")
+    if images.dtype not in CACHE_DTYPES:
+        raise BTFCacheError(img_file, "dtype", f"{images.dtype}, expected float32 or float16")
+    btf = BTF(images, lights, views, derived_provenance(meta["provenance"]))
+    if verify:
+        btf.provenance["content_hash"] = verify_content(path, btf, meta["content_hash"])
     return btf
 
 
+def verify_content(path, btf: BTF, claimed: str) -> str:
+    """``claimed`` if it is the content hash of the cache at ``path`` (whose loaded form is
+    ``btf``); :class:`BTFStaleError` otherwise.  Hashes only when ``images.npy`` or
+    ``meta.json`` changed since the last check (``fingerprint.json``)."""
+    path = Path(path)
+    got, _ = hash_unless_unchanged([path / IMAGES_FILE, path / META_FILE], path / FINGERPRINT_FILE,
+                                   compute=btf.content_hash, key="content_hash")
+    if got != claimed:
+        raise BTFStaleError(path / IMAGES_FILE, "content",
+                            f"hashes to {got[:12]}…, but {META_FILE} records {claimed[:12]}…: "
+                            f"the images or the directions changed after the cache was written")
+    return got
+
+
 def stored_hash(btf: BTF) -> str:
-    """The content hash, read from the cache's metadata when it is there."""
+    """The content hash: the verified one :func:`load` put in the provenance, else computed."""
     return btf.provenance.get("content_hash") or btf.content_hash()

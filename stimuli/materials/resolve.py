@@ -8,6 +8,15 @@ A material is one of
   then kept in the cache under a key made of everything that determines it
   (recipe, size, directions, supersampling, seed and the synthesis code itself),
   so a changed recipe is re-made and an unchanged one is loaded memory-mapped.
+
+A cache is used only as it checks out (:func:`stimuli.materials.btf.load`: the
+schema, then the content hash by stat fingerprint).  One that does not is handled
+by whose it is (``docs/architecture.md``, "Caches"): a synthetic material's cache
+in ``CACHE_DIR/materials`` is the project's own and is synthesised again, with a
+warning that says why; a ``.btf`` folder the user named is never written to: if
+its metadata names the database it was read from and that is still there, the
+material is read again from it (in memory, with a warning each run), else the
+error names the file and field.
 """
 from __future__ import annotations
 
@@ -79,8 +88,8 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
     """
     path = Path(name)
     if path.exists():
-        if path.is_dir() and (path / "meta.json").is_file():
-            return btf_mod.load(path)
+        if path.is_dir() and (path / btf_mod.META_FILE).is_file():
+            return load_user_cache(path)
         return read_btf(path)
 
     if name not in synth.RECIPES:
@@ -90,9 +99,14 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
     dirs = config_directions(m.per_ring)
     key = synth_cache_key(name, m.size, dirs, dirs, m.supersample, m.seed, m.dtype)
     cached = Path(cache_dir) / "materials" / f"{name}-{m.size}px-{key}.btf"
-    if (cached / "meta.json").is_file():
-        log.info("%s: loading cached synthesis %s", name, cached)
-        return btf_mod.load(cached)
+    if cached.exists():
+        try:
+            btf = btf_mod.load(cached)
+            log.info("%s: loading cached synthesis %s", name, cached)
+            return btf
+        except btf_mod.BTFCacheError as e:
+            # the project's own cache: what it holds can be made again, exactly
+            log.warning("%s: cached synthesis cannot be used, synthesising it again (%s)", name, e)
     log.info("%s: synthesising %dx%d texels, %d lights x %d views", name, m.size, m.size,
              len(dirs), len(dirs))
     t0 = time.perf_counter()
@@ -101,3 +115,40 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
     btf.save(cached, dtype=np.dtype(m.dtype))
     log.info("%s: synthesised in %.1f s -> %s", name, time.perf_counter() - t0, cached)
     return btf_mod.load(cached)
+
+
+def load_user_cache(path: Path):
+    """A ``.btf`` folder the user named: loaded if it checks out; never written to.
+
+    A cache that fails its check (:class:`~stimuli.materials.btf.BTFCacheError`) whose
+    ``meta.json`` still says which database it was read from (``reader`` and ``path``
+    and nothing derived: no subset, no crop), with that database still there, is read
+    again from it, for the cache's directions, with a warning; otherwise the error
+    stands, naming the file and field.
+    """
+    try:
+        return btf_mod.load(path)
+    except btf_mod.BTFCacheError as e:
+        source = _import_source(path)
+        if source is None:
+            raise
+        src, lights, views = source
+        log.warning("%s cannot be used (%s); reading the material again from %s, which its "
+                    "meta.json names. The cache is left as it is: save it again "
+                    "(BTF.save) or point the config at %s", path, e, src, src)
+        return read_btf(src, lights, views, ignore_extra=True)
+
+
+def _import_source(path: Path):
+    """``(source, lights, views)`` a user's cache was imported from, or None."""
+    try:
+        meta = btf_mod.read_meta(path)
+    except btf_mod.BTFCacheError:
+        return None
+    prov = meta["provenance"]
+    if set(prov) - {"content_hash"} != {"reader", "path"} or not isinstance(prov["path"], str):
+        return None
+    src = Path(prov["path"])
+    if not src.exists() or src.resolve() == Path(path).resolve():
+        return None
+    return src, meta["lights"], meta["views"]

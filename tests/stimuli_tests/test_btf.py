@@ -60,5 +60,5 @@ def test_load_errors(tmp_path):
         btf_mod.load(tmp_path)
     (tmp_path / "meta.json").write_text("{}")
     (tmp_path / "images.npy").write_bytes(b"garbage")
-    with pytest.raises(BTFError, match="unreadable"):
+    with pytest.raises(BTFError, match="meta.json: format: missing"):
         btf_mod.load(tmp_path)
