@@ -389,7 +389,7 @@ def build_lock(*folders, clean: bool = True):
                 if report.removed:
                     log.warning("%s", report.describe())
                 if report.kept:
-                    log.info("%s: %d temporary files of running builds left alone", folder, report.kept)
+                    log.info("%s: %d temporary files left alone: their builds may be running", folder, report.kept)
             # shared from here on: waits only while another build cleans with the lock exclusive
             _try_lock(fd, fcntl.LOCK_SH)
         yield reports
