@@ -251,11 +251,13 @@ def _directions(f: Path, key: str, d: dict) -> Directions:
     except ValueError as e:
         raise BTFCacheError(f, key, str(e)) from None
     # two entries for one direction would make the index of a direction ambiguous
-    for k in range(len(dirs)):
-        j = dirs.index_of(float(dirs.theta[k]), float(dirs.phi[k]))
-        if j != k:
-            raise BTFCacheError(f, key, f"entries {j} and {k} are the same direction "
-                                        f"(θ, φ) = ({dirs.theta[k]:g}, {dirs.phi[k]:g})")
+    # (the tolerance of Directions.index_of, 0.5°)
+    vec = dirs.vectors
+    same = np.triu(vec @ vec.T > np.cos(np.radians(0.5)), k=1)
+    if same.any():
+        j, k = (int(x) for x in np.argwhere(same)[0])
+        raise BTFCacheError(f, key, f"entries {j} and {k} are the same direction "
+                                    f"(θ, φ) = ({dirs.theta[k]:g}, {dirs.phi[k]:g})")
     return dirs
 
 
