@@ -270,7 +270,7 @@ class Cleanup:
     folder: Path
     removed: list
     freed: int            # bytes
-    kept: int             # temporary names of running builds (or of unknown owners)
+    kept: int             # temporary names whose builds may still be running
 
     def describe(self) -> str:
         names = ", ".join(p.name for p in self.removed[:3]) + (" …" if len(self.removed) > 3 else "")
@@ -296,10 +296,9 @@ def _tree_size(path: Path) -> int:
 def is_leftover(info: TempName, alone: bool) -> bool:
     """Whether the temporary file or folder ``info`` belongs to no running build.
 
-    It does not when its owner ran on this host and is no longer alive, or when no
-    build holds the lock of its folder (``alone``): a name from another host (or
-    with no owner) is decided by the lock alone, since that host's processes cannot
-    be seen from here.
+    True when no build holds the lock of its folder (``alone``), or when its owner
+    ran on this host and is no longer alive.  A name from another host (or with no
+    owner) is decided by the lock alone: that host's processes cannot be seen from here.
     """
     if alone:
         return True
@@ -389,7 +388,8 @@ def build_lock(*folders, clean: bool = True):
                 if report.removed:
                     log.warning("%s", report.describe())
                 if report.kept:
-                    log.info("%s: %d temporary files left alone: their builds may be running", folder, report.kept)
+                    log.info("%s: %d temporary files left alone: their builds may be running",
+                             folder, report.kept)
             # shared from here on: waits only while another build cleans with the lock exclusive
             _try_lock(fd, fcntl.LOCK_SH)
         yield reports

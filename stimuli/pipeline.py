@@ -97,7 +97,8 @@ def stats(cfg: Config, names, csv_path=None) -> Path:
     (default ``OUTPUT_DIR/statistics.csv``); returns the CSV's path."""
     rows, extra = {}, {}
     out = Path(csv_path) if csv_path else cfg.resolve(cfg.output.dir) / "statistics.csv"
-    with build_lock(cfg.resolve(cfg.output.cache_dir), out.parent):
+    # the output folder is a build's only when the table goes there, not a --csv anywhere
+    with build_lock(cfg.resolve(cfg.output.cache_dir), *([] if csv_path else [out.parent])):
         for name in names:
             btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir), True)
             label = material_name(name)
