@@ -13,8 +13,10 @@ truncation, mask margin and the code version).  For S-CIELAB, which is
 symmetric by construction, the two hashes are sorted, so a pair shown the
 other way round hits the same entry.  Pooling is applied after the cache, so it
 is not part of the key.  Entries are small JSON files
-``ROOT/ab/abcdef….json`` written atomically (:mod:`stimuli.files`); a
-corrupt or foreign entry is recomputed, never trusted.
+``ROOT/ab/abcdef….json`` written atomically (:mod:`stimuli.files`), under the
+build lock of ``ROOT``, so that a build cleaning the cache folder from another host
+never takes an entry being written for a leftover; a corrupt or foreign entry is
+recomputed, never trusted.
 
 A byte-identical pair (equal hashes; the catch trials) needs no comparison:
 its summary is zero without reading the files.  When a pair *is* computed the
@@ -32,7 +34,7 @@ import json
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from stimuli.files import atomic_write_text
+from stimuli.files import atomic_write_text, build_lock
 from experiment.observers.difference import DifferenceSummary, MetricParams, compare_files
 from stimuli.files import file_sha256
 from stimuli.manifest import image_path
@@ -91,7 +93,8 @@ class DifferenceCache:
         key = entry_key(reference_sha256, test_sha256, params)
         entry = {"pair": [reference_sha256, test_sha256], "params": params.key(),
                  "summary": json.loads(summary.to_json())}
-        return atomic_write_text(self.path(key), json.dumps(entry, sort_keys=True))
+        with build_lock(self.root, clean=False):
+            return atomic_write_text(self.path(key), json.dumps(entry, sort_keys=True))
 
     def summary(self, reference_png, test_png, reference_sha256: str, test_sha256: str,
                 params: MetricParams) -> DifferenceSummary:

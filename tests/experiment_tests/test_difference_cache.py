@@ -75,3 +75,17 @@ def test_corrupt_entry_is_recomputed(manifest, tmp_path):
     again = DifferenceCache(tmp_path / "c")
     assert again.summaries(manifest, rows, PARAMS) == good and again.computed == 1
     json.loads(entry.read_text())                           # rewritten whole
+
+
+def test_entries_are_written_under_the_build_lock(tmp_path, monkeypatch):
+    """A build cleaning the cache folder from another host sees the entry's writer by its
+    lock (docs/architecture.md, "Caches"), and leaves its temporary file alone."""
+    import experiment.observers.difference_cache as dc
+    from stimuli import files
+
+    seen, real = [], dc.atomic_write_text
+    monkeypatch.setattr(dc, "atomic_write_text",
+                        lambda p, text: seen.append(files.lock_free(tmp_path / "c")) or real(p, text))
+    DifferenceCache(tmp_path / "c").put("a" * 64, "b" * 64, PARAMS, D.DifferenceSummary.zero("scielab", 15.0))
+    assert seen == [False]
+    assert files.lock_free(tmp_path / "c")
