@@ -13,7 +13,8 @@ A cache is used only as it checks out (:func:`stimuli.materials.btf.load`: the
 schema, then the content hash by stat fingerprint).  One that does not is handled
 by whose it is (``docs/architecture.md``, "Caches"): a synthetic material's cache
 in ``CACHE_DIR/materials`` is the project's own and is synthesised again, with a
-warning that says why; a ``.btf`` folder the user named is never written to: if
+warning that says why; a ``.btf`` folder the user named is never replaced (only its
+``fingerprint.json``, the record of the check, is kept up to date): if
 its metadata names the database it was read from and that is still there, the
 material is read again from it (in memory, with a warning each run), else the
 error names the file and field.
@@ -118,7 +119,7 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
 
 
 def load_user_cache(path: Path):
-    """A ``.btf`` folder the user named: loaded if it checks out; never written to.
+    """A ``.btf`` folder the user named: loaded if it checks out; its data never replaced.
 
     A cache that fails its check (:class:`~stimuli.materials.btf.BTFCacheError`) whose
     ``meta.json`` still says which database it was read from (``reader`` and ``path``
