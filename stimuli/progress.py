@@ -174,18 +174,24 @@ def verbosity_level(verbose: bool = False, quiet: bool = False) -> int:
     return logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO
 
 
-def setup_logging(fmt: str, level: int = logging.INFO, stream=None) -> logging.Handler:
+def setup_logging(fmt: str, level: int = logging.INFO, stream=None) -> logging.Handler | None:
     """Route every log record of the process to ``stream`` (default stderr) through tqdm.
 
-    Replaces the root logger's handlers, as ``logging.basicConfig(force=True)`` does.
-    A level above INFO (``-q``) also turns every progress bar off.  Returns the handler.
+    A level above INFO (``-q``) also turns every progress bar off.  Like
+    ``logging.basicConfig``, it leaves a logging configuration that someone else
+    made (a notebook's, pytest's: a root handler that is not a :class:`TqdmHandler`)
+    as it is, and returns None then; a second call replaces the first one's handler.
+    Returns the handler.
     """
     _state["quiet"] = level > logging.INFO
+    root = logging.getLogger()
+    ours = [h for h in root.handlers if isinstance(h, TqdmHandler)]
+    if len(ours) != len(root.handlers):
+        return None
+    for h in ours:
+        root.removeHandler(h)
     handler = TqdmHandler(sys.stderr if stream is None else stream)
     handler.setFormatter(logging.Formatter(fmt))
-    root = logging.getLogger()
-    for h in list(root.handlers):
-        root.removeHandler(h)
     root.addHandler(handler)
     # -v is the project's debug log, not that of every library it loads (numba's alone
     # is thousands of lines of byte code)

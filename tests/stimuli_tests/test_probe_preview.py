@@ -6,6 +6,7 @@ from PIL import Image
 
 from stimuli import cli
 from stimuli.colour import luminance_y
+from stimuli.files import LOCK_NAME
 from stimuli.scenes import envmap, lights as envlights
 from stimuli.scenes.preview import display_image, light_positions, summary
 
@@ -51,11 +52,11 @@ def test_probe_command_writes_a_preview_of_a_file_and_of_a_configured_name(tmp_p
     for name in ("sun", "grace"):
         with Image.open(out / f"{name}.png") as im:
             assert im.format == "PNG" and im.size[0] >= 800
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]     # written atomically
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != LOCK_NAME]   # atomically
     # without names: every configured illumination, under the output folder
     assert cli.main(["probe", "--config", str(tmp_config)]) == 0
-    assert sorted(p.name for p in (tmp_config.parent.parent / "out" / "illuminations").iterdir()) == \
-        ["grace.png", "grassplain.png"]
+    written = (tmp_config.parent.parent / "out" / "illuminations").iterdir()
+    assert sorted(p.name for p in written if p.name != LOCK_NAME) == ["grace.png", "grassplain.png"]
 
 
 def test_probe_command_refuses_an_unknown_probe(tmp_config, capsys):

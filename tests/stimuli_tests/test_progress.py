@@ -18,22 +18,47 @@ class _Tty(io.StringIO):
 
 @pytest.fixture
 def restore_logging():
+    """A root logger without handlers (as in a command's process), restored afterwards.
+
+    pytest adds its capture handlers around the test call, after the fixtures, so
+    they are taken off here at the test's first use of the root logger."""
     root = logging.getLogger()
-    handlers, level = list(root.handlers), root.level
+    saved = {"handlers": None, "level": root.level}
     levels = {n: logging.getLogger(n).level for n in progress.PROJECT_LOGGERS}
+    real_setup = progress.setup_logging
+
+    def bare_setup(*a, **kw):
+        if saved["handlers"] is None:
+            saved["handlers"] = list(root.handlers)
+            for h in saved["handlers"]:
+                root.removeHandler(h)
+        return real_setup(*a, **kw)
+    progress.setup_logging = bare_setup
     yield
+    progress.setup_logging = real_setup
     for n, lv in levels.items():
         logging.getLogger(n).setLevel(lv)
     for h in list(root.handlers):
         root.removeHandler(h)
-    for h in handlers:
+    for h in saved["handlers"] or []:
         root.addHandler(h)
-    root.setLevel(level)
-    progress.setup_logging("%(message)s", logging.INFO, io.StringIO())   # quiet off again
+    root.setLevel(saved["level"])
+    assert progress.setup_logging("%(message)s", logging.INFO) is None   # leaves pytest's; quiet off again
+
+
+def test_a_configuration_made_by_someone_else_is_left_alone(restore_logging):
+    root = logging.getLogger()
+    theirs = logging.StreamHandler(io.StringIO())
+    progress.setup_logging("%(message)s", logging.INFO, io.StringIO())    # a bare root from here on
     for h in list(root.handlers):
         root.removeHandler(h)
-    for h in handlers:
-        root.addHandler(h)
+    root.addHandler(theirs)
+    assert progress.setup_logging("%(message)s", logging.DEBUG) is None
+    assert root.handlers == [theirs]
+    root.removeHandler(theirs)
+    first = progress.setup_logging("%(message)s", logging.INFO, io.StringIO())
+    second = progress.setup_logging("%(message)s", logging.INFO, io.StringIO())
+    assert root.handlers == [second] and first is not second          # a second call replaces the first
 
 
 def test_bar_is_tqdm_on_a_terminal_and_lines_elsewhere():
