@@ -10,11 +10,16 @@ The stages behind ``stimuli make``, ``synth``, ``stats`` and ``quantize``
   some materials (:mod:`stimuli.reduction.quantize`);
 * :func:`make`: all of it for every configured material, then Section 6's
   stimuli of every scene, ``manifest.csv`` and the contact sheet
-  (:mod:`stimuli.render.pipeline`).
+  (:mod:`stimuli.render.pipeline`);
+* :func:`probe`: a preview of each light probe with the point lights the
+  renderer derives from it (:mod:`stimuli.scenes.preview`).
 
 Every expensive step is cached by content, and each says on the ``stimuli``
 logger whether it was computed or taken from the cache, and what was skipped
-and why.  The compression stages of Section 9 are in :mod:`stimuli.compression.pipeline`.
+and why.  Each command holds the build lock of its cache and output folders while
+it runs and first removes the temporary files of killed builds there
+(:func:`stimuli.files.build_lock`); every number of one material in a build comes
+from one version of it (:func:`load_entry`).  The compression stages of Section 9 are in :mod:`stimuli.compression.pipeline`.
 """
 from __future__ import annotations
 
@@ -27,7 +32,7 @@ from pathlib import Path
 
 from stimuli.config import Config
 from stimuli.errors import UserError
-from stimuli.files import atomic_write_text
+from stimuli.files import atomic_write_text, build_lock
 from stimuli.manifest import write_manifest
 from stimuli.materials.btf import BTF, BTFError, stored_hash
 from stimuli.materials.resolve import material_name, resolve_material
@@ -36,6 +41,8 @@ from stimuli.reduction.statistics import BTFStatistics, btf_statistics
 from stimuli.reduction.statistics_table import format_table, plot_statistics, write_csv
 from stimuli.render.contact_sheet import contact_sheet
 from stimuli.render.pipeline import MaterialEntry, directions_key, render_all, scene_specs
+from stimuli.scenes import envmap, lights as envlights
+from stimuli.scenes.preview import summary, write_preview
 
 log = logging.getLogger("stimuli")
 
@@ -93,22 +100,25 @@ def stats(cfg: Config, names, csv_path=None) -> Path:
     """``stimuli stats``: Table 1 of ``names``, printed and written to ``csv_path``
     (default ``OUTPUT_DIR/statistics.csv``); returns the CSV's path."""
     rows, extra = {}, {}
-    for name in names:
-        btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir), True)
-        label = material_name(name)
-        rows[label], extra[label] = statistics_of(cfg, name, btf, True)
-    print(format_table(rows))
     out = Path(csv_path) if csv_path else cfg.resolve(cfg.output.dir) / "statistics.csv"
-    write_csv(rows, out, extra)
+    # the output folder is a build's only when the table goes there, not a --csv anywhere
+    with build_lock(cfg.resolve(cfg.output.cache_dir), *([] if csv_path else [out.parent])):
+        for name in names:
+            btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir), True)
+            label = material_name(name)
+            rows[label], extra[label] = statistics_of(cfg, name, btf, True)
+        print(format_table(rows))
+        write_csv(rows, out, extra)
     log.info("wrote %s", out)
     return out
 
 
 def synth(cfg: Config, names) -> None:
     """``stimuli synth``: synthesise (or load from the cache) each recipe and say what it is."""
-    for name in names:
-        btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir))
-        print(f"{name}: {btf.nv} views x {btf.ni} lights, {btf.shape_xy[0]}x{btf.shape_xy[1]} texels")
+    with build_lock(cfg.resolve(cfg.output.cache_dir)):
+        for name in names:
+            btf = resolve_material(name, cfg.materials, cfg.resolve(cfg.output.cache_dir))
+            print(f"{name}: {btf.nv} views x {btf.ni} lights, {btf.shape_xy[0]}x{btf.shape_xy[1]} texels")
 
 
 # --------------------------------------------------------------------------- Section 5
@@ -153,6 +163,11 @@ def quantize(cfg: Config, materials, eps=None, eta=None, out=None, cache=None,
     names = [material_name(m) for m in materials]
     if len(set(names)) != len(names):
         raise PipelineError(f"two materials share an output name: {names}")
+    with build_lock(cache, out):
+        return _quantize(cfg, materials, names, eps, eta, out, cache, figures)
+
+
+def _quantize(cfg, materials, names, eps, eta, out, cache, figures) -> dict[str, QuantizeResult]:
     results = {}
     for arg, name in zip(materials, names):
         btf = resolve_material(str(arg), cfg.materials, cache)
@@ -191,6 +206,11 @@ def make(cfg: Config, render: bool = True) -> Path:
              cfg.materials.size, out)
     if render:
         scene_specs(cfg)                      # a bad scene entry fails before any work
+    with build_lock(cache, out):
+        return _make(cfg, names, out, cache, render)
+
+
+def _make(cfg, names, out, cache, render) -> Path:
     rows, extra, results, entries = {}, {}, {}, []
     for name in names:
         label = material_name(name)
@@ -228,12 +248,84 @@ def _material_entry(label, name, btf, stats, res) -> MaterialEntry:
 def _render(cfg, entries, out, cache) -> None:
     """Section 6's stimuli: every scene x material x eps, the manifest, the contact sheet."""
     t0 = time.perf_counter()
-    rows = render_all(cfg, entries, out,
-                      lambda m: resolve_material(m.source, cfg.materials, cache, progress=False))
+    rows = render_all(cfg, entries, out, lambda m: load_entry(cfg, m, cache))
     write_manifest(out / "manifest.csv", rows)
     contact_sheet(rows, out, out / "contact_sheet.png", cfg.render.thumbnail)
     log.info("wrote %s (%d stimuli) and %s in %.1f s", out / "manifest.csv", len(rows),
              out / "contact_sheet.png", time.perf_counter() - t0)
 
 
-__all__ = ["PipelineError", "statistics_of", "stats", "synth", "quantize", "make"]
+# --------------------------------------------------------------------------- light probes
+def probe(cfg: Config, probes, out=None) -> list[Path]:
+    """``stimuli probe``: a preview PNG of each light probe with its point lights marked (Section 6).
+
+    Parameters
+    ----------
+    cfg : Config
+        ``[illuminations]`` (names), ``[render] n_lights`` and ``env_height`` (the
+        size procedural maps are made at), ``[output] dir``.
+    probes : list of str
+        ``[illuminations]`` names, or ``.hdr``/``.exr`` files (relative to the
+        current folder); empty: every configured illumination.
+    out : str or Path, optional
+        Output folder (default ``<output.dir>/illuminations``).
+
+    Returns
+    -------
+    list of Path
+        The preview files, ``NAME.png``.
+    """
+    probes = list(probes) or list(cfg.illuminations)
+    folder = Path(out) if out else cfg.resolve(cfg.output.dir) / "illuminations"
+    with build_lock(folder):                  # so a build's cleaning leaves its temporary files alone
+        return _probe(cfg, probes, folder)
+
+
+def _probe(cfg, probes, folder) -> list[Path]:
+    written = []
+    for p in probes:
+        if p in cfg.illuminations:
+            spec = cfg.illuminations[p]
+            source = spec if spec in envmap.PROCEDURAL else str(cfg.resolve(spec))
+            name = p
+        else:
+            source, name = p, Path(p).stem
+        if any(w.stem == name for w in written):
+            raise PipelineError(f"probe {p!r}: a second probe named {name!r} in one call (its preview would "
+                                f"replace the first one's); give --out another folder for it")
+        if source not in envmap.PROCEDURAL and not Path(source).is_file():
+            raise PipelineError(f"probe {p!r}: not an [illuminations] name of {cfg.source} "
+                                f"({', '.join(cfg.illuminations)}) and no such file")
+        env = envmap.get_envmap(source, cfg.render.env_height)
+        lights = envlights.median_cut(env, cfg.render.n_lights)
+        path = write_preview(folder / f"{name}.png", env, lights, title=f"{name} ({source})")
+        s = summary(env, lights)
+        print(f"{name}: {s['width']}x{s['height']} px, {s['lights']} lights, irradiance Y {s['irradiance_Y']:.4g}, "
+              f"brightest light {100 * s['brightest_share']:.1f} %, upper hemisphere "
+              f"{100 * s['upper_share']:.0f} % -> {path}")
+        written.append(path)
+    return written
+
+
+
+def load_entry(cfg: Config, entry: MaterialEntry, cache: Path) -> BTF:
+    """The BTF of ``entry`` for rendering: the same version its statistics and indices are of.
+
+    The renders load each material again (one in memory at a time); a material that
+    changed since (its verified content hash is not ``entry.btf_hash``) would give
+    images that the manifest pairs with the old σ and k, so it stops the build.
+
+    Raises
+    ------
+    BTFError
+        The material's content changed during the build.
+    """
+    btf = resolve_material(entry.source, cfg.materials, cache, progress=False)
+    got = stored_hash(btf)
+    if got != entry.btf_hash:
+        raise BTFError(f"{entry.source}: its content changed during the build (hash {got[:12]}…, its "
+                       f"statistics and indices are of {entry.btf_hash[:12]}…); run the build again")
+    return btf
+
+
+__all__ = ["PipelineError", "statistics_of", "stats", "synth", "quantize", "make", "load_entry", "probe"]

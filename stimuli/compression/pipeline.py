@@ -44,18 +44,18 @@ import os
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from stimuli.compression import renders as rc
 from stimuli.compression.cache import cached_compress, compression_key
 from stimuli.compression.lpca_plus import result_row, side_by_side
 from stimuli.compression.sampling import format_summary, plot_sampling, sampling_summary, summary_csv
 from stimuli.errors import UserError
-from stimuli.files import atomic_write_bytes, atomic_write_text, npy_bytes
+from stimuli.files import atomic_write_bytes, atomic_write_text, build_lock, npy_bytes
 from stimuli.manifest import write_manifest
 from stimuli.materials.btf import stored_hash
 from stimuli.materials.resolve import material_name, resolve_material
 from stimuli.pipeline import statistics_of
+from stimuli.progress import bar as progress_bar
 from stimuli.reduction.quantize import quantize_btf
 from stimuli.render.pipeline import directions_key, scene_specs
 from stimuli.scaling_file import load_scaling
@@ -242,8 +242,9 @@ def sampling(cfg, names, rule: Threshold, eta: float, cache=None, out=None) -> P
     """
     cache = _cache_dir(cfg, cache)
     out = Path(out) if out is not None else cfg.resolve(cfg.output.dir) / "sampling"
-    preps = [prepare(cfg, n, rule, eta, cache) for n in names]
-    print(_write_sampling(preps, cfg.compress.near_specular_deg, out))
+    with build_lock(cache, out):
+        preps = [prepare(cfg, n, rule, eta, cache) for n in names]
+        print(_write_sampling(preps, cfg.compress.near_specular_deg, out))
     log.info("wrote %s", out)
     return out
 
@@ -287,9 +288,10 @@ def compress(cfg, names, rule: Threshold, eta: float, cache=None, out=None, scen
     if render:
         # scenes are checked before any work; the figure scene first, each scene once
         specs = _scene_specs(cfg, list(dict.fromkeys([scene] + exp_scenes)))
-    preps, results, mats = _compress_materials(cfg, names, rule, eta, cache, out, render)
-    render_de = _render_compressed(cfg, specs, preps, mats, out, exp_scenes) if specs else {}
-    report = _report(cfg, preps, results, render_de, specs[0].name if specs else None, out)
+    with build_lock(cache, out):
+        preps, results, mats = _compress_materials(cfg, names, rule, eta, cache, out, render)
+        render_de = _render_compressed(cfg, specs, preps, mats, out, exp_scenes) if specs else {}
+        report = _report(cfg, preps, results, render_de, specs[0].name if specs else None, out)
     print(report, end="")
     log.info("wrote %s", out)
     return out
@@ -299,7 +301,7 @@ def _compress_materials(cfg, names, rule, eta, cache, out, render):
     """Each material's index, LPCA and LPCA+ (cached); with ``render``, what the renders need."""
     cc = cfg.compress
     wdt = np.float16 if cc.weights == "float16" else np.float32
-    bar = tqdm(total=2 * len(names), desc="stimuli compress", unit="step", disable=None, dynamic_ncols=True)
+    bar = progress_bar(total=2 * len(names), desc="stimuli compress", unit="step")
     preps, mats, results = [], [], {}
     for name in names:
         bar.set_postfix_str(f"{name}: index")
@@ -330,8 +332,7 @@ def _render_compressed(cfg, specs, preps, mats, out, exp_scenes) -> dict:
     if cfg.render.variant != "auto":
         os.environ.setdefault("STIMULI_VARIANT", cfg.render.variant)
     by_label = {p.label: p for p in preps}
-    rbar = tqdm(total=len(specs) * len(mats), desc="stimuli compress: rendering", unit="group",
-                disable=None, dynamic_ncols=True)
+    rbar = progress_bar(total=len(specs) * len(mats), desc="stimuli compress: rendering", unit="group")
     groups = rc.render_all(cfg, specs, mats, out, lambda m: by_label[m.label].btf, rbar)
     rbar.close()
     render_de, rows_de = {}, []
