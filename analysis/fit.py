@@ -63,7 +63,29 @@ include catch trials, or fix γ (``gamma=0.0``) if the design justifies it.
 Data that cannot define a fit (fewer than two levels, all "no", all "yes")
 return a :class:`Fit` full of NaN with the ``reason``; everything else is
 fitted and annotated by ``flags`` (non-monotonic data, parameters at a bound,
-extrapolated threshold, dropped missing levels, no catch trials).
+extrapolated threshold, dropped missing levels, no catch trials, too little data).
+
+Too little data (``too_thin``, :func:`thin_data`)
+-------------------------------------------------
+A fit is *too thin* when it has fewer than :data:`MIN_LEVELS` = 3 distinct
+levels with trials (ε = 0 included) or fewer than :data:`MIN_TRIALS` = 6
+trials in all.  With two levels the four parameters of equation 3 rest on two
+proportions, and the priors, not the data, place the threshold:
+``fit([0, 9], [0, 1], [1, 1])`` gives ε̂ = 0.63, and of 25 fitted simulated
+sets at ε = 0 and 9 × 2 trials (bench truth α = 10, β = 2.5) 14 had a 95 %
+bootstrap interval wider than the tested range (median width 566).
+The rule looks at the design only (levels and trials), never at the answers,
+so that leaving thin fits out of s (docs/architecture.md, "Scaling inputs")
+cannot select on the outcome, and it holds for fits without a bootstrap
+(the per-observer fits).  The thinnest fit of the paper's design, one
+observer's answers to its six levels (6 levels × 1 trial, a catch trial or
+not), is *not* thin: in 100 simulated sets for each of two bench truths its
+95 % intervals covered the true ε̂ 0.98–1.00 of the time (RMSE 2.5–3.6 L* over
+tested levels 3–18), so it is fitted, shown and unflagged.  An interval's
+width is no test of thinness: the priors keep the median 95 % width near
+6–11 L* at one trial per level, against 6.5 at eleven.
+A too-thin fit is still reported, with its flag; it only stays out of the
+scaling (:mod:`analysis.section7`).
 
 References
 ----------
@@ -87,6 +109,10 @@ _AT_BOUND = 0.02              # fraction of an interval that counts as "at its b
 _NONMONO_CRIT = 3.84          # χ²₁ 95 % point for the isotonic likelihood ratio
 # Default slope priors (mean, sd) of the internal slope coordinate, see FitOptions.
 _SLOPE_PRIOR = {"weibull": (math.log(3.0), 1.0), "gumbel": (math.log(0.1), 1.0), "logistic": (math.log(0.1), 1.0)}
+#: The least data that is not ``too_thin`` (module docstring, "Too little data"): distinct levels with trials
+#: (ε = 0 included) and trials in all.  The paper's single observer (6 levels × 1 trial) meets both.
+MIN_LEVELS = 3
+MIN_TRIALS = 6
 
 
 # ----------------------------------------------------------------------------- options
@@ -288,6 +314,24 @@ def _clean(x, k, n):
     if len(x):
         x, k, n = pool((x, k, n))
     return x.astype(float), k.astype(float), n.astype(float), dropped
+
+
+def thin_data(x, n) -> str | None:
+    """Why levels ``x`` with trial counts ``n`` are too little data for a threshold, or None.
+
+    Too thin: fewer than :data:`MIN_LEVELS` distinct levels with trials, or fewer than
+    :data:`MIN_TRIALS` trials in all (module docstring, "Too little data"); levels without
+    trials or with a NaN do not count.  The reason names what is missing, for messages.
+    """
+    x, n = np.asarray(x, float).ravel(), np.asarray(n, float).ravel()
+    good = np.isfinite(x) & np.isfinite(n) & (n > 0)
+    levels, trials = len(np.unique(x[good])), int(np.sum(n[good]))
+    missing = []
+    if levels < MIN_LEVELS:
+        missing.append(f"{levels} level(s), need >= {MIN_LEVELS}")
+    if trials < MIN_TRIALS:
+        missing.append(f"{trials} trial(s), need >= {MIN_TRIALS}")
+    return "; ".join(missing) or None
 
 
 def isotonic_lr(x, k, n) -> float:
@@ -738,7 +782,8 @@ def fit(x, k, n, family: str | None = None, *, options: FitOptions | None = None
         ``beta_at_bound`` (box of the optimiser), ``extrapolated`` (ε̂ at 0.25
         beyond the largest level), ``threshold_below`` (γ ≥ 0.25),
         ``threshold_above`` (ψ never reaches 0.25), ``dropped_levels``,
-        ``not_converged``.
+        ``not_converged``, ``too_thin`` (fewer than :data:`MIN_LEVELS` levels or
+        :data:`MIN_TRIALS` trials, :func:`thin_data`: fitted and reported all the same).
     """
     opts = options or FitOptions()
     if family is not None:
@@ -757,6 +802,8 @@ def fit(x, k, n, family: str | None = None, *, options: FitOptions | None = None
         return _nan_fit(x, k, n, opts, "no variation: every answer is 'yes'", flags)
     if opts.family == "weibull" and opts.gamma == 0 and x[0] == 0 and k[0] > 0:
         return _nan_fit(x, k, n, opts, "gamma fixed at 0 but 'yes' answers at epsilon = 0", flags)
+    if thin_data(x, n):
+        flags.append("too_thin")
 
     model = Solver(x, opts)
     starts = model.starts(k, n)
@@ -837,4 +884,4 @@ def compare_families(x, k, n, families: Sequence[str] = FAMILIES, criterion: str
 
 
 __all__ = ["FitOptions", "Fit", "Solver", "Comparison", "fit", "compare_families", "tally", "pool",
-           "isotonic_lr", "log_binom_coef"]
+           "isotonic_lr", "log_binom_coef", "thin_data", "MIN_LEVELS", "MIN_TRIALS"]

@@ -12,6 +12,11 @@ One job per :class:`analysis.groups.Group`:
    groups get point estimates only (their spread across observers is the
    measure of interest, :mod:`analysis.observers`).
 
+The flags of the reported fit travel with the record, ``too_thin``
+(:func:`analysis.fit.thin_data`) among them: a thin group is fitted and
+bootstrapped like any other, the tables and the report mark it, and
+:mod:`analysis.section7` keeps it out of s.
+
 Each job draws its bootstrap stream from ``SeedSequence([seed, crc32(key)])``,
 so results do not depend on the number of workers or the order of jobs.
 Jobs run in a process pool (one per core by default) when there are enough of
@@ -61,6 +66,11 @@ class FitRecord:
     @property
     def ok(self) -> bool:
         return self.reason is None
+
+    @property
+    def too_thin(self) -> bool:
+        """Fitted on too little data (:func:`analysis.fit.thin_data`): reported with the flag, never used for s."""
+        return "too_thin" in self.flags
 
     def threshold(self, p: float = 0.25) -> dict:
         return self.thresholds.get(p, {"value": _NAN, "status": "undefined", "ci68": (_NAN, _NAN),

@@ -1,13 +1,18 @@
 """The CSV tables of ``analyze``: rows from the fits, Table 3's layout, atomic CSV output.
 
 * :func:`threshold_rows` — one row per fitted group and response level
-  (ψ = 0.25, 0.5, 0.75): value, status, 68 % and 95 % bootstrap intervals and
-  the fractions of refits "below"/"above"/extrapolated;
+  (ψ = 0.25, 0.5, 0.75): value, status, 68 % and 95 % bootstrap intervals,
+  the fractions of refits "below"/"above"/extrapolated and ``too_thin``;
 * :func:`fit_rows` — one row per group: the reported family's α, β, γ, λ,
   log-likelihood, deviance and its bootstrap p-value, the AIC of every family
-  and the best, flags, or the reason there is no fit;
+  and the best, flags, ``too_thin``, or the reason there is no fit;
 * :func:`table3_rows` — ε̂ at 0.25 as the paper's Table 3: materials as rows,
-  scenes as columns (scaling object first) and AVG (the pooled fit).
+  scenes as columns (scaling object first) and AVG (the pooled fit), each
+  cell with its status and ``too_thin`` beside it.
+
+``too_thin`` (:func:`analysis.fit.thin_data`) is its own column, 1 or 0,
+so that a thin fit is seen without parsing the flags: it is reported all the
+same and kept out of s (docs/architecture.md, "Fits").
 
 Numbers are written with ``repr`` precision; NaN as empty; inf as ``inf``.
 """
@@ -70,7 +75,8 @@ def threshold_rows(records, levels=(0.25, 0.5, 0.75)) -> list[dict]:
             rows.append({**_key(r.group), "family": r.family, "p": p, "eps": t["value"], "status": t["status"],
                          "ci68_lo": t["ci68"][0], "ci68_hi": t["ci68"][1], "ci95_lo": t["ci95"][0],
                          "ci95_hi": t["ci95"][1], "frac_below": t["frac_below"], "frac_above": t["frac_above"],
-                         "frac_extrapolated": t["frac_extrapolated"], "n_boot": r.n_boot, "reason": r.reason})
+                         "frac_extrapolated": t["frac_extrapolated"], "n_boot": r.n_boot, "too_thin": r.too_thin,
+                         "reason": r.reason})
     return rows
 
 
@@ -81,7 +87,7 @@ def fit_rows(records, families) -> list[dict]:
         row = {**_key(g), "family": r.family, "alpha": r.alpha, "beta": r.beta, "gamma": r.gamma, "lambda": r.lam,
                "loglik": r.loglik, "deviance": r.deviance, "p_deviance": r.p_deviance,
                "eps25": r.threshold(0.25)["value"], "status25": r.threshold(0.25)["status"],
-               "best_family": r.best_family, "flags": " ".join(r.flags), "reason": r.reason,
+               "best_family": r.best_family, "flags": " ".join(r.flags), "too_thin": r.too_thin, "reason": r.reason,
                "n_levels": len(g.x), "n_trials": r.n_trials, "n_yes": r.n_yes, "n_missing": g.n_missing,
                "levels": [float(v) for v in g.x], "k": [int(v) for v in g.k], "n": [int(v) for v in g.n],
                "n_boot": r.n_boot, "n_not_converged": r.n_not_converged, "seconds": r.seconds}
@@ -111,10 +117,12 @@ def table3_rows(records, scaling_object="sphere") -> list[dict]:
             t = r.threshold(0.25) if r else {"value": float("nan"), "status": "undefined"}
             row[f"{o}/{i}"] = t["value"]
             row[f"{o}/{i} status"] = t["status"]
+            row[f"{o}/{i} too_thin"] = bool(r and r.too_thin)
         if m in avg:
             t = avg[m].threshold(0.25)
             row[f"{scaling_object} AVG"] = t["value"]
             row[f"{scaling_object} AVG status"] = t["status"]
+            row[f"{scaling_object} AVG too_thin"] = avg[m].too_thin
         rows.append(row)
     return rows
 

@@ -285,3 +285,31 @@ def test_extreme_data_are_fitted_finitely(k, family):
         assert not math.isnan(t.value)
     if k[0] == 11:
         assert "non_monotonic" in f.flags
+
+
+# ----------------------------------------------------------------------------- too little data
+
+
+def test_too_little_data_is_fitted_but_flagged_too_thin():
+    """The issue's case, fit([0, 9], [0, 1], [1, 1]), gave ε̂ = 0.63 with no flag; it is still fitted and
+    reported, now flagged ``too_thin``, and so is any fit on fewer than 3 levels or 6 trials."""
+    f = fit([0, 9], [0, 1], [1, 1])
+    assert f.ok and math.isfinite(f.threshold().value) and "too_thin" in f.flags
+    assert P.thin_data(f.x, f.n) == "2 level(s), need >= 3; 2 trial(s), need >= 6"
+    f = fit([0, 6, 12, 18], [0, 0, 1, 1], [1, 1, 1, 1])                         # 4 levels, 4 trials
+    assert f.ok and "too_thin" in f.flags and P.thin_data(f.x, f.n) == "4 trial(s), need >= 6"
+    f = fit([0, 9, 18], [0, 5, 11], [11, 11, 11])                               # 3 levels, 33 trials
+    assert f.ok and "too_thin" not in f.flags
+    assert "too_thin" in fit([9, 18], [2, 9], [11, 11]).flags                  # many trials, 2 levels
+
+
+def test_the_paper_designs_thinnest_fit_is_not_too_thin():
+    """One observer's answers to the paper's six levels (6 × 1 trial, no catch trial) is the per-observer
+    fit of the design: fitted, shown and not thin; missing levels and NaN trials do not count."""
+    x = np.array([3, 6, 9, 12, 15, 18], float)
+    f = fit(x, [0, 0, 1, 0, 1, 1], np.ones(6))
+    assert f.ok and "too_thin" not in f.flags and "no_zero_level" in f.flags
+    assert P.thin_data(x, np.ones(6)) is None
+    assert P.thin_data(np.r_[x[:2], np.nan], [3, 3, 3]) == "2 level(s), need >= 3"
+    assert P.thin_data(x, [0, 0, 0, 0, 3, 3]) == "2 level(s), need >= 3"
+    assert (P.MIN_LEVELS, P.MIN_TRIALS) == (3, 6)
