@@ -22,6 +22,7 @@ leaves the previous outputs as they were.  Files written into ``out_dir``:
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import logging
 from dataclasses import dataclass, field
@@ -39,6 +40,7 @@ from analysis import report as H
 from analysis import tables as T
 from analysis.compression import compression_summary
 from analysis.config import AnalysisConfig
+from analysis.fit import MIN_LEVELS, MIN_TRIALS, thin_data
 from analysis.fitting import fit_all
 from analysis.groups import build_groups
 from analysis.observers import observer_spread, observer_summary
@@ -131,11 +133,18 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
             continue
         if not r.ok:
             note(f"no fit for {r.group.label}: {r.reason}", logging.WARNING)
+        elif r.too_thin:
+            note(f"fit of {r.group.label} is too thin ({thin_data(r.group.x, r.group.n)}): reported with the flag, "
+                 f"not used for s; flagged: {' '.join(r.flags)}", logging.WARNING)
         elif r.flags:
             note(f"fit of {r.group.label} flagged: {' '.join(r.flags)}")
     n_obs_nofit = sum(1 for r in records if r.group.level.startswith("observer") and not r.ok)
     if n_obs_nofit:
         note(f"{n_obs_nofit} per-observer fit(s) without a fit (all 'no', all 'yes' or too few levels)")
+    n_obs_thin = sum(1 for r in records if r.group.level.startswith("observer") and r.ok and r.too_thin)
+    if n_obs_thin:
+        note(f"{n_obs_thin} per-observer fit(s) too thin (fewer than {MIN_LEVELS} levels or {MIN_TRIALS} trials): "
+             "in observer_fits.csv with the flag")
 
     sha = file_sha256(ds.manifest_path)
     try:
@@ -172,10 +181,8 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
                                                                 "used_for_s"])
         files["scaling.csv"] = T.to_csv(sec.rows)
     if sec.scaling is not None and saved_scaling is None:
-        files["scaling.json"] = dumps(Scaling(sec.scaling.s, sec.scaling.metric_units, sec.scaling.cap,
-                                              sec.scaling.metric, sec.scaling.criterion_p, sec.scaling.object,
-                                              {**sec.scaling.extra,
-                                               "created": datetime.datetime.now().isoformat(timespec="seconds")}))
+        files["scaling.json"] = dumps(dataclasses.replace(sec.scaling, extra={
+            **sec.scaling.extra, "created": datetime.datetime.now().isoformat(timespec="seconds")}))
     if sec.validation:
         files["validation.csv"] = T.to_csv(sec.validation)
     if comp:
@@ -259,33 +266,41 @@ def _report(res: Result, cfg, figs, main_recs) -> str:
         H.para("No file was skipped."),
         H.pre("\n".join(res.notes))]))
     t3 = T.table3_rows(main_recs, cfg.scaling_object)
-    cols = ["material"] + [c for c in (t3[0] if t3 else {}) if c != "material" and not c.endswith("status")]
+    cols = ["material"] + [c for c in (t3[0] if t3 else {}) if c != "material" and not c.endswith((" status",
+                                                                                                   " too_thin"))]
     t3f = [{c: _thr_cell(r, c) for c in cols} for r in t3]
     S.append(("Thresholds ε̂ at ψ = 0.25 (Table 3)", [
         H.para("b: below the tested range (γ ≥ 0.25, printed 0 as in the paper); e: extrapolated beyond the largest "
-               "tested ε; a: above (ψ never reaches 0.25); –: no fit."),
+               f"tested ε; a: above (ψ never reaches 0.25); –: no fit; t: too thin (fewer than {MIN_LEVELS} levels "
+               f"or {MIN_TRIALS} trials): shown, but not used for s."),
         H.table(t3f, cols)] + ([H.image(fig["thresholds.png"][1], fig["thresholds.png"][0])]
                               if "thresholds.png" in fig else [])))
     thr = [r for r in T.threshold_rows(main_recs) if r["level"] in ("scene", "material") or r["p"] == 0.25]
     S.append(("Thresholds with 68 % and 95 % bootstrap intervals", [H.table(thr, [
         "level", "material", "object", "illumination", "family", "p", "eps", "status", "ci68_lo", "ci68_hi",
-        "ci95_lo", "ci95_hi", "frac_below", "frac_extrapolated", "reason"])]))
+        "ci95_lo", "ci95_hi", "frac_below", "frac_extrapolated", "too_thin", "reason"])]))
     figs_curves = [H.image(png, cap) for name, (cap, png) in fig.items() if name.startswith("curves_")
                    or name == "pooled.png"]
     fams = tuple(cfg.families)
     S.append(("Psychometric functions", figs_curves + [H.table(T.fit_rows(main_recs, fams), [
         "level", "material", "object", "illumination", "family", "alpha", "beta", "gamma", "lambda", "deviance",
-        "p_deviance", "best_family"] + [f"aic_{f}" for f in fams] + ["n_trials", "flags", "reason"])]))
+        "p_deviance", "best_family"] + [f"aic_{f}" for f in fams] + ["n_trials", "too_thin", "flags", "reason"])]))
     if sec is not None and sec.rows:
         frag = [H.para(f"Scaling object {sec.object}; σ used as {'standard deviation √σ (L*)' if (sec.scaling and sec.scaling.metric_units == 'sd') else 'variance (L*²)'}; "
                        f"cap {cfg.cap}; leave out: {', '.join(cfg.leave_out) or 'none'}; "
                        f"validation samples: {', '.join(cfg.validation) or 'none'}. kA is interpolated in ε between "
                        "the manifest's k at the tested levels.")]
         if sec.scaling is not None:
-            frag.append(H.table([{"illumination": k, "s": v} for k, v in sec.scaling.s.items()]))
+            deg = sec.scaling.degenerate
+            if deg:
+                frag.append(H.para("Degenerate s (marked in scaling.json; `stimuli compress` refuses it unless "
+                                   "--accept-degenerate): " + "; ".join(f"{k}: {v}" for k, v in deg.items())))
+            frag.append(H.table([{"illumination": k, "s": v, "degenerate": deg.get(k, "")}
+                                 for k, v in sec.scaling.s.items()]))
         frag.append(H.table(sec.correlations, ["metric", "units", "samples", "R", "n", "best", "used_for_s"]))
         frag.append(H.table(sec.rows, ["material", "role", "illumination", "sigma3", "sigma3_sd", "s", "eps_hat",
-                                       "status", "ci95_lo", "ci95_hi", "eps_sigma", "conservative", "kA"]))
+                                       "status", "too_thin", "eps_hat_input", "ci95_lo", "ci95_hi", "eps_sigma",
+                                       "conservative", "kA"]))
         for name in ("scaling.png", "validation.png"):
             if name in fig:
                 frag.append(H.image(fig[name][1], fig[name][0]))
@@ -325,9 +340,10 @@ def _thr_cell(row, col):
     if st is None or col == "material":
         return v
     mark = {"below": " b", "extrapolated": " e", "above": " a", "undefined": " –"}.get(st, "")
+    thin = " t" if row.get(f"{col} too_thin") else ""
     if st in ("above", "undefined"):
-        return mark.strip()
-    return f"{H.fmt(v, 3)}{mark}"
+        return (mark + thin).strip()
+    return f"{H.fmt(v, 3)}{mark}{thin}"
 
 
 def _logtext(res: Result, cfg, paths) -> str:

@@ -14,7 +14,19 @@ Inputs (docs/architecture.md, "Scaling inputs"): thresholds come with the status
 :func:`experiment.psychometric.threshold`.  "below" enters as 0 and
 "extrapolated" as its value, as the paper did; "above" and "undefined" have
 no finite value and are left out (NaN).  ``drop_flagged=True`` leaves every
-threshold whose status is not "ok" out instead.
+threshold whose status is not "ok" out instead.  A threshold of a fit flagged
+``too_thin`` (:func:`analysis.fit.thin_data`) never enters, whatever the
+options: :func:`threshold_inputs` takes those fits as ``excluded``.
+(``no_zero_level`` alone never excludes a fit: every fit of the paper's
+design, which has no catch trials, carries it.)
+
+Degenerate s (:func:`degenerate_reason`): an s that rests on inputs that
+cannot carry it, namely every input "below" (so s = 0 and every εσ is 0), or
+one extrapolated beyond :data:`EXTRAPOLATION_LIMIT` = 2 × the largest ε its
+fit tested (one ε̂ of 358 at a largest tested ε of 9 made s(grace) = 4.43).
+It is still fitted and written, marked ``degenerate`` in ``scaling.json``
+(:mod:`stimuli.scaling_file`), which ``stimuli compress`` refuses unless told
+to accept it.
 
 Averaging over illuminations: Table 3's AVG column is *not* the mean of its
 point/grace/grass columns (corduroy: 6.0, 9.8, 9.0 → 7.6, their mean is 8.3),
@@ -37,13 +49,15 @@ import numpy as np
 from stimuli.scaling_file import DEFAULT_CAP, eps_sigma
 
 SIGMAS = ("sigma1", "sigma2", "sigma3")
+#: An extrapolated input beyond this multiple of its fit's largest tested ε makes s degenerate.
+EXTRAPOLATION_LIMIT = 2.0
 
 
 # ----------------------------------------------------------------------------- inputs
 
 
-def threshold_inputs(values, statuses=None, drop_flagged: bool = False) -> np.ndarray:
-    """Thresholds as numbers for R and s: below → 0, above/undefined → NaN.
+def threshold_inputs(values, statuses=None, drop_flagged: bool = False, excluded=None) -> np.ndarray:
+    """Thresholds as numbers for R and s: below → 0, above/undefined/excluded → NaN.
 
     Parameters
     ----------
@@ -54,28 +68,39 @@ def threshold_inputs(values, statuses=None, drop_flagged: bool = False) -> np.nd
         without them values are taken as they are (inf → NaN).
     drop_flagged : bool
         Leave out (NaN) every value whose status is not "ok".
+    excluded : array_like of bool, optional
+        Values that never enter (NaN) whatever their status: the fits flagged
+        ``too_thin`` (module docstring).
     """
     v = np.array(values, float)
+    if excluded is not None:
+        ex = np.asarray(excluded, bool)
+        if ex.shape != v.shape:
+            raise ValueError(f"values {v.shape} and excluded {ex.shape} differ in shape")
     if statuses is None:
-        return np.where(np.isfinite(v), v, np.nan)
-    st = np.asarray(statuses, dtype=object)
-    if st.shape != v.shape:
-        raise ValueError(f"values {v.shape} and statuses {st.shape} differ in shape")
-    v = np.where(st == "below", 0.0, v)
-    v = np.where((st == "above") | (st == "undefined") | ~np.isfinite(v), np.nan, v)
-    if drop_flagged:
-        v = np.where(st == "ok", v, np.nan)
+        v = np.where(np.isfinite(v), v, np.nan)
+    else:
+        st = np.asarray(statuses, dtype=object)
+        if st.shape != v.shape:
+            raise ValueError(f"values {v.shape} and statuses {st.shape} differ in shape")
+        v = np.where(st == "below", 0.0, v)
+        v = np.where((st == "above") | (st == "undefined") | ~np.isfinite(v), np.nan, v)
+        if drop_flagged:
+            v = np.where(st == "ok", v, np.nan)
+    if excluded is not None:
+        v = np.where(ex, np.nan, v)
     return v
 
 
-def mean_over_illuminations(values, statuses=None, drop_flagged: bool = False) -> np.ndarray:
+def mean_over_illuminations(values, statuses=None, drop_flagged: bool = False, excluded=None) -> np.ndarray:
     """Row means of an (S, I) table of thresholds (samples × illuminations).
 
-    A row with an unknown entry ("above", "undefined") has no mean (NaN),
-    since leaving it out would bias the mean low; with ``drop_flagged`` the
-    flagged entries are left out and the rest averaged.
+    A row with an unknown entry ("above", "undefined", ``excluded``) has no
+    mean (NaN), since leaving it out would bias the mean low; with
+    ``drop_flagged`` the flagged and excluded entries are left out and the
+    rest averaged.
     """
-    v = threshold_inputs(values, statuses, drop_flagged)
+    v = threshold_inputs(values, statuses, drop_flagged, excluded)
     if v.ndim != 2:
         raise ValueError("expected a (samples, illuminations) table")
     if drop_flagged:
@@ -216,6 +241,44 @@ def predict_threshold(sigma3, s, cap: float | None = DEFAULT_CAP):
     return eps_sigma(sv, s3, cap)
 
 
+def degenerate_reason(inputs, statuses=None, x_max=None, names: Sequence[str] | None = None) -> str:
+    """Why an s fitted to these inputs is degenerate (module docstring), or "" if it is not.
+
+    Parameters
+    ----------
+    inputs : (S,) array
+        The ε̂ that entered s (:func:`threshold_inputs`; NaN: did not enter).
+    statuses : (S,) of str, optional
+        Their statuses; without them nothing is "below" or extrapolated.
+    x_max : (S,) array, optional
+        The largest ε each input's fit tested (NaN: unknown, no extrapolation test).
+    names : (S,) sample names, for the message.
+
+    Returns
+    -------
+    str
+        "" when s is sound or there is no s (no input entered: s is null, not
+        degenerate); else every reason, "; "-joined.
+    """
+    v = np.asarray(inputs, float)
+    used = np.isfinite(v)
+    if not used.any() or statuses is None:
+        return ""
+    st = np.asarray(statuses, dtype=object)
+    names = list(names) if names is not None else [f"sample {j}" for j in range(len(v))]
+    reasons = []
+    if np.all(st[used] == "below"):
+        reasons.append(f"every input ({int(used.sum())}) is 'below' and enters as 0, so s = 0")
+    if x_max is not None:
+        xm = np.asarray(x_max, float)
+        with np.errstate(invalid="ignore"):
+            far = used & (st == "extrapolated") & (v > EXTRAPOLATION_LIMIT * xm)
+        for j in np.flatnonzero(far):
+            reasons.append(f"{names[j]}: eps_hat {v[j]:.3g} extrapolated beyond {EXTRAPOLATION_LIMIT:g} x the "
+                           f"largest tested eps ({xm[j]:g})")
+    return "; ".join(reasons)
+
+
 # ----------------------------------------------------------------------------- validation (Figure 11)
 
 
@@ -300,11 +363,14 @@ class ScalingSummary:
     eps_sigma_mean: np.ndarray     # (S,) the yellow bars of Figure 9: mean over illuminations
     cap: float | None
     conservative: np.ndarray       # (S, I) εσ ≤ ε̂ under that illumination
+    inputs: np.ndarray = None      # (S, I) the ε̂ that entered s (NaN: left out, too thin, unknown)
+    degenerate: tuple = ()         # (I,) why that s is degenerate, "" where it is not (degenerate_reason)
 
 
 def scaling_summary(names: Sequence[str], sigmas, eps, statuses=None, illuminations: Sequence[str] | None = None,
                     eps_avg=None, eps_avg_statuses=None, leave_out: Sequence[str] = (),
-                    drop_flagged: bool = False, cap: float | None = DEFAULT_CAP) -> ScalingSummary:
+                    drop_flagged: bool = False, cap: float | None = DEFAULT_CAP, too_thin=None,
+                    eps_avg_too_thin=None, x_max=None) -> ScalingSummary:
     """Correlations, scaling and εσ of Section 7 in one call.
 
     Parameters
@@ -319,16 +385,20 @@ def scaling_summary(names: Sequence[str], sigmas, eps, statuses=None, illuminati
     leave_out : names left out of R and s (they still get an εσ).
     drop_flagged : leave out thresholds whose status is not "ok".
     cap : the εσ cap (:data:`stimuli.scaling_file.DEFAULT_CAP`, 6.0).
+    too_thin, eps_avg_too_thin : (S, I) and (S,) bool, optional
+        Thresholds of fits flagged ``too_thin``: never entering R or s.
+    x_max : (S, I), optional
+        The largest tested ε of each fit, for :func:`degenerate_reason`.
     """
     names = tuple(names)
-    e = threshold_inputs(eps, statuses, drop_flagged)
+    e = threshold_inputs(eps, statuses, drop_flagged, too_thin)
     if e.ndim != 2 or e.shape[0] != len(names):
         raise ValueError("eps must be (samples, illuminations)")
     illum = tuple(illuminations) if illuminations is not None else tuple(f"illum{j}" for j in range(e.shape[1]))
     if eps_avg is None:
-        avg = mean_over_illuminations(eps, statuses, drop_flagged)
+        avg = mean_over_illuminations(eps, statuses, drop_flagged, too_thin)
     else:
-        avg = threshold_inputs(eps_avg, eps_avg_statuses, drop_flagged)
+        avg = threshold_inputs(eps_avg, eps_avg_statuses, drop_flagged, eps_avg_too_thin)
     if isinstance(sigmas, Mapping):
         s3 = np.asarray(sigmas["sigma3"], float)
     else:
@@ -338,9 +408,16 @@ def scaling_summary(names: Sequence[str], sigmas, eps, statuses=None, illuminati
     es = predict_threshold(s3, s, cap)
     with np.errstate(invalid="ignore"):
         cons = es <= np.where(np.isnan(e), np.nan, e)
-    return ScalingSummary(names, illum, avg, corr, np.asarray(s), es, es.mean(axis=1), cap, cons)
+    # what fit_scaling used: kept samples with a finite σ3 and a finite input
+    entered = np.where((_keep(len(s3), names, leave_out) & np.isfinite(s3))[:, None], e, np.nan)
+    st = None if statuses is None else np.asarray(statuses, dtype=object)
+    xm = None if x_max is None else np.asarray(x_max, float)
+    degenerate = tuple(degenerate_reason(entered[:, j], None if st is None else st[:, j],
+                                         None if xm is None else xm[:, j], names) for j in range(e.shape[1]))
+    return ScalingSummary(names, illum, avg, corr, np.asarray(s), es, es.mean(axis=1), cap, cons, entered,
+                          degenerate)
 
 
-__all__ = ["SIGMAS", "threshold_inputs", "mean_over_illuminations", "pearson", "Correlations",
+__all__ = ["SIGMAS", "EXTRAPOLATION_LIMIT", "degenerate_reason", "threshold_inputs", "mean_over_illuminations", "pearson", "Correlations",
            "correlations", "fit_scaling", "predict_threshold", "Validation", "validate", "ScalingSummary",
            "scaling_summary"]

@@ -12,9 +12,15 @@ Inputs (docs/architecture.md, "Scaling inputs"):
   ``material``), or the mean over illuminations when there is no pooled fit;
 * s per illumination from that illumination's ε̂ (Σσ3·s = Ê, least squares,
   :func:`analysis.scaling.fit_scaling`); "below" enters as 0 and extrapolated
-  values as they are, ``drop_flagged`` leaves both out; ``leave_out``
-  materials are left out of R and s, ``validation`` materials too, and are
-  validated against the fitted s (Figure 11);
+  values as they are, ``drop_flagged`` leaves both out; a fit flagged
+  ``too_thin`` or without a fit never enters R or s (it is still in the rows,
+  marked); ``leave_out`` materials are left out of R and s, ``validation``
+  materials too, and are validated against the fitted s (Figure 11);
+* an s that rests on degenerate inputs (every input "below", or one
+  extrapolated beyond twice its fit's largest tested ε;
+  :func:`analysis.scaling.degenerate_reason`) is kept, said in the notes and
+  marked ``degenerate`` in the scaling; the scaling records per sample and
+  illumination the ε̂ that entered s (``eps_used``) and the fit's ``flags``;
 * εσ = min(s·σ3, cap) per illumination (:func:`stimuli.scaling_file.eps_sigma`,
   the one εσ that ``stimuli`` uses too) and its mean (Figure 9's yellow
   bars); kA, the images preserved at that mean εσ, is interpolated linearly
@@ -98,6 +104,11 @@ def _thr(rec):
     return t["value"], t["status"], t["ci95"]
 
 
+def _x_max(rec) -> float:
+    """The largest ε the record's fit tested (NaN without levels)."""
+    return float(np.max(rec.group.x)) if len(rec.group.x) else float("nan")
+
+
 def run(records, manifest, cfg: AnalysisConfig, saved: Scaling | None = None, manifest_sha256: str = "",
         app_version: str = "") -> Section7:
     """R, s, εσ, kA (Section 7) and the validation (Section 8); see the module docstring."""
@@ -127,21 +138,30 @@ def run(records, manifest, cfg: AnalysisConfig, saved: Scaling | None = None, ma
     eps = np.full((len(mats), len(illums)), np.nan)
     st = np.full(eps.shape, "undefined", dtype=object)
     ci = np.full(eps.shape + (2,), np.nan)
+    thin = np.zeros(eps.shape, bool)                    # fits flagged too_thin: never in R or s
+    x_max = np.full(eps.shape, np.nan)
+    flags = {}                                          # (a, b) -> the fit's flags
     for a, m in enumerate(mats):
         for b, ill in enumerate(illums):
             if (m, ill) in cond:
-                v, s_, c = _thr(cond[(m, ill)])
+                rec = cond[(m, ill)]
+                v, s_, c = _thr(rec)
                 eps[a, b], st[a, b], ci[a, b] = v, s_, c
+                thin[a, b], x_max[a, b], flags[a, b] = rec.too_thin, _x_max(rec), list(rec.flags)
+                if rec.ok and rec.too_thin:
+                    sec.notes.append(f"{rec.group.label}: too thin, its eps_hat is left out of R and s")
     if all(m in avg for m in mats):
         av = [_thr(avg[m]) for m in mats]
         eps_avg = np.array([v for v, _, _ in av], float)
         st_avg = np.array([s_ for _, s_, _ in av], dtype=object)
         ci_avg = np.array([c for _, _, c in av], float)
+        thin_avg = np.array([avg[m].too_thin for m in mats], bool)
         avg_kind = "pooled fit"
     else:
-        eps_avg = S.mean_over_illuminations(eps, st, cfg.drop_flagged)
+        eps_avg = S.mean_over_illuminations(eps, st, cfg.drop_flagged, thin)
         st_avg = np.where(np.isfinite(eps_avg), "ok", "undefined").astype(object)
         ci_avg = np.full((len(mats), 2), np.nan)
+        thin_avg = np.zeros(len(mats), bool)            # the mean already left the thin cells out
         avg_kind = "mean over illuminations"
     sig3 = np.array([sig[m][2] for m in mats], float)
     sig_all = np.array([sig[m] for m in mats], float)
@@ -154,11 +174,16 @@ def run(records, manifest, cfg: AnalysisConfig, saved: Scaling | None = None, ma
             sec.notes.append("no material left to fit the scaling")
             return sec
         summ = S.scaling_summary(names, sigma_metric(sig_all[fit_idx], units), eps[fit_idx], st[fit_idx], illums,
-                                 eps_avg[fit_idx], st_avg[fit_idx], tuple(cfg.leave_out), cfg.drop_flagged, cfg.cap)
+                                 eps_avg[fit_idx], st_avg[fit_idx], tuple(cfg.leave_out), cfg.drop_flagged, cfg.cap,
+                                 too_thin=thin[fit_idx], eps_avg_too_thin=thin_avg[fit_idx], x_max=x_max[fit_idx])
         sec.summary = summ
         s_vec = {ill: float(v) for ill, v in zip(illums, summ.s)}
+        degenerate = {ill: why for ill, why in zip(illums, summ.degenerate) if why}
+        for ill, why in degenerate.items():
+            sec.notes.append(f"s({ill}) = {s_vec[ill]:.3g} is degenerate: {why}; marked so in scaling.json, "
+                             "which `stimuli compress` refuses without --accept-degenerate")
         # correlations: both units, all samples and (if any) without leave_out
-        e_in = S.threshold_inputs(eps_avg[fit_idx], st_avg[fit_idx], cfg.drop_flagged)
+        e_in = S.threshold_inputs(eps_avg[fit_idx], st_avg[fit_idx], cfg.drop_flagged, thin_avg[fit_idx])
         sets = [("all", ())] + ([("without " + ", ".join(cfg.leave_out), tuple(cfg.leave_out))] if cfg.leave_out else [])
         for label, lo in sets:
             for u in ("sd", "variance"):
@@ -167,24 +192,29 @@ def run(records, manifest, cfg: AnalysisConfig, saved: Scaling | None = None, ma
                     sec.correlations.append({"metric": k_, "units": u, "samples": label, "R": r_,
                                              "n": len(c.used), "best": k_ == c.best, "used_for_s": u == units})
         samples = []
-        for a in fit_idx:
+        for j, a in enumerate(fit_idx):
             m = mats[a]
             samples.append({"material": m, "sigma3": float(sig3[a]),
                             "eps_hat": {ill: _finite(eps[a, b]) for b, ill in enumerate(illums)},
                             "status": {ill: st[a, b] for b, ill in enumerate(illums)},
+                            "eps_used": {ill: _finite(summ.inputs[j, b]) for b, ill in enumerate(illums)},
+                            "flags": {ill: flags.get((a, b), []) for b, ill in enumerate(illums)},
                             "left_out": m in cfg.leave_out})
         corr = {k_: _finite(v) for k_, v in summ.correlations.R.items()}
         sec.scaling = Scaling(s_vec, units, cfg.cap, "sigma3", 0.25, obj,
                               {"family": cfg.family, "leave_out": list(cfg.leave_out),
                                "drop_flagged": cfg.drop_flagged, "average": avg_kind, "samples": samples,
                                "correlations": corr, "manifest_sha256": manifest_sha256,
-                               "app_version": app_version})
+                               "app_version": app_version}, degenerate=degenerate)
     else:
         sec.scaling = saved
         s_vec = dict(saved.s)
         lost = [ill for ill in illums if ill not in s_vec]
         if lost:
             sec.notes.append(f"the saved scaling has no s for illumination(s) {', '.join(lost)}: not validated")
+        for ill, why in saved.degenerate.items():
+            sec.notes.append(f"the saved scaling's s({ill}) is marked degenerate ({why}): its validation says "
+                             "little")
 
     # per material × illumination rows (Figure 9 / 11) and kA
     cap = cfg.cap if saved is None else saved.cap
@@ -200,10 +230,10 @@ def run(records, manifest, cfg: AnalysisConfig, saved: Scaling | None = None, ma
             es = float(S.predict_threshold(metric, s_, cap)) if math.isfinite(s_) else float("nan")
             es_all.append(es)
             sec.rows.append(_row(m, roles[m], ill, sig3[a], metric, s_, eps[a, b], st[a, b], ci[a, b], es,
-                                 float("nan")))
+                                 float("nan"), thin[a, b]))
         es_mean = float(np.mean(es_all)) if all(math.isfinite(x) for x in es_all) else float("nan")
         sec.rows.append(_row(m, roles[m], "average", sig3[a], metric, float("nan"), eps_avg[a], st_avg[a],
-                             ci_avg[a], es_mean, k_at(es_mean, manifest, m)))
+                             ci_avg[a], es_mean, k_at(es_mean, manifest, m), thin_avg[a]))
     for r in sec.rows:
         if r["role"] != "validation" or r["illumination"] == "average" or not math.isfinite(r["s"]):
             continue
@@ -221,13 +251,13 @@ def _finite(v):
     return v if math.isfinite(v) else None
 
 
-def _row(m, role, ill, s3, metric, s_, e, st, ci, es, ka):
-    e_in = float(S.threshold_inputs([e], [st])[0])
+def _row(m, role, ill, s3, metric, s_, e, st, ci, es, ka, too_thin=False):
+    e_in = float(S.threshold_inputs([e], [st], excluded=[too_thin])[0])
     cons = (es <= e_in) if (math.isfinite(es) and math.isfinite(e_in)) else (True if st == "above" and math.isfinite(es) else None)
     return {"material": m, "role": role, "illumination": ill, "sigma3": float(s3), "sigma3_sd": math.sqrt(s3),
             "metric": metric, "s": float(s_), "eps_hat": float(e), "status": st, "eps_hat_input": e_in,
             "ci95_lo": float(ci[0]), "ci95_hi": float(ci[1]), "eps_sigma": float(es), "conservative": cons,
-            "kA": ka}
+            "kA": ka, "too_thin": bool(too_thin)}
 
 
 __all__ = ["Section7", "ScalingInputError", "material_sigmas", "k_table", "k_at", "run"]

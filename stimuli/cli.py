@@ -49,7 +49,8 @@ def _compression_inputs(args):
     from stimuli.compression import pipeline as compression    # lazy: scipy.linalg, for these two only
     cfg = config_from(args)
     names, eta = compression.materials_and_eta(cfg, args.materials, args.eta)
-    return cfg, names, eta, compression.threshold_of(cfg, args.eps, args.scaling, args.illumination)
+    return cfg, names, eta, compression.threshold_of(cfg, args.eps, args.scaling, args.illumination,
+                                                     args.accept_degenerate)
 
 
 def cmd_compress(args) -> int:
@@ -95,6 +96,8 @@ def add_compression_arguments(p: argparse.ArgumentParser, render: bool = True) -
                    help="the analysis' scaling.json: each material at εσ = s·σ3 (capped)")
     p.add_argument("--illumination", default=None, metavar="NAME",
                    help="which s of the scaling file (default: the mean over its illuminations)")
+    p.add_argument("--accept-degenerate", action="store_true",
+                   help="use an s that analyze marked degenerate in the scaling file (refused otherwise)")
     p.add_argument("--eta", type=float, default=None, help="view-distance limit η (default: [quantize] eta)")
     if render:
         p.add_argument("--scene", default=None, metavar="OBJ/ILL",

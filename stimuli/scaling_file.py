@@ -15,21 +15,24 @@ with :func:`load_scaling`, and the analysis' Section 7 computes its εσ with
 :func:`eps_sigma` and :func:`sigma_metric` (docs/architecture.md,
 Conventions).  It lives in ``stimuli``, the lowest layer that reads it.
 
-Format (JSON object, version 1; keys in this order, one-space indent)::
+Format (JSON object, version 2; keys in this order, one-space indent)::
 
     {
       "format": "btf-reduction-scaling",
-      "version": 1,
+      "version": 2,
       "criterion_p": 0.25,            # ε̂ is the ε that 25 % of observers detect (Section 7)
       "metric": "sigma3",             # which BTF variance of Section 4 is scaled
       "metric_units": "sd",           # "sd": s multiplies √σ3 (L*); "variance": s multiplies σ3 (L*²)
       "cap": 6.0,                     # εσ = min(s·σ, cap); null = uncapped; absent = DEFAULT_CAP
       "object": "sphere",             # the scene object whose thresholds were scaled
       "s": {"point": 0.48, "grace": 0.68, "grassplain": 0.77},   # least-squares s per illumination
+      "degenerate": {"grace": "every input (8) is 'below' ..."},  # the s that rest on degenerate inputs, and why
       "family": "weibull",            # from here on: carried along as ``Scaling.extra``, not checked
       "leave_out": [], "drop_flagged": false,
       "samples": [{"material": "alu", "sigma3": 73.9, "eps_hat": {"point": 5.5, ...},
-                   "status": {"point": "ok", ...}}, ...],     # what s was fitted to (σ3 as variance, L*²)
+                   "status": {"point": "ok", ...},
+                   "eps_used": {"point": 5.5, ...},           # what entered s (null: did not enter)
+                   "flags": {"point": ["no_zero_level"], ...}}, ...],   # the fit's flags (σ3 as variance, L*²)
       "correlations": {"sigma1": 0.48, "sigma2": 0.67, "sigma3": 0.76},
       "manifest_sha256": "…", "created": "2008-…", "app_version": "0.1.0"
     }
@@ -45,6 +48,15 @@ Reading rules (the same for every reader, since there is one):
   non-numeric s is refused: a negative εσ is no threshold, and guessing
   what was meant would reduce a BTF at a wrong ε.
 * A file whose every s is ``null`` is refused: it has no usable scaling.
+* ``degenerate`` (version 2) maps an illumination of ``s`` to the reason
+  its s rests on degenerate inputs (``analyze``: every input "below", or one
+  extrapolated beyond twice its largest tested ε; :mod:`analysis.scaling`);
+  an s not named is sound.  Required in version 2.  A version 1 file (written
+  before the marks) still loads, with no s marked, and its samples lack
+  ``eps_used`` and ``flags``; it is written back as version 2.
+* A use of a degenerate s is refused (:meth:`Scaling.check_not_degenerate`)
+  unless the user accepts it explicitly (``stimuli compress
+  --accept-degenerate``).
 
 Every refusal is a :class:`ScalingFileError` whose message names the file
 and the key.
@@ -69,9 +81,12 @@ from stimuli.errors import UserError
 from stimuli.files import atomic_write_text
 
 FORMAT = "btf-reduction-scaling"
-VERSION = 1
+#: The version written; 2 added ``degenerate`` and the samples' ``eps_used`` and ``flags``.
+VERSION = 2
+#: Every version that loads (version 1: no s marked degenerate).
+READABLE_VERSIONS = (1, 2)
 #: The header keys of the file, in the order they are written; any other key is ``Scaling.extra``.
-KEYS = ("format", "version", "criterion_p", "metric", "metric_units", "cap", "object", "s")
+KEYS = ("format", "version", "criterion_p", "metric", "metric_units", "cap", "object", "s", "degenerate")
 #: The paper's cap on εσ (Section 7: 6.0 L* "to preserve correct shadowing effects"); also the
 #: value of a file without a ``cap`` key.
 DEFAULT_CAP = 6.0
@@ -141,7 +156,9 @@ class Scaling:
 
     ``s`` maps illumination → s, NaN where the analysis had no fit; ``extra``
     holds the file's other keys in their order; ``path`` is the file it was
-    read from ("" for a scaling not read from a file), used in messages.
+    read from ("" for a scaling not read from a file), used in messages;
+    ``degenerate`` maps an illumination whose s rests on degenerate inputs to
+    the reason (module docstring).
     """
 
     s: dict
@@ -152,6 +169,7 @@ class Scaling:
     object: str = "sphere"
     extra: dict = field(default_factory=dict, compare=False)
     path: str = field(default="", compare=False)
+    degenerate: dict = field(default_factory=dict)
 
     @property
     def _where(self) -> str:
@@ -177,6 +195,27 @@ class Scaling:
                                    f"(the file has {', '.join(sorted(self.s))})")
         return self.s[illumination]
 
+    def used(self, illumination: str | None = None) -> list[str]:
+        """The illuminations whose s a prediction uses: ``illumination``, or every one with a finite s (the mean)."""
+        if illumination is not None:
+            self._s(illumination)
+            return [illumination]
+        return [k for k, v in self.s.items() if math.isfinite(v)]
+
+    def check_not_degenerate(self, illumination: str | None = None, hint: str = "") -> None:
+        """Refuse a prediction that would use a degenerate s (module docstring).
+
+        Raises
+        ------
+        ScalingFileError
+            Naming the file, each ``s.NAME`` used that is marked degenerate and why, then ``hint``
+            (how the caller's user accepts it anyway).
+        """
+        bad = [k for k in self.used(illumination) if k in self.degenerate]
+        if bad:
+            why = "; ".join(f"s.{k}: {self.degenerate[k]}" for k in bad)
+            raise ScalingFileError(f"{self._where}: degenerate scaling ({why})" + (f"; {hint}" if hint else ""))
+
     def eps_sigma(self, sigma3_variance: float, illumination: str | None = None) -> float:
         """εσ of a BTF with variance σ3 (L*²) under ``illumination``, or the mean over the file's.
 
@@ -198,14 +237,17 @@ class Scaling:
         m = self.metric_value(sigma3_variance)
         cap = "uncapped" if self.cap is None else f"cap {self.cap:g}"
         which = illumination if illumination is not None else "mean of " + "/".join(sorted(self.s))
+        bad = [k for k in self.used(illumination) if k in self.degenerate]
+        accepted = f", degenerate s({'/'.join(bad)}) accepted" if bad else ""
         return (f"{Path(self.path).name}: s({which}) x {unit} {m:.3g} -> "
-                f"{self.eps_sigma(sigma3_variance, illumination):.3g} ({cap})")
+                f"{self.eps_sigma(sigma3_variance, illumination):.3g} ({cap}{accepted})")
 
     def to_dict(self) -> dict:
         """The file's JSON object: :data:`KEYS` in order (null for a NaN s), then ``extra``."""
         d = {"format": FORMAT, "version": VERSION, "criterion_p": self.criterion_p, "metric": self.metric,
              "metric_units": self.metric_units, "cap": self.cap, "object": self.object,
-             "s": {k: (v if math.isfinite(v) else None) for k, v in self.s.items()}}
+             "s": {k: (v if math.isfinite(v) else None) for k, v in self.s.items()},
+             "degenerate": {k: self.degenerate[k] for k in self.s if k in self.degenerate}}
         d.update(self.extra)
         return d
 
@@ -259,8 +301,10 @@ def load_scaling(path) -> Scaling:
         raise ScalingFileError(f"{path}: expected a JSON object")
     if d.get("format") != FORMAT:
         raise ScalingFileError(f"{path}: format: expected {FORMAT!r}, got {d.get('format')!r}")
-    if d.get("version") != VERSION:
-        raise ScalingFileError(f"{path}: version: expected {VERSION}, got {d.get('version')!r}")
+    version = d.get("version")
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
+        raise ScalingFileError(f"{path}: version: expected one of {', '.join(map(str, READABLE_VERSIONS))}, "
+                               f"got {version!r}")
     units = d.get("metric_units")
     if units not in SIGMA_UNITS:
         raise ScalingFileError(f"{path}: metric_units: expected 'sd' or 'variance', got {units!r}")
@@ -286,9 +330,20 @@ def load_scaling(path) -> Scaling:
     for key, default in (("metric", "sigma3"), ("object", "sphere")):
         if not isinstance(d.get(key, default), str):
             raise ScalingFileError(f"{path}: {key}: expected a string, got {d[key]!r}")
+    if version >= 2 and "degenerate" not in d:
+        raise ScalingFileError(f"{path}: degenerate: missing (version {version} files name their degenerate s, "
+                               "{} for none)")
+    deg = d.get("degenerate", {})
+    if not isinstance(deg, dict):
+        raise ScalingFileError(f"{path}: degenerate: expected an object of illumination -> reason, got {deg!r}")
+    for k, v in deg.items():
+        if k not in ss:
+            raise ScalingFileError(f"{path}: degenerate.{k}: not an illumination of s ({', '.join(ss)})")
+        if not (isinstance(v, str) and v.strip()):
+            raise ScalingFileError(f"{path}: degenerate.{k}: expected the reason as a non-empty string, got {v!r}")
     return Scaling(ss, units, None if cap is None else float(cap), d.get("metric", "sigma3"), float(p),
-                   d.get("object", "sphere"), {k: v for k, v in d.items() if k not in KEYS}, str(path))
+                   d.get("object", "sphere"), {k: v for k, v in d.items() if k not in KEYS}, str(path), dict(deg))
 
 
-__all__ = ["FORMAT", "VERSION", "KEYS", "DEFAULT_CAP", "SIGMA_UNITS", "ScalingFileError", "sigma_metric",
+__all__ = ["FORMAT", "VERSION", "READABLE_VERSIONS", "KEYS", "DEFAULT_CAP", "SIGMA_UNITS", "ScalingFileError", "sigma_metric",
            "eps_sigma", "Scaling", "dumps", "save_scaling", "load_scaling"]

@@ -1,7 +1,7 @@
 """The stages of ``stimuli compress`` and ``stimuli sampling``: the applications of Section 9
 (Filip et al. 2008).  The commands' arguments are in :mod:`stimuli.cli`.
 
-``stimuli compress MATERIAL... --eps E | --scaling FILE [--illumination NAME] [--scene OBJ/ILL]``
+``stimuli compress MATERIAL... --eps E | --scaling FILE [--illumination NAME] [--accept-degenerate] [--scene OBJ/ILL]``
 
 Per material: the substitution index at ε (given, or εσ = s·σ3 from the
 analysis' scaling file, capped), then LPCA (local PCA of Müller et al. 2003 on
@@ -82,9 +82,15 @@ class Threshold:
         return self.scaling.eps_sigma(sigma3, self.illumination), self.scaling.describe(sigma3, self.illumination)
 
 
-def threshold_of(cfg, eps: float | None = None, scaling=None, illumination: str | None = None) -> Threshold:
+def threshold_of(cfg, eps: float | None = None, scaling=None, illumination: str | None = None,
+                 accept_degenerate: bool = False) -> Threshold:
     """The ε rule: ``--eps``, else ``--scaling`` (with ``--illumination``), else the config's
     ``[compress]`` scaling or ε; user errors raise before any work.
+
+    An s that ``analyze`` marked degenerate (every input "below", or one extrapolated far beyond
+    the tested range; :mod:`stimuli.scaling_file`) is refused when the prediction would use it,
+    the one s of ``illumination`` or any s of the mean, unless ``accept_degenerate``; then
+    it is used, logged as a warning and named in each material's ``eps_source``.
 
     Parameters
     ----------
@@ -96,6 +102,8 @@ def threshold_of(cfg, eps: float | None = None, scaling=None, illumination: str 
         A scaling file of ``analyze`` (as given: relative to the working folder).
     illumination : str, optional
         Whose s of the scaling file; only with a scaling.
+    accept_degenerate : bool
+        Use a degenerate s all the same (``--accept-degenerate``).
     """
     if eps is not None and not (math.isfinite(eps) and eps >= 0):
         raise CompressError(f"--eps {eps:g}: expected a finite threshold >= 0 (L* units)")
@@ -110,6 +118,12 @@ def threshold_of(cfg, eps: float | None = None, scaling=None, illumination: str 
     sc = load_scaling(path if scaling is not None else cfg.resolve(path))
     if illum is not None:
         sc.s_for(illum)              # fails now, naming the file and s.NAME
+    if not accept_degenerate:
+        sc.check_not_degenerate(illum, hint="rerun analyze with more data, choose another --illumination, or "
+                                            "pass --accept-degenerate to use it anyway")
+    elif any(k in sc.degenerate for k in sc.used(illum)):
+        log.warning(f"{sc.path}: degenerate s accepted (--accept-degenerate): "
+                    + "; ".join(f"s.{k}: {sc.degenerate[k]}" for k in sc.used(illum) if k in sc.degenerate))
     return Threshold(scaling=sc, illumination=illum)
 
 

@@ -378,3 +378,117 @@ def test_pilot_calls_experiment_simulate_when_a_manifest_exists(tmp_path, capsys
                        "--n-boot", "10"]) == 0
     out = capsys.readouterr().out
     assert "experiment simulate --model weibull on" in out and (tmp_path / "out" / "pilot" / "analysis" / "report.html").exists()
+
+
+def _thin_condition(files, material, obj, illumination, keep=("S001", (("catch", "no"), ("eps18", "yes")))):
+    """Leave one condition two trials: one observer's catch trial ("no") and ε = 18 ("yes"), the data of
+    ``fit([0, 18], [0, 1], [1, 1])``; every other trial of the condition is removed from the files."""
+    import csv
+    who, answers = keep
+    for f in files:
+        with open(f, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        cols = list(rows[0])
+        out = []
+        for r in rows:
+            if (r["material"], r["object"], r["illumination"]) == (material, obj, illumination):
+                tag = r["stimulus_id"].rsplit("-", 1)[1]
+                if r["participant"] != who or tag not in dict(answers):
+                    continue
+                r.update(response=dict(answers)[tag], timed_out="0", rt=r["rt"] or "1.0")
+            out.append(r)
+        with open(f, "w", newline="") as fh:
+            w = csv.DictWriter(fh, cols, lineterminator="\n")
+            w.writeheader()
+            w.writerows(out)
+
+
+def test_a_too_thin_fit_is_reported_with_its_flag_and_kept_out_of_s(tmp_path):
+    """Item 11/12: a condition left with two trials is fitted and shown (fits, thresholds, Table 3, report,
+    log) as too thin, and its ε̂ never enters s; scaling.json records per sample the ε̂ used and the flags."""
+    m, files = make_study(tmp_path, scenes=(("sphere", "point"), ("sphere", "grace")), observers=4)
+    _thin_condition(files, "wool", "sphere", "grace")
+    res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=30, observer_fits="none"), figures=False)
+    rec = res.record("condition", "wool", "sphere", "grace")
+    assert rec.ok and rec.too_thin and int(rec.group.n.sum()) == 2          # fitted, and flagged
+    out = tmp_path / "o"
+    fits = {(r["level"], r["material"], r["illumination"]): r for r in read_rows(out / "fits.csv")}
+    assert fits[("condition", "wool", "grace")]["too_thin"] == "1" and "too_thin" in fits[("condition", "wool",
+                                                                                          "grace")]["flags"]
+    assert fits[("condition", "wool", "point")]["too_thin"] == "0"
+    thr = [r for r in read_rows(out / "thresholds.csv") if r["material"] == "wool" and r["level"] == "condition"]
+    assert {(r["illumination"], r["too_thin"]) for r in thr} == {("grace", "1"), ("point", "0")}
+    assert all(r["eps"] for r in thr if r["illumination"] == "grace")       # the value is still shown
+    t3 = {r["material"]: r for r in read_rows(out / "table3.csv")}
+    assert t3["wool"]["sphere/grace too_thin"] == "1" and t3["wool"]["sphere/grace"]
+    assert t3["wool"]["sphere/point too_thin"] == "0" and t3["alu"]["sphere/grace too_thin"] == "0"
+    html = (out / "report.html").read_text()
+    assert "t: too thin" in html and re.search(r"<td>[0-9.]+( [bea])? t</td>", html)
+    log = (out / "analysis.log").read_text()
+    assert "wool / sphere / grace is too thin (2 level(s), need >= 3; 2 trial(s), need >= 6)" in log
+    # s(grace) is the least-squares s of the other two materials only
+    rows = {(r["material"], r["illumination"]): r for r in res.section7.rows}
+    assert rows[("wool", "grace")]["too_thin"] and math.isnan(rows[("wool", "grace")]["eps_hat_input"])
+    used = [rows[(mat, "grace")] for mat in ("alu", "leather_dark")]
+    want = sum(r["metric"] * r["eps_hat_input"] for r in used) / sum(r["metric"] ** 2 for r in used)
+    assert res.section7.scaling.s["grace"] == pytest.approx(want)
+    sc = json.loads((out / "scaling.json").read_text())
+    wool = next(s for s in sc["samples"] if s["material"] == "wool")
+    assert wool["eps_used"]["grace"] is None and wool["eps_hat"]["grace"] is not None
+    assert "too_thin" in wool["flags"]["grace"] and wool["eps_used"]["point"] == pytest.approx(
+        rows[("wool", "point")]["eps_hat_input"])
+    assert sc["version"] == 2 and sc["degenerate"] == {}
+
+
+def test_an_s_on_degenerate_inputs_is_said_and_marked(tmp_path):
+    """Item 12: every catch trial under grace answered "yes" often enough that every sphere threshold is
+    "below": s(grace) = 0 by the paper's convention, said in the log and the report, and marked degenerate
+    in scaling.json, which stimuli refuses to use (tests/stimuli_tests/test_compress_cli.py)."""
+    from stimuli.scaling_file import ScalingFileError
+    base = Y.pilot_world(SIG)
+
+    def truth(mat, obj, ill):
+        w = base(mat, obj, ill)
+        return Y.Weibull(w.alpha, w.beta, 0.45, w.lam) if ill == "grace" else w
+
+    m, files = make_study(tmp_path, scenes=(("sphere", "point"), ("sphere", "grace")), observers=6, truth=truth)
+    res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=0, observer_fits="none"), figures=False)
+    assert {res.record("condition", mat, "sphere", "grace").threshold(0.25)["status"] for mat in SIG} == {"below"}
+    sc = load_scaling(tmp_path / "o" / "scaling.json")
+    assert sc.s["grace"] == 0.0 and "'below'" in sc.degenerate["grace"] and "point" not in sc.degenerate
+    for text in ((tmp_path / "o" / "analysis.log").read_text(), (tmp_path / "o" / "report.html").read_text()):
+        assert "s(grace) = 0 is degenerate" in text
+    with pytest.raises(ScalingFileError, match="degenerate"):
+        sc.check_not_degenerate()
+    sc.check_not_degenerate("point")
+
+
+def test_one_extrapolated_input_beyond_twice_the_tested_range_makes_s_degenerate():
+    """Item 12 on fitted records: an ε̂ of ~400 at a largest tested ε of 9 enters s(point) as it is (the
+    paper's convention) and marks it degenerate; a thin fit is left out of it and named in the notes."""
+    from analysis import section7 as S7
+    from analysis.fitting import fit_group
+    from analysis.groups import Group
+    from analysis.synthetic import make_manifest
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        manifest = make_manifest(f"{d}/m.csv", SIG, (("sphere", "point"),), eps=(3.0, 6.0, 9.0))
+    x, n = np.array([0.0, 3.0, 6.0, 9.0]), np.full(4, 11.0)
+    data = {"alu": np.array([2, 2, 2, 2.0]), "leather_dark": np.array([0, 3, 7, 10.0]),
+            "wool": np.array([1, 4, 8, 11.0])}
+    recs = [fit_group(Group("condition", mat, "sphere", "point", "*", x, k, n), CFG, n_boot=0)
+            for mat, k in data.items()]
+    alu = recs[0].threshold(0.25)
+    assert alu["status"] == "extrapolated" and alu["value"] > 2 * 9
+    sec = S7.run(recs, manifest, CFG)
+    why = sec.scaling.degenerate["point"]
+    assert f"alu: eps_hat {alu['value']:.3g} extrapolated beyond 2 x the largest tested eps (9)" in why
+    assert any("s(point)" in note and "degenerate" in note for note in sec.notes)
+    sample = {s["material"]: s for s in sec.scaling.extra["samples"]}
+    assert sample["alu"]["eps_used"]["point"] == pytest.approx(alu["value"])     # entered as it is
+    # a thin replacement for alu: left out, so s rests on sound inputs again
+    thin = fit_group(Group("condition", "alu", "sphere", "point", "*", np.array([0.0, 9.0]), np.array([0, 1.0]),
+                           np.array([1, 1.0])), CFG, n_boot=0)
+    sec = S7.run([thin] + recs[1:], manifest, CFG)
+    assert sec.scaling.degenerate == {} and sec.summary.inputs[0, 0] != sec.summary.inputs[0, 0]   # NaN
+    assert any("alu / sphere / point: too thin" in note for note in sec.notes)

@@ -169,3 +169,45 @@ def test_predictions_correlation_is_pearson():
     rows += [{"a": float("nan"), "b": 1.0}, {"a": "", "b": 2.0}, {"a": None, "b": 3.0}]   # not numbers: left out
     assert correlation(rows, "a", "b") == S.pearson(x, y)
     assert math.isnan(correlation(rows[:2], "a", "b")) and math.isnan(correlation([], "a", "b"))
+
+
+def test_too_thin_thresholds_never_enter_whatever_their_status():
+    v = np.array([0.0, 5.0, 25.4, 3.0])
+    st = np.array(["below", "ok", "extrapolated", "ok"], dtype=object)
+    thin = np.array([False, True, False, False])
+    out = S.threshold_inputs(v, st, excluded=thin)
+    assert out[0] == 0.0 and math.isnan(out[1]) and out[2] == 25.4 and out[3] == 3.0
+    assert math.isnan(S.threshold_inputs(v, None, excluded=thin)[1])
+    with pytest.raises(ValueError, match="excluded"):
+        S.threshold_inputs(v, st, excluded=[True])
+    # in the summary: a thin fit is out of R and s, the rest as before
+    s3 = np.array([4.0, 6.0, 2.5, 5.0])
+    e = np.outer(s3, [0.8, 1.2])
+    e[1, 0] = 40.0                                                # a wild value from a thin fit
+    thin2 = np.zeros(e.shape, bool)
+    thin2[1, 0] = True
+    summ = S.scaling_summary(NAMES[:4], np.column_stack([s3, s3, s3]), e, np.full(e.shape, "ok", object),
+                             too_thin=thin2)
+    assert summ.s == pytest.approx([0.8, 1.2]) and math.isnan(summ.inputs[1, 0]) and summ.inputs[1, 1] == pytest.approx(7.2)
+    assert math.isnan(summ.eps_avg[1])                          # its mean over illuminations is unknown too
+    assert summ.degenerate == ("", "")
+
+
+def test_degenerate_inputs_are_named():
+    names = ["a", "b", "c"]
+    assert S.degenerate_reason([0.0, 0.0, 0.0], ["below"] * 3) == \
+        "every input (3) is 'below' and enters as 0, so s = 0"
+    assert S.degenerate_reason([0.0, 4.0, 0.0], ["below", "ok", "below"]) == ""
+    assert S.degenerate_reason([0.0, np.nan, 0.0], ["below", "ok", "below"]) != ""    # only what entered counts
+    why = S.degenerate_reason([358.0, 4.0, 19.0], ["extrapolated", "ok", "extrapolated"], [9.0, 9.0, 18.0], names)
+    assert why == "a: eps_hat 358 extrapolated beyond 2 x the largest tested eps (9)"  # 19 < 2 x 18 is not
+    assert S.degenerate_reason([np.nan] * 3, ["below"] * 3) == ""                    # no s at all: not degenerate
+    assert S.EXTRAPOLATION_LIMIT == 2.0
+    # leave_out: a left-out sample's input does not enter, so it cannot make s degenerate
+    summ = S.scaling_summary(names, np.ones((3, 3)), np.array([[358.0], [4.0], [5.0]]),
+                             np.array([["extrapolated"], ["ok"], ["ok"]], object), x_max=np.full((3, 1), 9.0))
+    assert "a: eps_hat 358" in summ.degenerate[0]
+    summ = S.scaling_summary(names, np.ones((3, 3)), np.array([[358.0], [4.0], [5.0]]),
+                             np.array([["extrapolated"], ["ok"], ["ok"]], object), leave_out=["a"],
+                             x_max=np.full((3, 1), 9.0))
+    assert summ.degenerate == ("",) and math.isnan(summ.inputs[0, 0]) and summ.s[0] == pytest.approx(4.5)

@@ -198,3 +198,26 @@ def test_bad_scaling_file_and_material_name_what_is_wrong(setup, capsys):
     assert "no_such_material" in err and "neither an existing file" in err
     assert cli.main(["compress", str(mats[0]), str(mats[0]), "--eps", "3", "--config", str(cfg)]) == 2
     assert "share an output name" in capsys.readouterr().err
+
+
+def test_a_degenerate_s_is_refused_unless_accepted(setup, capsys, caplog):
+    """An s that analyze marked degenerate (scaling.json version 2) stops `compress` / `sampling` before
+    any work when the prediction would use it, with the file, the s and the way to accept it named;
+    --accept-degenerate uses it and says so."""
+    from stimuli.compression.pipeline import threshold_of
+    from stimuli.config import load_config
+    cfg, mats, root = setup
+    why = "every input (3) is 'below' and enters as 0, so s = 0"
+    sc = _scaling(root, version=2, degenerate={"point": why})
+    for cmd, extra in (("compress", ["--illumination", "point"]), ("sampling", [])):   # its s, or the mean with it
+        assert cli.main([cmd, str(mats[0]), "--scaling", str(sc), *extra, "--config", str(cfg)]) == 2
+        err = capsys.readouterr().err
+        assert f"{sc}: degenerate scaling (s.point: {why})" in err and "--accept-degenerate" in err
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (root / "out").exists()                                  # refused before any work
+    c = load_config(cfg)
+    assert threshold_of(c, scaling=str(sc), illumination="grace").scaling.s_for("grace") == 0.5   # the sound s
+    rule = threshold_of(c, scaling=str(sc), accept_degenerate=True)
+    assert "degenerate s(point) accepted" in rule.of(16.0)[1] and "degenerate s accepted" in caplog.text
+    # a version-1 file (before the marks) is used as it always was
+    assert threshold_of(c, scaling=str(_scaling(root))).scaling.degenerate == {}

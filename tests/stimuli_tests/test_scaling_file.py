@@ -125,7 +125,12 @@ def test_negative_or_non_finite_s_is_refused(tmp_path, bad):
 
 @pytest.mark.parametrize("over, field", [
     ({"format": "something"}, "format"),
-    ({"version": 2}, "version"),
+    ({"version": 3}, "version"),
+    ({"version": True}, "version"),
+    ({"version": 2}, "degenerate: missing"),
+    ({"version": 2, "degenerate": []}, "degenerate:"),
+    ({"version": 2, "degenerate": {"st_peters": "why"}}, "degenerate.st_peters: not an illumination"),
+    ({"version": 2, "degenerate": {"point": ""}}, "degenerate.point"),
     ({"metric_units": "stddev"}, "metric_units"),
     ({"metric_units": None}, "metric_units"),
     ({"s": {"point": "high"}}, "s.point"),
@@ -187,8 +192,35 @@ def test_save_load_round_trip_is_byte_identical(tmp_path):
 def test_dumps_format_is_fixed():
     """The bytes ``analyze`` writes: one-space indent, header keys first, NaN never written."""
     text = dumps(Scaling({"point": 0.5}, extra={"n": np.int64(3)}))
-    assert text == ('{\n "format": "btf-reduction-scaling",\n "version": 1,\n "criterion_p": 0.25,\n'
+    assert text == ('{\n "format": "btf-reduction-scaling",\n "version": 2,\n "criterion_p": 0.25,\n'
                     ' "metric": "sigma3",\n "metric_units": "sd",\n "cap": 6.0,\n "object": "sphere",\n'
-                    ' "s": {\n  "point": 0.5\n },\n "n": 3\n}')
+                    ' "s": {\n  "point": 0.5\n },\n "degenerate": {},\n "n": 3\n}')
     with pytest.raises(TypeError, match="not JSON serialisable"):
         dumps(Scaling({"point": 0.5}, extra={"x": object()}))
+
+
+# ----------------------------------------------------------------------------- degenerate s (version 2)
+
+
+def test_version_1_files_still_load_with_no_s_marked(tmp_path):
+    """A file written before the degenerate marks (version 1, no ``degenerate``, samples without
+    ``eps_used``/``flags``) loads as before, is used as before, and is written back as version 2."""
+    sc = load_scaling(_write(tmp_path))                              # version 1
+    assert sc.degenerate == {} and sc.eps_sigma(16.0, "point") == pytest.approx(1.8)
+    sc.check_not_degenerate()                                        # nothing to refuse
+    d = json.loads(dumps(sc))
+    assert d["version"] == 2 and d["degenerate"] == {}
+
+
+def test_degenerate_s_round_trips_and_is_refused_where_used(tmp_path):
+    why = "every input (3) is 'below' and enters as 0, so s = 0"
+    p = save_scaling(tmp_path / "scaling.json", Scaling({"point": 0.0, "grace": 0.6}, degenerate={"point": why}))
+    sc = load_scaling(p)
+    assert sc.degenerate == {"point": why} and json.loads(p.read_text())["degenerate"] == {"point": why}
+    assert dumps(sc) == p.read_text()
+    sc.check_not_degenerate("grace")                                 # the sound s alone is fine
+    for illum in ("point", None):                                    # the degenerate one, or the mean with it
+        with pytest.raises(ScalingFileError, match="degenerate scaling") as e:
+            sc.check_not_degenerate(illum, hint="pass --accept-degenerate")
+        assert str(p) in str(e.value) and f"s.point: {why}" in str(e.value) and "--accept-degenerate" in str(e.value)
+    assert "degenerate s(point) accepted" in sc.describe(16.0) and "accepted" not in sc.describe(16.0, "grace")
