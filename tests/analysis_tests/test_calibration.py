@@ -103,3 +103,57 @@ def test_command_line(setup, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "alpha_median = 1.7" in text and "p = 2.5" in text
     assert out.read_text().startswith("calibrated alpha_median, p on 18 conditions")
+
+
+def test_table3_cells_carry_the_value_of_their_own_object_and_illumination():
+    """The paper's Table 3 reproduced through the fits: each condition's population ψ has its published
+    ε̂ (expected counts of 1100 observers, γ = 0.3 for a 'below' cell), every condition and the sphere's pooled
+    AVG are fitted, and table3_rows / Section 7 must give back, cell by cell, the value of that cell's own
+    (material, object, illumination).  A swap of the object/illumination key anywhere on that path (the
+    column names alone do not show it) puts another cell's value, or none, under the key, and fails."""
+    from analysis import section7 as S7
+    from analysis import tables as T
+    from analysis.config import AnalysisConfig
+    from analysis.fitting import fit_all
+    from analysis.groups import Group, ALL
+    from analysis.synthetic import PAPER_EPS, PAPER_SCENES, Weibull, make_manifest
+    from experiment.psychometric import psi
+
+    paper = C.load_table3()
+    mats = sorted({m for m, _, _ in paper})
+    assert {(o, i) for _, o, i in paper} == set(PAPER_SCENES) and len(paper) == len(mats) * len(PAPER_SCENES)
+    # the published values tell the scenes apart: for each pair of scenes some material differs by > 20 %
+    for a in PAPER_SCENES:
+        for b in PAPER_SCENES:
+            if a != b:
+                assert any(abs(paper[(m, *a)][0] - paper[(m, *b)][0]) > 0.2 * max(paper[(m, *a)][0], 1.0)
+                           for m in mats), (a, b)
+    x = np.array((0.0,) + PAPER_EPS)
+    n = np.full(len(x), 1100.0)
+
+    def counts(value, status):
+        w = Weibull(10.0, 2.5, 0.3, 0.03) if status == "below" else Weibull.with_threshold(value, 2.5, 0.05, 0.03)
+        return np.round(n * psi(x, w.alpha, w.beta, w.gamma, w.lam))
+
+    k = {key: counts(*v) for key, v in paper.items()}
+    groups = [Group("condition", m, o, i, ALL, x, k[(m, o, i)], n) for (m, o, i) in sorted(paper)]
+    groups += [Group("material", m, "sphere", ALL, ALL, x, sum(k[(m, "sphere", i)] for i in ("point", "grace",
+               "grassplain")), 3 * n) for m in mats]
+    cfg = AnalysisConfig(n_boot=0, families=("weibull",), workers=1)
+    recs = fit_all(groups, cfg, progress=False)
+    rows = {r["material"]: r for r in T.table3_rows(recs)}
+    assert sorted(rows) == mats
+    for (m, o, i), (value, status) in paper.items():
+        cell, st = rows[m][f"{o}/{i}"], rows[m][f"{o}/{i} status"]
+        assert st == status, (m, o, i, st)
+        assert cell == pytest.approx(value, rel=0.03, abs=0.05), (m, o, i, cell, value)
+    avg = {r.group.material: r.threshold(0.25)["value"] for r in recs if r.group.level == "material"}
+    assert all(rows[m]["sphere AVG"] == avg[m] for m in mats)
+    # Section 7 rows: the sphere's eps_hat per (material, illumination) is that cell's value too
+    manifest = [{"material": m, "sigma1": 1.0, "sigma2": 1.0, "sigma3": 4.0 + j, "pair_kind": "reduction",
+                 "eps": 3.0, "k": 100, "n_images": 6561} for j, m in enumerate(mats)]
+    sec = S7.run(recs, manifest, cfg)
+    for r in sec.rows:
+        if r["illumination"] != "average":
+            assert r["eps_hat"] == pytest.approx(paper[(r["material"], "sphere", r["illumination"])][0],
+                                                 rel=0.03, abs=0.05), r
