@@ -492,3 +492,28 @@ def test_one_extrapolated_input_beyond_twice_the_tested_range_makes_s_degenerate
     sec = S7.run([thin] + recs[1:], manifest, CFG)
     assert sec.scaling.degenerate == {} and sec.summary.inputs[0, 0] != sec.summary.inputs[0, 0]   # NaN
     assert any("alu / sphere / point: too thin" in note for note in sec.notes)
+
+
+def test_the_reports_pearson_of_fitted_and_eps_sigma_is_pearsons_r(run):
+    """The report's second correlation (fitted ε̂ vs εσ over the conditions, analysis.predictions) against
+    scipy.stats.pearsonr on the same pairs, on data where the three correlations differ (a swapped column,
+    another coefficient or a wrong filter would not give it)."""
+    from scipy.stats import pearsonr
+    from analysis import predictions as P
+    from analysis import report as H
+    root, m, files, res = run
+    rows = res.predicted
+    pairs = np.array([(r["fitted"], r["eps_sigma"]) for r in rows
+                      if math.isfinite(r["fitted"]) and math.isfinite(r["eps_sigma"])])
+    assert len(pairs) >= 4
+    want = pearsonr(pairs[:, 0], pairs[:, 1]).statistic
+    got = P.correlation(rows, "fitted", "eps_sigma")
+    assert got == pytest.approx(want, rel=1e-12)
+    others = (P.correlation(rows, "fitted", "predicted"), P.correlation(rows, "predicted", "eps_sigma"))
+    assert all(abs(want - o) > 0.01 for o in others) and abs(want) < 0.999
+    html = (root / "out" / "report.html").read_text()
+    assert f"fitted vs εσ {H.fmt(want)}," in html
+    # the filter: NaN, inf, None and text are left out pairwise, as pearsonr on the rest
+    odd = [{"a": 1.0, "b": 2.0}, {"a": 2.0, "b": 1.0}, {"a": 3.0, "b": 5.0}, {"a": 4.0, "b": 4.5},
+           {"a": float("nan"), "b": 9.0}, {"a": 5.0, "b": float("inf")}, {"a": None, "b": 1.0}, {"a": 6.0, "b": "x"}]
+    assert P.correlation(odd, "a", "b") == pytest.approx(pearsonr([1, 2, 3, 4], [2, 1, 5, 4.5]).statistic, rel=1e-12)
