@@ -24,7 +24,7 @@ Speed: every refit of a bootstrap runs in one vectorised Levenberg–Marquardt
 iteration (:meth:`analysis.fit.Solver.lm`) started from the
 estimate and from three other starts (:func:`extra_starts`), keeping the best;
 1000 refits of a 7-level data set take about 0.2 s on one core, ψ̄ about
-25 ms (bench/fit.py).  Results are deterministic for a given seed
+25 ms (bench/fit.py, part C, beside one fit() per sample).  Results are deterministic for a given seed
 (``numpy.random.default_rng``).
 
 Recovery and coverage (bench/fit.py, seed 0: 500 simulated 11-observer data

@@ -13,7 +13,12 @@ A. the coverage study of our fit (analysis.fit.fit + the parametric
    that draws from ψ̂ instead of the predictive ψ̄ (``cov95 psi^``);
 B. ours against psignifit 4.3 (PyPI ``psignifit``, Schütt et al. 2016) on the
    first ``--psignifit-sets`` sets of each scenario: bias, RMSE, 95 %/68 %
-   coverage and time per fit for both, and the time ratio.
+   coverage and time per fit for both, and the time ratio;
+C. the time of 1000 bootstrap refits of one 7-level, 11-observer data set
+   (the data of tests/analysis_tests/test_bootstrap.py, which checks their
+   values and no longer times them) against the baseline of refitting the same
+   bootstrap samples one :func:`analysis.fit.fit` at a time (its 32-start
+   multistart; timed on the first ``--baseline-refits`` samples and scaled to 1000).
 
 psignifit is set up as a lab would for this yes/no design: sigmoid
 "weibull" (its Weibull is the Gumbel of log ε, so levels are passed as log ε;
@@ -31,7 +36,8 @@ psignifit is not a dependency of this package.  ``make bench`` installs it into
 psignifit==4.3``; its own dependencies, numpy/scipy/matplotlib, are ours
 already); without it part B is skipped with a message.
 
-    .venv/bin/python bench/fit.py [--sets 500] [--boot 1000] [--psignifit-sets 100] [--quick] [--seed 0]
+    .venv/bin/python bench/fit.py [--sets 500] [--boot 1000] [--psignifit-sets 100] [--baseline-refits 100]
+                                  [--quick] [--seed 0]
 """
 from __future__ import annotations
 
@@ -180,17 +186,39 @@ def run_scenario(truth, levels, n_sets, n_boot, n_ps, rng, ps=None, observers=11
     return A, B
 
 
+def refit_timing(n_boot=1000, n_baseline=100, seed=4):
+    """Part C: seconds of ``bootstrap(f, n_boot)`` and of the one-fit-per-sample baseline scaled to ``n_boot``,
+    on the data set of test_bootstrap.py (ε = 0, 3, …, 18; 11 observers; truth α = 10, β = 2.5, γ = .05, λ = .03)."""
+    levels = np.array([0, 3, 6, 9, 12, 15, 18], float)
+    n = np.full(len(levels), 11)
+    k = np.random.default_rng(seed).binomial(n, psi(levels, 10.0, 2.5, 0.05, 0.03))
+    f = fit(levels, k, n)
+    bootstrap(f, 50, seed=0)                          # warm-up: imports and first-call costs out of the timing
+    t0 = time.perf_counter()
+    r = bootstrap(f, n_boot, seed=0)
+    t_vec = time.perf_counter() - t0
+    rng = np.random.default_rng(0)
+    K = rng.binomial(f.n.astype(int), f.psi(f.x), size=(n_baseline, len(f.x)))
+    t0 = time.perf_counter()
+    for row in K:
+        fit(f.x, row, f.n)
+    t_one = (time.perf_counter() - t0) / n_baseline
+    return t_vec, t_one * n_boot, r.n_not_converged
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sets", type=int, default=500, help="simulated data sets per scenario (>= 500 for the study)")
     ap.add_argument("--boot", type=int, default=1000, help="bootstrap refits per data set")
     ap.add_argument("--psignifit-sets", type=int, default=100, help="of those, how many psignifit fits too")
     ap.add_argument("--observers", type=int, default=11)
+    ap.add_argument("--baseline-refits", type=int, default=100,
+                    help="part C: samples refitted one fit() at a time for the baseline")
     ap.add_argument("--quick", action="store_true", help="60 sets, 300 refits, 20 psignifit sets: a smoke run")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     if args.quick:
-        args.sets, args.boot, args.psignifit_sets = 60, 300, 20
+        args.sets, args.boot, args.psignifit_sets, args.baseline_refits = 60, 300, 20, 20
     args.psignifit_sets = min(args.psignifit_sets, args.sets)
     ps = import_psignifit()
     rng = np.random.default_rng(args.seed)
@@ -232,6 +260,12 @@ def main(argv=None):
             ratios.append((B["psignifit"]["ms_fit"] / B["ours"]["ms_fit"], B["psignifit"]["ms_ci"] / B["ours"]["ms_ci"]))
         rf, rc = np.mean(ratios, axis=0)
         print(f"time psignifit / ours: {rf:.1f}x per point fit, {rc:.1f}x per fit with interval")
+    t_vec, t_base, n_nc = refit_timing(1000, args.baseline_refits)
+    print("\nC. 1000 bootstrap refits of one 7-level, 11-observer data set (test_bootstrap.py's)")
+    print(f"{'method':44s} {'s':>7s}")
+    print(f"{'one fit() per sample (baseline, scaled)':44s} {t_base:7.2f}")
+    print(f"{'vectorised refits (analysis.bootstrap)':44s} {t_vec:7.2f}   ({n_nc} not converged)")
+    print(f"ratio baseline / vectorised: {t_base / t_vec:.1f}x")
     print(f"total {time.perf_counter() - t_all:.1f} s")
 
 

@@ -1,6 +1,6 @@
-"""analysis.bootstrap: determinism, intervals, deviance p-value, speed, recovery and coverage (loose band)."""
+"""analysis.bootstrap: determinism, intervals, deviance p-value, recovery and coverage (loose band);
+its speed is bench/fit.py's."""
 import math
-import time
 
 import numpy as np
 import pytest
@@ -63,13 +63,19 @@ def test_refits_reach_the_full_multistart_optimum():
         assert mine == pytest.approx(full.logpost, abs=1e-6)
 
 
-def test_speed_1000_refits():
+def test_1000_refits_converge_and_each_sample_is_its_refits_thresholds():
+    """The analysis default of 1000 refits: every refit converges and every sample row holds the thresholds
+    (equation 5, below → 0, above → inf) of that refit's own parameters.  How long it takes is
+    bench/fit.py's part C (beside one fit() per sample as the baseline), not a test's."""
     f = fit(*_data(4))
-    t0 = time.perf_counter()
     r = bootstrap(f, 1000, seed=0)
-    dt = time.perf_counter() - t0
-    assert dt < 10.0, f"1000 refits took {dt:.1f} s"           # ~0.2–0.3 s unloaded
-    assert r.seconds <= dt + 1e-6
+    assert r.samples.shape == (1000, 3) and r.params.shape == (1000, 4) and r.n_not_converged == 0
+    x_max = float(f.x.max())
+    for i in range(0, 1000, 7):
+        for j, p in enumerate((0.25, 0.5, 0.75)):
+            t = threshold(p, *r.params[i], x_max=x_max)
+            assert r.samples[i, j] == pytest.approx(t.value, rel=1e-9), (i, p)
+    assert np.all(np.isfinite(r.deviances)) and r.seconds > 0
 
 
 def test_deviance_p_value():
