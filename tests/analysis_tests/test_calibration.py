@@ -116,7 +116,7 @@ def test_table3_cells_carry_the_value_of_their_own_object_and_illumination():
     from analysis.config import AnalysisConfig
     from analysis.fitting import fit_all
     from analysis.groups import Group, ALL
-    from analysis.synthetic import PAPER_EPS, PAPER_SCENES, Weibull, make_manifest
+    from analysis.synthetic import PAPER_EPS, PAPER_SCENES, Weibull
     from experiment.psychometric import psi
 
     paper = C.load_table3()
