@@ -396,7 +396,8 @@ def test_image_observers_write_the_same_files_and_compare_each_pair_once(study, 
     assert pred[0] == "material,object,illumination,eps_hat,status,model"
     assert len(pred) == 1 + 2 and all(line.endswith(",image") for line in pred[1:])   # 2 conditions
     assert len(rows) == 2 * len(read_manifest(root / "manifest.csv"))
-    cached = sorted(p for p in (root / "diffcache").rglob("*") if p.is_file())
+    # (the cache's own .build.lock is no comparison)
+    cached = sorted(p for p in (root / "diffcache").rglob("*") if p.is_file() and not p.name.startswith("."))
     assert len(cached) == len(read_manifest(root / "manifest.csv"))      # one comparison per pair
     mtimes = [p.stat().st_mtime_ns for p in cached]
     assert cli.main(["simulate", "--config", str(cfg), "--model", "image", "--participants", "2",
