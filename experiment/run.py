@@ -376,7 +376,7 @@ def run_session(cfg: ExperimentConfig, participant: str, session: int, resume: b
     if not plan.todo:
         return _complete(plan)
     check_images(plan)
-    with session_file.session_lock(cfg.results_path, participant, cfg.experiment.name, session):
+    with session_file.session_lock(cfg.results_path, participant, cfg.experiment.name, session, log=log):
         # Under the lock: the repair, and whatever another run added before it let go.
         plan = plan_session(cfg, participant, session, resume, log=log)
         if not plan.todo:

@@ -56,6 +56,8 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
+import fcntl
 import os
 import platform
 import re
@@ -529,30 +531,39 @@ def lock_filename(participant: str, exp_name: str, session: int) -> str:
 
 
 @contextlib.contextmanager
-def session_lock(folder, participant: str, exp_name: str, session: int):
+def session_lock(folder, participant: str, exp_name: str, session: int, log=None):
     """Hold the session's lock file for the block, or raise :class:`SessionLockedError`.
 
     ``fcntl.flock`` (exclusive, non-blocking) on :func:`lock_filename` in ``folder``:
-    one session has one writer.  The kernel releases the lock when the process ends,
-    however it ends, so a killed run never blocks its ``--resume``.  The file stays
-    (removing it could let a third run lock a new file while the second still holds
-    the old one); it holds the holder's host, pid and start, for the refusal message.
+    one session has one writer.  The kernel (or the NFS server) releases the lock when
+    the process ends, however it ends, so a killed run never blocks its ``--resume``.
+    The file stays (removing it could let a third run lock a new file while the second
+    still holds the old one); it holds the holder's host, pid and start, for the
+    refusal message.  On a filesystem that cannot lock, the run goes on and ``log``
+    says that a second run would not be refused.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / lock_filename(participant, exp_name, session)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
-        _lock(fd)
-    except OSError:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
         try:
-            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "unknown"
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
         finally:
             os.close(fd)
         raise SessionLockedError(
             f"{participant} session {session} is being run already: {path} is locked by {holder}. "
             f"One session has one writer; finish or stop that run first (a run that was killed "
             f"holds no lock)") from None
+    except OSError as e:
+        if e.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+            os.close(fd)
+            raise
+        if log is not None:
+            log(f"{path}: cannot be locked on this filesystem ({e.strerror}); a second run of this "
+                f"session would not be refused")
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since "
@@ -560,17 +571,6 @@ def session_lock(folder, participant: str, exp_name: str, session: int):
         yield path
     finally:
         os.close(fd)                                      # closing releases the lock
-
-
-def _lock(fd: int) -> None:
-    """An exclusive lock on ``fd`` without waiting; OSError when another process holds it."""
-    try:
-        import fcntl
-    except ImportError:                   # pragma: no cover - Windows: a lock on the first byte
-        import msvcrt
-        msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
-        return
-    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
 
 
 def session_files(folder, participant: str, exp_name: str) -> list[Path]:
