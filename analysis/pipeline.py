@@ -61,7 +61,7 @@ class AnalysisError(UserError):
 
 @dataclass
 class Result:
-    out_dir: Path
+    out_dir: Path | None          # None until written (:func:`compute` alone)
     dataset: D.Dataset
     records: list
     section7: object
@@ -113,7 +113,19 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
     Raises :class:`analysis.data.DataError` or :class:`AnalysisError` (nothing written) on bad inputs.
     """
     cfg = cfg or AnalysisConfig()
-    out_dir = Path(out_dir)
+    res = compute(paths, cfg, manifest, skip_bad, saved_scaling, progress)
+    res.out_dir = Path(out_dir)
+    return _write(res, cfg, paths, saved_scaling, figures)
+
+
+def compute(paths, cfg: AnalysisConfig | None = None, manifest=None, skip_bad: bool = False,
+            saved_scaling: Scaling | None = None, progress: bool = False) -> Result:
+    """Everything ``analyze`` computes, in memory: validated trials, fits, Sections 7–8, summaries.
+
+    Nothing is written; :func:`table_rows` gives the tables ``analyze`` writes as CSV.
+    Raises :class:`analysis.data.DataError` or :class:`AnalysisError` on bad inputs.
+    """
+    cfg = cfg or AnalysisConfig()
     notes: list[str] = []
 
     def note(msg, level=logging.INFO):
@@ -181,38 +193,52 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
         note(f"model predictions read from {f}")
     pred_rows = P.compare(records, pred, ds.manifest, sec.scaling) if pred else []
 
-    # ---- everything in memory, then written
-    files: dict[str, bytes | str] = {}
+    return Result(None, ds, records, sec, comp, obs, spread, notes=notes, predicted=pred_rows)
+
+
+def table_rows(res: Result, cfg: AnalysisConfig) -> dict[str, tuple[list, list | None]]:
+    """The tables of an analysis as ``{file name: (rows, columns)}``, rows as dicts.
+
+    What ``analyze`` writes as CSV (columns None: those of the rows, in order), and
+    what :func:`analysis.notebook.analysis_frames` returns as DataFrames.
+    """
+    sec, records = res.section7, res.records
     fams = tuple(dict.fromkeys(((cfg.family,) if cfg.family != "best" else ()) + tuple(cfg.families)))
     main_recs = [r for r in records if not r.group.level.startswith("observer")]
     obs_recs = [r for r in records if r.group.level.startswith("observer")]
-    files["thresholds.csv"] = T.to_csv(T.threshold_rows(main_recs))
-    files["fits.csv"] = T.to_csv(T.fit_rows(main_recs, fams))
-    files["table3.csv"] = T.to_csv(T.table3_rows(main_recs, cfg.scaling_object))
-    files["observers.csv"] = T.to_csv(obs)
+    out = {"thresholds.csv": (T.threshold_rows(main_recs), None),
+           "fits.csv": (T.fit_rows(main_recs, fams), None),
+           "table3.csv": (T.table3_rows(main_recs, cfg.scaling_object), None),
+           "observers.csv": (res.observers, None)}
     if obs_recs:
-        files["observer_fits.csv"] = T.to_csv(T.fit_rows(obs_recs, fams))
-        files["observer_spread.csv"] = T.to_csv(spread)
+        out["observer_fits.csv"] = (T.fit_rows(obs_recs, fams), None)
+        out["observer_spread.csv"] = (res.spread, None)
     if sec.scaling is not None or sec.rows:
-        files["correlations.csv"] = T.to_csv(sec.correlations, ["metric", "units", "samples", "R", "n", "best",
-                                                                "used_for_s"])
-        files["scaling.csv"] = T.to_csv(sec.rows)
+        out["correlations.csv"] = (sec.correlations, ["metric", "units", "samples", "R", "n", "best", "used_for_s"])
+        out["scaling.csv"] = (sec.rows, None)
+    if sec.validation:
+        out["validation.csv"] = (sec.validation, None)
+    if res.compression:
+        out["compression.csv"] = (res.compression, None)
+    if res.predicted:
+        out["predicted.csv"] = (res.predicted, None)
+    return out
+
+
+def _write(res: Result, cfg: AnalysisConfig, paths, saved_scaling, figures: bool) -> Result:
+    """Tables, scaling.json, figures, report and log of ``res`` into ``res.out_dir``, each atomically."""
+    out_dir, sec, comp = res.out_dir, res.section7, res.compression
+    main_recs = [r for r in res.records if not r.group.level.startswith("observer")]
+    obs_recs = [r for r in res.records if r.group.level.startswith("observer")]
+    files: dict[str, bytes | str] = {name: T.to_csv(rows, cols) for name, (rows, cols) in table_rows(res, cfg).items()}
     if sec.scaling is not None and saved_scaling is None:
         files["scaling.json"] = dumps(dataclasses.replace(sec.scaling, extra={
             **sec.scaling.extra, "created": datetime.datetime.now().isoformat(timespec="seconds")}))
-    if sec.validation:
-        files["validation.csv"] = T.to_csv(sec.validation)
-    if comp:
-        files["compression.csv"] = T.to_csv(comp)
-    if pred_rows:
-        files["predicted.csv"] = T.to_csv(pred_rows)
-
     figs: list[tuple[str, str, bytes]] = []
     if figures:
         figs = _figures(main_recs, obs_recs, sec, comp, cfg)
         for name, _, png in figs:
             files[name] = png
-    res = Result(out_dir, ds, records, sec, comp, obs, spread, notes=notes, predicted=pred_rows)
     files["report.html"] = _report(res, cfg, figs, main_recs)
     files["analysis.log"] = _logtext(res, cfg, paths)
 
