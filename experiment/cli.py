@@ -86,7 +86,9 @@ def _run(args) -> int:
     cfg = load_experiment_config(args.config)
     participant, session = args.participant, args.session
     demo = dict(age=args.age, sex=args.sex, vision=args.vision)
-    if not args.no_gui:
+    # The dialog asks for what the command line did not give; with both given it has nothing
+    # to ask that matters (age, sex and vision are optional: --age, --sex, --vision).
+    if not args.no_gui and (participant is None or session is None):
         try:
             from experiment.window import start_dialog      # PsychoPy and Qt; needs a display
         except Exception as e:

@@ -154,6 +154,9 @@ class KeysSection:
 @dataclass(frozen=True)
 class TextSection:
     question: str = QUESTION
+    #: Under the question on every trial screen: which key answers what ("" = none).
+    #: {yes} and {no} are filled in.
+    keys_reminder: str = "{yes} = yes        {no} = no"
     #: Shown before the first trial; {question} {yes} {no} {timeout} {start} are filled in.
     instructions: str = INSTRUCTIONS
     practice_done: str = "The practice is over. Press {start} to begin the experiment."

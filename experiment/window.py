@@ -71,6 +71,8 @@ class SessionWindow:
         self.kb = keyboard.Keyboard(backend="ptb")
         self._stims = [visual.ImageStim(self.win, units="pix", interpolate=False) for _ in range(2)]
         self._question = self._text_stim(self.text.question)
+        # the answer keys under the question, so an observer never has to remember them
+        self._reminder = self._text_stim(self._fmt(self.text.keys_reminder)) if self.text.keys_reminder else None
         self._shot_dir = Path(screenshot_dir) if screenshot_dir else None
         if self._shot_dir:
             self._shot_dir.mkdir(parents=True, exist_ok=True)
@@ -178,10 +180,20 @@ class SessionWindow:
             stim.image = im
             stim.size = im.size
             stim.pos = (x, 0.0)
-        # The question sits in the middle of the band below the images.
+        # The question and, half a line under it, the key reminder sit in the middle of the
+        # band below the images.
         win_h = self.size[1]
         band = (win_h - max(hl, hr)) / 2.0
-        self._question.pos = (0.0, -(max(hl, hr) / 2.0 + max(band, d.text_height_px) / 2.0))
+        centre = -(max(hl, hr) / 2.0 + max(band, d.text_height_px) / 2.0)
+        if self._reminder is None:
+            self._question.pos = (0.0, centre)
+        else:
+            th = float(d.text_height_px)
+            qh = float(self._question.boundingBox[1]) if self._question.boundingBox else th
+            block = qh + 0.5 * th + th                      # question, half a line, reminder
+            yq = centre + block / 2.0 - qh / 2.0
+            self._question.pos = (0.0, yq)
+            self._reminder.pos = (0.0, yq - qh / 2.0 - 0.5 * th - th / 2.0)
         if self._shot_dir and shot_name:
             # Drawn and read back from the back buffer now, during the pause, so that
             # saving the picture does not delay the onset flip.
@@ -193,6 +205,8 @@ class SessionWindow:
         for stim in self._stims:
             stim.draw()
         self._question.draw()
+        if self._reminder is not None:
+            self._reminder.draw()
 
     def prepare(self) -> None:
         """Draw the loaded pair into the back buffer now, so that the onset flip is all that is left."""
@@ -238,10 +252,11 @@ def start_dialog(defaults: dict, sessions: int, title: str) -> dict | None:
     from psychopy import gui
 
     dlg = gui.Dlg(title=title)
-    dlg.addField("participant", label="Participant id", initial=defaults.get("participant") or "",
+    # PsychoPy's dialog says "fields with an asterisk (*) are required" but marks none itself
+    dlg.addField("participant", label="Participant id *", initial=defaults.get("participant") or "",
                  required=True)
     session_choices = [str(s) for s in range(1, sessions + 1)]
-    dlg.addField("session", label="Session", choices=session_choices,
+    dlg.addField("session", label="Session *", choices=session_choices,
                  initial=str(defaults.get("session") or 1))
     dlg.addField("age", label="Age (optional)", initial="" if defaults.get("age") is None else str(defaults["age"]))
     dlg.addField("sex", label="Sex (optional)", choices=["", "female", "male", "other"],

@@ -444,3 +444,75 @@ def test_an_answer_pressed_before_the_pair_is_on_screen_is_dropped(tmp_path, env
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got["before"] == dict(response="no", rt=None, timed_out=True)    # dropped: the trial timed out
     assert got["after"]["response"] == "yes" and got["after"]["rt"] >= 0 and not got["after"]["timed_out"]
+
+
+def _text_lines(band: np.ndarray) -> int:
+    """Separate lines of bright (text) pixels in an image band, top to bottom."""
+    rows = (band.max(axis=2) > 150).any(axis=1)
+    return int(np.count_nonzero(rows[1:] & ~rows[:-1]) + rows[0])
+
+
+def test_trial_screen_reminds_of_the_answer_keys(tmp_path, screen, env):
+    """Under the question, on every trial screen, the keys: "Y = yes   N = no" (a line of its own)."""
+    make_stimuli(tmp_path, materials=("alu",), eps=(6.0,), size=(120, 80))
+    cfg = write_config(tmp_path, text={"question": "Any difference?"})
+    shots = tmp_path / "shots"
+    proc = runner(cfg, "--participant", "P03", "--session", "1", "--no-gui", "--screenshots", str(shots),
+                  env=env)
+    obs = Observer(screen, proc, size=(120, 80))
+    try:
+        obs.start()
+        front = screen.grab(0, 0, *SCREEN)
+        time.sleep(0.15)
+        screen.press("n")
+        obs.wait_gone()
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    back = np.asarray(Image.open(shots / "P03_s1_t001.png").convert("RGB"))
+    cy = SCREEN[1] // 2
+    for img in (back, front):
+        assert _text_lines(img[cy + 41:, :]) == 2          # the one-line question, then the reminder
+        assert _text_lines(img[:cy - 40, :]) == 0          # nothing above the pair
+
+
+def test_no_start_dialog_when_participant_and_session_are_given(tmp_path, screen, env):
+    """The dialog asks only for what the command line did not give (age, sex, vision are options)."""
+    make_stimuli(tmp_path, materials=("alu",), eps=(3.0,))
+    cfg = write_config(tmp_path)
+    proc = runner(cfg, "--participant", "P04", "--session", "1", env=env)     # no --no-gui
+    obs = Observer(screen, proc)
+    try:
+        obs.start(timeout=40)                     # the window opens: no dialog waits for an answer
+        time.sleep(0.2)
+        screen.press("n")
+        obs.wait_gone()
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    assert read_rows(session_files(tmp_path / "results", "P04", "test")[0])[0]["participant"] == "P04"
+
+
+def test_the_start_dialog_marks_its_required_fields(env):
+    """PsychoPy's dialog says fields with an asterisk are required: ours carry one.
+
+    Run in a child process: importing PsychoPy's gui (Qt) here would stay in the test process."""
+    script = """
+import json, psychopy.gui
+from experiment.window import start_dialog
+fields = []
+class FakeDlg:
+    OK = False
+    def __init__(self, title): pass
+    def addField(self, key, label, required=False, **kw): fields.append((key, label, required))
+    def show(self): return None
+psychopy.gui.Dlg = FakeDlg
+assert start_dialog({}, 2, "t") is None
+print(json.dumps(fields))
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    fields = json.loads(r.stdout.strip().splitlines()[-1])
+    marked = {key for key, label, _ in fields if label.rstrip().endswith("*")}
+    assert marked == {"participant", "session"}
+    assert {key for key, _, required in fields if required} <= marked
