@@ -46,7 +46,7 @@ from stimuli.manifest import ManifestError, read_manifest
 from stimuli.typed_csv import Problem, where
 
 #: Columns that must agree across all files analysed together (one experiment, one manifest, one display).
-SHARED_COLUMNS = ("exp_name", "manifest_sha256", "screen_width_px", "screen_height_px", "refresh_hz", "gamma",
+SHARED_COLUMNS = ("expName", "manifest_sha256", "screen_width_px", "screen_height_px", "refresh_hz", "gamma",
                   "viewing_distance_m", "screen_width_cm", "object_deg", "timeout_s", "pause_target_s")
 _MAX_PROBLEMS = 10
 

@@ -33,7 +33,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from experiment import predictions_file, session_file
-from experiment.config import DisplaySection, TimingSection
+from experiment.config import DisplaySection, ExperimentSection, TimingSection
 from stimuli.files import atomic_write_text, file_sha256
 from stimuli.manifest import read_manifest, write_manifest
 from experiment.observers.weibull import Weibull
@@ -122,7 +122,7 @@ def constant_world(psi_params: Weibull) -> Callable:
 
 
 def simulate(manifest_path, out_dir, truth: Callable, n_observers: int = 11, seed: int = 0, sessions: int = 2,
-             spread: float = 0.0, compression_yes: Callable | None = None, exp_name: str = "btfred",
+             spread: float = 0.0, compression_yes: Callable | None = None, exp_name: str = ExperimentSection.name,
              timeout_s: float | None = None, rt_median: float = 2.5, rt_sigma: float = 0.6,
              first_participant: int = 1) -> list[Path]:
     """Write one session file per observer and session, answers drawn from ``truth``.
@@ -130,7 +130,9 @@ def simulate(manifest_path, out_dir, truth: Callable, n_observers: int = 11, see
     Parameters
     ----------
     manifest_path : the manifest (from :func:`make_manifest` or ``stimuli make``).
-    out_dir : folder of the session files (PsychoPy's names, ``{participant}_{exp}_{date}.csv``).
+    out_dir : folder of the session files, named as the runner names real ones
+        (PsychoPy's ``{participant}_{expName}_{date}.csv``, :func:`experiment.session_file.result_filename`).
+    exp_name : the experiment name (default: the experiment config's default, as real sessions).
     truth : (material, object, illumination) → :class:`Weibull`, the population ψ.
     n_observers, seed, sessions : each observer sees every stimulus once, in a random order split into
         ``sessions`` files.
@@ -180,7 +182,7 @@ def simulate(manifest_path, out_dir, truth: Callable, n_observers: int = 11, see
                 timed_out = rt > timeout_s
                 pause = None if t == 1 else timing.pause_s + float(rng.uniform(0.0, 0.016))
                 clock += 0.0 if pause is None else pause
-                row = dict(exp_name=exp_name, participant=pid, session=s, trial=t, trial_type=trial_type,
+                row = dict(expName=exp_name, participant=pid, session=s, trial=t, trial_type=trial_type,
                            stimulus_id=m["stimulus_id"], pair_kind=m["pair_kind"], material=m["material"],
                            object=m["object"], illumination=m["illumination"], eps=m["eps"],
                            full_side="left" if rng.random() < 0.5 else "right",
@@ -191,7 +193,7 @@ def simulate(manifest_path, out_dir, truth: Callable, n_observers: int = 11, see
                            observer="simulated:weibull", age=None, sex=None, vision=None)
                 clock += timeout_s if timed_out else rt
                 lines.append(row)
-            p = out_dir / session_file.result_filename(pid, exp_name, f"{date}-s{s}")
+            p = out_dir / session_file.result_filename(pid, exp_name, date)
             paths.append(session_file.write_rows(p, lines))
     _write_predictions(out_dir, truth, mrows)
     return paths

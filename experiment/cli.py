@@ -44,8 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run one session: instructions, then every trial of the session "
                                    "(pair side by side, yes/no keys, timeout, pause), one fsynced row "
                                    "per trial in results/{participant}_{expName}_{date}.csv. "
-                                   "A start dialog asks for participant, session and (optionally) age, "
-                                   "sex and vision, prefilled from the options; --no-gui skips it.")
+                                   "A start dialog asks for what the options did not give (participant, "
+                                   "session; optionally age, sex and vision); --no-gui never shows it.")
     common(r)
     r.add_argument("--participant", metavar="ID", help="participant id: letters, digits, '-', '_'")
     r.add_argument("--session", metavar="N", type=_session_number, help="session number, 1-based")

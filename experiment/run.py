@@ -253,7 +253,7 @@ def check_stimuli(cfg: ExperimentConfig) -> tuple[Path, list, list]:
 def _constant_fields(cfg: ExperimentConfig, plan: Plan, date_iso: str, observer: str,
                      window_size=None, frame_rate=None, psychopy_version=None, demographics=None) -> dict:
     demo = demographics or {}
-    return dict(exp_name=cfg.experiment.name, participant=plan.participant, session=plan.session,
+    return dict(expName=cfg.experiment.name, participant=plan.participant, session=plan.session,
                 schedule_seed=plan.seed, manifest=str(plan.manifest), manifest_sha256=plan.manifest_sha256,
                 date=date_iso, **session_file.setup_fields(cfg.display, cfg.timing, psychopy_version),
                 window_width_px=window_size[0] if window_size else None,

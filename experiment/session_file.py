@@ -80,7 +80,7 @@ SIDES = ("left", "right")
 
 #: Columns of a session file, in order.  ``required=False`` fields may be empty.
 FIELDS: tuple[Column, ...] = (
-    Column("exp_name", str, "experiment name from the config ([experiment] name)"),
+    Column("expName", str, "experiment name from the config ([experiment] name); PsychoPy's name for it"),
     Column("participant", str, "participant id (letters, digits, '-', '_')"),
     Column("session", int, "session number, 1-based"),
     Column("trial", int, "trial number within the session, 1-based, in presentation order", unique=True),
@@ -123,9 +123,14 @@ FIELDS: tuple[Column, ...] = (
 )
 NAMES = tuple(f.name for f in FIELDS)
 
+#: Columns renamed since files were first written, ``{old name: name}``: files with the
+#: old header are read (and resumed) as if they had today's.  ``exp_name`` became
+#: ``expName``, the name PsychoPy's own data files give the experiment name.
+RENAMED = {"exp_name": "expName"}
+
 #: Columns that describe the session and keep one value in all rows of a file (one
 #: session per file): a resumed run must write the same values (:func:`continuation_problems`).
-SESSION_COLUMNS = ("exp_name", "participant", "session", "schedule_seed", "manifest", "manifest_sha256", "date",
+SESSION_COLUMNS = ("expName", "participant", "session", "schedule_seed", "manifest", "manifest_sha256", "date",
                    "screen_width_px", "screen_height_px", "refresh_hz", "gamma", "viewing_distance_m",
                    "screen_width_cm", "object_deg", "timeout_s", "pause_target_s", "observer",
                    "psychopy_version", "python_version", "app_version", "age", "sex", "vision")
@@ -156,8 +161,15 @@ def _rules(row: dict):
 
 #: The session file's contract.  The header is exactly :data:`NAMES` in order: the
 #: runner appends lines to existing files.
-TABLE = Table(FIELDS, DataFileError, "session file", rule=_rules)
+TABLE = Table(FIELDS, DataFileError, "session file", rule=_rules, renamed=RENAMED)
 HEADER = TABLE.header
+#: Every header a session file may start with, as bytes: today's, then those of older versions.
+KNOWN_HEADERS = tuple(h.encode() for h in (HEADER, *TABLE.old_headers))
+
+
+def header_of(data: bytes) -> bytes | None:
+    """The known header (:data:`KNOWN_HEADERS`) that a file's bytes start with, or None."""
+    return next((h for h in KNOWN_HEADERS if data.startswith(h)), None)
 #: PsychoPy's data.getDateStr() format, used in the file name.
 FILE_DATE = "%Y-%m-%d_%Hh%M.%S.%f"
 _FILE_DATE_RE = r"(\d{4}-\d\d-\d\d_\d\dh\d\d\.\d\d\.\d{3})(?:-(\d+))?"
@@ -331,8 +343,8 @@ def torn_tail(data: bytes) -> int | None:
     by the reader and are not torn.  Only the last line can be torn: each row is
     fsynced before the next is written.
     """
-    header = HEADER.encode()
-    if not data.startswith(header) or len(data) == len(header):
+    header = header_of(data)
+    if header is None or len(data) == len(header):
         return None
     if not data.endswith(b"\n"):
         return data.rfind(b"\n") + 1
@@ -352,7 +364,8 @@ def torn_tail(data: bytes) -> int | None:
 def holds_no_trial(data: bytes) -> bool:
     """Whether a file's bytes are the header or less (a prefix of it, NULs after it):
     what :meth:`SessionFile.create` leaves when the run stops before the first answer."""
-    return HEADER.encode().startswith(data.rstrip(b"\x00"))
+    text = data.rstrip(b"\x00")
+    return any(h.startswith(text) for h in KNOWN_HEADERS)
 
 
 def repair_torn_tail(path, log=None) -> Path | None:
@@ -365,7 +378,7 @@ def repair_torn_tail(path, log=None) -> Path | None:
     """
     path = Path(path)
     data = path.read_bytes()
-    if not data.startswith(HEADER.encode()):
+    if header_of(data) is None:
         raise DataFileError(f"{path}: {where(1)}: not the session-file header; not a file of this runner "
                             f"(or from another version of experiment/session_file.py)")
     cut = torn_tail(data)
@@ -465,7 +478,7 @@ def check_files(paths: Sequence) -> list[SessionRead]:
             r.problems = []                               # (the table reader saw a broken header)
             text = raw.rstrip(b"\x00")
             r.no_trial = ("an empty file" if not text else
-                          "a header but no data rows" if text == HEADER.encode() else "a header cut short")
+                          "a header but no data rows" if text in KNOWN_HEADERS else "a header cut short")
             continue
         cut = torn_tail(raw)
         if cut is not None:
@@ -594,7 +607,7 @@ def session_files(folder, participant: str, exp_name: str) -> list[Path]:
 
 
 __all__ = ["TRIAL_TYPES", "RESPONSES", "SIDES", "FIELDS", "NAMES", "SESSION_COLUMNS", "CONDITION_COLUMNS", "TABLE",
-           "HEADER", "FILE_DATE", "APP_VERSION", "TORN_ADVICE", "DataFileError", "SessionLockedError",
+           "HEADER", "KNOWN_HEADERS", "RENAMED", "header_of", "FILE_DATE", "APP_VERSION", "TORN_ADVICE", "DataFileError", "SessionLockedError",
            "SessionRead", "result_filename", "file_date", "setup_fields", "format_row", "write_rows",
            "SessionFile", "torn_tail", "holds_no_trial", "repair_torn_tail", "check_files", "read_rows",
            "manifest_problems", "continuation_problems", "lock_filename", "session_lock", "session_files"]

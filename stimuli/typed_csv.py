@@ -199,10 +199,14 @@ class Table:
     rule : callable, optional
         The row rules beyond each cell's own (ranges, one column depending on another),
         checked on reading for rows whose cells are valid.
+    renamed : mapping, optional
+        ``{old name: column name}``: a header that still uses a column's old name is read
+        as if it had the new one, so files written before a rename stay readable.
     """
 
     def __init__(self, columns: Sequence[Column], error: type = TableError, what: str = "file", *,
-                 extra_columns: bool = False, ordered: bool = True, rule: RowRule | None = None):
+                 extra_columns: bool = False, ordered: bool = True, rule: RowRule | None = None,
+                 renamed: Mapping[str, str] | None = None):
         self.columns = tuple(columns)
         self.names = tuple(c.name for c in self.columns)
         dup = [n for n, k in Counter(self.names).items() if k > 1]
@@ -211,8 +215,15 @@ class Table:
         self.by_name = {c.name: c for c in self.columns}
         self.error, self.what = error, what
         self.extra_columns, self.ordered, self.rule = extra_columns, ordered, rule
+        self.renamed = dict(renamed or {})
+        bad = [new for new in self.renamed.values() if new not in self.by_name]
+        if bad:
+            raise ValueError(f"renamed to {bad[0]!r}, which is no column")
         #: The header line, with its newline.
         self.header = _csv_line(self.names)
+        #: The header lines of files written before a rename, oldest names first.
+        old = {new: old for old, new in self.renamed.items()}
+        self.old_headers = (_csv_line([old.get(n, n) for n in self.names]),) if self.renamed else ()
 
     # ------------------------------------------------------------------ writing
 
@@ -331,6 +342,7 @@ class Table:
         header = [records[j][0] for j in range(width)]
         while header and header[-1] is None:            # a shorter header than another file's in the batch
             header.pop()
+        header = [self.renamed.get(h, h) if h not in self.by_name else h for h in header]
         header_problems = self._check_header(header)
         if header_problems or problem:
             got.problems.extend(header_problems or [problem])

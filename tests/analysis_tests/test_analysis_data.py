@@ -213,3 +213,15 @@ def test_files_without_trials_are_left_out_with_a_warning(study, caplog):
         analyze(files + [header_only], root / "out", cfg, figures=False)
     assert f"left out {header_only}: no trials (a header but no data rows" in caplog.text
     assert f"left out {header_only}" in (root / "out" / "analysis.log").read_text()
+
+
+def test_files_with_the_old_exp_name_header_are_analysed_with_new_ones(study):
+    """``exp_name`` became ``expName`` (PsychoPy's name); older files are read as they are."""
+    root, m, files = study
+    before = load(files)
+    for f in files[::2]:
+        f.write_bytes(f.read_bytes().replace(b"expName,", b"exp_name,", 1))
+    assert files[0].read_bytes().startswith(b"exp_name,") and files[1].read_bytes().startswith(b"expName,")
+    after = load(files)
+    assert len(after.trials) == len(before.trials) and not after.skipped
+    assert (after.trials.yes == before.trials.yes).all()

@@ -523,3 +523,24 @@ def test_ctrl_c_during_a_write_waits_until_the_line_is_whole(tmp_path, monkeypat
         f.append(_full_row(trial=1))
     f.close()
     assert [r["trial"] for r in read_rows(f.path)] == [1]
+
+
+def test_files_written_with_the_old_exp_name_column_are_read_resumed_and_repaired(study):
+    """The experiment-name column is ``expName``, as in PsychoPy's files; a file whose header still
+    says ``exp_name`` (written before the rename) is read, analysed, torn-repaired and resumed."""
+    from experiment.session_file import HEADER, KNOWN_HEADERS, NAMES
+    assert NAMES[0] == "expName" and HEADER.startswith("expName,")
+    root, cfg_path = study
+    cfg = load_experiment_config(cfg_path)
+    path, _ = answered_session(cfg, "P07", 2)
+    new = path.read_bytes()
+    old = new.replace(b"expName,", b"exp_name,", 1)
+    assert old.startswith(KNOWN_HEADERS[1])
+    path.write_bytes(old[:-1])                                     # an old file, its last line torn
+    plan = plan_session(cfg, "P07", 1, resume=True, log=lambda m: None)
+    assert [r["trial"] for r in plan.previous] == [1] and plan.todo[0].trial == 2
+    with SessionFile.open_append(plan.file) as f:
+        f.append(_next_row(cfg, plan, plan.todo[0]))
+    rows = read_rows(path)
+    assert [r["trial"] for r in rows] == [1, 2] and rows[0]["expName"] == cfg.experiment.name
+    assert path.read_bytes().startswith(b"exp_name,")              # the file keeps its own header
