@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import glob
+import warnings
 from pathlib import Path
 
 from analysis import data as D
@@ -72,6 +73,8 @@ def trials_frame(paths, manifest=None, timeouts: str = "no"):
     """
     pd = _pandas()
     ds = D.load(_paths(paths), manifest, False, timeouts)
+    for path, why in ds.empty:                 # as analyze does: left out, and said
+        warnings.warn(f"{path}: no trials ({why}); left out", stacklevel=2)
     t = ds.trials
     df = pd.DataFrame({c: getattr(t, c) for c in TRIAL_COLUMNS})
     df["file"] = [str(ds.files[i].path) for i in t.file]

@@ -78,3 +78,12 @@ def test_glob_that_matches_nothing_and_bad_files_are_clear(tmp_path, study):
     from analysis.data import DataError
     with pytest.raises(DataError, match="bad.csv"):
         trials_frame([bad])
+
+
+def test_a_file_without_trials_is_left_out_with_a_warning(tmp_path, study):
+    root, m, files, res = study
+    empty = tmp_path / "P99_btf_reduction_2026-01-01_10h00.00.000.csv"
+    empty.write_text(files[0].read_text().splitlines(keepends=True)[0])     # the header alone
+    with pytest.warns(UserWarning, match=r"P99_.*no trials"):
+        df = trials_frame([*files, empty])
+    assert len(df) == len(res.dataset.trials)
