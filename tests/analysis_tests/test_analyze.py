@@ -251,7 +251,7 @@ def test_one_observer_and_degenerate_conditions(tmp_path):
 
 def test_missing_levels_no_catch_trials_and_interrupted_sessions(tmp_path):
     m, files = make_study(tmp_path, observers=4, catch=False, scenes=(("sphere", "point"),))
-    files = [f for f in files if not (f.name.startswith("S004") and "-s2" in f.name)]   # S004 did one session
+    files = [f for f in files if not (f.name.startswith("S004") and read_rows(f)[0]["session"] == "2")]   # one session
     res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=30, observer_fits="none"), figures=False)
     for r in res.records:
         if r.ok:
