@@ -33,6 +33,7 @@ import numpy as np
 from stimuli.variant import mitsuba
 from stimuli.render.drlookup import DrTriangulation
 from stimuli.render.scene import Lights, SceneSpec, build, lights_of
+from stimuli.scenes import objects
 
 #: Hit samples per drjit launch of the light loop (bounds the temporaries).
 CHUNK = 1 << 20
@@ -140,6 +141,33 @@ def shadow_origin(mi, dr, mesh, si):
     return si.p - shift
 
 
+def smooth_frame(mi, dr, mesh, si):
+    """Replace Mitsuba's shading frame of ``si`` by the smooth one of
+    :func:`stimuli.scenes.objects.shading_frame` (and re-express ``si.wi`` in it).
+
+    Mitsuba's ``sh_frame.s`` is ∂p/∂u of the hit triangle, constant over it: where the
+    chart's u direction turns from one triangle to the next (on the sphere towards the
+    poles, everywhere on the bunny's conformal chart) the BTF's azimuths jump at every
+    edge and an anisotropic material such as brushed ``alu`` shows each triangle as a
+    facet.  The mesh's vertex tangents (attribute
+    :data:`stimuli.scenes.objects.TANGENT_ATTRIBUTE`), interpolated and made orthogonal
+    to the interpolated normal, are continuous across edges.  A mesh without that
+    attribute keeps Mitsuba's frame.
+    """
+    if not mesh.has_attribute(objects.TANGENT_ATTRIBUTE):
+        return si
+    n = si.sh_frame.n
+    c = mesh.eval_attribute_3(objects.TANGENT_ATTRIBUTE, si)
+    s = mi.Vector3f(c[0], c[1], c[2])
+    s = s - n * dr.dot(n, s)
+    ok = dr.squared_norm(s) > 1e-12
+    s = dr.select(ok, dr.normalize(s), si.sh_frame.s)
+    wi_world = si.to_world(si.wi)
+    si.sh_frame = mi.Frame3f(s, dr.cross(n, s), n)
+    si.wi = si.to_local(wi_world)
+    return si
+
+
 def compact_weights(W: np.ndarray, chunk: int = 1 << 17):
     """Keep, per sample, only the light directions with a nonzero weight.
 
@@ -215,7 +243,7 @@ def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
     values = [tuple(map(float, e / math.pi)) for e in lights.values]
     for c0 in range(0, n, CHUNK):
         c1 = min(n, c0 + CHUNK)
-        si = scene.ray_intersect(_rays(mi, sensor, hpos[c0:c1]))
+        si = smooth_frame(mi, dr, mesh, scene.ray_intersect(_rays(mi, sensor, hpos[c0:c1])))
         dr.eval(si)
         uv[c0:c1] = np.stack([_np(si.uv.x), _np(si.uv.y)], axis=-1)
         wo = si.wi

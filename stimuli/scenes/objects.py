@@ -20,8 +20,12 @@ orientation-preserving: on every triangle ``(∂p/∂u × ∂p/∂v) · n_geom >
 (:func:`mirrored_faces` checks it), i.e. seen from outside with ``u`` to the
 right, ``v`` runs up.  Triangles are wound counter-clockwise seen from outside,
 so the geometric normal ``(p1 − p0) × (p2 − p0)`` Mitsuba computes points out.
-Mitsuba builds the same shading frame (``sh_frame.s`` = ∂p/∂u made orthogonal to
-the interpolated normal, ``sh_frame.t = n × s``), so a renderer may use either.
+The renderer's shading frame (:func:`shading_frame`) interpolates the vertex normals
+and the vertex tangents over each triangle, then makes ``s`` orthogonal to ``n`` and
+sets ``t = n × s``: both are continuous across shared edges, so neither the lighting
+nor the BTF's azimuths show the facets.  (Mitsuba's own ``sh_frame.s`` is ∂p/∂u of each
+triangle, constant over it: on a coarse mesh an anisotropic material then shows every
+triangle as a facet of its own.)
 
 UV units: UVs are object-space lengths (after the unit-size normalisation), not
 ``[0, 1]`` chart coordinates, so that one ``uv_scale`` (BTF tiles per unit UV)
@@ -62,6 +66,9 @@ DEFAULT_UV_SCALE = 4.0 / np.pi
 
 #: The committed bunny mesh (see ``assets/BUNNY_CREDIT.md``).
 BUNNY_ASSET = Path(__file__).with_name("assets") / "bunny.npz"
+
+#: Name of the Mitsuba vertex attribute holding :attr:`Mesh.tangents` (:func:`to_mitsuba`).
+TANGENT_ATTRIBUTE = "vertex_tangent"
 
 #: Direction towards the default camera; seams face the opposite way.
 CAMERA_DIRECTION = np.array([0.0, 0.0, 1.0])
@@ -167,19 +174,53 @@ def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return _unit(n)
 
 
-def vertex_tangents(positions, normals, uvs, faces) -> np.ndarray:
+def vertex_tangents(positions, normals, uvs, faces, shared=None) -> np.ndarray:
     """Unit ``s`` per vertex: the area-weighted mean of the faces' ∂p/∂u, made orthogonal to ``n``.
 
     Weighting ∂p/∂u by the triangle area keeps slivers from dominating; the
-    Gram-Schmidt step is the one Mitsuba applies to its interpolated frame.
+    Gram-Schmidt step is the one :func:`shading_frame` applies to the interpolated frame.
+    ``shared`` (V,) int, optional: vertices with equal ``shared`` values (copies of one
+    point along a UV seam) get one common tangent, the mean over all their faces, so the
+    frame stays continuous across the seam.
     """
     du, _, ng = face_frames(positions, uvs, faces)
     w = np.linalg.norm(ng, axis=1, keepdims=True)
-    acc = np.zeros_like(positions)
+    group = np.arange(len(positions)) if shared is None else np.asarray(shared)
+    acc = np.zeros((int(group.max(initial=-1)) + 1, 3))
     for k in range(3):
-        np.add.at(acc, faces[:, k], _unit(du) * w)
+        np.add.at(acc, group[faces[:, k]], _unit(du) * w)
+    acc = acc[group]
     s = acc - normals * np.einsum("ij,ij->i", acc, normals)[:, None]
     return _unit(s)
+
+
+def shading_frame(mesh: Mesh, face: np.ndarray, bary: np.ndarray):
+    """The renderer's shading frame ``(s, t, n)`` at points of the mesh (numpy reference).
+
+    ``n`` is the barycentric mean of the vertex normals, normalised; ``s`` the
+    barycentric mean of the vertex tangents made orthogonal to ``n`` (Gram-Schmidt),
+    and ``t = n × s``.  Both means are continuous across an edge whose vertices
+    share normals and tangents, which is what keeps a coarse mesh from showing its
+    triangles (:func:`stimuli.render.geometry.smooth_frame` is the drjit version).
+
+    Parameters
+    ----------
+    mesh : Mesh
+    face : (P,) int array
+        Triangle of each point.
+    bary : (P, 3) array
+        Barycentric coordinates of each point in its triangle (vertex order of ``faces``).
+
+    Returns
+    -------
+    s, t, n : (P, 3) arrays
+    """
+    f = mesh.faces[np.asarray(face)]
+    b = np.asarray(bary, dtype=np.float64)[..., None]
+    n = _unit((mesh.normals[f] * b).sum(1))
+    s = (mesh.tangents[f] * b).sum(1)
+    s = _unit(s - n * np.einsum("ij,ij->i", s, n)[:, None])
+    return s, np.cross(n, s), n
 
 
 def _normalise(positions: np.ndarray) -> tuple[np.ndarray, float]:
@@ -520,7 +561,10 @@ def bunny(uv_scale: float = DEFAULT_UV_SCALE, flow_steps: int = 12, flow_dt: flo
     k_area = np.sqrt(area.sum() / uv_area.sum())
     uvs = uvs * k_area
     stretch = area / (uv_area * k_area ** 2)
-    tangents = vertex_tangents(pos, normals, uvs, faces)
+    # Copies of one vertex along the seam share a tangent; the pole copies keep their
+    # own (no tangent field is continuous through a pole of the chart).
+    shared = np.where(np.isin(src, [north, south]), len(pos0) + np.arange(len(src)), src)
+    tangents = vertex_tangents(pos, normals, uvs, faces, shared)
     seam_vertices = np.flatnonzero(np.isin(src, [north, south]) |
                                    np.isin(np.arange(len(src)), _duplicated(src)))
     return Mesh("bunny", pos, normals, uvs, tangents, faces.astype(np.int32), float(uv_scale), {
@@ -554,9 +598,9 @@ def to_mitsuba(mesh: Mesh, name: str | None = None, uv_scale: float | None = Non
     ``vertex_texcoords`` (2V) and ``faces`` (3F, uint32).  The texcoords written
     are ``uv · uv_scale`` (default ``mesh.uv_scale``), so that one Mitsuba UV unit
     is one BTF tile and ``frac(si.uv)`` is the tile coordinate.  Mitsuba does not
-    store tangents: its ``si.sh_frame`` is rebuilt from ∂p/∂u of the triangle and
-    the interpolated normal, which matches :attr:`Mesh.tangents` (up to the
-    interpolation inside a triangle).
+    store tangents: its ``si.sh_frame.s`` is ∂p/∂u of the triangle, constant over it,
+    so :attr:`Mesh.tangents` go in as the vertex attribute :data:`TANGENT_ATTRIBUTE`,
+    from which the geometry pass builds the frame of :func:`shading_frame`.
 
     Uses the active Mitsuba variant; with none set it picks the project's JIT
     variant (:func:`stimuli.variant.mitsuba`).
@@ -576,4 +620,7 @@ def to_mitsuba(mesh: Mesh, name: str | None = None, uv_scale: float | None = Non
     params["vertex_texcoords"] = mi.Float(np.ascontiguousarray(mesh.uvs * scale, np.float32).ravel())
     params["faces"] = mi.UInt32(np.ascontiguousarray(mesh.faces, np.uint32).ravel())
     params.update()
+    # The smooth tangents s go in as a vertex attribute: Mitsuba's own s is ∂p/∂u of each
+    # triangle, constant over it, so the BTF's azimuths would jump at every edge.
+    m.add_attribute(TANGENT_ATTRIBUTE, 3, mi.Float(np.ascontiguousarray(mesh.tangents, np.float32).ravel()))
     return m
