@@ -61,6 +61,10 @@ class QuantizeConfig:
                                    metadata=check(lo=0.0, nonempty=True))
     #: View-distance limit η of hemiDist (default 0.8 ≈ 47°).
     eta: float = field(default=0.8, metadata=check(lo=0.0, hi=2.0))
+    #: The reduction: "table2" (the paper's, each ε from scratch) or "nested" (the preserved
+    #: set at each larger ε is a subset of the one at the next smaller ε; see
+    #: :mod:`stimuli.reduction.substitution`).
+    method: str = field(default="table2", metadata=check(choices=("table2", "nested")))
 
 
 @dataclass(frozen=True)
@@ -90,10 +94,13 @@ class RenderConfig:
     point_light_elevation: float = field(default=8.0, metadata=check(lo=0.0, hi=80.0))
     #: Display grey (sRGB value in [0, 1]) of the point-light background.
     background: float = field(default=0.2, metadata=check(lo=0.0, hi=1.0))
-    #: Exposure: the object's mean luminance maps to ``exposure_key`` unless its
-    #: ``exposure_percentile``-th percentile would then exceed 1 (it maps to 1).
+    #: Exposure, one per scene (:mod:`stimuli.render.tonemap`): the mean luminance of the
+    #: scene's materials maps to ``exposure_key`` unless the ``exposure_percentile``-th
+    #: percentile of some material's brightest channel would then exceed 1 (it maps to 1).
     exposure_key: float = field(default=0.3, metadata=check(lo=0.0, lo_open=True))
-    exposure_percentile: float = field(default=99.0, metadata=check(lo=50.0, hi=100.0))
+    exposure_percentile: float = field(default=97.0, metadata=check(lo=50.0, hi=100.0))
+    #: Largest share of a stimulus's object pixels with a clipped channel; a render above it is refused.
+    max_clipped: float = field(default=0.05, metadata=check(lo=0.0, hi=1.0))
     #: Also write the linear render as EXR beside each PNG.
     exr: bool = True
     #: Thumbnail size of the contact sheet, pixels.

@@ -48,6 +48,15 @@ COLUMNS: tuple[Column, ...] = (
     Column("scene_hash", str, "hash of the scene geometry and lights"),
     Column("reference_sha256", str, "SHA-256 of the reference PNG file"),
     Column("test_sha256", str, "SHA-256 of the test PNG file"),
+    # The realised difference of the pair (what the ε actually did to this stimulus):
+    Column("lstar_error", float, "mean |L*| error of the reduced BTF against the full one over all "
+           "images and texels (eq. 2), L*; empty where the pair is not a substitution", required=False),
+    Column("delta_e", float, "mean CIE 1976 ΔE*ab of the displayed pair (8-bit sRGB decoded, D65) "
+           "over the pixels fully on the object", required=False),
+    Column("clipped_reference", float, "share of the reference's object pixels with a clipped "
+           "channel at the scene's exposure", required=False),
+    Column("clipped_test", float, "share of the test image's object pixels with a clipped channel",
+           required=False),
 )
 NAMES = tuple(c.name for c in COLUMNS)
 
@@ -78,6 +87,35 @@ def read_manifest(path) -> list[dict]:
     and the column of the first problem.
     """
     return TABLE.read(path)
+
+
+def falling_steps(rows, column: str, by=("object", "illumination", "material")) -> list[tuple]:
+    """Where ``column`` falls as ε rises: a psychometric function assumes the
+    difference grows with ε, so each fall is a condition to look at before anyone is tested.
+
+    Parameters
+    ----------
+    rows : iterable of dict
+        Manifest rows (``pair_kind = "reduction"`` ones are used).
+    column : str
+        A realised-difference column, e.g. ``delta_e`` or ``lstar_error``.
+    by : tuple of str
+        The columns that make one condition (``("material",)`` for the BTF's own error).
+
+    Returns
+    -------
+    list of (condition tuple, eps_low, eps_high, value_low, value_high)
+        In manifest order, one entry per step of ascending ε whose value falls.
+    """
+    series: dict = {}
+    for r in rows:
+        if r.get("pair_kind") == "reduction" and r.get(column) is not None:
+            series.setdefault(tuple(r[c] for c in by), {})[float(r["eps"])] = float(r[column])
+    out = []
+    for cond, vals in series.items():
+        eps = sorted(vals)
+        out += [(cond, a, b, vals[a], vals[b]) for a, b in zip(eps, eps[1:]) if vals[b] < vals[a]]
+    return out
 
 
 def image_path(manifest_path, relative: str) -> Path:

@@ -28,7 +28,7 @@ from pathlib import Path
 from stimuli.config import Config
 from stimuli.errors import UserError
 from stimuli.files import atomic_write_text
-from stimuli.manifest import write_manifest
+from stimuli.manifest import falling_steps, write_manifest
 from stimuli.materials.btf import BTF, BTFError, stored_hash
 from stimuli.materials.resolve import material_name, resolve_material
 from stimuli.reduction.quantize import QuantizeResult, quantize_btf, write_outputs, write_summary
@@ -157,7 +157,7 @@ def quantize(cfg: Config, materials, eps=None, eta=None, out=None, cache=None,
     for arg, name in zip(materials, names):
         btf = resolve_material(str(arg), cfg.materials, cache)
         t = time.perf_counter()
-        res = quantize_btf(btf, eps, eta, cache)
+        res = quantize_btf(btf, eps, eta, cache, cfg.quantize.method)
         folder = write_outputs(name, res, out, figures)
         ks = ", ".join(f"k({e:g})={k}" for e, k in zip(res.eps, res.k))
         how = "cached" if res.from_cache else f"computed in {time.perf_counter() - t:.1f} s"
@@ -196,7 +196,7 @@ def make(cfg: Config, render: bool = True) -> Path:
         label = material_name(name)
         btf = resolve_material(name, cfg.materials, cache)
         rows[label], extra[label] = statistics_of(cfg, name, btf)
-        res = quantize_btf(btf, cfg.quantize.eps, cfg.quantize.eta, cache)
+        res = quantize_btf(btf, cfg.quantize.eps, cfg.quantize.eta, cache, cfg.quantize.method)
         entries.append(_material_entry(label, name, btf, rows[label], res))
         write_outputs(label, res, out)
         extra[label].update({f"k_eps{e:g}": int(k) for e, k in zip(res.eps, res.k)})
@@ -222,7 +222,7 @@ def _material_entry(label, name, btf, stats, res) -> MaterialEntry:
     return MaterialEntry(label=label, source=name, btf_hash=stored_hash(btf),
                          sigma=(stats.sigma1, stats.sigma2, stats.sigma3), eps=res.eps,
                          indices=res.indices, k=res.k, n_images=btf.n_images,
-                         directions_key=directions_key(btf))
+                         directions_key=directions_key(btf), lstar_error=res.lstar_error)
 
 
 def _render(cfg, entries, out, cache) -> None:
@@ -234,6 +234,28 @@ def _render(cfg, entries, out, cache) -> None:
     contact_sheet(rows, out, out / "contact_sheet.png", cfg.render.thumbnail)
     log.info("wrote %s (%d stimuli) and %s in %.1f s", out / "manifest.csv", len(rows),
              out / "contact_sheet.png", time.perf_counter() - t0)
+    log_falling_steps(rows)
+
+
+def log_falling_steps(rows) -> int:
+    """Warn, per condition, where the realised difference falls as ε rises (a psychometric
+    function assumes it grows): the BTF's mean L* error per material, the displayed pair's
+    mean ΔE per scene and material.  Returns the number of conditions flagged."""
+    flagged = set()
+    for column, by, what in (("lstar_error", ("material",), "BTF mean L* error"),
+                             ("delta_e", ("object", "illumination", "material"), "displayed mean dE")):
+        for cond, a, b, va, vb in falling_steps(rows, column, by):
+            flagged.add((column, cond))
+            log.warning("%s: %s falls from eps %g to %g (%.3g -> %.3g): not monotone in eps",
+                        " / ".join(map(str, cond)), what, a, b, va, vb)
+    n_mat = len({c for col, c in flagged if col == "lstar_error"})
+    n_pair = len({c for col, c in flagged if col == "delta_e"})
+    if flagged:
+        log.warning("realised difference not monotone in eps: %d materials (BTF L* error), %d of %d "
+                    "scene x material conditions (displayed dE); [quantize] method = \"nested\" keeps the "
+                    "preserved sets nested", n_mat, n_pair,
+                    len({(r["object"], r["illumination"], r["material"]) for r in rows}))
+    return len(flagged)
 
 
 __all__ = ["PipelineError", "statistics_of", "stats", "synth", "quantize", "make"]

@@ -38,9 +38,9 @@ from stimuli.files import atomic_path, atomic_write_text, source_hash
 from stimuli.materials.btf import BTF
 from stimuli.render.pipeline import (RENDER_VERSION, Group, key_hash, state_path, write_images, index_hash,
                                      render_code_hash, traced, up_to_date)
-from stimuli.colour import srgb_to_lab, srgb_to_linear
+from stimuli.colour import srgb_to_linear
 from stimuli.render.shade import object_mean, shade
-from stimuli.render.tonemap import exposure_of, to_srgb8
+from stimuli.render.tonemap import displayed_delta_e, exposure_of, to_srgb8
 
 log = logging.getLogger("stimuli.render")
 
@@ -96,18 +96,6 @@ def plan(cfg, specs, materials: list[CompressedMaterial], out: Path) -> list[Gro
                       "lpca_plus": key_hash(full, "lpca_plus", m.plus_key)}
             groups.append(g)
     return groups
-
-
-def _srgb8_lab(rgb8: np.ndarray) -> np.ndarray:
-    return srgb_to_lab(rgb8.astype(np.float64) / 255.0)
-
-
-def displayed_delta_e(a8: np.ndarray, b8: np.ndarray, mask: np.ndarray) -> dict:
-    """ΔE76 of two 8-bit sRGB images over ``mask``: mean, p95, max."""
-    de = np.linalg.norm(_srgb8_lab(a8[mask]) - _srgb8_lab(b8[mask]), axis=-1)
-    if de.size == 0:
-        return {"mean": float("nan"), "p95": float("nan"), "max": float("nan")}
-    return {"mean": float(de.mean()), "p95": float(np.percentile(de, 95)), "max": float(de.max())}
 
 
 def render_group(g: Group, geom, btf: BTF, cfg, writer: ThreadPoolExecutor) -> dict:
@@ -188,6 +176,7 @@ def manifest_rows(groups: list[Group], out: Path, exr: bool) -> list[dict]:
             "exposure": st["exposure"], "btf_hash": m.btf_hash, "index_hash": st["index_hash"],
             "scene_hash": g.scene.key(), "reference_sha256": st["sha256"]["lpca.png"],
             "test_sha256": st["sha256"]["lpca_plus.png"],
+            "delta_e": st["dE"]["LPCA+ vs LPCA"]["mean"],
         })
     return rows
 

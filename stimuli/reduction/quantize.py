@@ -3,11 +3,13 @@
 
 For each material: the L* stack, the similarity matrix A (skipping what the
 substitution never reads, see :mod:`stimuli.reduction.similarity`), the substitution
-index I for every requested ε (Table 2, one run over the same A), k(ε) and the
-figures.  A is not kept; the indices and k(ε) are cached under
+index I for every requested ε (Table 2, one run over the same A; or, with
+``method = "nested"``, the nested option of :mod:`stimuli.reduction.substitution`), k(ε),
+the mean L* error of each reconstruction (:func:`stimuli.reduction.reconstruction.lstar_errors`)
+and the figures.  A is not kept; the indices, k(ε) and the errors are cached under
 ``CACHE_DIR/quantize/KEY.npz``, KEY being a hash of the BTF's content hash, the
-ε list, η and :data:`CODE_VERSION`, so a second run with the same inputs only
-rewrites the outputs.
+ε list, η, the method (when not Table 2) and :data:`CODE_VERSION`, so a second run with
+the same inputs only rewrites the outputs.
 
 Outputs, all written atomically (temporary name, then rename), under
 ``OUT/quantize/``::
@@ -35,8 +37,10 @@ import numpy as np
 
 from stimuli.files import atomic_write_bytes as _atomic_bytes, npy_bytes
 from stimuli.materials.btf import BTF, stored_hash
-from stimuli.reduction.similarity import similarity_from_btf
-from stimuli.reduction.substitution import check_index, preserved_count, substitution_indices
+from stimuli.reduction.reconstruction import lstar_errors
+from stimuli.reduction.similarity import lstar_stack, similarity_matrix
+from stimuli.reduction.substitution import (check_index, check_nested, nested_indices, preserved_count,
+                                            substitution_indices)
 from stimuli.reduction import figures as qf
 
 log = logging.getLogger("stimuli.quantize")
@@ -46,6 +50,8 @@ CODE_VERSION = 1
 #: Above this many images the full (N×N) oracle check of each index is skipped;
 #: the cheap invariants are always checked.
 FULL_CHECK_MAX_IMAGES = 2500
+#: The reductions: the paper's Table 2 (the default) and the nested option.
+METHODS = ("table2", "nested")
 
 
 @dataclass
@@ -68,6 +74,10 @@ class QuantizeResult:
         True when read from the cache instead of computed.
     stats : dict
         Similarity statistics (pairs evaluated/skipped, seconds).
+    lstar_error : ndarray (n_eps,)
+        Mean L* error of the reconstruction at each ε (the realised difference).
+    method : str
+        ``"table2"`` or ``"nested"``.
     """
 
     eps: np.ndarray
@@ -79,6 +89,8 @@ class QuantizeResult:
     key: str
     from_cache: bool = False
     stats: dict = field(default_factory=dict)
+    lstar_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    method: str = "table2"
 
     def index_for(self, eps: float) -> np.ndarray:
         hit = np.flatnonzero(self.eps == float(eps))
@@ -94,10 +106,14 @@ def _normalise_eps(eps_list) -> np.ndarray:
     return eps
 
 
-def cache_key(btf_hash: str, eps, eta: float) -> str:
-    """Hash of everything that determines the indices."""
-    blob = json.dumps({"btf": btf_hash, "eps": [float(e) for e in eps], "eta": float(eta),
-                       "code": CODE_VERSION, "what": "quantize"}, sort_keys=True)
+def cache_key(btf_hash: str, eps, eta: float, method: str = "table2") -> str:
+    """Hash of everything that determines the indices (Table 2's keys are those of before
+    the nested option existed, so their caches stay valid)."""
+    d = {"btf": btf_hash, "eps": [float(e) for e in eps], "eta": float(eta),
+         "code": CODE_VERSION, "what": "quantize"}
+    if method != "table2":
+        d["method"] = method
+    blob = json.dumps(d, sort_keys=True)
     return hashlib.blake2b(blob.encode(), digest_size=16).hexdigest()
 
 
@@ -108,13 +124,21 @@ def _load_cached(path: Path, eps, eta, ni, nv):
                   and z["indices"].shape == (eps.size, ni * nv))
             if not ok:
                 return None
-            return z["indices"].astype(np.int32), json.loads(str(z["stats"]))
+            err = z["lstar_error"] if "lstar_error" in z.files else None
+            return z["indices"].astype(np.int32), json.loads(str(z["stats"])), err
     except (OSError, ValueError, KeyError) as e:
         log.warning("ignoring unreadable quantize cache %s (%s)", path, e)
         return None
 
 
-def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None) -> QuantizeResult:
+def _write_cache(cfile: Path, indices, eps, eta, k, stats, err) -> None:
+    buf = io.BytesIO()
+    np.savez(buf, indices=indices, eps=eps, eta=np.float64(eta), k=k,
+             stats=np.array(json.dumps(stats)), lstar_error=np.asarray(err, np.float64))
+    _atomic_bytes(cfile, buf.getvalue())
+
+
+def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None, method: str = "table2") -> QuantizeResult:
     """Substitution indices and k(ε) of a BTF for several ε (Section 5, Table 2).
 
     Parameters
@@ -126,6 +150,8 @@ def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None) -> QuantizeResu
         View-distance limit η of hemiDist.
     cache_dir : path, optional
         Cache root; ``None`` computes without caching.
+    method : str
+        ``"table2"`` (the paper's, default) or ``"nested"`` (preserved sets nested in ε).
 
     Returns
     -------
@@ -135,33 +161,42 @@ def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None) -> QuantizeResu
     eta = float(eta)
     if not (eta >= 0) or math.isnan(eta):
         raise ValueError(f"eta must be a number >= 0, got {eta!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     ni, nv = btf.ni, btf.nv
-    key = cache_key(stored_hash(btf), eps, eta)
+    key = cache_key(stored_hash(btf), eps, eta, method)
     cfile = Path(cache_dir) / "quantize" / f"{key}.npz" if cache_dir is not None else None
     if cfile is not None and cfile.is_file():
         got = _load_cached(cfile, eps, eta, ni, nv)
         if got is not None:
-            indices, stats = got
+            indices, stats, err = got
+            k = (indices < 0).sum(axis=1).astype(np.int64)
+            if err is None:       # a cache from before the errors were kept: add them
+                err = lstar_errors(lstar_stack(btf), indices)
+                _write_cache(cfile, indices, eps, eta, k, stats, err)
             log.info("cache hit %s", cfile)
-            return QuantizeResult(eps, eta, indices, (indices < 0).sum(axis=1).astype(np.int64),
-                                  ni, nv, key, True, stats)
+            return QuantizeResult(eps, eta, indices, k, ni, nv, key, True, stats, err, method)
     t0 = time.perf_counter()
-    sim = similarity_from_btf(btf, eta=eta, eps_max=float(eps.max()))
+    L = lstar_stack(btf)
+    sim = similarity_matrix(L, ni, nv, btf.views, eta=eta, eps_max=float(eps.max()), shape_xy=btf.shape_xy)
     assert sim.covers(eps, eta)
-    indices = substitution_indices(sim.A, ni, nv, btf.views, eps, eta)
     full = btf.n_images <= FULL_CHECK_MAX_IMAGES
-    for e, I in zip(eps, indices):
-        check_index(I, sim.A, ni, nv, btf.views, e, eta, full=full)
+    if method == "nested":
+        indices = nested_indices(sim.A, ni, nv, btf.views, eps, eta)
+        check_nested(indices, sim.A, ni, nv, btf.views, eps, eta, full=full)
+    else:
+        indices = substitution_indices(sim.A, ni, nv, btf.views, eps, eta)
+        for e, I in zip(eps, indices):
+            check_index(I, sim.A, ni, nv, btf.views, e, eta, full=full)
     stats = dict(sim.stats, total_seconds=time.perf_counter() - t0)
     del sim
+    err = lstar_errors(L, indices)
+    del L
     k = np.array([preserved_count(I) for I in indices], dtype=np.int64)
     if cfile is not None:
-        buf = io.BytesIO()
-        np.savez(buf, indices=indices, eps=eps, eta=np.float64(eta), k=k,
-                 stats=np.array(json.dumps(stats)))
-        _atomic_bytes(cfile, buf.getvalue())
+        _write_cache(cfile, indices, eps, eta, k, stats, err)
         log.info("computed and cached %s in %.1f s", cfile, stats["total_seconds"])
-    return QuantizeResult(eps, eta, indices, k, ni, nv, key, False, stats)
+    return QuantizeResult(eps, eta, indices, k, ni, nv, key, False, stats, err, method)
 
 
 def _eps_tag(e: float) -> str:

@@ -9,11 +9,18 @@ With the substitution index I of Table 2 (flat, ``m = v*ni + i``), image
 that is, ``i = I mod ni`` and ``v = (I − i) / ni``.  Because every substitute
 is itself preserved (Table 2, "targets stay preserved"), one lookup suffices;
 the functions below check that instead of following chains.
+
+The realised difference of a reduction, what a given ε actually did to the data, is the
+mean L* error of the reconstruction: ``mean |L*(BTF) − L*(reduced BTF)|`` over all images
+and texels.  Since image n of the reduced BTF is image ``I[n]``, that is the mean over
+images of ``A(I[n], n)`` (0 for a preserved one): :func:`lstar_errors` computes it from the
+L* stack, :func:`lstar_error_reference` by reconstructing the BTF.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from stimuli.colour import linear_to_lstar
 from stimuli.materials.btf import BTF, derived_provenance
 
 
@@ -83,3 +90,45 @@ def reconstruct_btf(btf: BTF, index, out=None) -> BTF:
                 reconstructed={"preserved": int(np.count_nonzero(index < 0)),
                                "of": int(btf.n_images)})
     return BTF(out, btf.lights, btf.views, prov)
+
+
+def lstar_errors(L: np.ndarray, indices, chunk: int = 256) -> np.ndarray:
+    """Mean L* error of the reduced BTF (eq. 2) for each substitution index.
+
+    Parameters
+    ----------
+    L : ndarray, shape (ni*nv, P)
+        L* of every image (:func:`stimuli.reduction.similarity.lstar_stack`).
+    indices : ndarray, shape (n, ni*nv) or (ni*nv,)
+        Substitution indices (``-1`` = preserved).
+    chunk : int
+        Images differenced at a time (bounds the temporaries).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        ``mean over images and texels of |L*(full) − L*(reduced)|``, float64.
+    """
+    L = np.asarray(L)
+    idx = np.atleast_2d(np.asarray(indices))
+    N, P = L.shape
+    if idx.shape[1] != N:
+        raise ValueError(f"indices have {idx.shape[1]} entries, the L* stack has {N} images")
+    out = np.zeros(idx.shape[0])
+    for e, I in enumerate(idx):
+        sub = np.flatnonzero(I >= 0)
+        total = 0.0
+        for a in range(0, sub.size, chunk):
+            n = sub[a:a + chunk]
+            d = np.abs(L[n].astype(np.float64) - L[I[n]].astype(np.float64))
+            total += float(d.sum())
+        out[e] = total / (N * P)
+    return out
+
+
+def lstar_error_reference(btf: BTF, index) -> float:
+    """:func:`lstar_errors` the plain way: reconstruct the BTF and compare L* texel by texel."""
+    reduced = reconstruct_btf(btf, index)
+    a = linear_to_lstar(np.asarray(btf.images, np.float64))
+    b = linear_to_lstar(np.asarray(reduced.images, np.float64))
+    return float(np.abs(a - b).mean())

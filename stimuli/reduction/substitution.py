@@ -179,6 +179,127 @@ def substitution_index(A, ni: int, nv: int, views, eps: float, eta: float,
     return substitution_indices(A, ni, nv, views, [eps], eta, check_symmetry)[0]
 
 
+# --------------------------------------------------------------------------- nested option
+#
+# Table 2 runs from scratch for every ε, so the preserved set at one ε need not contain the
+# one at the next: the reduction at a larger ε can keep other images, and its error can be
+# smaller than at a smaller ε.  The nested option keeps the sets nested: at the smallest ε
+# it is Table 2; at each larger ε Table 2's loop runs over the images preserved at the next
+# smaller ε only, in the same order with the same rule, so that only they can stay
+# preserved.  An image whose substitute of the previous ε is dropped may then have no
+# preserved image within ε; its previous substitute (within the smaller ε, so within this
+# one) is kept preserved for it and offered to the others as in Table 2.  Every substitute
+# is preserved and satisfies A < ε and hemiDist < η; the preserved sets shrink with ε.
+
+def nested_step_reference(A, ni: int, nv: int, views, eps: float, eta: float, previous) -> np.ndarray:
+    """One step of the nested option as a plain loop (see the notes above).
+
+    ``previous`` is the index at the next smaller ε; the result's preserved images are a
+    subset of its preserved images.
+    """
+    A = _check_A(A, ni, nv)
+    hd = _hemi(views, nv)
+    eps, eta = float(eps), float(eta)
+    prev = np.asarray(previous)
+    N = ni * nv
+    I = [-1] * N
+    kept = [False] * N
+
+    def offer(m):
+        kept[m] = True
+        I[m] = -1
+        for n in range(N):
+            if n == m or kept[n]:
+                continue
+            if float(A[m, n]) < eps and float(hd[m // ni, n // ni]) < eta:
+                if I[n] == -1 or float(A[m, n]) < float(A[I[n], n]):
+                    I[n] = m
+
+    for i1 in range(ni):
+        for v1 in range(nv):
+            m = v1 * ni + i1
+            if prev[m] == -1 and I[m] == -1:
+                offer(m)
+    for i1 in range(ni):
+        for v1 in range(nv):
+            n = v1 * ni + i1
+            if I[n] == -1 and not kept[n]:
+                offer(int(prev[n]))
+    return np.asarray(I, dtype=INDEX_DTYPE)
+
+
+@njit(cache=True, fastmath=False)
+def _offer(A, ni, near, eps, m, I, kept):
+    kept[m] = True
+    I[m] = -1
+    vm = m // ni
+    for n in range(I.size):
+        if n == m or kept[n]:
+            continue
+        if not near[vm, n // ni]:
+            continue
+        a = A[m, n]
+        if a < eps:
+            j = I[n]
+            if j == -1 or a < A[j, n]:
+                I[n] = m
+
+
+@njit(cache=True, fastmath=False)
+def _nested_step(A, ni, nv, near, eps, prev, I):
+    """:func:`nested_step_reference` in numba (identical result)."""
+    kept = np.zeros(I.size, dtype=np.bool_)
+    for k in range(I.size):
+        I[k] = -1
+    for i1 in range(ni):
+        for v1 in range(nv):
+            m = v1 * ni + i1
+            if prev[m] == -1 and I[m] == -1:
+                _offer(A, ni, near, eps, m, I, kept)
+    for i1 in range(ni):
+        for v1 in range(nv):
+            n = v1 * ni + i1
+            if I[n] == -1 and not kept[n]:
+                _offer(A, ni, near, eps, prev[n], I, kept)
+
+
+def nested_indices(A, ni: int, nv: int, views, eps_list, eta: float,
+                   check_symmetry: bool = True) -> np.ndarray:
+    """The nested option for ascending ``eps_list`` (see the notes above).
+
+    Returns
+    -------
+    ndarray, shape (len(eps_list), ni*nv), int32
+        Row 0 is Table 2's index (:func:`substitution_index`) at the smallest ε; each
+        further row's preserved images are a subset of the row before's.
+    """
+    A = _check_A(A, ni, nv, check_symmetry)
+    eps_arr = np.asarray(np.atleast_1d(eps_list), dtype=np.float64)
+    if eps_arr.ndim != 1 or np.isnan(eps_arr).any() or np.any(np.diff(eps_arr) < 0):
+        raise ValueError(f"eps must be an ascending list of numbers, got {eps_list!r}")
+    near = _hemi(views, nv) < float(eta)
+    if not A.flags.c_contiguous:
+        A = np.ascontiguousarray(A)
+    out = np.empty((eps_arr.size, ni * nv), dtype=INDEX_DTYPE)
+    out[0] = substitution_index(A, ni, nv, views, eps_arr[0], eta, check_symmetry=False)
+    for e in range(1, eps_arr.size):
+        _nested_step(A, int(ni), int(nv), near, eps_arr[e], out[e - 1], out[e])
+    return out
+
+
+def check_nested(indices, A, ni: int, nv: int, views, eps_list, eta: float, full: bool = True) -> None:
+    """Raise ``AssertionError`` unless ``indices`` are a nested reduction of (A, ε, η):
+    every row is a valid index (substitutes preserved, A < ε, hemiDist < η), the preserved
+    sets are nested, and (with ``full``) row 0 is Table 2's index by the oracle of
+    :func:`check_index`."""
+    indices = np.asarray(indices)
+    for e, (eps, I) in enumerate(zip(eps_list, indices)):
+        check_index(I, A, ni, nv, views, eps, eta, full=full and e == 0)
+        if e:
+            assert not np.any((I < 0) & (indices[e - 1] >= 0)), \
+                f"eps {eps:g} preserves an image that eps {eps_list[e - 1]:g} substitutes"
+
+
 def preserved_count(I) -> int:
     """k(ε): the number of preserved images, ``I < 0`` (Figure 4)."""
     return int(np.count_nonzero(np.asarray(I) < 0))

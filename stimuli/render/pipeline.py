@@ -4,21 +4,32 @@ Job graph (each node cached by the hash of its inputs, redone only when one
 changes)::
 
     scene spec ──► geometry pass (once per scene and direction set)
-                        └─► per material: full-data render ──► exposure
-                                             └─► per ε: reduced render (same exposure)
+                        └─► every material: full-data render ──► the scene's exposure
+                                 └─► per material: full.png, then per ε: reduced render (same exposure)
+
+One exposure per scene (:func:`stimuli.render.tonemap.scene_exposure`) makes the
+materials of a scene depend on each other, so the work is ordered scene by scene: one
+geometry pass, then the full-data image of *every* material of the scene (kept in memory,
+H·W·3 doubles each), from which the exposure follows; only then is anything written,
+material by material, the full-data image and one image per ε.  The key of every image
+includes the BTF hashes of all the scene's materials, so changing one material re-renders
+its whole scene (the other materials' images change with the exposure).
 
 A (scene, material) group writes its images (``full.png``/``.exr``,
 ``eps06.png``/``.exr``, …) and then, last, ``render.json`` with the key of
-every image and the SHA-256 of every file.  A group whose ``render.json`` matches
-the wanted keys and whose files still hash the same is skipped without
-tracing or shading anything; if every group of a scene is, its geometry pass
-is skipped too.  A run killed half-way leaves no ``render.json`` for the
-unfinished group, so the next run redoes exactly that group.
+every image, the SHA-256 of every file, the exposure, and per image the share of the
+object's pixels that clip and the realised difference (mean ΔE*ab of the displayed pair
+over the object).  A group whose ``render.json`` matches the wanted keys and whose files
+still hash the same is skipped without tracing or shading anything; if every group of a
+scene is, its geometry pass is skipped too.  A run killed half-way leaves no
+``render.json`` for the unfinished group, so the next run redoes that scene.  A stimulus
+whose object clips on more than ``[render] max_clipped`` of its pixels is refused
+(:class:`ClippingError`) before it is written.
 
 The shading kernels use all cores through drjit's thread pool; PNG/EXR
 encoding of one image overlaps the shading of the next in a writer thread.
 The graph is plain data (:func:`plan`), so a lab that outgrows one machine
-can hand the groups to a distributed engine (e.g. Dask) one per task.
+can hand the scenes to a distributed engine (e.g. Dask) one per task.
 """
 from __future__ import annotations
 
@@ -33,13 +44,15 @@ from pathlib import Path
 
 import numpy as np
 
+from stimuli.errors import UserError
 from stimuli.files import atomic_write_text, file_sha256, source_hash
 from stimuli.configfile import ConfigError
 from stimuli.render.scene import OBJECTS, SceneSpec
 from stimuli.render.drlookup import DrBTF
 from stimuli.render.geometry import trace
 from stimuli.render.shade import object_mean, shade
-from stimuli.render.tonemap import add_grey_background, exposure_of, to_srgb8, write_exr, write_png
+from stimuli.render.tonemap import (add_grey_background, clipped_share, displayed_delta_e, scene_exposure,
+                                    to_srgb8, write_exr, write_png)
 from stimuli.scenes import envmap
 
 log = logging.getLogger("stimuli.render")
@@ -48,7 +61,7 @@ log = logging.getLogger("stimuli.render")
 #: code hash below does not see: a dependency's behaviour, or a change in what
 #: :func:`render_group` does with pixels (this module is left out of the hash so
 #: that editing the job logic does not re-render everything).
-RENDER_VERSION = 1
+RENDER_VERSION = 2
 
 #: The modules whose source decides what a render looks like.
 _RENDER_SOURCES = ("stimuli.render.drlookup", "stimuli.render.geometry", "stimuli.render.shade",
@@ -56,6 +69,10 @@ _RENDER_SOURCES = ("stimuli.render.drlookup", "stimuli.render.geometry", "stimul
                    "stimuli.scenes.lights", "stimuli.scenes.envmap", "stimuli.materials.interp",
                    "stimuli.materials.triangulation",
                    "stimuli.colour")
+
+
+class ClippingError(UserError):
+    """A stimulus whose object clips on more of its pixels than ``[render] max_clipped``."""
 
 
 def render_code_hash() -> str:
@@ -76,6 +93,7 @@ class MaterialEntry:
     k: np.ndarray             # preserved counts
     n_images: int
     directions_key: str       # hash of (lights, views): materials that share it share geometry
+    lstar_error: np.ndarray   # (n_eps,) mean L* error of the reconstruction per index (eq. 2)
 
 
 def directions_key(btf) -> str:
@@ -146,11 +164,13 @@ def plan(cfg, materials: list[MaterialEntry], out: Path) -> list[Group]:
     r = cfg.render
     look = (r.background, r.exposure_key, r.exposure_percentile, r.exr)
     code = render_code_hash()
+    # the scene's exposure depends on every material rendered in it
+    together = key_hash(*sorted(m.btf_hash for m in materials))
     groups = []
     for spec in scene_specs(cfg):
         for m in materials:
             g = Group(spec, m, out / "stimuli" / spec.name / m.label)
-            full = key_hash(RENDER_VERSION, code, spec.key(), m.btf_hash, "full", look)
+            full = key_hash(RENDER_VERSION, code, spec.key(), m.btf_hash, "full", look, together)
             g.keys["full"] = full
             for e, I in zip(m.eps, m.indices):
                 g.keys[eps_tag(e)] = key_hash(full, index_hash(I))
@@ -184,28 +204,55 @@ def up_to_date(g: Group, exr: bool) -> dict | None:
     return state
 
 
-def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, progress=None) -> dict:
-    """Shade one material on one traced scene: full data, then each ε, one exposure."""
+def full_render(geom, btf) -> tuple[np.ndarray, np.ndarray]:
+    """The full-data render of one material on a traced scene: ``(image, object radiance)``,
+    the second for :func:`stimuli.render.tonemap.scene_exposure`."""
+    img, samples = shade(geom, btf, None)
+    return img, object_mean(geom, samples)
+
+
+def check_clipping(where: str, share: float, limit: float) -> None:
+    """Refuse a stimulus whose object clips on more than ``limit`` of its pixels."""
+    if share > limit:
+        raise ClippingError(f"{where}: {100 * share:.1f} % of the object's pixels clip at the scene's "
+                            f"exposure, more than render.max_clipped = {100 * limit:g} %; lower "
+                            f"render.exposure_percentile (a darker scene) or raise render.max_clipped")
+
+
+def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, exposure: float,
+                 full_img: np.ndarray | None = None, progress=None) -> dict:
+    """Shade one material on one traced scene at the scene's ``exposure``: full data, then each ε.
+
+    ``full_img`` is the full-data render if already shaded (for the exposure).  Each image's
+    clipped share is checked (:func:`check_clipping`) before it is written.
+    """
 
     r = cfg.render
     g.folder.mkdir(parents=True, exist_ok=True)
     drbtf = DrBTF(btf)
+    cover = geom.hits == geom.spp
     futures = []
     state = {"keys": g.keys, "scene": g.scene.name, "material": g.material.label, "sha256": {},
-             "index_hash": {}}
-    exposure = None
+             "index_hash": {}, "exposure": exposure, "clipped": {}, "delta_e": {}}
+    shown_full = None
     versions = [("full", None)] + [(eps_tag(e), I) for e, I in zip(g.material.eps, g.material.indices)]
     for name, index in versions:
-        img, samples = shade(geom, btf, index, drbtf)
-        if exposure is None:       # the full-data render comes first and sets the pair's exposure
-            exposure = exposure_of(object_mean(geom, samples), geom.hits == geom.spp, r.exposure_key,
-                                   1.0, r.exposure_percentile)
-            state["exposure"] = exposure
+        if name == "full" and full_img is not None:
+            img = full_img
+        else:
+            img, _ = shade(geom, btf, index, drbtf)
+        state["clipped"][name] = clipped_share(img, exposure, cover)
+        check_clipping(f"{g.scene.name} / {g.material.label} / {name}", state["clipped"][name], r.max_clipped)
         if g.scene.illumination == "point" or g.scene.envmap is None:
             img = add_grey_background(img, geom.misses / geom.spp, r.background, exposure)
-        if index is not None:
+        shown = to_srgb8(img, exposure)
+        if index is None:
+            shown_full = shown
+        else:
             state["index_hash"][name] = index_hash(index)
-        futures.append(writer.submit(write_images, g, name, img, exposure, r.exr))
+            de = displayed_delta_e(shown_full, shown, cover)["mean"]
+            state["delta_e"][name] = de if np.isfinite(de) else None     # no object in the image
+        futures.append(writer.submit(write_images, g, name, img, shown, r.exr))
         if progress is not None:
             progress.update(1)
     for f in futures:
@@ -214,9 +261,10 @@ def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, progress=
     return state
 
 
-def write_images(g: Group, name: str, img: np.ndarray, exposure: float, exr: bool) -> dict:
+def write_images(g: Group, name: str, img: np.ndarray, shown: np.ndarray, exr: bool) -> dict:
+    """Write ``name``.png (the 8-bit ``shown``) and, with ``exr``, the linear ``img``; their SHA-256."""
     png = g.folder / f"{name}.png"
-    write_png(png, to_srgb8(img, exposure))
+    write_png(png, shown)
     out = {png.name: file_sha256(png)}
     if exr:
         e = g.folder / f"{name}.exr"
@@ -245,17 +293,34 @@ def render_all(cfg, materials: list[MaterialEntry], out: Path, load_btf, progres
                  len(todo), len(groups), n_images, len(groups) - len(todo))
     bar = tqdm(total=n_images, desc="stimuli: rendering", unit="img", disable=not progress or not todo,
                dynamic_ncols=True)
+    r = cfg.render
+    todo_ids = {id(g) for g in todo}
     with ThreadPoolExecutor(max_workers=1) as writer:
-        for geom, gs in traced(todo, load_btf, lambda spec: bar.set_postfix_str(f"{spec.name}: geometry")):
-            for g in gs:
-                bar.set_postfix_str(f"{g.scene.name}: {g.material.label}")
-                t1 = time.perf_counter()
-                btf = load_btf(g.material)
-                render_group(g, geom, btf, cfg, writer, bar)
-                log.info("%s / %s: %d images in %.1f s", g.scene.name, g.material.label, len(g.keys),
-                         time.perf_counter() - t1)
+        for spec in dict.fromkeys(g.scene for g in todo):
+            # Every material of the scene sets its exposure, also those already up to date.
+            scene_groups = [g for g in groups if g.scene == spec]
+            fulls, objects = {}, []
+            sets = list(traced(scene_groups, load_btf, lambda s: bar.set_postfix_str(f"{s.name}: geometry")))
+            for geom, gs in sets:
+                for g in gs:
+                    bar.set_postfix_str(f"{spec.name}: {g.material.label}, full data")
+                    fulls[g.folder], obj = full_render(geom, load_btf(g.material))
+                    objects.append((obj, geom.hits == geom.spp))
+            exposure = scene_exposure(objects, r.exposure_key, 1.0, r.exposure_percentile)
+            log.info("%s: exposure %.4g from the full-data renders of %d materials", spec.name, exposure,
+                     len(objects))
+            for geom, gs in sets:
+                for g in gs:
+                    if id(g) not in todo_ids:
+                        continue
+                    bar.set_postfix_str(f"{spec.name}: {g.material.label}")
+                    t1 = time.perf_counter()
+                    render_group(g, geom, load_btf(g.material), cfg, writer, exposure, fulls.pop(g.folder), bar)
+                    log.info("%s / %s: %d images in %.1f s", spec.name, g.material.label, len(g.keys),
+                             time.perf_counter() - t1)
+            del sets, fulls
     bar.close()
-    return manifest_rows(groups, out, cfg.render.exr)
+    return manifest_rows(groups, out, cfg.render.exr, cfg.render.max_clipped)
 
 
 def traced(todo, load_btf, on_geometry=None):
@@ -278,15 +343,20 @@ def traced(todo, load_btf, on_geometry=None):
         del geom
 
 
-def manifest_rows(groups: list[Group], out: Path, exr: bool) -> list[dict]:
-    """One row per (scene, material, ε): the pair full-data / reduced."""
+def manifest_rows(groups: list[Group], out: Path, exr: bool, max_clipped: float = 1.0) -> list[dict]:
+    """One row per (scene, material, ε): the pair full-data / reduced, with its realised
+    difference (the BTF's mean L* error, the displayed pair's mean ΔE over the object) and
+    the clipped shares.  A stimulus above ``max_clipped`` is refused here too, so a lowered
+    limit also applies to renders that are up to date."""
     rows = []
     for g in groups:
         state = json.loads(state_path(g).read_text())
         m = g.material
         rel = g.folder.relative_to(out)
-        for e, k, I in zip(m.eps, m.k, m.indices):
+        for e, k, I, err in zip(m.eps, m.k, m.indices, m.lstar_error):
             tag = eps_tag(e)
+            for name in ("full", tag):
+                check_clipping(f"{g.scene.name} / {m.label} / {name}", state["clipped"][name], max_clipped)
             rows.append({
                 "stimulus_id": f"{g.scene.object}-{g.scene.illumination}-{m.label}-{tag}",
                 "pair_kind": "reduction", "material": m.label, "object": g.scene.object,
@@ -301,5 +371,7 @@ def manifest_rows(groups: list[Group], out: Path, exr: bool) -> list[dict]:
                 "scene_hash": g.scene.key(),
                 "reference_sha256": state["sha256"]["full.png"],
                 "test_sha256": state["sha256"][f"{tag}.png"],
+                "lstar_error": float(err), "delta_e": state["delta_e"][tag],
+                "clipped_reference": state["clipped"]["full"], "clipped_test": state["clipped"][tag],
             })
     return rows

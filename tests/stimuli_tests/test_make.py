@@ -2,6 +2,7 @@
 import csv
 import logging
 
+import numpy as np
 import pytest
 
 from stimuli import cli
@@ -100,18 +101,51 @@ def test_make_renders_stimuli_incrementally(tiny_config, caplog):
     assert any("up to date; nothing rendered" in m for m in _render_log(caplog))
     assert pngs == {p: p.stat().st_mtime_ns for p in (root / "out" / "stimuli").rglob("*.png")}
 
-    # change one material: only its groups are rendered again
+    # change one material: the exposure of a scene depends on all its materials, so every
+    # group of both scenes is rendered again (and nothing else is)
     tiny_config.write_text(tiny_config.read_text().replace('"leather_dark"', '"wood_dark"'))
     caplog.clear()
     assert cli.main(["make", "--config", str(tiny_config)]) == 0
     msgs = _render_log(caplog)
-    assert any("2 of 4 (scene, material) groups to render" in m for m in msgs)
+    assert any("4 of 4 (scene, material) groups to render" in m for m in msgs)
     rendered = {m.split(":")[0] for m in msgs if "images in" in m}
-    assert rendered == {"sphere-point / wood_dark", "sphere-grace / wood_dark"}
+    assert rendered == {f"sphere-{s} / {m}" for s in ("point", "grace") for m in ("impalla", "wood_dark")}
     assert {r["material"] for r in read_manifest(manifest)} == {"impalla", "wood_dark"}
-    impalla = [p for p in pngs if "impalla" in str(p)]
-    assert all(p.stat().st_mtime_ns == pngs[p] for p in impalla)
     assert not [p for p in root.rglob(".*tmp-*")]
+
+
+def _corners(a, c=3):
+    return np.concatenate([a[:c, :c], a[:c, -c:], a[-c:, :c], a[-c:, -c:]]).reshape(-1, 3)
+
+
+def test_one_exposure_per_scene_same_background_png_is_srgb_of_exr(tiny_config):
+    """Item 1 of issue 14: all stimuli of a scene share one exposure, so the environment
+    behind the object is the same in each; the PNG is sRGB(exposure x EXR) within one step;
+    the clipped shares are written and below the limit."""
+    import OpenEXR
+    from PIL import Image
+    from stimuli.colour import linear_to_srgb
+    from stimuli.manifest import image_path, read_manifest
+
+    root = tiny_config.parent.parent
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    manifest = root / "out" / "manifest.csv"
+    rows = read_manifest(manifest)
+    for ill in ("point", "grace"):
+        scene = [r for r in rows if r["illumination"] == ill]
+        assert len({r["exposure"] for r in scene}) == 1, ill
+        corners = []
+        for r in scene:
+            for kind in ("reference", "test"):
+                with Image.open(image_path(manifest, r[f"{kind}_png"])) as im:
+                    png = np.asarray(im.convert("RGB")).astype(int)
+                with OpenEXR.File(str(image_path(manifest, r[f"{kind}_exr"]))) as f:
+                    exr = np.asarray(f.channels()["RGB"].pixels, np.float64)
+                want = np.rint(255 * linear_to_srgb(np.clip(r["exposure"] * exr, 0, 1)))
+                assert np.abs(png - want).max() <= 1
+                corners.append(_corners(png).mean())
+                assert 0 <= r[f"clipped_{kind}"] <= 0.05
+        assert max(corners) - min(corners) <= 2, (ill, corners)
 
 
 def test_bad_scene_is_a_clear_error_before_any_work(tiny_config, capsys):
