@@ -154,3 +154,72 @@ def test_bad_scene_is_a_clear_error_before_any_work(tiny_config, capsys):
     err = capsys.readouterr().err
     assert "render.scenes[1]" in err and "teapot" in err and "Traceback" not in err
     assert not (tiny_config.parent.parent / "cache").exists()
+
+
+def _lab(srgb8):
+    """CIE LAB (D65) of 8-bit sRGB, written out here (independent of stimuli.colour)."""
+    c = srgb8 / 255.0
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    M = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
+    xyz = lin @ M.T / np.array([0.9505, 1.0, 1.089])
+    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
+    return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], -1)
+
+
+def _lstar(rgb):
+    y = np.asarray(rgb, np.float64) @ np.array([0.2126, 0.7152, 0.0722])
+    return np.where(y > (6 / 29) ** 3, 116 * np.cbrt(y) - 16, y * (29 / 3) ** 3)
+
+
+def test_realised_difference_columns_match_an_independent_computation(tiny_config, caplog):
+    """Item 2 of issue 14: per stimulus the BTF's mean L* error of the reconstruction and
+    the displayed pair's mean dE*ab over the object are manifest columns, equal to a
+    computation from the files themselves; falling steps are flagged in the log."""
+    import OpenEXR
+    from PIL import Image
+    from stimuli.manifest import falling_steps, image_path, read_manifest
+    from stimuli.materials.btf import load
+
+    root = tiny_config.parent.parent
+    caplog.set_level(logging.INFO)
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    manifest = root / "out" / "manifest.csv"
+    rows = read_manifest(manifest)
+
+    def read(r, col):
+        p = image_path(manifest, r[col])
+        if p.suffix == ".exr":
+            with OpenEXR.File(str(p)) as f:
+                return np.asarray(f.channels()["RGB"].pixels, np.float64)
+        with Image.open(p) as im:
+            return np.asarray(im.convert("RGB")).astype(np.float64)
+
+    btfs = {p.name.split("-")[0]: load(p) for p in (root / "cache" / "materials").iterdir()}
+    for r in rows:
+        # the object: where the materials' full-data EXRs differ or are black (one sample per
+        # pixel, and the same, never black, background radiance behind every material of a scene)
+        others = [o for o in rows if o["illumination"] == r["illumination"] and o["material"] != r["material"]]
+        mine, other = read(r, "reference_exr"), read(others[0], "reference_exr")
+        obj = (mine != other).any(-1) | ((mine == 0) & (other == 0)).all(-1)
+        assert 0.2 < obj.mean() < 0.8
+        de = np.linalg.norm(_lab(read(r, "reference_png")[obj]) - _lab(read(r, "test_png")[obj]), axis=-1)
+        assert r["delta_e"] == pytest.approx(de.mean(), rel=1e-3, abs=1e-3)
+        btf = btfs[r["material"]]
+        I = np.load(root / "out" / "quantize" / r["material"] / f"index_eps{r['eps']:g}.npy")
+        src = np.where(I < 0, np.arange(I.size), I)
+        flat = np.asarray(btf.images, np.float64).reshape(btf.n_images, -1, 3)     # m = v*ni + i
+        err = np.abs(_lstar(flat) - _lstar(flat[src])).mean()
+        assert r["lstar_error"] == pytest.approx(err, rel=1e-4, abs=1e-4)
+        assert r["lstar_error"] > 0 and r["delta_e"] > 0
+    warned = [m.getMessage() for m in caplog.records if "not monotone in eps" in m.getMessage()]
+    steps = falling_steps(rows, "delta_e") + falling_steps(rows, "lstar_error", ("material",))
+    assert len(warned) == len(steps) + bool(steps)
+
+
+def test_a_stimulus_that_clips_too_much_is_refused(tiny_config, capsys):
+    tiny_config.write_text(tiny_config.read_text() + "exposure_percentile = 50.0\nmax_clipped = 0.01\n")
+    assert cli.main(["make", "--config", str(tiny_config)]) == 2
+    err = capsys.readouterr().err
+    assert "render.max_clipped = 1 %" in err and "of the object's pixels clip" in err
+    assert "sphere-point / " in err and "Traceback" not in err
+    assert not (tiny_config.parent.parent / "out" / "manifest.csv").exists()

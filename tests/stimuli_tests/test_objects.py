@@ -220,3 +220,100 @@ def test_to_mitsuba_sphere_intersection_matches_numpy():
     assert np.einsum("ij,ij->i", sh_s, s_vert).min() > 0.99
     np.testing.assert_allclose(sh_s[0], [1, 0, 0], atol=1e-3)     # s = +x at the front
     np.testing.assert_allclose(o._unit(np.array(si.dp_du).T), o._unit(du[prim]), atol=1e-4)
+
+
+def _shared_edges(m, src):
+    """(face a, face b, vertex i, vertex j) per edge shared by two faces, vertices given as
+    indices into the mesh (each face's own copies), matched through their sources ``src``."""
+    f = m.faces
+    rows = []
+    for k in range(3):
+        a, b = f[:, k], f[:, (k + 1) % 3]
+        rows.append(np.stack([np.arange(len(f)), a, b, src[a], src[b]], 1))
+    e = np.concatenate(rows)
+    key = np.sort(e[:, 3:], 1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    e, key = e[order], key[order]
+    same = np.all(key[1:] == key[:-1], axis=1)
+    i = np.flatnonzero(same)
+    return e[i], e[i + 1]
+
+
+def _frame_at(m, face, verts, weights):
+    """shading_frame at the point sum(weights * vertex) of each face."""
+    bary = np.zeros((len(face), 3))
+    for vk, w in zip(verts, weights):
+        bary += (m.faces[face] == vk[:, None]) * w[:, None]
+    return o.shading_frame(m, face, bary)
+
+
+def _at_pole(m, verts):
+    """Rows of ``verts`` touching a pole of the bunny's chart (v = 0 or v = max)."""
+    v = m.uvs[:, 1]
+    pole = np.isclose(v, 0) | np.isclose(v, v.max())
+    return pole[verts].any(1)
+
+
+def test_bunny_shading_frame_continuous_across_shared_edges(meshes):
+    """Issue 14, item 4: along every edge two bunny triangles share (seam copies included),
+    the shading normal and tangent computed from either triangle agree, so shading cannot
+    show the triangles (the tangent is undefined only at the two poles of the chart)."""
+    m = meshes["bunny"]
+    src = m.info["source_vertex"]
+    ea, eb = _shared_edges(m, src)
+    assert len(ea) == 3674 * 3 // 2
+    # the same edge point seen from face a (its vertices ea[:,1], ea[:,2]) and from face b,
+    # whose copies of those source vertices may be other indices (the seam)
+    flip = eb[:, 3] != ea[:, 3]
+    vb1 = np.where(flip, eb[:, 2], eb[:, 1])
+    vb2 = np.where(flip, eb[:, 1], eb[:, 2])
+    for t in (0.5, 0.2):
+        wa = (np.full(len(ea), 1 - t), np.full(len(ea), t))
+        sa, _, na = _frame_at(m, ea[:, 0], (ea[:, 1], ea[:, 2]), wa)
+        sb, _, nb = _frame_at(m, eb[:, 0], (vb1, vb2), wa)
+        np.testing.assert_allclose(na, nb, atol=1e-12)
+        ok = ~_at_pole(m, ea[:, 1:3])
+        assert ok.mean() > 0.98
+        np.testing.assert_allclose(sa[ok], sb[ok], atol=1e-9)
+
+
+def test_renderer_frame_is_the_smooth_one_on_both_sides_of_an_edge():
+    """The geometry pass's frame (stimuli.render.geometry.smooth_frame) is continuous where
+    Mitsuba's own (s = dp/du of each triangle) jumps: hits just either side of shared bunny
+    edges."""
+    pytest.importorskip("mitsuba")
+    from stimuli.variant import mitsuba
+    from stimuli.render.geometry import smooth_frame
+    try:
+        mi, dr = mitsuba()
+    except RuntimeError as e:
+        pytest.skip(str(e))
+    m = o.bunny()
+    src = m.info["source_vertex"]
+    ea, eb = _shared_edges(m, src)
+    ea, eb = ea[::7], eb[::7]
+    scene = mi.load_dict({"type": "scene", "obj": o.to_mitsuba(m)})
+    shape = scene.shapes()[0]
+    p = m.positions
+
+    def hits(faces, va, vb):
+        mid = 0.5 * (p[va] + p[vb])
+        cen = p[m.faces[faces]].mean(1)
+        q = mid + 1e-3 * (cen - mid)                    # just inside the face
+        n = o.face_frames(m.positions, m.uvs, m.faces)[2][faces]
+        n = n / np.linalg.norm(n, axis=1, keepdims=True)
+        org = q + 1e-2 * n
+        ray = mi.Ray3f(mi.Point3f(*org.T.astype(np.float32)), mi.Vector3f(*(-n).T.astype(np.float32)))
+        si = scene.ray_intersect(ray)
+        raw_s = np.array(si.sh_frame.s).T
+        si = smooth_frame(mi, dr, shape, si)
+        return np.array(si.prim_index), raw_s, np.array(si.sh_frame.s).T, np.array(si.sh_frame.n).T
+
+    fa, raw_a, sa, na = hits(ea[:, 0], ea[:, 1], ea[:, 2])
+    fb, raw_b, sb, nb = hits(eb[:, 0], eb[:, 1], eb[:, 2])
+    ok = (fa == ea[:, 0]) & (fb == eb[:, 0]) & ~_at_pole(m, ea[:, 1:3])
+    assert ok.mean() > 0.8
+    angle = lambda a, b: np.degrees(np.arccos(np.clip(np.sum(a * b, 1), -1, 1)))   # noqa: E731
+    assert np.percentile(angle(na[ok], nb[ok]), 99) < 1.0
+    assert np.percentile(angle(sa[ok], sb[ok]), 99) < 2.0          # smooth
+    assert np.percentile(angle(raw_a[ok], raw_b[ok]), 90) > 5.0   # Mitsuba's dp/du jumps

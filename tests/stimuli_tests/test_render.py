@@ -18,7 +18,7 @@ from stimuli.render import drlookup  # noqa: E402
 from stimuli.render.geometry import trace  # noqa: E402
 from stimuli.render.scene import Lights, SceneSpec, build, fov_degrees, lights_of  # noqa: E402
 from stimuli.render.shade import shade, shade_reference  # noqa: E402
-from stimuli.render.tonemap import exposure_of, to_srgb8  # noqa: E402
+from stimuli.render.tonemap import clipped_share, exposure_of, scene_exposure, to_srgb8  # noqa: E402
 
 mi, dr = mitsuba()
 
@@ -292,6 +292,28 @@ def test_exposure_and_srgb8_edge_cases():
     img = to_srgb8(np.array([[[np.nan, -1.0, 0.0], [1.0, 2.0, 1e30]]]), 1.0)
     assert img.dtype == np.uint8
     assert img.tolist() == [[[0, 0, 0], [255, 255, 255]]]            # clipped, never wrapped
+
+
+def test_scene_exposure_keys_on_every_material_and_clamps_a_highlight():
+    """Issue 14, item 1: one exposure per scene from all its materials' full-data renders;
+    where a highlight would clip, the clamp lowers the exposure and so changes the image."""
+    cover = np.ones((10, 10), bool)
+    matte, dark = np.full((10, 10, 3), 0.2), np.full((10, 10, 3), 0.05)
+    assert scene_exposure([(matte, cover), (dark, cover)], key=0.3) == pytest.approx(0.3 / 0.125)
+    glossy = matte.copy()
+    glossy[0] = 10.0                                     # a highlight on 10 % of the object
+    key = 0.3 / np.mean([glossy[..., 1].mean(), 0.05])   # grey: Y is any channel
+    e = scene_exposure([(glossy, cover), (dark, cover)], key=0.3, percentile=97.0)
+    assert e == pytest.approx(1 / 10.0) and e < key      # the 97th percentile maps to white
+    assert clipped_share(glossy, key, cover) == pytest.approx(0.1)
+    assert clipped_share(glossy, e, cover) == 0.0
+    assert not np.array_equal(to_srgb8(glossy, key), to_srgb8(glossy, e))
+    assert to_srgb8(glossy, e)[0].max() == 255 and to_srgb8(glossy, key)[5].max() > to_srgb8(glossy, e)[5].max()
+    # a coloured highlight clips in its brightest channel first, not in Y
+    red = matte.copy()
+    red[0] = [10.0, 0.0, 0.0]
+    assert scene_exposure([(red, cover)], key=0.3, percentile=97.0) == pytest.approx(0.1)
+    assert scene_exposure([(dark, cover), (np.zeros((10, 10, 3)), cover)], key=0.3) == pytest.approx(6.0)
 
 
 def test_compacted_light_weights_keep_every_nonzero_weight():

@@ -197,3 +197,56 @@ def test_rejects_asymmetric_or_misshapen_A():
             fn(A, 3, nv, views, 3.0, 0.8)
         with pytest.raises(ValueError, match="view directions"):
             fn(np.zeros((2 * (nv + 1),) * 2), 2, nv + 1, views, 3.0, 0.8)
+
+
+# --- the nested option (issue 14: stimulus strength rising with eps) -----------------
+
+def nested_case(rng):
+    A, ni, nv, views, _, _ = random_case(rng)
+    fin = A[np.isfinite(A) & (A > 0)]
+    top = float(fin.max()) if fin.size else 1.0
+    eps = np.sort(rng.uniform(0, top, int(rng.integers(2, 6))))
+    return A, ni, nv, views, eps, float(rng.choice([2.0, 0.8, rng.uniform(0.2, 1.6)]))
+
+
+def test_nested_index_invariants_and_table2_at_the_smallest_eps():
+    """Nested: row 0 is Table 2's index; each larger eps keeps a subset of the images
+    preserved at the next smaller one; every substitute is preserved, A < eps, hemiDist < eta;
+    the numba steps equal the plain loop."""
+    rng = np.random.default_rng(14)
+    for case in range(200):
+        A, ni, nv, views, eps, eta = nested_case(rng)
+        nested = U.nested_indices(A, ni, nv, views, eps, eta)
+        assert np.array_equal(nested[0], U.substitution_index_reference(A, ni, nv, views, eps[0], eta))
+        hd = hemi_dist_matrix(views)
+        for e in range(len(eps)):
+            I = nested[e]
+            U.check_index(I, A, ni, nv, views, eps[e], eta, full=(e == 0))
+            sub = np.flatnonzero(I >= 0)
+            assert np.all(I[I[sub]] == -1) and np.all(A[I[sub], sub] < eps[e])
+            assert np.all(hd[I[sub] // ni, sub // ni] < eta)
+            if e:
+                assert set(np.flatnonzero(I < 0)) <= set(np.flatnonzero(nested[e - 1] < 0)), case
+                ref = U.nested_step_reference(A, ni, nv, views, eps[e], eta, nested[e - 1])
+                assert np.array_equal(I, ref), case
+        U.check_nested(nested, A, ni, nv, views, eps, eta)
+        k = [U.preserved_count(I) for I in nested]
+        assert k == sorted(k, reverse=True)
+
+
+def test_nested_differs_from_table2_where_table2_is_not_nested():
+    """On a real-like BTF Table 2's preserved sets are not nested across eps; the nested
+    option's are, and it still substitutes within eps."""
+    btf = real_like_btf(13, 9, 16, 12, seed=4)
+    eps_list = [3.0, 6.0, 9.0, 12.0, 15.0, 18.0]
+    sim = S.similarity_from_btf(btf, eta=0.8, eps_max=max(eps_list))
+    t2 = U.substitution_indices(sim.A, btf.ni, btf.nv, btf.views, eps_list, 0.8)
+    nested = U.nested_indices(sim.A, btf.ni, btf.nv, btf.views, eps_list, 0.8)
+    assert np.array_equal(nested[0], t2[0])
+    not_nested = [e for e in range(1, len(eps_list)) if np.any((t2[e] < 0) & (t2[e - 1] >= 0))]
+    assert not_nested                                    # Table 2 picks other images per eps
+    U.check_nested(nested, sim.A, btf.ni, btf.nv, btf.views, eps_list, 0.8)
+    with pytest.raises(AssertionError, match="preserves an image"):
+        U.check_nested(t2, sim.A, btf.ni, btf.nv, btf.views, eps_list, 0.8)
+    with pytest.raises(ValueError, match="ascending"):
+        U.nested_indices(sim.A, btf.ni, btf.nv, btf.views, [6.0, 3.0], 0.8)
