@@ -89,15 +89,27 @@ class DisplaySection:
     text_height_px: int = field(default=28, metadata=check(lo=4, hi=400))
     #: Horizontal gap between the two images, px (two 800 px images fill 1600 px).
     gap_px: int = field(default=0, metadata=check(lo=0))
+    #: A neutral grey strip this wide over the seam where the two images meet (each shows
+    #: another part of the environment, so their edges make a visible seam); it covers
+    #: background only (the runner checks the manifest's ``object_margin_px``), and the
+    #: images stay at native size and position.  0 = none.
+    seam_strip_px: int = field(default=16, metadata=check(lo=0, hi=1000))
+    seam_strip_rgb255: tuple[int, ...] = field(default=(51, 51, 51), metadata=check(lo=0, hi=255))
     #: Measure the frame rate when the window opens and warn when it is off by more
     #: than 1 Hz (about 1 s; meaningless under a virtual display such as Xvfb).
     measure_refresh: bool = True
 
     def __post_init__(self):
-        for name in ("background_rgb255", "text_rgb255"):
+        for name in ("background_rgb255", "text_rgb255", "seam_strip_rgb255"):
             if len(getattr(self, name)) != 3:
                 raise ConfigError(f"display.{name}: expected 3 values (R, G, B), "
                                   f"got {list(getattr(self, name))!r}")
+
+    @property
+    def seam_strip_reach_px(self) -> int:
+        """How far the seam strip reaches into each image, px: it is centred on the seam, so
+        half of what the gap between the images leaves of it (0: no strip)."""
+        return max(0, math.ceil((self.seam_strip_px - self.gap_px) / 2))
 
     @property
     def frame_s(self) -> float:

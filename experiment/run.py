@@ -174,6 +174,11 @@ def check_images(plan: Plan, trials=None) -> None:
                 problems.append(f"{what}: its SHA-256 differs from the manifest's "
                                 f"({'reference' if col == 'reference_png' else 'test'}_sha256); "
                                 f"re-run `make stimuli` so that manifest and images match")
+        reach = d.seam_strip_reach_px
+        if r.get("object_margin_px") is not None and reach > r["object_margin_px"]:
+            problems.append(f"{r['stimulus_id']}: the seam strip (display.seam_strip_px = {d.seam_strip_px}) "
+                            f"reaches {reach} px into each image, but the object comes within "
+                            f"{r['object_margin_px']} px of the images' edges")
         if 2 * r["width"] + d.gap_px > d.width_px or r["height"] > d.height_px:
             problems.append(f"{r['stimulus_id']}: a pair of {r['width']}x{r['height']} px images does not "
                             f"fit the {d.width_px}x{d.height_px} display at native size")

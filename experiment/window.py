@@ -78,6 +78,7 @@ class SessionWindow:
             self._shot_dir.mkdir(parents=True, exist_ok=True)
         self.frame_rate = None
         self._prepared = False
+        self._strip = None
 
     # --- helpers ----------------------------------------------------------------------
 
@@ -183,6 +184,7 @@ class SessionWindow:
             stim.image = im
             stim.size = im.size
             stim.pos = (x, 0.0)
+        self._strip = seam_strip(self.win, d, (hl, hr))
         # The question sits in the middle of the band below the images.
         win_h = self.size[1]
         band = (win_h - max(hl, hr)) / 2.0
@@ -197,6 +199,8 @@ class SessionWindow:
     def _draw_trial(self) -> None:
         for stim in self._stims:
             stim.draw()
+        if self._strip is not None:
+            self._strip.draw()
         self._question.draw()
 
     def prepare(self) -> None:
@@ -232,6 +236,22 @@ class SessionWindow:
             self.win.close()
         except Exception:  # pragma: no cover - closing a window that is already gone
             pass
+
+
+def seam_strip(win, display, heights):
+    """The neutral grey strip over the seam of a side-by-side pair, or None (no strip).
+
+    Centred on the window's vertical centre line, where the two images meet, as wide as
+    ``display.seam_strip_px`` and as high as the lower image, in whole pixels: the images
+    keep their native size and position, and the strip covers only their inner edges'
+    background (``experiment.run.check_images`` compares its reach with the manifest's
+    ``object_margin_px``).
+    """
+    if display.seam_strip_reach_px == 0:
+        return None
+    return visual.Rect(win, width=display.seam_strip_px, height=min(heights), pos=(0, 0), units="pix",
+                       fillColor=list(display.seam_strip_rgb255), colorSpace="rgb255", lineWidth=0,
+                       interpolate=False)
 
 
 def start_dialog(defaults: dict, sessions: int, title: str) -> dict | None:

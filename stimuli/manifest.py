@@ -57,6 +57,8 @@ COLUMNS: tuple[Column, ...] = (
            "channel at the scene's exposure", required=False),
     Column("clipped_test", float, "share of the test image's object pixels with a clipped channel",
            required=False),
+    Column("object_margin_px", int, "columns at the left and right edges of both images that the "
+           "object does not touch (the fewer side): room for the seam strip", required=False),
 )
 NAMES = tuple(c.name for c in COLUMNS)
 

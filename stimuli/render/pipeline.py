@@ -211,6 +211,16 @@ def full_render(geom, btf) -> tuple[np.ndarray, np.ndarray]:
     return img, object_mean(geom, samples)
 
 
+def object_margin(geom) -> int:
+    """Columns at the image's left and right edges that no object sample touches (the fewer
+    of the two sides): what a display may cover at the seam of a pair without touching the
+    object (``object_margin_px`` of the manifest)."""
+    cols = np.flatnonzero(geom.hits.any(axis=0))
+    if cols.size == 0:
+        return int(geom.hits.shape[1])
+    return int(min(cols[0], geom.hits.shape[1] - 1 - cols[-1]))
+
+
 def check_clipping(where: str, share: float, limit: float) -> None:
     """Refuse a stimulus whose object clips on more than ``limit`` of its pixels."""
     if share > limit:
@@ -233,7 +243,8 @@ def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, exposure:
     cover = geom.hits == geom.spp
     futures = []
     state = {"keys": g.keys, "scene": g.scene.name, "material": g.material.label, "sha256": {},
-             "index_hash": {}, "exposure": exposure, "clipped": {}, "delta_e": {}}
+             "index_hash": {}, "exposure": exposure, "clipped": {}, "delta_e": {},
+             "object_margin_px": object_margin(geom)}
     shown_full = None
     versions = [("full", None)] + [(eps_tag(e), I) for e, I in zip(g.material.eps, g.material.indices)]
     for name, index in versions:
@@ -373,5 +384,6 @@ def manifest_rows(groups: list[Group], out: Path, exr: bool, max_clipped: float 
                 "test_sha256": state["sha256"][f"{tag}.png"],
                 "lstar_error": float(err), "delta_e": state["delta_e"][tag],
                 "clipped_reference": state["clipped"]["full"], "clipped_test": state["clipped"][tag],
+                "object_margin_px": state["object_margin_px"],
             })
     return rows

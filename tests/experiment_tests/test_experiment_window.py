@@ -326,3 +326,68 @@ def test_practice_then_catch_trials_are_shown_and_marked(tmp_path, screen, env):
             assert left == right == colour("ref", 0) and r["eps"] == 0.0 and r["pair_kind"] == "identical"
         else:
             assert {left, right} == {colour("ref", 0), colour("test", 0)}
+
+
+def _pair_with_margins(root, size=(120, 80), margin=20):
+    """One pair whose images have a background band ``margin`` px wide at both sides
+    and an 'object' between (stimuli's object_margin_px)."""
+    import hashlib
+    from stimuli.manifest import write_manifest
+    w, h = size
+    d = root / "stimuli"
+    d.mkdir(parents=True, exist_ok=True)
+    files = {}
+    for kind, obj in (("ref", colour("ref", 0)), ("test", colour("test", 0))):
+        a = np.full((h, w, 3), (0, 160, 0), np.uint8)          # the background (grass)
+        a[:, margin:w - margin] = obj
+        Image.fromarray(a).save(d / f"{kind}.png")
+        files[kind] = hashlib.sha256((d / f"{kind}.png").read_bytes()).hexdigest()
+    write_manifest(root / "manifest.csv", [dict(
+        stimulus_id="sphere-grassplain-alu-eps06", pair_kind="reduction", material="alu", object="sphere",
+        illumination="grassplain", eps=6.0, reference_png="stimuli/ref.png", test_png="stimuli/test.png",
+        width=w, height=h, k=10, n_images=81, sigma1=1.0, sigma2=1.0, sigma3=0.5, exposure=1.0,
+        btf_hash="b", scene_hash="s", reference_sha256=files["ref"], test_sha256=files["test"],
+        object_margin_px=margin)])
+
+
+def test_seam_strip_covers_the_backgrounds_at_the_seam_only(tmp_path, screen, env):
+    """Issue 14, item 3: a neutral grey strip over the seam between the two images, on
+    their backgrounds only; the images stay at native size and position."""
+    _pair_with_margins(tmp_path)
+    strip = (128, 128, 128)
+    cfg = write_config(tmp_path, display={"seam_strip_px": 24, "seam_strip_rgb255": list(strip)})
+    shots = tmp_path / "shots"
+    proc = runner(cfg, "--participant", "P07", "--session", "1", "--no-gui", "--screenshots", str(shots),
+                  env=env)
+    obs = Observer(screen, proc, size=(120, 80))
+    try:
+        obs.start()
+        front = screen.grab(0, 0, *SCREEN)
+        time.sleep(0.15)
+        screen.press("n")
+        obs.wait_gone()
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    row = read_rows(session_files(tmp_path / "results", "P07", "test")[0])[0]
+    back = np.asarray(Image.open(shots / "P07_s1_t001.png").convert("RGB"))
+    ref, test = colour("ref", 0), colour("test", 0)
+    left_c, right_c = (ref, test) if row["full_side"] == "left" else (test, ref)
+    cx, cy = SCREEN[0] // 2, SCREEN[1] // 2
+    grass = (0, 160, 0)
+    for img in (back, front):
+        rows = img[cy - 40:cy + 40]
+        assert (rows[:, cx - 12:cx + 12] == strip).all()                 # the strip, over the seam
+        assert (rows[:, cx - 20:cx - 12] == grass).all() and (rows[:, cx + 12:cx + 20] == grass).all()
+        assert (rows[:, cx - 100:cx - 20] == left_c).all() and (rows[:, cx + 20:cx + 100] == right_c).all()
+        assert (rows[:, cx - 120:cx - 100] == grass).all() and (rows[:, cx + 100:cx + 120] == grass).all()
+        assert (img[cy - 41, cx - 12:cx + 12] == BG).all() and (img[cy + 40, cx - 12:cx + 12] == BG).all()
+
+
+def test_seam_strip_wider_than_the_background_refuses_to_start(tmp_path, env):
+    _pair_with_margins(tmp_path, margin=10)
+    cfg = write_config(tmp_path, display={"seam_strip_px": 24})
+    proc = runner(cfg, "--participant", "P08", "--session", "1", "--no-gui", env=env)
+    rc, out, err = finish(proc)
+    assert rc == 2 and "Traceback" not in err
+    assert "seam strip (display.seam_strip_px = 24) reaches 12 px" in err and "within 10 px" in err
