@@ -32,7 +32,7 @@ import numpy as np
 
 from stimuli.variant import mitsuba
 from stimuli.render.drlookup import DrTriangulation
-from stimuli.render.scene import Lights, SceneSpec, build, lights_of
+from stimuli.render.scene import Lights, SceneSpec, build, lights_of, mesh_of
 from stimuli.scenes import objects
 
 #: Hit samples per drjit launch of the light loop (bounds the temporaries).
@@ -168,6 +168,58 @@ def smooth_frame(mi, dr, mesh, si):
     return si
 
 
+def ground_shadow(mi, dr, scene, origins: np.ndarray, dirs: np.ndarray, floor_y: float,
+                  lights: Lights) -> np.ndarray:
+    """Shadow of the object on the ground, as a factor on the background radiance (RGB).
+
+    A shadow catcher: the ground is the plane ``y = floor_y`` under an object that stands on
+    it (the tablecloth's floor), seen only through what it does to the environment behind:
+    where a background ray meets the plane at ``q``, the factor is the share of the
+    irradiance the lights above the plane give ``q`` that the object does not block,
+    ``Σ_l E_l max(0, d_l·y) vis_l(q) / Σ_l E_l max(0, d_l·y)`` per channel.  So the
+    ground looks like the environment's own (factor 1) away from the object and darkens
+    in its shadow and at its foot, which is what shows that it stands there.  Rays that do
+    not reach the plane, and the point light (no environment), keep factor 1.
+
+    Parameters
+    ----------
+    origins, dirs : (n, 3) arrays
+        The background samples' camera rays.
+    floor_y : float
+    lights : Lights
+        Directional lights (the environment's median cut).
+    """
+    n = len(origins)
+    f = np.ones((n, 3))
+    down = dirs[:, 1] < -1e-9
+    if lights.kind != "directional" or not down.any():
+        return f
+    t = (floor_y - origins[down, 1]) / dirs[down, 1]
+    on = np.flatnonzero(down)[t > 0]
+    q = origins[on] + ((floor_y - origins[on, 1]) / dirs[on, 1])[:, None] * dirs[on]
+    q[:, 1] = floor_y + 1e-4                     # just above the plane: no self-shadow
+    radius = float(np.sqrt(3.0))                 # the object lies in [-1, 1]^3
+    total = np.zeros(3)
+    lit = np.zeros((len(on), 3))
+    qo = mi.Point3f(*[mi.Float(q[:, k].astype(np.float32)) for k in range(3)])
+    for d, e in zip(lights.vectors, lights.values):
+        w = e * max(0.0, float(d[1]))
+        if not np.any(w > 0):
+            continue
+        total += w
+        # only rays that pass the object's bounding sphere can be blocked
+        tc = np.maximum(-(q @ d), 0.0)
+        near = np.linalg.norm(q + tc[:, None] * d[None, :], axis=1) < radius
+        blocked = np.zeros(len(on), bool)
+        if near.any():
+            ray = mi.Ray3f(qo, mi.Vector3f(*[float(c) for c in d]))
+            blocked = np.array(scene.ray_test(ray, mi.Bool(near))).astype(bool) & near
+        lit += np.where(blocked[:, None], 0.0, w[None, :])
+    ok = total > 0
+    f[np.ix_(on, np.flatnonzero(ok))] = lit[:, ok] / total[ok]
+    return f
+
+
 def compact_weights(W: np.ndarray, chunk: int = 1 << 17):
     """Keep, per sample, only the light directions with a nonzero weight.
 
@@ -221,6 +273,11 @@ def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
     if env is not None:
         le = env.eval(si, ~si.is_valid())
         le = np.stack([_np(le[k]) for k in range(3)], axis=-1)
+        floor_y = mesh_of(spec.object, spec.uv_scale, spec.mesh_detail).info.get("floor_y")
+        if floor_y is not None:          # an object standing on the ground: its shadow there
+            miss = ~valid
+            le[miss] *= ground_shadow(mi, dr, scene, _vec_np(ray.o)[miss], _vec_np(ray.d)[miss],
+                                      float(floor_y), lights)
         for k in range(3):
             background[:, k] = np.bincount(pixel[~valid], weights=le[~valid, k], minlength=H * W)
     hits = np.bincount(pixel[valid], minlength=H * W)

@@ -302,9 +302,9 @@ def sphere(n_theta: int = 64, n_phi: int = 128, uv_scale: float = DEFAULT_UV_SCA
 # --- tablecloth -----------------------------------------------------------------
 
 def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV_SCALE,
-               table_radius: float = 0.55, cloth_size: float = 2.0, edge_radius: float = 0.03,
-               flare: float = 0.12) -> Mesh:
-    """A square cloth draped over a round table top, hanging down in folds.
+               table_radius: float = 0.55, cloth_size: float = 2.4, edge_radius: float = 0.03,
+               flare: float = 0.12, table_height: float | None = 0.62) -> Mesh:
+    """A square cloth draped over a round table top, hanging down in folds to the floor.
 
     The drape is procedural and deterministic (no cloth simulation): a material
     point at flat polar coordinates ``(r, φ)`` (cloth centre on the table centre)
@@ -316,7 +316,11 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
     the cloth never enters the table) with ``A`` chosen so that the folded ring
     has about the flat ring's length, capped at 0.15 ``ρ0``.  ``g`` is a sum of three integer
     harmonics whose frequencies, phases and weights come from ``seed``.  The
-    skirt is a graph over (φ, height), so the cloth never intersects itself.
+    skirt is a graph over (φ, height), so the cloth never intersects itself.  With a
+    ``table_height`` the skirt reaches the floor (``table_height`` below the top) and
+    what is left of the cloth lies flat on it, running on outwards: the corners pool on
+    the floor, so the table stands on the ground instead of floating over it
+    (``info['floor_y']``: the renderer puts a shadow-catching ground there).
 
     Parameters
     ----------
@@ -329,6 +333,9 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
     table_radius, cloth_size, edge_radius, flare : float
         Shape before the unit-size normalisation (table top radius, side of the
         square cloth, rounding of the table edge, outward slope of the skirt).
+    table_height : float or None
+        Floor below the table top, before the normalisation; None: no floor, the
+        cloth hangs free.
 
     Returns
     -------
@@ -366,7 +373,16 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
     beta = np.minimum(d, bend) / b
     drop = np.maximum(d - bend, 0.0)
     rho0 = np.where(d > 0, R + b * np.sin(beta) + flare * drop, r)
-    y = -b * (1.0 - np.cos(beta)) - drop * np.sqrt(max(1.0 - flare ** 2, 0.0))
+    slope = np.sqrt(max(1.0 - flare ** 2, 0.0))
+    if table_height is not None:
+        if not table_height > b:
+            raise ValueError("need table_height > edge_radius")
+        # the skirt ends on the floor; the rest runs on flat along it, outwards
+        reach = (float(table_height) - b) / slope
+        floor = np.maximum(drop - reach, 0.0)
+        drop = np.minimum(drop, reach)
+        rho0 = np.where(d > 0, R + b * np.sin(beta) + flare * drop + floor, r)
+    y = -b * (1.0 - np.cos(beta)) - drop * slope
     g = np.sin(phi[..., None] * k + ph) @ w
     amp = np.minimum(np.sqrt(np.maximum(r ** 2 - rho0 ** 2, 0.0)) / rms_dg, 0.15 * rho0)
     rho = np.where(d > 0, rho0 + amp * (1.0 + g), r)        # folds bulge out: never into the table
@@ -384,6 +400,7 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
         "layout": "flat cloth coordinates: u along +x, v along -z on the table top",
         "seam": "none (open sheet)",
         "table_top_y": float(centre[1]),
+        **({"floor_y": float((-table_height - 0.5 * (lo[1] + hi[1])) * scale)} if table_height is not None else {}),
         "table_centre": centre,
         "table_radius": R * scale,
         "fold_frequencies": k.astype(int).tolist(),

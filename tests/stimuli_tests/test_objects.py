@@ -317,3 +317,25 @@ def test_renderer_frame_is_the_smooth_one_on_both_sides_of_an_edge():
     assert np.percentile(angle(na[ok], nb[ok]), 99) < 1.0
     assert np.percentile(angle(sa[ok], sb[ok]), 99) < 2.0          # smooth
     assert np.percentile(angle(raw_a[ok], raw_b[ok]), 90) > 5.0   # Mitsuba's dp/du jumps
+
+
+def test_tablecloth_stands_on_the_floor(meshes):
+    """Issue 14, item 4: the cloth reaches the floor all round (no floating table) and its
+    corners lie on it; without a table height it hangs free as before."""
+    m = meshes["tablecloth"]
+    floor = m.info["floor_y"]
+    assert np.isclose(m.positions[:, 1].min(), floor)
+    n = int(round(np.sqrt(m.vertex_count))) - 1
+    grid = m.positions.reshape(n + 1, n + 1, 3)
+    edge = np.concatenate([grid[0], grid[-1], grid[:, 0], grid[:, -1]])
+    assert np.allclose(edge[:, 1], floor)                       # the whole hem is on the floor
+    on_floor = np.isclose(m.positions[:, 1], floor)
+    assert 0.05 < on_floor.mean() < 0.5
+    assert np.all(m.normals[on_floor & ~np.isin(np.arange(m.vertex_count), _border(n))][:, 1] > 0.5)
+    free = o.tablecloth(24, seed=3, table_height=None)
+    assert "floor_y" not in free.info and free.positions[:, 1].min() > -1.0
+
+
+def _border(n):
+    i = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    return np.unique(np.concatenate([i[0], i[-1], i[:, 0], i[:, -1]]))

@@ -337,3 +337,30 @@ def test_variant_is_chosen_by_the_hardware():
     want = "cuda_ad_rgb" if dr.has_backend(dr.JitBackend.CUDA) else "llvm_ad_rgb"
     assert auto_variant(mi, dr) == want
     assert mi.variant() in ("llvm_ad_rgb", "cuda_ad_rgb")
+
+
+def test_tablecloth_casts_a_shadow_on_the_ground_behind_it():
+    """Issue 14, item 4: the tablecloth stands on a shadow-catching ground: with one light
+    from the upper left, background pixels right of the cloth fall in its shadow (factor 0),
+    the rest keep the environment's radiance; the sphere, which has no floor, casts none."""
+    from stimuli.render.geometry import ground_shadow
+    d = np.array([-1.0, 1.0, 0.3])
+    one = Lights("directional", (d / np.linalg.norm(d))[None], np.ones((1, 3)))
+    out = {}
+    for obj in ("tablecloth", "sphere"):
+        spec = SceneSpec(obj, "grassplain", "sky_grass", width=48, height=48, supersample=1, env_height=16)
+        g = trace(spec, LIGHTS, LIGHTS, lights=one)
+        miss = g.misses == g.spp
+        out[obj] = (g.background.sum(-1)[miss] == 0).mean()
+    assert 0.02 < out["tablecloth"] < 0.5 and out["sphere"] == 0.0
+    # the factor itself: none under the cloth, full far away, a penumbra between
+    from stimuli.render.scene import build, mesh_of
+    spec = SceneSpec("tablecloth", "grassplain", "sky_grass", width=8, height=8, supersample=1)
+    mi, dr = mitsuba()
+    floor = mesh_of("tablecloth", spec.uv_scale).info["floor_y"]
+    lights = lights_of(spec, 32)
+    q = np.array([[0.0, 5.0, 0.0], [0.0, 5.0, 0.0], [60.0, 5.0, 0.0]])
+    foot = 1.15 / (5.0 - floor)                       # lands just outside the hem
+    f = ground_shadow(mi, dr, build(spec), q, np.array([[0, -1.0, 0], [foot, -1.0, 0], [0, -1.0, 0]]),
+                      floor, lights)
+    assert f[0].max() < 0.05 and f[2].min() > 0.97 and f[0].max() < f[1].min() < 1.0
