@@ -1,7 +1,8 @@
 """Renders of the compression study (Filip et al. 2008, Section 9.1, Figures 13 and 14).
 
-For every scene × material three images on one geometry pass and one
-exposure (taken from the full-data render, as for every stimulus pair):
+For every scene × material three images on one geometry pass, at the scene's one
+exposure (from the full-data renders of all its materials, as for every stimulus:
+:func:`stimuli.render.pipeline.exposure_of_scene`):
 
 * ``full``      — the BTF itself;
 * ``lpca``      — the LPCA reconstruction of all ni·nv images (Müller et al. 2003);
@@ -36,11 +37,11 @@ import numpy as np
 
 from stimuli.files import atomic_path, atomic_write_text, source_hash
 from stimuli.materials.btf import BTF
-from stimuli.render.pipeline import (RENDER_VERSION, Group, key_hash, state_path, write_images, index_hash,
-                                     render_code_hash, traced, up_to_date)
+from stimuli.render.pipeline import (RENDER_VERSION, Group, exposure_of_scene, key_hash, state_path,
+                                     write_images, index_hash, render_code_hash, traced, up_to_date)
 from stimuli.colour import srgb_to_linear
-from stimuli.render.shade import object_mean, shade
-from stimuli.render.tonemap import displayed_delta_e, exposure_of, to_srgb8
+from stimuli.render.shade import shade
+from stimuli.render.tonemap import displayed_delta_e, to_srgb8
 
 log = logging.getLogger("stimuli.render")
 
@@ -87,19 +88,22 @@ def plan(cfg, specs, materials: list[CompressedMaterial], out: Path) -> list[Gro
     look = (r.background, r.exposure_key, r.exposure_percentile, r.exr)
     # this module's own source too: a change here (e.g. to the ΔE kept in render.json) re-renders
     code = render_code_hash() + source_hash(__name__)
+    together = key_hash(*sorted(m.btf_hash for m in materials))     # the scene's exposure
     groups = []
     for spec in specs:
         for m in materials:
             g = Group(spec, m, out / "stimuli" / spec.name / m.label)
-            full = key_hash(RENDER_VERSION, code, spec.key(), m.btf_hash, "full", look)
+            full = key_hash(RENDER_VERSION, code, spec.key(), m.btf_hash, "full", look, together)
             g.keys = {"full": full, "lpca": key_hash(full, "lpca", m.lpca_key),
                       "lpca_plus": key_hash(full, "lpca_plus", m.plus_key)}
             groups.append(g)
     return groups
 
 
-def render_group(g: Group, geom, btf: BTF, cfg, writer: ThreadPoolExecutor) -> dict:
-    """Shade full / LPCA / LPCA+ of one material on one traced scene, one exposure."""
+def render_group(g: Group, geom, btf: BTF, cfg, writer: ThreadPoolExecutor, exposure: float,
+                 full_img=None) -> dict:
+    """Shade full / LPCA / LPCA+ of one material on one traced scene at the scene's ``exposure``
+    (``full_img``: the full-data render, if already shaded)."""
 
     r = cfg.render
     m: CompressedMaterial = g.material
@@ -107,22 +111,21 @@ def render_group(g: Group, geom, btf: BTF, cfg, writer: ThreadPoolExecutor) -> d
     state = {"keys": g.keys, "scene": g.scene.name, "material": m.label, "sha256": {}, "eps": m.eps,
              "k": m.k, "index_hash": index_hash(m.index)}
     full_cover = geom.hits == geom.spp
-    exposure, shown, futures = None, {}, []
+    shown, futures = {}, []
+    state["exposure"] = exposure
     for name in VERSIONS:
-        src = btf if name == "full" else reconstructed_btf(btf, m.lpca if name == "lpca" else m.plus)
-        img, samples = shade(geom, src, None)
-        del src
-        if exposure is None:
-            # the pair shares the full-data render's exposure (docs/architecture.md, "Rendering")
-            exposure = exposure_of(object_mean(geom, samples), full_cover, r.exposure_key, 1.0,
-                                   r.exposure_percentile)
-            state["exposure"] = exposure
+        if name == "full" and full_img is not None:
+            img = full_img
+        else:
+            src = btf if name == "full" else reconstructed_btf(btf, m.lpca if name == "lpca" else m.plus)
+            img, _ = shade(geom, src, None)
+            del src
         if g.scene.illumination == "point" or g.scene.envmap is None:
             # the display grey, as the radiance the exposure maps onto it (as in pipeline.render_group)
             grey = float(srgb_to_linear(r.background)) / exposure
             img = img + (geom.misses / geom.spp)[..., None] * grey
         shown[name] = to_srgb8(img, exposure)
-        futures.append(writer.submit(write_images, g, name, img, exposure, r.exr))
+        futures.append(writer.submit(write_images, g, name, img, shown[name], r.exr))
     state["dE"] = {"LPCA": displayed_delta_e(shown["lpca"], shown["full"], full_cover),
                    "LPCA+": displayed_delta_e(shown["lpca_plus"], shown["full"], full_cover),
                    "LPCA+ vs LPCA": displayed_delta_e(shown["lpca_plus"], shown["lpca"], full_cover)}
@@ -143,14 +146,22 @@ def render_all(cfg, specs, materials: list[CompressedMaterial], out: Path, load_
     if bar is not None:
         bar.update(len(groups) - len(todo))
     label = None if bar is None else (lambda spec: bar.set_postfix_str(f"{spec.name}: geometry"))
+    todo_ids = {id(g) for g in todo}
     with ThreadPoolExecutor(max_workers=1) as writer:
-        for geom, gs in traced(todo, load_btf, label):
-            for g in gs:
-                if bar is not None:
-                    bar.set_postfix_str(f"{g.scene.name}: {g.material.label}")
-                render_group(g, geom, load_btf(g.material), cfg, writer)
-                if bar is not None:
-                    bar.update(1)
+        for spec in dict.fromkeys(g.scene for g in todo):
+            # the scene's exposure needs every material's full-data render, also up-to-date ones
+            sets = list(traced([g for g in groups if g.scene == spec], load_btf, label))
+            exposure, fulls = exposure_of_scene(sets, load_btf, cfg, None if bar is None else bar.set_postfix_str)
+            for geom, gs in sets:
+                for g in gs:
+                    if id(g) not in todo_ids:
+                        continue
+                    if bar is not None:
+                        bar.set_postfix_str(f"{g.scene.name}: {g.material.label}")
+                    render_group(g, geom, load_btf(g.material), cfg, writer, exposure, fulls.pop(g.folder))
+                    if bar is not None:
+                        bar.update(1)
+            del sets, fulls
     return groups
 
 

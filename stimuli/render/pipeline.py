@@ -204,11 +204,29 @@ def up_to_date(g: Group, exr: bool) -> dict | None:
     return state
 
 
-def full_render(geom, btf) -> tuple[np.ndarray, np.ndarray]:
-    """The full-data render of one material on a traced scene: ``(image, object radiance)``,
-    the second for :func:`stimuli.render.tonemap.scene_exposure`."""
-    img, samples = shade(geom, btf, None)
-    return img, object_mean(geom, samples)
+def exposure_of_scene(sets, load_btf, cfg, label=None) -> tuple[float, dict]:
+    """The exposure of one scene (:func:`stimuli.render.tonemap.scene_exposure`) from the
+    full-data render of every material in it.
+
+    ``sets`` are the ``(geometry, groups)`` of the scene (:func:`traced`; one per direction
+    set), ``load_btf(material)`` gives a material's BTF, ``label(text)`` shows progress.
+    Returns the exposure and the full-data images by group folder, for
+    :func:`render_group` to write without shading them again.
+    """
+    r = cfg.render
+    fulls, objects = {}, []
+    for geom, gs in sets:
+        for g in gs:
+            if label is not None:
+                label(f"{g.scene.name}: {g.material.label}, full data")
+            img, samples = shade(geom, load_btf(g.material), None)
+            fulls[g.folder] = img
+            objects.append((object_mean(geom, samples), geom.hits == geom.spp))
+    exposure = scene_exposure(objects, r.exposure_key, 1.0, r.exposure_percentile)
+    if sets:
+        log.info("%s: exposure %.4g from the full-data renders of %d materials", sets[0][0].spec.name,
+                 exposure, len(objects))
+    return exposure, fulls
 
 
 def object_margin(geom) -> int:
@@ -304,22 +322,13 @@ def render_all(cfg, materials: list[MaterialEntry], out: Path, load_btf, progres
                  len(todo), len(groups), n_images, len(groups) - len(todo))
     bar = tqdm(total=n_images, desc="stimuli: rendering", unit="img", disable=not progress or not todo,
                dynamic_ncols=True)
-    r = cfg.render
     todo_ids = {id(g) for g in todo}
     with ThreadPoolExecutor(max_workers=1) as writer:
         for spec in dict.fromkeys(g.scene for g in todo):
             # Every material of the scene sets its exposure, also those already up to date.
             scene_groups = [g for g in groups if g.scene == spec]
-            fulls, objects = {}, []
             sets = list(traced(scene_groups, load_btf, lambda s: bar.set_postfix_str(f"{s.name}: geometry")))
-            for geom, gs in sets:
-                for g in gs:
-                    bar.set_postfix_str(f"{spec.name}: {g.material.label}, full data")
-                    fulls[g.folder], obj = full_render(geom, load_btf(g.material))
-                    objects.append((obj, geom.hits == geom.spp))
-            exposure = scene_exposure(objects, r.exposure_key, 1.0, r.exposure_percentile)
-            log.info("%s: exposure %.4g from the full-data renders of %d materials", spec.name, exposure,
-                     len(objects))
+            exposure, fulls = exposure_of_scene(sets, load_btf, cfg, bar.set_postfix_str)
             for geom, gs in sets:
                 for g in gs:
                     if id(g) not in todo_ids:
