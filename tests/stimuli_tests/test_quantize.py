@@ -133,3 +133,22 @@ def test_figures_are_written(tmp_path):
     p = QF.plot_k_vs_eps({"a": ([3, 6, 9], [50, 20, 5]), "b": ([3, 6], [40, 30])},
                          tmp_path / "k.png", n_images=81, log=True)
     assert is_png(p) and not list(tmp_path.rglob(".*tmp-*"))
+
+
+def test_nested_method_is_its_own_cached_result_with_lstar_errors(saved, tmp_path):
+    """[quantize] method = "nested": cached under its own key, nested preserved sets, Table 2's
+    index at the smallest eps, and the mean L* error of each reconstruction kept beside it."""
+    from stimuli.materials.btf import load
+    b = load(saved[0])
+    t2 = Q.quantize_btf(b, [3, 6, 9], 0.8, tmp_path)
+    ne = Q.quantize_btf(b, [3, 6, 9], 0.8, tmp_path, method="nested")
+    assert ne.key != t2.key and ne.method == "nested" and not ne.from_cache
+    assert np.array_equal(ne.indices[0], t2.indices[0])
+    for a, c in zip(ne.indices, ne.indices[1:]):
+        assert not np.any((c < 0) & (a >= 0))
+    again = Q.quantize_btf(b, [3, 6, 9], 0.8, tmp_path, method="nested")
+    assert again.from_cache and np.array_equal(again.indices, ne.indices)
+    np.testing.assert_allclose(again.lstar_error, ne.lstar_error)
+    assert np.all(np.diff(ne.lstar_error) >= 0) and ne.lstar_error[0] == pytest.approx(t2.lstar_error[0])
+    with pytest.raises(ValueError, match="method"):
+        Q.quantize_btf(b, [3], 0.8, None, method="greedy")

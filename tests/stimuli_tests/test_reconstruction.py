@@ -69,3 +69,16 @@ def test_bad_index(case):
         reconstruct_btf(btf, bad)
     with pytest.raises(IndexError):
         reconstruct_image(btf, I, btf.ni, 0)
+
+
+def test_mean_lstar_error_from_the_stack_equals_the_reconstruction(case):
+    """The realised difference of a reduction (issue 14): mean |L*| error of eq. 2's BTF."""
+    from stimuli.reduction.reconstruction import lstar_error_reference, lstar_errors
+    btf, I = case
+    none = np.full_like(I, -1)
+    got = lstar_errors(S.lstar_stack(btf), np.stack([I, none]), chunk=5)
+    assert got[1] == 0.0 and got[0] > 0
+    assert got[0] == pytest.approx(lstar_error_reference(btf, I), rel=1e-5)
+    full = linear_to_lstar(np.asarray(btf.images, np.float64))
+    red = linear_to_lstar(np.asarray(reconstruct_btf(btf, I).images, np.float64))
+    assert got[0] == pytest.approx(np.abs(full - red).mean(), rel=1e-5)
