@@ -20,8 +20,12 @@ orientation-preserving: on every triangle ``(∂p/∂u × ∂p/∂v) · n_geom >
 (:func:`mirrored_faces` checks it), i.e. seen from outside with ``u`` to the
 right, ``v`` runs up.  Triangles are wound counter-clockwise seen from outside,
 so the geometric normal ``(p1 − p0) × (p2 − p0)`` Mitsuba computes points out.
-Mitsuba builds the same shading frame (``sh_frame.s`` = ∂p/∂u made orthogonal to
-the interpolated normal, ``sh_frame.t = n × s``), so a renderer may use either.
+The renderer's shading frame (:func:`shading_frame`) interpolates the vertex normals
+and the vertex tangents over each triangle, then makes ``s`` orthogonal to ``n`` and
+sets ``t = n × s``: both are continuous across shared edges, so neither the lighting
+nor the BTF's azimuths show the facets.  (Mitsuba's own ``sh_frame.s`` is ∂p/∂u of each
+triangle, constant over it: on a coarse mesh an anisotropic material then shows every
+triangle as a facet of its own.)
 
 UV units: UVs are object-space lengths (after the unit-size normalisation), not
 ``[0, 1]`` chart coordinates, so that one ``uv_scale`` (BTF tiles per unit UV)
@@ -62,6 +66,9 @@ DEFAULT_UV_SCALE = 4.0 / np.pi
 
 #: The committed bunny mesh (see ``assets/BUNNY_CREDIT.md``).
 BUNNY_ASSET = Path(__file__).with_name("assets") / "bunny.npz"
+
+#: Name of the Mitsuba vertex attribute holding :attr:`Mesh.tangents` (:func:`to_mitsuba`).
+TANGENT_ATTRIBUTE = "vertex_tangent"
 
 #: Direction towards the default camera; seams face the opposite way.
 CAMERA_DIRECTION = np.array([0.0, 0.0, 1.0])
@@ -167,19 +174,53 @@ def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return _unit(n)
 
 
-def vertex_tangents(positions, normals, uvs, faces) -> np.ndarray:
+def vertex_tangents(positions, normals, uvs, faces, shared=None) -> np.ndarray:
     """Unit ``s`` per vertex: the area-weighted mean of the faces' ∂p/∂u, made orthogonal to ``n``.
 
     Weighting ∂p/∂u by the triangle area keeps slivers from dominating; the
-    Gram-Schmidt step is the one Mitsuba applies to its interpolated frame.
+    Gram-Schmidt step is the one :func:`shading_frame` applies to the interpolated frame.
+    ``shared`` (V,) int, optional: vertices with equal ``shared`` values (copies of one
+    point along a UV seam) get one common tangent, the mean over all their faces, so the
+    frame stays continuous across the seam.
     """
     du, _, ng = face_frames(positions, uvs, faces)
     w = np.linalg.norm(ng, axis=1, keepdims=True)
-    acc = np.zeros_like(positions)
+    group = np.arange(len(positions)) if shared is None else np.asarray(shared)
+    acc = np.zeros((int(group.max(initial=-1)) + 1, 3))
     for k in range(3):
-        np.add.at(acc, faces[:, k], _unit(du) * w)
+        np.add.at(acc, group[faces[:, k]], _unit(du) * w)
+    acc = acc[group]
     s = acc - normals * np.einsum("ij,ij->i", acc, normals)[:, None]
     return _unit(s)
+
+
+def shading_frame(mesh: Mesh, face: np.ndarray, bary: np.ndarray):
+    """The renderer's shading frame ``(s, t, n)`` at points of the mesh (numpy reference).
+
+    ``n`` is the barycentric mean of the vertex normals, normalised; ``s`` the
+    barycentric mean of the vertex tangents made orthogonal to ``n`` (Gram-Schmidt),
+    and ``t = n × s``.  Both means are continuous across an edge whose vertices
+    share normals and tangents, which is what keeps a coarse mesh from showing its
+    triangles (:func:`stimuli.render.geometry.smooth_frame` is the drjit version).
+
+    Parameters
+    ----------
+    mesh : Mesh
+    face : (P,) int array
+        Triangle of each point.
+    bary : (P, 3) array
+        Barycentric coordinates of each point in its triangle (vertex order of ``faces``).
+
+    Returns
+    -------
+    s, t, n : (P, 3) arrays
+    """
+    f = mesh.faces[np.asarray(face)]
+    b = np.asarray(bary, dtype=np.float64)[..., None]
+    n = _unit((mesh.normals[f] * b).sum(1))
+    s = (mesh.tangents[f] * b).sum(1)
+    s = _unit(s - n * np.einsum("ij,ij->i", s, n)[:, None])
+    return s, np.cross(n, s), n
 
 
 def _normalise(positions: np.ndarray) -> tuple[np.ndarray, float]:
@@ -261,9 +302,9 @@ def sphere(n_theta: int = 64, n_phi: int = 128, uv_scale: float = DEFAULT_UV_SCA
 # --- tablecloth -----------------------------------------------------------------
 
 def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV_SCALE,
-               table_radius: float = 0.55, cloth_size: float = 2.0, edge_radius: float = 0.03,
-               flare: float = 0.12) -> Mesh:
-    """A square cloth draped over a round table top, hanging down in folds.
+               table_radius: float = 0.55, cloth_size: float = 2.4, edge_radius: float = 0.03,
+               flare: float = 0.12, table_height: float | None = 0.62) -> Mesh:
+    """A square cloth draped over a round table top, hanging down in folds to the floor.
 
     The drape is procedural and deterministic (no cloth simulation): a material
     point at flat polar coordinates ``(r, φ)`` (cloth centre on the table centre)
@@ -275,7 +316,11 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
     the cloth never enters the table) with ``A`` chosen so that the folded ring
     has about the flat ring's length, capped at 0.15 ``ρ0``.  ``g`` is a sum of three integer
     harmonics whose frequencies, phases and weights come from ``seed``.  The
-    skirt is a graph over (φ, height), so the cloth never intersects itself.
+    skirt is a graph over (φ, height), so the cloth never intersects itself.  With a
+    ``table_height`` the skirt reaches the floor (``table_height`` below the top) and
+    what is left of the cloth lies flat on it, running on outwards: the corners pool on
+    the floor, so the table stands on the ground instead of floating over it
+    (``info['floor_y']``: the renderer puts a shadow-catching ground there).
 
     Parameters
     ----------
@@ -288,6 +333,9 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
     table_radius, cloth_size, edge_radius, flare : float
         Shape before the unit-size normalisation (table top radius, side of the
         square cloth, rounding of the table edge, outward slope of the skirt).
+    table_height : float or None
+        Floor below the table top, before the normalisation; None: no floor, the
+        cloth hangs free.
 
     Returns
     -------
@@ -325,7 +373,16 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
     beta = np.minimum(d, bend) / b
     drop = np.maximum(d - bend, 0.0)
     rho0 = np.where(d > 0, R + b * np.sin(beta) + flare * drop, r)
-    y = -b * (1.0 - np.cos(beta)) - drop * np.sqrt(max(1.0 - flare ** 2, 0.0))
+    slope = np.sqrt(max(1.0 - flare ** 2, 0.0))
+    if table_height is not None:
+        if not table_height > b:
+            raise ValueError("need table_height > edge_radius")
+        # the skirt ends on the floor; the rest runs on flat along it, outwards
+        reach = (float(table_height) - b) / slope
+        floor = np.maximum(drop - reach, 0.0)
+        drop = np.minimum(drop, reach)
+        rho0 = np.where(d > 0, R + b * np.sin(beta) + flare * drop + floor, r)
+    y = -b * (1.0 - np.cos(beta)) - drop * slope
     g = np.sin(phi[..., None] * k + ph) @ w
     amp = np.minimum(np.sqrt(np.maximum(r ** 2 - rho0 ** 2, 0.0)) / rms_dg, 0.15 * rho0)
     rho = np.where(d > 0, rho0 + amp * (1.0 + g), r)        # folds bulge out: never into the table
@@ -343,6 +400,7 @@ def tablecloth(resolution: int = 96, seed: int = 0, uv_scale: float = DEFAULT_UV
         "layout": "flat cloth coordinates: u along +x, v along -z on the table top",
         "seam": "none (open sheet)",
         "table_top_y": float(centre[1]),
+        **({"floor_y": float((-table_height - 0.5 * (lo[1] + hi[1])) * scale)} if table_height is not None else {}),
         "table_centre": centre,
         "table_radius": R * scale,
         "fold_frequencies": k.astype(int).tolist(),
@@ -520,7 +578,10 @@ def bunny(uv_scale: float = DEFAULT_UV_SCALE, flow_steps: int = 12, flow_dt: flo
     k_area = np.sqrt(area.sum() / uv_area.sum())
     uvs = uvs * k_area
     stretch = area / (uv_area * k_area ** 2)
-    tangents = vertex_tangents(pos, normals, uvs, faces)
+    # Copies of one vertex along the seam share a tangent; the pole copies keep their
+    # own (no tangent field is continuous through a pole of the chart).
+    shared = np.where(np.isin(src, [north, south]), len(pos0) + np.arange(len(src)), src)
+    tangents = vertex_tangents(pos, normals, uvs, faces, shared)
     seam_vertices = np.flatnonzero(np.isin(src, [north, south]) |
                                    np.isin(np.arange(len(src)), _duplicated(src)))
     return Mesh("bunny", pos, normals, uvs, tangents, faces.astype(np.int32), float(uv_scale), {
@@ -554,9 +615,9 @@ def to_mitsuba(mesh: Mesh, name: str | None = None, uv_scale: float | None = Non
     ``vertex_texcoords`` (2V) and ``faces`` (3F, uint32).  The texcoords written
     are ``uv · uv_scale`` (default ``mesh.uv_scale``), so that one Mitsuba UV unit
     is one BTF tile and ``frac(si.uv)`` is the tile coordinate.  Mitsuba does not
-    store tangents: its ``si.sh_frame`` is rebuilt from ∂p/∂u of the triangle and
-    the interpolated normal, which matches :attr:`Mesh.tangents` (up to the
-    interpolation inside a triangle).
+    store tangents: its ``si.sh_frame.s`` is ∂p/∂u of the triangle, constant over it,
+    so :attr:`Mesh.tangents` go in as the vertex attribute :data:`TANGENT_ATTRIBUTE`,
+    from which the geometry pass builds the frame of :func:`shading_frame`.
 
     Uses the active Mitsuba variant; with none set it picks the project's JIT
     variant (:func:`stimuli.variant.mitsuba`).
@@ -576,4 +637,7 @@ def to_mitsuba(mesh: Mesh, name: str | None = None, uv_scale: float | None = Non
     params["vertex_texcoords"] = mi.Float(np.ascontiguousarray(mesh.uvs * scale, np.float32).ravel())
     params["faces"] = mi.UInt32(np.ascontiguousarray(mesh.faces, np.uint32).ravel())
     params.update()
+    # The smooth tangents s go in as a vertex attribute: Mitsuba's own s is ∂p/∂u of each
+    # triangle, constant over it, so the BTF's azimuths would jump at every edge.
+    m.add_attribute(TANGENT_ATTRIBUTE, 3, mi.Float(np.ascontiguousarray(mesh.tangents, np.float32).ravel()))
     return m

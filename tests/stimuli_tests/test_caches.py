@@ -167,7 +167,8 @@ def test_render_stage_refuses_a_material_that_changed_during_the_build(tmp_confi
     cfg = load_config(tmp_config)
     p = small_btf.save(tmp_path / "user.btf")
     entry = MaterialEntry("user", str(p), "0" * 32, (1, 1, 1), np.array([3.0]),
-                          np.zeros((1, small_btf.n_images), int), np.array([1]), small_btf.n_images, "")
+                          np.zeros((1, small_btf.n_images), int), np.array([1]), small_btf.n_images, "",
+                          np.array([0.0]))
     with pytest.raises(BTFError, match="changed during the build"):
         load_entry(cfg, entry, tmp_path / "cache")
     entry.btf_hash = small_btf.content_hash()

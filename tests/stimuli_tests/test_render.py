@@ -18,7 +18,7 @@ from stimuli.render import drlookup  # noqa: E402
 from stimuli.render.geometry import trace  # noqa: E402
 from stimuli.render.scene import Lights, SceneSpec, build, fov_degrees, lights_of  # noqa: E402
 from stimuli.render.shade import shade, shade_reference  # noqa: E402
-from stimuli.render.tonemap import exposure_of, to_srgb8  # noqa: E402
+from stimuli.render.tonemap import clipped_share, exposure_of, scene_exposure, to_srgb8  # noqa: E402
 
 mi, dr = mitsuba()
 
@@ -342,6 +342,28 @@ def test_exposure_and_srgb8_edge_cases():
     assert img.tolist() == [[[0, 0, 0], [255, 255, 255]]]            # clipped, never wrapped
 
 
+def test_scene_exposure_keys_on_every_material_and_clamps_a_highlight():
+    """Issue 14, item 1: one exposure per scene from all its materials' full-data renders;
+    where a highlight would clip, the clamp lowers the exposure and so changes the image."""
+    cover = np.ones((10, 10), bool)
+    matte, dark = np.full((10, 10, 3), 0.2), np.full((10, 10, 3), 0.05)
+    assert scene_exposure([(matte, cover), (dark, cover)], key=0.3) == pytest.approx(0.3 / 0.125)
+    glossy = matte.copy()
+    glossy[0] = 10.0                                     # a highlight on 10 % of the object
+    key = 0.3 / np.mean([glossy[..., 1].mean(), 0.05])   # grey: Y is any channel
+    e = scene_exposure([(glossy, cover), (dark, cover)], key=0.3, percentile=97.0)
+    assert e == pytest.approx(1 / 10.0) and e < key      # the 97th percentile maps to white
+    assert clipped_share(glossy, key, cover) == pytest.approx(0.1)
+    assert clipped_share(glossy, e, cover) == 0.0
+    assert not np.array_equal(to_srgb8(glossy, key), to_srgb8(glossy, e))
+    assert to_srgb8(glossy, e)[0].max() == 255 and to_srgb8(glossy, key)[5].max() > to_srgb8(glossy, e)[5].max()
+    # a coloured highlight clips in its brightest channel first, not in Y
+    red = matte.copy()
+    red[0] = [10.0, 0.0, 0.0]
+    assert scene_exposure([(red, cover)], key=0.3, percentile=97.0) == pytest.approx(0.1)
+    assert scene_exposure([(dark, cover), (np.zeros((10, 10, 3)), cover)], key=0.3) == pytest.approx(6.0)
+
+
 def test_compacted_light_weights_keep_every_nonzero_weight():
     from stimuli.render.geometry import compact_weights
     rng = np.random.default_rng(2)
@@ -363,3 +385,30 @@ def test_variant_is_chosen_by_the_hardware():
     want = "cuda_ad_rgb" if dr.has_backend(dr.JitBackend.CUDA) else "llvm_ad_rgb"
     assert auto_variant(mi, dr) == want
     assert mi.variant() in ("llvm_ad_rgb", "cuda_ad_rgb")
+
+
+def test_tablecloth_casts_a_shadow_on_the_ground_behind_it():
+    """Issue 14, item 4: the tablecloth stands on a shadow-catching ground: with one light
+    from the upper left, background pixels right of the cloth fall in its shadow (factor 0),
+    the rest keep the environment's radiance; the sphere, which has no floor, casts none."""
+    from stimuli.render.geometry import ground_shadow
+    d = np.array([-1.0, 1.0, 0.3])
+    one = Lights("directional", (d / np.linalg.norm(d))[None], np.ones((1, 3)))
+    out = {}
+    for obj in ("tablecloth", "sphere"):
+        spec = SceneSpec(obj, "grassplain", "sky_grass", width=48, height=48, supersample=1, env_height=16)
+        g = trace(spec, LIGHTS, LIGHTS, lights=one)
+        miss = g.misses == g.spp
+        out[obj] = (g.background.sum(-1)[miss] == 0).mean()
+    assert 0.02 < out["tablecloth"] < 0.5 and out["sphere"] == 0.0
+    # the factor itself: none under the cloth, full far away, a penumbra between
+    from stimuli.render.scene import build, mesh_of
+    spec = SceneSpec("tablecloth", "grassplain", "sky_grass", width=8, height=8, supersample=1)
+    mi, dr = mitsuba()
+    floor = mesh_of("tablecloth", spec.uv_scale).info["floor_y"]
+    lights = lights_of(spec, 32)
+    q = np.array([[0.0, 5.0, 0.0], [0.0, 5.0, 0.0], [60.0, 5.0, 0.0]])
+    foot = 1.15 / (5.0 - floor)                       # lands just outside the hem
+    f = ground_shadow(mi, dr, build(spec), q, np.array([[0, -1.0, 0], [foot, -1.0, 0], [0, -1.0, 0]]),
+                      floor, lights)
+    assert f[0].max() < 0.05 and f[2].min() > 0.97 and f[0].max() < f[1].min() < 1.0
