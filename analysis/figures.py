@@ -68,8 +68,9 @@ def draw_clipped(ax, x: float, value: float, top: float, colour="black") -> bool
     if not (math.isfinite(value) or value == math.inf) or value <= top:
         return False
     text = "∞" if value == math.inf else f"{value:.3g}"
+    # upright along the bar, hanging from the edge: neighbouring bars' marks do not collide
     ax.annotate(f"↑{text}", (x, top), xytext=(0, -2), textcoords="offset points", ha="center", va="top",
-                fontsize=6, color=colour, clip_on=False)
+                fontsize=6, color=colour, clip_on=False, rotation=90)
     return True
 
 
@@ -164,8 +165,10 @@ def fig_pooled(records, scaling_object: str = "sphere") -> bytes:
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.8), squeeze=False, sharey=True)
     x_max = _x_max(scenes)
     for ax, (title, recs, lab) in zip(axes[0], panels):
+        n = len(recs)
         for j, r in enumerate(sorted(recs, key=lab)):
-            _curve(ax, r, x_max, _COLOURS[j % len(_COLOURS)], lab(r), ci_levels=(0.25, 0.5, 0.75), coverage="ci68")
+            _curve(ax, r, x_max, _COLOURS[j % len(_COLOURS)], lab(r), ci_levels=(0.25, 0.5, 0.75), coverage="ci68",
+                   bar_offset=0.03 * (j - (n - 1) / 2))
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("ε")
         ax.set_ylim(-0.03, 1.03)
@@ -222,7 +225,7 @@ def fig_thresholds(records, scenes) -> bytes:
     ax.set_xticks(range(len(mats)))
     ax.set_xticklabels(mats, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("ε̂ (ψ = 0.25)")
-    ax.legend(fontsize=7, ncol=3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))     # beside the bars, never over them
     ax.set_ylim(0, top)
     ax.set_title("Thresholds per condition (hatched: extrapolated; b: below the tested range; a: above; "
                  "↑: beyond the axis, value printed)", fontsize=9)
@@ -245,7 +248,7 @@ def fig_scaling(rows, s: dict, title: str, eps_max: float | None = None) -> byte
     mats = list(dict.fromkeys(r["material"] for r in rows))
     by = {(r["material"], r["illumination"]): r for r in rows}
     fig, axes = plt.subplots(1, len(illums), figsize=(max(3.0, 0.55 * len(mats)) * len(illums), 3.6),
-                             squeeze=False, sharey=True)
+                             squeeze=False, sharey=True, layout="constrained")   # room for the long labels
     for ax, ill in zip(axes[0], illums):
         for a, m in enumerate(mats):
             r = by.get((m, ill))
