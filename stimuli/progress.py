@@ -27,7 +27,8 @@ log = logging.getLogger("stimuli.progress")
 #: Seconds between two progress lines of a :class:`LineProgress` in a log.
 LOG_INTERVAL_S = 30.0
 
-#: The loggers whose DEBUG records ``-v`` shows (the project's own).
+#: The project's own loggers: the level of ``-v``/``-q`` is theirs; other libraries log
+#: their warnings only.
 PROJECT_LOGGERS = ("stimuli", "experiment", "analysis")
 
 #: Set by :func:`setup_logging`: a command run with ``-q`` shows no progress at all.
@@ -193,9 +194,11 @@ def setup_logging(fmt: str, level: int = logging.INFO, stream=None) -> logging.H
     handler = TqdmHandler(sys.stderr if stream is None else stream)
     handler.setFormatter(logging.Formatter(fmt))
     root.addHandler(handler)
-    # -v is the project's debug log, not that of every library it loads (numba's alone
-    # is thousands of lines of byte code)
-    root.setLevel(max(level, logging.INFO))
+    # The project's loggers at the level asked for; every library it loads at WARNING
+    # (numba's debug log alone is thousands of lines of byte code, numexpr says its
+    # thread count at INFO).  A record propagates to the root's handler whatever the
+    # root's own level.
+    root.setLevel(max(level, logging.WARNING))
     for name in PROJECT_LOGGERS:
         logging.getLogger(name).setLevel(level)
     return handler

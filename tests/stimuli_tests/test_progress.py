@@ -100,7 +100,10 @@ def test_inner_loops_log_at_debug_and_quiet_turns_bars_off(restore_logging):
         pass
     assert out.getvalue() == "chunks: 3/3 it (100 %), 0:00\n"
     logging.getLogger("numba.core").debug("byte code")          # -v: the project's debug log only
-    assert "byte code" not in out.getvalue()
+    logging.getLogger("numexpr.utils").info("NumExpr defaulting to 2 threads.")
+    logging.getLogger("numexpr.utils").warning("a library's warning")
+    assert "byte code" not in out.getvalue() and "NumExpr" not in out.getvalue()
+    assert "a library's warning" in out.getvalue()
     progress.setup_logging("%(message)s", logging.WARNING, out)
     from tqdm import tqdm
     b = progress.bar(total=2, desc="x", stream=_Tty())
@@ -111,7 +114,7 @@ def test_on_a_terminal_a_record_is_written_above_the_bar(restore_logging):
     tty = _Tty()
     progress.setup_logging("%(message)s", logging.INFO, tty)
     b = progress.bar(total=2, desc="bar", stream=tty)
-    logging.getLogger("x").info("hello")
+    logging.getLogger("stimuli.render").info("hello")
     b.close()
     # tqdm.write lifts the bar: the record sits on a line of its own
     assert "\nhello\n" in tty.getvalue().replace("\r", "\n")
