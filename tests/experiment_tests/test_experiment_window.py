@@ -150,15 +150,14 @@ def test_rows_per_trial_real_timeout_and_pause(tmp_path, screen, env):
         assert r["timeout_s"] == 10.0 and r["pause_target_s"] == 2.0
 
 
-def test_screenshot_shows_both_images_at_their_positions(tmp_path, screen, env):
-    make_stimuli(tmp_path, materials=("alu",), eps=(6.0,), size=(120, 80))
-    cfg = write_config(tmp_path, display={"gap_px": 20})
-    shots = tmp_path / "shots"
-    proc = runner(cfg, "--participant", "P02", "--session", "1", "--no-gui", "--screenshots", str(shots),
+def one_trial_screens(screen, env, cfg, participant, shots, size=(100, 100), probe=None):
+    """Run a one-trial session with --screenshots, answer "no"; return (back buffer as saved, front screen)."""
+    proc = runner(cfg, "--participant", participant, "--session", "1", "--no-gui", "--screenshots", str(shots),
                   env=env)
-    obs = Observer(screen, proc, size=(120, 80))
+    obs = Observer(screen, proc, size=size)
+    if probe is not None:
+        obs.left, obs.right = probe
     try:
-        obs.left, obs.right = pair_probe_points((120, 80), gap=20)
         obs.start()
         front = screen.grab(0, 0, *SCREEN)        # what is on the screen now
         time.sleep(0.15)
@@ -167,8 +166,15 @@ def test_screenshot_shows_both_images_at_their_positions(tmp_path, screen, env):
     finally:
         rc, out, err = finish(proc)
     assert rc == 0, err
+    return np.asarray(Image.open(shots / f"{participant}_s1_t001.png").convert("RGB")), front
+
+
+def test_screenshot_shows_both_images_at_their_positions(tmp_path, screen, env):
+    make_stimuli(tmp_path, materials=("alu",), eps=(6.0,), size=(120, 80))
+    cfg = write_config(tmp_path, display={"gap_px": 20})
+    back, front = one_trial_screens(screen, env, cfg, "P02", tmp_path / "shots", (120, 80),
+                                    pair_probe_points((120, 80), gap=20))
     row = read_rows(session_files(tmp_path / "results", "P02", "test")[0])[0]
-    back = np.asarray(Image.open(shots / "P02_s1_t001.png").convert("RGB"))
     assert back.shape == (SCREEN[1], SCREEN[0], 3)
     ref, test = colour("ref", 0), colour("test", 0)
     left_c, right_c = (ref, test) if row["full_side"] == "left" else (test, ref)
@@ -456,20 +462,7 @@ def test_trial_screen_reminds_of_the_answer_keys(tmp_path, screen, env):
     """Under the question, on every trial screen, the keys: "Y = yes   N = no" (a line of its own)."""
     make_stimuli(tmp_path, materials=("alu",), eps=(6.0,), size=(120, 80))
     cfg = write_config(tmp_path, text={"question": "Any difference?"})
-    shots = tmp_path / "shots"
-    proc = runner(cfg, "--participant", "P03", "--session", "1", "--no-gui", "--screenshots", str(shots),
-                  env=env)
-    obs = Observer(screen, proc, size=(120, 80))
-    try:
-        obs.start()
-        front = screen.grab(0, 0, *SCREEN)
-        time.sleep(0.15)
-        screen.press("n")
-        obs.wait_gone()
-    finally:
-        rc, out, err = finish(proc)
-    assert rc == 0, err
-    back = np.asarray(Image.open(shots / "P03_s1_t001.png").convert("RGB"))
+    back, front = one_trial_screens(screen, env, cfg, "P03", tmp_path / "shots", (120, 80))
     cy = SCREEN[1] // 2
     for img in (back, front):
         assert _text_lines(img[cy + 41:, :]) == 2          # the one-line question, then the reminder
@@ -546,21 +539,8 @@ def test_seam_strip_covers_the_backgrounds_at_the_seam_only(tmp_path, screen, en
     _pair_with_margins(tmp_path)
     strip = (128, 128, 128)
     cfg = write_config(tmp_path, display={"seam_strip_px": 24, "seam_strip_rgb255": list(strip)})
-    shots = tmp_path / "shots"
-    proc = runner(cfg, "--participant", "P07", "--session", "1", "--no-gui", "--screenshots", str(shots),
-                  env=env)
-    obs = Observer(screen, proc, size=(120, 80))
-    try:
-        obs.start()
-        front = screen.grab(0, 0, *SCREEN)
-        time.sleep(0.15)
-        screen.press("n")
-        obs.wait_gone()
-    finally:
-        rc, out, err = finish(proc)
-    assert rc == 0, err
+    back, front = one_trial_screens(screen, env, cfg, "P07", tmp_path / "shots", (120, 80))
     row = read_rows(session_files(tmp_path / "results", "P07", "test")[0])[0]
-    back = np.asarray(Image.open(shots / "P07_s1_t001.png").convert("RGB"))
     ref, test = colour("ref", 0), colour("test", 0)
     left_c, right_c = (ref, test) if row["full_side"] == "left" else (test, ref)
     cx, cy = SCREEN[0] // 2, SCREEN[1] // 2
