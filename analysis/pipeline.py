@@ -31,7 +31,7 @@ from pathlib import Path
 from experiment import predictions_file
 from stimuli.errors import UserError
 from stimuli.files import atomic_write_bytes, atomic_write_text, file_sha256
-from stimuli.scaling_file import Scaling, dumps
+from stimuli.scaling_file import Scaling, ScalingFileError, dumps
 
 from analysis import data as D
 from analysis import figures as F
@@ -234,8 +234,13 @@ def _write(res: Result, cfg: AnalysisConfig, paths, saved_scaling, figures: bool
     obs_recs = [r for r in res.records if r.group.level.startswith("observer")]
     files: dict[str, bytes | str] = {name: T.to_csv(rows, cols) for name, (rows, cols) in table_rows(res, cfg).items()}
     if sec.scaling is not None and saved_scaling is None:
-        files["scaling.json"] = dumps(dataclasses.replace(sec.scaling, extra={
-            **sec.scaling.extra, "created": datetime.datetime.now().isoformat(timespec="seconds")}))
+        try:
+            files["scaling.json"] = dumps(dataclasses.replace(sec.scaling, extra={
+                **sec.scaling.extra, "created": datetime.datetime.now().isoformat(timespec="seconds")}))
+        except ScalingFileError as e:             # e.g. no illumination has an s: nothing for stimuli to use
+            msg = f"scaling.json not written: {e}"
+            res.notes.append(msg)
+            log.warning(msg)
     figs: list[tuple[str, str, bytes]] = []
     if figures:
         figs = _figures(main_recs, obs_recs, sec, comp, cfg)

@@ -256,8 +256,20 @@ class Scaling:
 
 
 def dumps(scaling: Scaling) -> str:
-    """The file's text: JSON with one-space indent; NaN is never written (it is null)."""
-    return json.dumps(scaling.to_dict(), indent=1, allow_nan=False, default=_json_default)
+    """The file's text: JSON with one-space indent; NaN is never written (it is null).
+
+    The text is checked by the reader's own rules (:func:`from_dict`) before it is
+    returned, so that no writer makes a file its reader refuses (every s null, a
+    negative s, ...).
+
+    Raises
+    ------
+    ScalingFileError
+        ``scaling`` breaks a reading rule; the message names the key.
+    """
+    text = json.dumps(scaling.to_dict(), indent=1, allow_nan=False, default=_json_default)
+    from_dict(json.loads(text), "scaling to be written")
+    return text
 
 
 def _json_default(o):
@@ -297,6 +309,12 @@ def load_scaling(path) -> Scaling:
         raise ScalingFileError(f"{path}: cannot read scaling file ({e.strerror})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ScalingFileError(f"{path}: not valid JSON ({e})") from None
+    return from_dict(d, str(path))
+
+
+def from_dict(d, path: str) -> Scaling:
+    """A :class:`Scaling` from a file's parsed JSON, by the rules of the module docstring;
+    ``path`` names the file in messages (and is the Scaling's ``source``)."""
     if not isinstance(d, dict):
         raise ScalingFileError(f"{path}: expected a JSON object")
     if d.get("format") != FORMAT:
@@ -346,4 +364,4 @@ def load_scaling(path) -> Scaling:
 
 
 __all__ = ["FORMAT", "VERSION", "READABLE_VERSIONS", "KEYS", "DEFAULT_CAP", "SIGMA_UNITS", "ScalingFileError", "sigma_metric",
-           "eps_sigma", "Scaling", "dumps", "save_scaling", "load_scaling"]
+           "eps_sigma", "Scaling", "dumps", "save_scaling", "load_scaling", "from_dict"]

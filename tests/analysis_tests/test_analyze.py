@@ -550,3 +550,19 @@ def test_the_reports_pearson_of_fitted_and_eps_sigma_is_pearsons_r(run):
     odd = [{"a": 1.0, "b": 2.0}, {"a": 2.0, "b": 1.0}, {"a": 3.0, "b": 5.0}, {"a": 4.0, "b": 4.5},
            {"a": float("nan"), "b": 9.0}, {"a": 5.0, "b": float("inf")}, {"a": None, "b": 1.0}, {"a": 6.0, "b": "x"}]
     assert P.correlation(odd, "a", "b") == pytest.approx(pearsonr([1, 2, 3, 4], [2, 1, 5, 4.5]).statistic, rel=1e-12)
+
+
+def test_no_scaling_file_when_no_illumination_has_an_s(tmp_path):
+    """Every scaling input too thin: s is null everywhere, which stimuli compress would refuse, so
+    analyze writes no scaling.json (and removes an earlier one) and says why."""
+    m, files = make_study(tmp_path, scenes=(("sphere", "point"),), observers=3)
+    out = tmp_path / "o"
+    analyze(files, out, dataclasses.replace(CFG, n_boot=0, observer_fits="none"), figures=False)
+    assert (out / "scaling.json").exists()                                  # an earlier, usable one
+    for mat in SIG:
+        _thin_condition(files, mat, "sphere", "point")
+    res = analyze(files, out, dataclasses.replace(CFG, n_boot=0, observer_fits="none"), figures=False)
+    assert not (out / "scaling.json").exists()
+    said = [n for n in res.notes if n.startswith("scaling.json not written")]
+    assert len(said) == 1 and "no usable scaling" in said[0]
+    assert "scaling.json not written" in (out / "report.html").read_text()

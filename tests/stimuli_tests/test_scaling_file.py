@@ -224,3 +224,15 @@ def test_degenerate_s_round_trips_and_is_refused_where_used(tmp_path):
             sc.check_not_degenerate(illum, hint="pass --accept-degenerate")
         assert str(p) in str(e.value) and f"s.point: {why}" in str(e.value) and "--accept-degenerate" in str(e.value)
     assert "degenerate s(point) accepted" in sc.describe(16.0) and "accepted" not in sc.describe(16.0, "grace")
+
+
+def test_the_writer_refuses_what_the_reader_would_refuse():
+    """One contract: dumps() checks its text by load_scaling's rules."""
+    import math
+    from stimuli.scaling_file import Scaling, ScalingFileError, dumps
+    ok = Scaling({"grace": 0.5, "point": math.nan}, "sd", 6.0)
+    assert '"point": null' in dumps(ok)
+    with pytest.raises(ScalingFileError, match="no usable scaling"):
+        dumps(Scaling({"grace": math.nan}, "sd", 6.0))
+    with pytest.raises(ScalingFileError, match=r"s\.grace: expected a number >= 0"):
+        dumps(Scaling({"grace": -0.1}, "sd", 6.0))
