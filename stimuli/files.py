@@ -10,7 +10,9 @@ rules in ``docs/architecture.md``, "Caches").
 
 :func:`hash_unless_unchanged` re-hashes a file only when its stat fingerprint
 (:func:`stat_fingerprint`) differs from the one a small on-disk
-:class:`HashRecord` remembers from the last time it was hashed.
+:class:`HashRecord` remembers from the last time it was hashed; :func:`keyed_output`
+uses the same record to skip writing an output (a figure, a table) whose inputs' key and
+file are unchanged.
 
 :func:`file_sha256` is the one SHA-256 of a file's bytes (the manifest's
 ``*_sha256`` columns, the session files' ``manifest_sha256``, the runner's image
@@ -256,6 +258,55 @@ def hash_unless_unchanged(files, record, compute: Callable[[], str] | None = Non
         if own:
             rec.save()
     return value, True
+
+
+#: The :class:`HashRecord` of an output folder's keyed outputs (:func:`keyed_output`).
+OUTPUT_RECORD = "outputs.json"
+
+
+def output_record(folder) -> HashRecord:
+    """The record of the keyed outputs under ``folder`` (``FOLDER/outputs.json``)."""
+    return HashRecord(Path(folder) / OUTPUT_RECORD)
+
+
+def keyed_output(path, key: str, record: HashRecord, write: Callable[[Path], object]) -> bool:
+    """Write the output ``path`` only when it is not the one made from inputs ``key``.
+
+    An output (a figure, a table, the contact sheet) is keyed like any cache entry: ``key``
+    is a hash of everything it is made from (data, options, the drawing code's source).
+    ``record`` (one :class:`HashRecord` for many outputs) keeps, per output, the key it was
+    written for and the stat fingerprint it had then; the output is up to date when both
+    still match, so an output that was deleted, edited or replaced is written again.
+
+    Parameters
+    ----------
+    path : path
+        The output file.
+    key : str
+        The hash of its inputs.
+    record : HashRecord
+        Where the keys are kept (saved by the caller, once for many outputs).
+    write : callable
+        ``write(path)`` writes it (atomically).
+
+    Returns
+    -------
+    bool
+        True if it was written, False if it was up to date (nothing read or drawn).
+    """
+    path = Path(path)
+    entry = record._rel(path)
+    if record.lookup(entry, [path]) == key:
+        return False
+    write(path)
+    record.remember(entry, [path], key)
+    return True
+
+
+def inputs_key(*parts) -> str:
+    """A short hash of ``parts`` (JSON-able values), for :func:`keyed_output`."""
+    text = json.dumps(parts, sort_keys=True, default=str)
+    return hashlib.blake2b(text.encode(), digest_size=12).hexdigest()
 
 
 # --------------------------------------------------------------------------- builds and leftovers

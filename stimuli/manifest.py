@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from stimuli.files import atomic_write_text
+from stimuli.files import atomic_write_text, inputs_key
 from stimuli.typed_csv import Column, Table, TableError
 
 PAIR_KINDS = ("reduction", "compression", "identical")
@@ -80,6 +80,12 @@ def to_csv(rows) -> str:
 def write_manifest(path, rows) -> Path:
     """Write ``rows`` to ``path`` atomically (temporary name, then rename)."""
     return atomic_write_text(path, to_csv(rows))
+
+
+def manifest_key(rows) -> str:
+    """The key of the manifest of ``rows``: a hash of its text, so a build rewrites
+    ``manifest.csv`` only when a row changed (:func:`stimuli.files.keyed_output`)."""
+    return inputs_key("manifest", to_csv(rows))
 
 
 def read_manifest(path) -> list[dict]:

@@ -32,14 +32,14 @@ from pathlib import Path
 
 from stimuli.config import Config
 from stimuli.errors import UserError
-from stimuli.files import atomic_write_text, build_lock
-from stimuli.manifest import falling_steps, write_manifest
+from stimuli.files import atomic_write_text, build_lock, keyed_output, output_record
+from stimuli.manifest import falling_steps, manifest_key, write_manifest
 from stimuli.materials.btf import BTF, BTFError, stored_hash
 from stimuli.materials.resolve import material_name, resolve_material
 from stimuli.reduction.quantize import QuantizeResult, quantize_btf, write_outputs, write_summary
 from stimuli.reduction.statistics import BTFStatistics, btf_statistics
-from stimuli.reduction.statistics_table import format_table, plot_statistics, write_csv
-from stimuli.render.contact_sheet import contact_sheet
+from stimuli.reduction.statistics_table import format_table, plot_statistics, table_key, write_csv
+from stimuli.render.contact_sheet import contact_sheet, sheet_key
 from stimuli.render.pipeline import MaterialEntry, directions_key, render_all, scene_specs
 from stimuli.scenes import envmap, lights as envlights
 from stimuli.scenes.preview import summary, write_preview
@@ -168,17 +168,17 @@ def quantize(cfg: Config, materials, eps=None, eta=None, out=None, cache=None,
 
 
 def _quantize(cfg, materials, names, eps, eta, out, cache, figures) -> dict[str, QuantizeResult]:
-    results = {}
+    results, record = {}, output_record(out)
     for arg, name in zip(materials, names):
         btf = resolve_material(str(arg), cfg.materials, cache)
         t = time.perf_counter()
         res = quantize_btf(btf, eps, eta, cache, cfg.quantize.method)
-        folder = write_outputs(name, res, out, figures)
+        folder = write_outputs(name, res, out, figures, record)
         ks = ", ".join(f"k({e:g})={k}" for e, k in zip(res.eps, res.k))
         how = "cached" if res.from_cache else f"computed in {time.perf_counter() - t:.1f} s"
         print(f"{name}: {btf.ni} lights x {btf.nv} views, eta={eta:g}: {ks} [{how}] -> {folder}")
         results[name] = res
-    write_summary(results, out, figures)
+    write_summary(results, out, figures, record)
     return results
 
 
@@ -212,29 +212,33 @@ def make(cfg: Config, render: bool = True) -> Path:
 
 def _make(cfg, names, out, cache, render) -> Path:
     rows, extra, results, entries = {}, {}, {}, []
+    record = output_record(out)               # the keys of the figures, tables and contact sheet
     for name in names:
         label = material_name(name)
         btf = resolve_material(name, cfg.materials, cache)
         rows[label], extra[label] = statistics_of(cfg, name, btf)
         res = quantize_btf(btf, cfg.quantize.eps, cfg.quantize.eta, cache, cfg.quantize.method)
         entries.append(_material_entry(label, name, btf, rows[label], res))
-        write_outputs(label, res, out)
+        write_outputs(label, res, out, record=record)
         extra[label].update({f"k_eps{e:g}": int(k) for e, k in zip(res.eps, res.k)})
         log.info("%s: k(eps) = %s [%s]", label, ", ".join(f"{e:g}:{k}" for e, k in
                                                          zip(res.eps, res.k)),
                  "cached" if res.from_cache else "computed")
         results[label] = res
         del btf                               # one material's images in memory at a time
-    write_summary(results, out)
+    write_summary(results, out, record=record)
     print(format_table(rows))
-    write_csv(rows, out / "statistics.csv", extra)
-    plot_statistics(rows, out / "statistics.png")
-    log.info("wrote %s, %s and %s", out / "statistics.csv", out / "statistics.png",
-             out / "quantize")
+    key = table_key(rows, extra)
+    written = [p.name for p, write in ((out / "statistics.csv", lambda p: write_csv(rows, p, extra)),
+                                       (out / "statistics.png", lambda p: plot_statistics(rows, p)))
+               if keyed_output(p, key, record, write)]
+    record.save()
+    log.info("%s in %s: %s", "statistics.csv and .png", out,
+             f"written ({', '.join(written)})" if written else "up to date, not redrawn")
     if not render:
         log.info("--no-render: stimuli not rendered")
         return out
-    _render(cfg, entries, out, cache)
+    _render(cfg, entries, out, cache, record)
     return out
 
 
@@ -245,14 +249,19 @@ def _material_entry(label, name, btf, stats, res) -> MaterialEntry:
                          directions_key=directions_key(btf), lstar_error=res.lstar_error)
 
 
-def _render(cfg, entries, out, cache) -> None:
-    """Section 6's stimuli: every scene x material x eps, the manifest, the contact sheet."""
+def _render(cfg, entries, out, cache, record) -> None:
+    """Section 6's stimuli: every scene x material x eps, the manifest, the contact sheet
+    (keyed by the manifest rows it shows: rebuilt only when one of them changed)."""
     t0 = time.perf_counter()
     rows = render_all(cfg, entries, out, lambda m: load_entry(cfg, m, cache))
-    write_manifest(out / "manifest.csv", rows)
-    contact_sheet(rows, out, out / "contact_sheet.png", cfg.render.thumbnail)
-    log.info("wrote %s (%d stimuli) and %s in %.1f s", out / "manifest.csv", len(rows),
-             out / "contact_sheet.png", time.perf_counter() - t0)
+    manifest, sheet = out / "manifest.csv", out / "contact_sheet.png"
+    wrote = keyed_output(manifest, manifest_key(rows), record, lambda p: write_manifest(p, rows))
+    drawn = bool(rows) and keyed_output(sheet, sheet_key(rows, cfg.render.thumbnail), record,
+                                        lambda p: contact_sheet(rows, out, p, cfg.render.thumbnail))
+    record.save()
+    log.info("%s (%d stimuli) %s; %s %s (%.1f s)", manifest, len(rows),
+             "written" if wrote else "up to date, not rewritten", sheet,
+             "rebuilt" if drawn else "up to date, not rebuilt", time.perf_counter() - t0)
     log_falling_steps(rows)
 
 

@@ -35,7 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from stimuli.files import atomic_write_bytes as _atomic_bytes, npy_bytes
+from stimuli.files import HashRecord, atomic_write_bytes as _atomic_bytes, inputs_key, keyed_output, npy_bytes, \
+    output_record, source_hash
 from stimuli.materials.btf import BTF, stored_hash
 from stimuli.reduction.reconstruction import lstar_errors
 from stimuli.reduction.similarity import lstar_stack, similarity_matrix
@@ -216,29 +217,62 @@ def _csv_bytes(rows: list[dict]) -> bytes:
     return buf.getvalue().encode()
 
 
-def write_outputs(name: str, result: QuantizeResult, out_dir, figures: bool = True) -> Path:
-    """Write one material's indices, k(ε) CSV and figures; returns its folder."""
+def figures_code_hash() -> str:
+    """Hash of the source that draws the maps and k(ε) plots (their titles are made here)."""
+    return source_hash("stimuli.reduction.figures", "stimuli.reduction.quantize")
+
+
+def _write_keyed(record: HashRecord, what: str, outputs) -> None:
+    """Write each ``(path, key, write)`` of ``outputs`` that is not up to date
+    (:func:`stimuli.files.keyed_output`) and log how many were skipped."""
+    written = sum(keyed_output(path, key, record, write) for path, key, write in outputs)
+    record.save()
+    if written < len(outputs):
+        log.info("%s: %d of %d outputs up to date, not redrawn; %d written", what,
+                 len(outputs) - written, len(outputs), written)
+    else:
+        log.info("%s: %d outputs written", what, written)
+
+
+def write_outputs(name: str, result: QuantizeResult, out_dir, figures: bool = True,
+                  record: HashRecord | None = None) -> Path:
+    """Write one material's indices, k(ε) CSV and figures; returns its folder.
+
+    Each output is keyed by what it is made of (the indices' cache key, the name, the
+    drawing code) and skipped when up to date (``record``, default ``OUT/outputs.json``).
+    """
     folder = Path(out_dir) / "quantize" / name
+    record = record if record is not None else output_record(out_dir)
+    outputs = []
     for e, I in zip(result.eps, result.indices):
-        _atomic_bytes(folder / f"index_eps{_eps_tag(e)}.npy", npy_bytes(I))
-    _atomic_bytes(folder / "k.csv", _csv_bytes(k_rows(name, result)))
+        outputs.append((folder / f"index_eps{_eps_tag(e)}.npy", inputs_key("index", result.key, float(e)),
+                        lambda p, I=I: _atomic_bytes(p, npy_bytes(I))))
+    rows = k_rows(name, result)
+    outputs.append((folder / "k.csv", inputs_key("k.csv", rows), lambda p: _atomic_bytes(p, _csv_bytes(rows))))
     if figures:
+        key = inputs_key("figures", name, result.key, figures_code_hash())
         for e, I in zip(result.eps, result.indices):
-            qf.plot_substitution_map(I, result.ni, result.nv, folder / f"map_eps{_eps_tag(e)}.png",
-                                     title=f"{name}, ε = {e:g}: k = {preserved_count(I)}")
-        qf.plot_substitution_maps(result.indices, result.eps, result.ni, result.nv,
-                                  folder / "maps.png", title=name)
-        qf.plot_k_vs_eps({name: (result.eps, result.k)}, folder / "k_vs_eps.png",
-                         n_images=result.ni * result.nv)
+            outputs.append((folder / f"map_eps{_eps_tag(e)}.png", key, lambda p, e=e, I=I: qf.plot_substitution_map(
+                I, result.ni, result.nv, p, title=f"{name}, ε = {e:g}: k = {preserved_count(I)}")))
+        outputs.append((folder / "maps.png", key, lambda p: qf.plot_substitution_maps(
+            result.indices, result.eps, result.ni, result.nv, p, title=name)))
+        outputs.append((folder / "k_vs_eps.png", key, lambda p: qf.plot_k_vs_eps(
+            {name: (result.eps, result.k)}, p, n_images=result.ni * result.nv)))
+    _write_keyed(record, f"{name}: quantize outputs", outputs)
     return folder
 
 
-def write_summary(results: dict, out_dir, figures: bool = True) -> None:
-    """k(ε) of all materials of a run: one CSV and Figure 4."""
+def write_summary(results: dict, out_dir, figures: bool = True, record: HashRecord | None = None) -> None:
+    """k(ε) of all materials of a run: one CSV and Figure 4 (keyed like :func:`write_outputs`)."""
     folder = Path(out_dir) / "quantize"
+    record = record if record is not None else output_record(out_dir)
     rows = [r for name, res in results.items() for r in k_rows(name, res)]
-    _atomic_bytes(folder / "k.csv", _csv_bytes(rows))
+    outputs = [(folder / "k.csv", inputs_key("k.csv", rows), lambda p: _atomic_bytes(p, _csv_bytes(rows)))]
     if figures and results:
         n = {res.ni * res.nv for res in results.values()}
-        qf.plot_k_vs_eps({name: (res.eps, res.k) for name, res in results.items()},
-                         folder / "k_vs_eps.png", n_images=n.pop() if len(n) == 1 else None)
+        n_images = n.pop() if len(n) == 1 else None
+        key = inputs_key("k_vs_eps", [(name, res.key) for name, res in results.items()], n_images,
+                         figures_code_hash())
+        outputs.append((folder / "k_vs_eps.png", key, lambda p: qf.plot_k_vs_eps(
+            {name: (res.eps, res.k) for name, res in results.items()}, p, n_images=n_images)))
+    _write_keyed(record, "quantize summary", outputs)

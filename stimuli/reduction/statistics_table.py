@@ -5,7 +5,7 @@ import csv
 import io
 from pathlib import Path
 
-from stimuli.files import atomic_write_text
+from stimuli.files import atomic_write_text, inputs_key, source_hash
 from stimuli.reduction.statistics import FIELDS, BTFStatistics
 from stimuli.reduction.figures import new_figure, save_figure
 
@@ -37,6 +37,13 @@ def write_csv(rows: dict[str, BTFStatistics], path, extra: dict[str, dict] | Non
     for name, st in rows.items():
         w.writerow({"material": name, **st.as_row(), **extra.get(name, {})})
     return atomic_write_text(path, buf.getvalue())
+
+
+def table_key(rows: dict[str, BTFStatistics], extra: dict[str, dict] | None = None) -> str:
+    """The key of ``statistics.csv`` and ``statistics.png`` of ``rows``: the numbers, the
+    extra columns and the code that writes and draws them (:func:`stimuli.files.keyed_output`)."""
+    return inputs_key("statistics", [(n, st.as_row()) for n, st in rows.items()], extra or {},
+                      source_hash(__name__, "stimuli.reduction.figures"))
 
 
 def plot_statistics(rows: dict[str, BTFStatistics], path) -> Path:

@@ -10,7 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 
 
-from stimuli.files import atomic_path
+from stimuli.files import atomic_path, inputs_key, source_hash
+
+#: What of a manifest row the sheet shows (its images by their hashes, and the labels).
+SHEET_COLUMNS = ("object", "illumination", "material", "eps", "reference_png", "test_png",
+                 "reference_sha256", "test_sha256", "lstar_error", "delta_e")
 
 #: Text colours: normal, and a value that falls as ε rises.
 TEXT, FALLS = (230, 230, 230), (255, 80, 80)
@@ -18,6 +22,14 @@ TEXT, FALLS = (230, 230, 230), (255, 80, 80)
 
 def _fmt(v) -> str:
     return "-" if v is None else f"{v:.2f}"
+
+
+def sheet_key(rows: list[dict], thumb: int = 96) -> str:
+    """The key of the sheet of ``rows``: what it shows of them (:data:`SHEET_COLUMNS`, the
+    images by their SHA-256), the thumbnail size and this module's source.  Equal keys
+    give the same sheet, so a build skips it (:func:`stimuli.files.keyed_output`)."""
+    return inputs_key("contact_sheet", thumb, source_hash(__name__),
+                      [[r.get(c) for c in SHEET_COLUMNS] for r in rows])
 
 
 def contact_sheet(rows: list[dict], root: Path, path: Path, thumb: int = 96) -> Path | None:

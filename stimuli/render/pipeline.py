@@ -21,7 +21,9 @@ every image, the SHA-256 of every file, the exposure, and per image the share of
 object's pixels that clip and the realised difference (mean ΔE*ab of the displayed pair
 over the object).  A group whose ``render.json`` matches the wanted keys and whose files
 still hash the same is skipped without tracing or shading anything; if every group of a
-scene is, its geometry pass is skipped too.  A run killed half-way leaves no
+scene is, its geometry pass is skipped too.  The files are hashed again only when
+their stat fingerprints changed (``fingerprint.json`` of the group,
+:func:`stimuli.files.hash_unless_unchanged`).  A run killed half-way leaves no
 ``render.json`` for the unfinished group, so the next run redoes that scene.  A stimulus
 whose object clips on more than ``[render] max_clipped`` of its pixels is refused
 (:class:`ClippingError`) before it is written.
@@ -45,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from stimuli.errors import UserError
-from stimuli.files import atomic_write_text, file_sha256, source_hash
+from stimuli.files import HashRecord, atomic_write_text, file_sha256, hash_unless_unchanged, source_hash
 from stimuli.configfile import ConfigError
 from stimuli.render.scene import OBJECTS, SceneSpec
 from stimuli.render.drlookup import DrBTF
@@ -183,6 +185,15 @@ def state_path(g: Group) -> Path:
     return g.folder / "render.json"
 
 
+#: A group's record of the stat fingerprints its images had when hashed
+#: (:func:`stimuli.files.hash_unless_unchanged`), beside its ``render.json``.
+FINGERPRINT_FILE = "fingerprint.json"
+
+
+def fingerprints(g: Group) -> HashRecord:
+    return HashRecord(g.folder / FINGERPRINT_FILE)
+
+
 def _files(g: Group, name: str, exr: bool) -> list[Path]:
     return [g.folder / f"{name}.png"] + ([g.folder / f"{name}.exr"] if exr else [])
 
@@ -198,10 +209,13 @@ def up_to_date(g: Group, exr: bool) -> dict | None:
         return None
     if state.get("keys") != g.keys:
         return None
+    # an image is hashed again only when its stat fingerprint changed since it was hashed
+    record = fingerprints(g)
     for name in g.keys:
         for f in _files(g, name, exr):
-            if not f.is_file() or state.get("sha256", {}).get(f.name) != file_sha256(f):
+            if not f.is_file() or state.get("sha256", {}).get(f.name) != hash_unless_unchanged(f, record)[0]:
                 return None
+    record.save()
     return state
 
 
@@ -287,6 +301,10 @@ def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, exposure:
             progress.update(1)
     for f in futures:
         state["sha256"].update(f.result())
+    record = fingerprints(g)      # what was just hashed is not hashed again
+    for fname, sha in state["sha256"].items():
+        record.remember(fname, [g.folder / fname], sha)
+    record.save()
     atomic_write_text(state_path(g), json.dumps(state, indent=1, sort_keys=True))
     return state
 
