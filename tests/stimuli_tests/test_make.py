@@ -1,6 +1,8 @@
 """`stimuli make` end to end on a tiny config: synthesis, statistics, quantisation, caching."""
 import csv
 import logging
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -244,3 +246,121 @@ def test_a_stimulus_that_clips_too_much_is_refused(tiny_config, capsys):
     assert "render.max_clipped = 1 %" in err and "of the object's pixels clip" in err
     assert "sphere-point / " in err and "Traceback" not in err
     assert not (tiny_config.parent.parent / "out" / "manifest.csv").exists()
+
+
+class _Calls:
+    """What a build drew, rendered and hashed: monkeypatched counters (issue 19)."""
+
+    def __init__(self, monkeypatch, out):
+        from stimuli import files, pipeline
+        from stimuli.reduction import figures, statistics_table
+        from stimuli.render import pipeline as rp
+        self.out, self.figures, self.sheets, self.shaded, self.traced, self.hashed, self.stored = \
+            out, [], 0, [], 0, 0, 0
+
+        def saving(fig, path):
+            self.figures.append(Path(path).relative_to(self.out).as_posix())
+            return figures.save_figure.__wrapped__(fig, path)
+        saving.__wrapped__ = figures.save_figure
+        for mod in (figures, statistics_table):
+            monkeypatch.setattr(mod, "save_figure", saving)
+
+        def sheet(*a, **k):
+            self.sheets += 1
+            return sheet.__wrapped__(*a, **k)
+        sheet.__wrapped__ = pipeline.contact_sheet
+        monkeypatch.setattr(pipeline, "contact_sheet", sheet)
+
+        def shading(geom, btf, index, *a, **k):
+            self.shaded.append(geom.spec.name)
+            return shading.__wrapped__(geom, btf, index, *a, **k)
+        shading.__wrapped__ = rp.shade
+        monkeypatch.setattr(rp, "shade", shading)
+
+        def tracing(*a, **k):
+            self.traced += 1
+            return tracing.__wrapped__(*a, **k)
+        tracing.__wrapped__ = rp.trace
+        monkeypatch.setattr(rp, "trace", tracing)
+
+        def sha(path):
+            self.hashed += 1
+            return sha.__wrapped__(path)
+        sha.__wrapped__ = files.file_sha256
+        for mod in (files, rp):
+            monkeypatch.setattr(mod, "file_sha256", sha)
+
+        def store(rec, *a, **k):                 # every hash computed (or output written) is stored
+            self.stored += 1
+            return store.__wrapped__(rec, *a, **k)
+        store.__wrapped__ = files.HashRecord.store
+        monkeypatch.setattr(files.HashRecord, "store", store)
+
+
+def _outputs(out):
+    return {p.relative_to(out).as_posix(): (p.stat().st_ino, p.stat().st_mtime_ns)
+            for p in out.rglob("*") if p.is_file() and p.name != ".build.lock"}
+
+
+def test_a_second_build_renders_draws_and_hashes_nothing(tiny_config, caplog, monkeypatch):
+    """Issue 19: figures, tables, the manifest and the contact sheet are outputs keyed by their
+    inputs, and files are re-hashed only when their stat fingerprint changed, so a build with
+    nothing changed traces, shades, draws, hashes and writes nothing, and says what it skipped."""
+    root = tiny_config.parent.parent
+    out = root / "out"
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    before = _outputs(out)
+    calls = _Calls(monkeypatch, out)
+    caplog.clear()
+    caplog.set_level(logging.INFO)
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    assert (calls.figures, calls.sheets, calls.shaded, calls.traced) == ([], 0, [], 0)
+    assert (calls.hashed, calls.stored) == (0, 0)
+    assert _outputs(out) == before                  # nothing rewritten, not even the same bytes
+    text = caplog.text
+    for what in ("impalla: quantize outputs: 7 of 7 outputs up to date, not redrawn",
+                 "quantize summary: 2 of 2 outputs up to date", "statistics.csv and .png",
+                 "contact_sheet.png up to date, not rebuilt", "up to date; nothing rendered"):
+        assert what in text, what
+
+    # an output deleted or edited by hand is written again (its fingerprint changed), alone
+    (out / "quantize" / "impalla" / "maps.png").unlink()
+    (out / "statistics.csv").write_text("edited\n")
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    assert calls.figures == ["quantize/impalla/maps.png"] and calls.sheets == 0 and calls.shaded == []
+    assert (out / "statistics.csv").read_text().startswith("material,")
+
+
+def test_touching_one_material_redraws_its_figures_and_its_scenes(tiny_config, caplog, monkeypatch):
+    """Issue 19: a changed recipe redraws that material's figures and the figures over all
+    materials, re-renders every group of its scenes (one exposure per scene) and rebuilds
+    the contact sheet; the other material's outputs are not touched."""
+    import dataclasses
+    from stimuli.materials.synth import RECIPES
+
+    root = tiny_config.parent.parent
+    out = root / "out"
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    before = _outputs(out)
+    # the edited recipe: a new synthesis (its cache key would change with the recipe's source)
+    monkeypatch.setitem(RECIPES, "leather_dark", dataclasses.replace(RECIPES["leather_dark"],
+                                                                     albedo=(0.3, 0.1, 0.05)))
+    for p in (root / "cache" / "materials").glob("leather_dark-*.btf"):
+        shutil.rmtree(p)
+    calls = _Calls(monkeypatch, out)
+    caplog.clear()
+    caplog.set_level(logging.INFO)
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    assert sorted(calls.figures) == sorted(
+        [f"quantize/leather_dark/{f}" for f in ("map_eps3.png", "map_eps9.png", "maps.png", "k_vs_eps.png")]
+        + ["quantize/k_vs_eps.png", "statistics.png"])
+    assert calls.sheets == 1
+    rendered = {m.getMessage().split(":")[0] for m in caplog.records if "images in" in m.getMessage()}
+    assert rendered == {f"sphere-{s} / {m}" for s in ("point", "grace") for m in ("impalla", "leather_dark")}
+    after = _outputs(out)
+    changed = {p for p in after if before.get(p) != after[p]}
+    assert not {p for p in changed if p.startswith("quantize/impalla/")}
+    assert {p for p in changed if p.startswith("quantize/leather_dark/")} == {
+        f"quantize/leather_dark/{f}" for f in ("index_eps3.npy", "index_eps9.npy", "k.csv", "map_eps3.png",
+                                               "map_eps9.png", "maps.png", "k_vs_eps.png")}
+    assert "impalla: quantize outputs: 7 of 7 outputs up to date" in caplog.text
