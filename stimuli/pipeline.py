@@ -14,9 +14,11 @@ The stages behind ``stimuli make``, ``synth``, ``stats`` and ``quantize``
 * :func:`probe`: a preview of each light probe with the point lights the
   renderer derives from it (:mod:`stimuli.scenes.preview`).
 
-Every expensive step is cached by content, and each says on the ``stimuli``
-logger whether it was computed or taken from the cache, and what was skipped
-and why.  Each command holds the build lock of its cache and output folders while
+Every expensive step is cached by content, and so is every output: the figures,
+tables, ``manifest.csv`` and the contact sheet are written only when the key of
+their inputs or the file changed (:func:`stimuli.files.keyed_output`, one record
+``OUT/outputs.json``).  Each says on the ``stimuli`` logger whether it was computed
+or taken from the cache, and what was skipped and why.  Each command holds the build lock of its cache and output folders while
 it runs and first removes the temporary files of killed builds there
 (:func:`stimuli.files.build_lock`); every number of one material in a build comes
 from one version of it (:func:`load_entry`).  The compression stages of Section 9 are in :mod:`stimuli.compression.pipeline`.

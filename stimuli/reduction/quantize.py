@@ -8,8 +8,9 @@ index I for every requested ε (Table 2, one run over the same A; or, with
 the mean L* error of each reconstruction (:func:`stimuli.reduction.reconstruction.lstar_errors`)
 and the figures.  A is not kept; the indices, k(ε) and the errors are cached under
 ``CACHE_DIR/quantize/KEY.npz``, KEY being a hash of the BTF's content hash, the
-ε list, η, the method (when not Table 2) and :data:`CODE_VERSION`, so a second run with
-the same inputs only rewrites the outputs.
+ε list, η, the method (when not Table 2) and :data:`CODE_VERSION`.  The outputs are
+keyed too (:func:`stimuli.files.keyed_output`, ``OUT/outputs.json``): a second run with
+the same inputs reads the cache and writes and draws nothing.
 
 Outputs, all written atomically (temporary name, then rename), under
 ``OUT/quantize/``::

@@ -3,7 +3,8 @@
 Under each reduced image its realised difference (the manifest's ``lstar_error``, the
 BTF's mean L* error, and ``delta_e``, the displayed pair's mean ΔE over the object), red
 where it is smaller than at the next smaller ε: the strength of a stimulus is visible per
-ε before anyone is tested.
+ε before anyone is tested.  A build rebuilds the sheet only when :func:`sheet_key`
+of its rows changed (:func:`stimuli.files.keyed_output`).
 """
 from __future__ import annotations
 
