@@ -259,7 +259,7 @@ def _render(cfg, entries, out, cache, record) -> None:
     manifest, sheet = out / "manifest.csv", out / "contact_sheet.png"
     wrote = keyed_output(manifest, manifest_key(rows), record, lambda p: write_manifest(p, rows))
     drawn = bool(rows) and keyed_output(sheet, sheet_key(rows, cfg.render.thumbnail), record,
-                                        lambda p: contact_sheet(rows, out, p, cfg.render.thumbnail))
+                                        lambda p: contact_sheet(rows, out, p, cfg.render.thumbnail, cache))
     record.save()
     log.info("%s (%d stimuli) %s; %s %s (%.1f s)", manifest, len(rows),
              "written" if wrote else "up to date, not rewritten", sheet,

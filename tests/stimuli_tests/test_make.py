@@ -271,6 +271,15 @@ class _Calls:
         sheet.__wrapped__ = pipeline.contact_sheet
         monkeypatch.setattr(pipeline, "contact_sheet", sheet)
 
+        from stimuli.render import contact_sheet as cs
+        self.lines = []
+
+        def line(key, *a, **k):
+            self.lines.append("-".join(key))
+            return line.__wrapped__(key, *a, **k)
+        line.__wrapped__ = cs.draw_line
+        monkeypatch.setattr(cs, "draw_line", line)
+
         def shading(geom, btf, index, *a, **k):
             self.shaded.append(geom.spec.name)
             return shading.__wrapped__(geom, btf, index, *a, **k)
@@ -314,7 +323,7 @@ def test_a_second_build_renders_draws_and_hashes_nothing(tiny_config, caplog, mo
     caplog.clear()
     caplog.set_level(logging.INFO)
     assert cli.main(["make", "--config", str(tiny_config)]) == 0
-    assert (calls.figures, calls.sheets, calls.shaded, calls.traced) == ([], 0, [], 0)
+    assert (calls.figures, calls.sheets, calls.lines, calls.shaded, calls.traced) == ([], 0, [], [], 0)
     assert (calls.hashed, calls.stored) == (0, 0)
     assert _outputs(out) == before                  # nothing rewritten, not even the same bytes
     text = caplog.text
@@ -336,12 +345,14 @@ def test_touching_one_material_redraws_its_figures_and_its_scenes(tiny_config, c
     materials, re-renders every group of its scenes (one exposure per scene) and rebuilds
     the contact sheet; the other material's outputs are not touched."""
     import dataclasses
+    from stimuli.manifest import read_manifest
     from stimuli.materials.synth import RECIPES
 
     root = tiny_config.parent.parent
     out = root / "out"
     assert cli.main(["make", "--config", str(tiny_config)]) == 0
     before = _outputs(out)
+    old_rows = {r["stimulus_id"]: r for r in read_manifest(out / "manifest.csv")}
     # the edited recipe: a new synthesis (its cache key would change with the recipe's source)
     monkeypatch.setitem(RECIPES, "leather_dark", dataclasses.replace(RECIPES["leather_dark"],
                                                                      albedo=(0.3, 0.1, 0.05)))
@@ -354,7 +365,15 @@ def test_touching_one_material_redraws_its_figures_and_its_scenes(tiny_config, c
     assert sorted(calls.figures) == sorted(
         [f"quantize/leather_dark/{f}" for f in ("map_eps3.png", "map_eps9.png", "maps.png", "k_vs_eps.png")]
         + ["quantize/k_vs_eps.png", "statistics.png"])
+    # the sheet is rebuilt; of its rows, those whose images (or values) changed are drawn again:
+    # leather_dark's, and impalla's where the new exposure changed its pixels
     assert calls.sheets == 1
+    shown = ("reference_sha256", "test_sha256", "lstar_error", "delta_e")
+    changed_rows = {"-".join((r["object"] + "-" + r["illumination"], r["material"]))
+                    for r in read_manifest(out / "manifest.csv")
+                    if tuple(r[c] for c in shown) != tuple(old_rows[r["stimulus_id"]][c] for c in shown)}
+    assert {"sphere-point-leather_dark", "sphere-grace-leather_dark"} <= changed_rows
+    assert sorted(calls.lines) == sorted(changed_rows)
     rendered = {m.getMessage().split(":")[0] for m in caplog.records if "images in" in m.getMessage()}
     assert rendered == {f"sphere-{s} / {m}" for s in ("point", "grace") for m in ("impalla", "leather_dark")}
     after = _outputs(out)
@@ -364,3 +383,17 @@ def test_touching_one_material_redraws_its_figures_and_its_scenes(tiny_config, c
         f"quantize/leather_dark/{f}" for f in ("index_eps3.npy", "index_eps9.npy", "k.csv", "map_eps3.png",
                                                "map_eps9.png", "maps.png", "k_vs_eps.png")}
     assert "impalla: quantize outputs: 7 of 7 outputs up to date" in caplog.text
+
+
+def test_a_changed_scene_redraws_only_its_contact_sheet_rows(tiny_config, caplog, monkeypatch):
+    """Issue 19: the contact sheet is rebuilt from rows kept in the cache by their keys, so a
+    scene that changes has its rows drawn again (its PNGs decoded) and no other scene's."""
+    root = tiny_config.parent.parent
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    tiny_config.write_text(tiny_config.read_text().replace('"sphere/grace"', '"sphere/grassplain"'))
+    calls = _Calls(monkeypatch, root / "out")
+    caplog.set_level(logging.INFO)
+    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    assert set(calls.shaded) == {"sphere-grassplain"} and calls.figures == []
+    assert calls.sheets == 1
+    assert sorted(calls.lines) == ["sphere-grassplain-impalla", "sphere-grassplain-leather_dark"]
