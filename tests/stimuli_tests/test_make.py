@@ -277,8 +277,8 @@ class _Calls:
         def line(key, *a, **k):
             self.lines.append("-".join(key))
             return line.__wrapped__(key, *a, **k)
-        line.__wrapped__ = cs.draw_line
-        monkeypatch.setattr(cs, "draw_line", line)
+        line.__wrapped__ = getattr(cs, "draw_line", None)   # None: a sheet not drawn row by row
+        monkeypatch.setattr(cs, "draw_line", line, raising=False)
 
         def shading(geom, btf, index, *a, **k):
             self.shaded.append(geom.spec.name)
