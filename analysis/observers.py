@@ -10,7 +10,10 @@ median, mean and 90th percentile of the response time of answered trials.
 :mod:`analysis.fitting` (levels ``observer-scene`` / ``observer-condition``):
 per scene (or condition) the median, interquartile range and standard
 deviation of the observers' ε̂ at ψ = 0.25 ("below" entering as 0,
-"above"/undefined left out and counted).
+"above"/undefined left out and counted), beside the pooled fit of the same
+trials (level ``scene`` / ``condition``: its ε̂25, status and 95 % interval), so
+that the report shows how far observers differ next to the threshold they are
+pooled into (issue 15 item 4; docs/architecture.md, "Fits").
 """
 from __future__ import annotations
 
@@ -54,8 +57,19 @@ def observer_summary(trials: Trials, participants: dict | None = None) -> list[d
     return rows
 
 
+_NAN = float("nan")
+
+
 def observer_spread(records) -> list[dict]:
-    """Spread of per-observer ε̂25 for each scene / condition that has observer fits."""
+    """Spread of per-observer ε̂25 for each scene / condition that has observer fits.
+
+    ``records`` may hold every record of an analysis: the pooled ones (level
+    ``scene`` for ``observer-scene``, ``condition`` for ``observer-condition``)
+    give ``pooled_eps25``, ``pooled_status``, ``pooled_ci95_lo`` / ``_hi``
+    (NaN / "undefined" when the pooled fit is not among them).
+    """
+    pooled = {(r.group.level, r.group.material, r.group.object, r.group.illumination): r
+              for r in records if not r.group.level.startswith("observer")}
     by = {}
     for r in records:
         g = r.group
@@ -79,9 +93,14 @@ def observer_spread(records) -> list[dict]:
             else:
                 n_undef += 1
         v = np.asarray(vals, float)
+        pr = pooled.get((level.replace("observer-", ""), mat, obj, ill))
+        pt = pr.threshold(0.25) if pr is not None else {"value": _NAN, "status": "undefined", "ci95": (_NAN, _NAN)}
         q = np.quantile(v, [0.25, 0.5, 0.75]) if len(v) else (np.nan,) * 3
         rows.append({"level": level.replace("observer-", ""), "material": mat, "object": obj, "illumination": ill,
-                     "observers": len(recs), "n_values": len(v), "median": float(q[1]), "q25": float(q[0]),
+                     "observers": len(recs),
+                     "pooled_eps25": float(pt["value"]), "pooled_status": pt["status"],
+                     "pooled_ci95_lo": float(pt["ci95"][0]), "pooled_ci95_hi": float(pt["ci95"][1]),
+                     "n_values": len(v), "median": float(q[1]), "q25": float(q[0]),
                      "q75": float(q[2]), "iqr": float(q[2] - q[0]), "sd": float(np.std(v, ddof=1)) if len(v) > 1 else np.nan,
                      "min": float(v.min()) if len(v) else np.nan, "max": float(v.max()) if len(v) else np.nan,
                      "n_below": n_below, "n_extrapolated": n_extrap, "n_above": n_above, "n_undefined": n_undef})

@@ -9,7 +9,7 @@ leaves the previous outputs as they were.  Files written into ``out_dir``:
 ``fits.csv``               parameters, deviance, bootstrap p, AIC per family, best, flags, reason
 ``table3.csv``             ε̂ at 0.25 in the layout of Table 3 (materials × scenes, AVG)
 ``observers.csv``          per participant: trials, yes and false-alarm rates, timeouts, RT
-``observer_spread.csv``    spread of per-observer ε̂ at 0.25 per scene / condition
+``observer_spread.csv``    spread of per-observer ε̂ at 0.25 per scene / condition, beside the pooled ε̂
 ``correlations.csv``       R of σ1–σ3 (as sd and variance) with ε̂ (Section 7)
 ``scaling.csv``            σ3, ε̂, εσ, conservative?, kA per material and illumination (Fig. 9)
 ``scaling.json``           the fitted s, for ``stimuli`` (:mod:`stimuli.scaling_file`)
@@ -53,6 +53,12 @@ OUTPUTS = ("thresholds.csv", "fits.csv", "table3.csv", "observers.csv", "observe
            "correlations.csv", "scaling.csv", "scaling.json", "validation.csv", "compression.csv", "predicted.csv", "pooled.png",
            "thresholds.png", "scaling.png", "validation.png", "compression.png", "observers.png", "report.html",
            "analysis.log")
+
+
+#: The columns of ``observer_spread.csv`` that the report shows beside the pooled threshold.
+SPREAD_COLUMNS = ["level", "material", "object", "illumination", "pooled_eps25", "pooled_status", "pooled_ci95_lo",
+                  "pooled_ci95_hi", "observers", "n_values", "median", "q25", "q75", "iqr", "sd", "n_below",
+                  "n_above", "n_undefined"]
 
 
 class AnalysisError(UserError):
@@ -330,6 +336,12 @@ def _report(res: Result, cfg, figs, main_recs) -> str:
                f"or {MIN_TRIALS} trials): shown, but not used for s."),
         H.table(t3f, cols)] + ([H.image(fig["thresholds.png"][1], fig["thresholds.png"][0])]
                               if "thresholds.png" in fig else [])))
+    if res.spread:
+        # how far observers differ, beside the threshold their trials are pooled into (issue 15 item 4)
+        S[-1][1].append(H.para("Pooled ε̂ at ψ = 0.25 beside the between-observer spread of the per-observer fits "
+                               "of the same trials (median, quartiles, IQR and sd of the observers' ε̂; 'below' "
+                               "counts as 0, 'above' and undefined are left out and counted)."))
+        S[-1][1].append(H.table(res.spread, SPREAD_COLUMNS))
     thr = [r for r in T.threshold_rows(main_recs) if r["level"] in ("scene", "material") or r["p"] == 0.25]
     S.append(("Thresholds with 68 % and 95 % bootstrap intervals", [H.table(thr, [
         "level", "material", "object", "illumination", "family", "p", "eps", "status", "ci68_lo", "ci68_hi",
@@ -408,4 +420,4 @@ def _logtext(res: Result, cfg, paths) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["AnalysisError", "Result", "analyze"]
+__all__ = ["AnalysisError", "Result", "analyze", "SPREAD_COLUMNS"]

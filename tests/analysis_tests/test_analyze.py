@@ -566,3 +566,32 @@ def test_no_scaling_file_when_no_illumination_has_an_s(tmp_path):
     said = [n for n in res.notes if n.startswith("scaling.json not written")]
     assert len(said) == 1 and "no usable scaling" in said[0]
     assert "scaling.json not written" in (out / "report.html").read_text()
+
+
+def test_the_report_shows_the_observer_spread_beside_the_pooled_threshold(run):
+    """Issue 15 item 4: per scene, the pooled ε̂25 and the spread of the per-observer ε̂25 side by side, in
+    observer_spread.csv and in the report's Table 3 section, with observer_spread's own numbers."""
+    from analysis import report as H
+    from analysis.observers import observer_spread
+    root, m, files, res = run
+    spread = observer_spread(res.records)
+    csv_rows = read_rows(root / "out" / "observer_spread.csv")
+    thr = {(r["level"], r["object"], r["illumination"]): r for r in read_rows(root / "out" / "thresholds.csv")
+           if r["p"] == "0.25"}
+    html = (root / "out" / "report.html").read_text()
+    t3 = html.split("Thresholds ε̂ at ψ = 0.25 (Table 3)", 1)[1].split("<h2>", 1)[0]
+    assert spread and len(csv_rows) == len(spread)
+    for s, c in zip(spread, csv_rows):
+        assert s["level"] == "scene" and s["observers"] == 6
+        pooled = thr[("scene", s["object"], s["illumination"])]
+        assert c["pooled_status"] == pooled["status"] == s["pooled_status"]
+        if pooled["eps"]:
+            assert float(c["pooled_eps25"]) == pytest.approx(float(pooled["eps"])) == s["pooled_eps25"]
+            assert float(c["pooled_ci95_hi"]) == pytest.approx(float(pooled["ci95_hi"]))
+        for k in ("median", "iqr", "sd"):
+            assert float(c[k]) == pytest.approx(s[k])
+        cells = "".join(f"<td>{H.fmt(s[k])}</td>" for k in ("object", "illumination", "pooled_eps25",
+                                                             "pooled_status"))
+        assert cells in t3
+        row = t3.split(cells, 1)[1].split("</tr>", 1)[0]
+        assert all(f"<td>{H.fmt(s[k])}</td>" in row for k in ("median", "q25", "q75", "iqr", "sd"))
