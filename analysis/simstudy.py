@@ -140,7 +140,7 @@ def paired_rmse_ratio(err_a, err_b, n_boot: int = 2000, level: float = 0.95, see
 
 
 def coverage(lo, hi, true) -> tuple[float, float]:
-    """``(fraction of [lo, hi] holding true, its Monte Carlo SE √(p (1 − p) / n))``."""
+    """``(fraction of [lo, hi] holding true, its Monte Carlo SE √(p (1 − p) / n))``; ``true`` a number or one per interval."""
     lo = np.asarray(lo, float)
     hi = np.asarray(hi, float)
     hit = (lo <= true) & (true <= hi)

@@ -20,11 +20,22 @@ C. the time of 1000 bootstrap refits of one 7-level, 11-observer data set
    bootstrap samples one :func:`analysis.fit.fit` at a time (its 32-start
    multistart; timed on the first ``--baseline-refits`` samples and scaled to 1000).
 
+Each truth × design runs with two observer panels (``--scenarios``): identical
+observers (the "homogeneous" scenarios: binomial pooled counts) and observers
+whose α is drawn with a 30 % log-normal spread (``alpha 30 %``, the
+"overdispersed" scenarios; :func:`analysis.simstudy.pooled_counts`).  Their
+truth is the median observer's ε̂25; ``mix25`` is the threshold of the pooled
+mixture ψ̄ and ``cov95 mix`` the coverage against it.  Coverage is printed with
+its Monte Carlo SE (``±MC``), and part B with the paired RMSE ratio ours /
+psignifit on the same sets and its 95 % bootstrap interval over the sets
+(:func:`analysis.simstudy.paired_rmse_ratio`).
+
 psignifit is set up as a lab would for this yes/no design: sigmoid
 "weibull" (its Weibull is the Gumbel of log ε, so levels are passed as log ε;
 an ε = 0 catch level goes to log(ε_min) − 5, where F ≈ 0), experiment type
 "yes/no", stimulus range the tested positive ε, η (overdispersion) fixed at 0
-(≈0.5 s per fit instead of ≈15 s).  Its point estimate is the MAP;
+with identical observers (≈0.5 s per fit instead of ≈15 s) and free with the
+30 % spread.  Its point estimate is the MAP;
 its interval is the equal-tailed credible interval of ε̂25 from 2000
 posterior samples (its own ``threshold(…, return_ci=True)`` at 0.25 comes
 out inverted or raises); a sample with γ ≥ 0.25 counts as 0
@@ -37,7 +48,7 @@ psignifit==4.3``; its own dependencies, numpy/scipy/matplotlib, are ours
 already); without it part B is skipped with a message.
 
     .venv/bin/python bench/fit.py [--sets 500] [--boot 1000] [--psignifit-sets 100] [--baseline-refits 100]
-                                  [--quick] [--seed 0]
+                                  [--scenarios all|homogeneous|overdispersed] [--quick] [--seed 0]
 """
 from __future__ import annotations
 
@@ -54,6 +65,7 @@ sys.path.insert(0, os.path.join(HERE, ".."))
 
 from analysis.bootstrap import bootstrap  # noqa: E402
 from analysis.fit import fit  # noqa: E402
+from analysis.simstudy import coverage, paired_rmse_ratio, pooled_counts, population_threshold  # noqa: E402
 from experiment.psychometric import psi, threshold  # noqa: E402
 
 #: (name, alpha, beta, gamma, lambda) of the true Weibull functions.
@@ -69,6 +81,14 @@ DESIGNS = (
     ("paper eps 3..18", np.array([3, 6, 9, 12, 15, 18], float)),
     ("with eps=0 catch", np.array([0, 3, 6, 9, 12, 15, 18], float)),
 )
+#: (name, log-sd of the observers' alpha) of the observer panels: identical observers (binomial pooled
+#: counts, the "homogeneous" scenarios) and observers whose alpha differs by 30 % (log-normal; the
+#: "overdispersed" scenarios of issue 15 item 3, analysis.simstudy.pooled_counts).
+PANELS = (
+    ("identical", 0.0),
+    ("alpha 30 %", 0.3),
+)
+SCENARIOS = {"homogeneous": (0,), "overdispersed": (1,), "all": (0, 1)}
 
 
 def import_psignifit():
@@ -103,15 +123,18 @@ def ours(levels, k, n, n_boot, rng):
     return c.value, c.ci95, c.ci68, t1 - t0, t2 - t0, fit(levels, k, n, **MLE).threshold().value, classic
 
 
-def psignifit_fit(ps, levels, k, n, rng, n_samples=2000):
-    """psignifit 4.3 as the module docstring says: (ε̂25, ci95, ci68, seconds fit, seconds fit + interval)."""
+def psignifit_fit(ps, levels, k, n, rng, n_samples=2000, eta_free=False):
+    """psignifit 4.3 as the module docstring says: (ε̂25, ci95, ci68, seconds fit, seconds fit + interval).
+
+    ``eta_free``: its beta-binomial η is estimated (the overdispersed scenarios) instead of fixed at 0."""
     pos = levels > 0
     lx = np.log(np.where(pos, levels, levels[pos].min() * np.exp(-5.0)))
     data = np.column_stack([lx, k, n]).astype(float)
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = ps.psignifit(data, sigmoid="weibull", experiment_type="yes/no", fixed_parameters={"eta": 0.0},
+        res = ps.psignifit(data, sigmoid="weibull", experiment_type="yes/no",
+                           fixed_parameters={} if eta_free else {"eta": 0.0},
                            stimulus_range=(float(lx[pos].min()), float(lx.max())), debug=True, verbose=False)
     t1 = time.perf_counter()
     sig = res.configuration.make_sigmoid()
@@ -145,20 +168,27 @@ def summarise(true, est, ci95, ci68, t_fit, t_ci):
     est = np.asarray(est, float)
     lo95, hi95 = np.asarray(ci95, float).T
     lo68, hi68 = np.asarray(ci68, float).T
+    cov95, mc95 = coverage(lo95, hi95, true)
     return {"n": len(est), "bias": float(np.mean(est - true)), "median_err": float(np.median(est - true)),
-            "rmse": float(np.sqrt(np.mean((est - true) ** 2))),
-            "cov95": float(np.mean((lo95 <= true) & (true <= hi95))),
+            "rmse": float(np.sqrt(np.mean((est - true) ** 2))), "err": est - true,
+            "cov95": cov95, "mc95": mc95,
             "cov68": float(np.mean((lo68 <= true) & (true <= hi68))),
             "width95": float(np.median(hi95 - lo95)),
             "ms_fit": 1e3 * float(np.mean(t_fit)), "ms_ci": 1e3 * float(np.mean(t_ci))}
 
 
-def run_scenario(truth, levels, n_sets, n_boot, n_ps, rng, ps=None, observers=11, data_seed=0):
+def run_scenario(truth, levels, n_sets, n_boot, n_ps, rng, ps=None, observers=11, data_seed=0, alpha_spread=0.0):
+    """Parts A and B of one truth × design × panel.  The truth ε̂25 is the median observer's (equation 5 at
+    α, as the predictions file states it); with a spread, ``cov95 mix`` is also taken against the threshold
+    of the pooled mixture ψ̄ (analysis.simstudy.population_threshold)."""
     _, a, b, g, l = truth
     true = threshold(0.25, a, b, g, l).value
     n = np.full(len(levels), observers)
     drng = np.random.default_rng(data_seed)          # the data sets do not depend on how the fits draw
-    data = [drng.binomial(n, psi(levels, a, b, g, l)) for _ in range(n_sets)]
+    if alpha_spread > 0:
+        data = [pooled_counts(levels, a, b, g, l, observers, 1, alpha_spread, drng)[0] for _ in range(n_sets)]
+    else:                                            # the same draws as before the panels existed
+        data = [drng.binomial(n, psi(levels, a, b, g, l)) for _ in range(n_sets)]
     mine, nofit = [], 0
     for k in data:
         r = ours(levels, k, n, n_boot, rng)
@@ -173,16 +203,20 @@ def run_scenario(truth, levels, n_sets, n_boot, n_ps, rng, ps=None, observers=11
     A.update(true=true, no_fit=nofit, mle_bias=float(np.mean(mle - true)),
              mle_rmse=float(np.sqrt(np.mean((mle - true) ** 2))),
              cov95_classic=float(np.mean((cl[:, 0] <= true) & (true <= cl[:, 1]))))
+    mix = population_threshold(0.25, a, b, g, l, alpha_spread)
+    ci = np.array([r[1] for r in ok], float)
+    A.update(mix=mix, cov95_mix=coverage(ci[:, 0], ci[:, 1], mix)[0])
     B = None
     if ps is not None and n_ps:
         # sets where our fit is undefined (all "no"/all "yes") count as misses for both
         sub = [(k, r) for k, r in zip(data[:n_ps], mine[:n_ps])]
-        pr = [psignifit_fit(ps, levels, k, n, rng) for k, _ in sub]
+        pr = [psignifit_fit(ps, levels, k, n, rng, eta_free=alpha_spread > 0) for k, _ in sub]
         both = [(r, p) for (_, r), p in zip(sub, pr) if r is not None]
         B = {"ours": summarise(true, [r[0] for r, _ in both], [r[1] for r, _ in both], [r[2] for r, _ in both],
                                [r[3] for r, _ in both], [r[4] for r, _ in both]),
              "psignifit": summarise(true, [p[0] for _, p in both], [p[1] for _, p in both], [p[2] for _, p in both],
                                     [p[3] for _, p in both], [p[4] for _, p in both])}
+        B["ratio"] = paired_rmse_ratio(B["ours"]["err"], B["psignifit"]["err"])
     return A, B
 
 
@@ -214,6 +248,9 @@ def main(argv=None):
     ap.add_argument("--observers", type=int, default=11)
     ap.add_argument("--baseline-refits", type=int, default=100,
                     help="part C: samples refitted one fit() at a time for the baseline")
+    ap.add_argument("--scenarios", choices=sorted(SCENARIOS), default="all",
+                    help="observer panels: homogeneous (identical observers), overdispersed (alpha with a 30 %% "
+                         "log-normal spread; psignifit with eta free, ~15 s a fit) or all")
     ap.add_argument("--quick", action="store_true", help="60 sets, 300 refits, 20 psignifit sets: a smoke run")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -225,38 +262,46 @@ def main(argv=None):
     print(f"{args.sets} sets per scenario, {args.boot} bootstrap refits, {args.observers} observers, seed {args.seed}"
           + (f"; psignifit {getattr(ps, '__version__', '4.3')} on the first {args.psignifit_sets}" if ps else ""))
     print("A. our fit: recovery of eps25 and coverage of its bootstrap intervals")
-    head = (f"{'truth':34s} {'design':17s} {'eps25':>6s} {'bias':>7s} {'med.err':>7s} {'RMSE':>6s} "
-            f"{'cov95':>6s} {'cov68':>6s} {'w95':>6s} {'ms/fit':>7s} {'ms/fit+CI':>9s} "
-            f"{'MLE bias':>8s} {'MLE RMSE':>8s} {'RMSE/MLE':>8s} {'cov95 psi^':>10s}")
+    head = (f"{'truth':34s} {'design':17s} {'observers':10s} {'eps25':>6s} {'bias':>7s} {'med.err':>7s} "
+            f"{'RMSE':>6s} {'cov95':>6s} {'±MC':>5s} {'cov68':>6s} {'w95':>6s} {'ms/fit':>7s} {'ms/fit+CI':>9s} "
+            f"{'MLE bias':>8s} {'MLE RMSE':>8s} {'RMSE/MLE':>8s} {'cov95 psi^':>10s} {'mix25':>6s} {'cov95 mix':>9s}")
     print(head)
     t_all = time.perf_counter()
     part_b = []
     for i, truth in enumerate(TRUTHS):
         for j, (dname, levels) in enumerate(DESIGNS):
-            A, B = run_scenario(truth, levels, args.sets, args.boot, args.psignifit_sets, rng, ps, args.observers,
-                                data_seed=(args.seed, i, j))
-            line = (f"{truth[0]:34s} {dname:17s} {A['true']:6.2f} {A['bias']:+7.3f} {A['median_err']:+7.3f} "
-                    f"{A['rmse']:6.3f} {A['cov95']:6.3f} {A['cov68']:6.3f} {A['width95']:6.2f} "
-                    f"{A['ms_fit']:7.1f} {A['ms_ci']:9.1f} "
-                    f"{A['mle_bias']:+8.3f} {A['mle_rmse']:8.3f} {A['rmse'] / A['mle_rmse']:8.3f} "
-                    f"{A['cov95_classic']:10.3f}")
-            if A["no_fit"]:
-                line += f"  ({A['no_fit']} sets without a fit)"
-            print(line, flush=True)
-            if B:
-                part_b.append((truth[0], dname, A["true"], B))
+            for h in SCENARIOS[args.scenarios]:
+                pname, spread = PANELS[h]
+                # the homogeneous sets keep the seeds they had before the panels existed
+                A, B = run_scenario(truth, levels, args.sets, args.boot, args.psignifit_sets, rng, ps, args.observers,
+                                    data_seed=(args.seed, i, j) if h == 0 else (args.seed, i, j, h), alpha_spread=spread)
+                line = (f"{truth[0]:34s} {dname:17s} {pname:10s} {A['true']:6.2f} {A['bias']:+7.3f} "
+                        f"{A['median_err']:+7.3f} {A['rmse']:6.3f} {A['cov95']:6.3f} {A['mc95']:5.3f} {A['cov68']:6.3f} "
+                        f"{A['width95']:6.2f} {A['ms_fit']:7.1f} {A['ms_ci']:9.1f} "
+                        f"{A['mle_bias']:+8.3f} {A['mle_rmse']:8.3f} {A['rmse'] / A['mle_rmse']:8.3f} "
+                        f"{A['cov95_classic']:10.3f} {A['mix']:6.2f} {A['cov95_mix']:9.3f}")
+                if A["no_fit"]:
+                    line += f"  ({A['no_fit']} sets without a fit)"
+                print(line, flush=True)
+                if B:
+                    part_b.append((truth[0], dname, pname, A["true"], B))
     if part_b:
         print(f"\nB. ours vs psignifit 4.3 on the same {args.psignifit_sets} sets per scenario "
               "(interval: ours bootstrap percentile, psignifit posterior credible)")
-        print(f"{'truth':34s} {'design':17s} {'method':9s} {'bias':>7s} {'RMSE':>6s} {'cov95':>6s} {'cov68':>6s} "
-              f"{'w95':>6s} {'ms/fit':>8s} {'ms/fit+CI':>9s}")
+        print("  (psignifit: eta fixed at 0 with identical observers, eta free with the 30 % spread; "
+              "RMSE ours/psi: paired ratio on the same sets, 95 % bootstrap interval over the sets)")
+        print(f"{'truth':34s} {'design':17s} {'observers':10s} {'method':9s} {'bias':>7s} {'RMSE':>6s} {'cov95':>6s} "
+              f"{'±MC':>5s} {'cov68':>6s} {'w95':>6s} {'ms/fit':>8s} {'ms/fit+CI':>9s}  RMSE ours/psi [95 %]")
         ratios = []
-        for name, dname, true, B in part_b:
+        for name, dname, pname, true, B in part_b:
             for meth in ("ours", "psignifit"):
                 r = B[meth]
-                print(f"{name if meth == 'ours' else '':34s} {dname if meth == 'ours' else '':17s} {meth:9s} "
-                      f"{r['bias']:+7.3f} {r['rmse']:6.3f} {r['cov95']:6.3f} {r['cov68']:6.3f} {r['width95']:6.2f} "
-                      f"{r['ms_fit']:8.1f} {r['ms_ci']:9.1f}")
+                first = meth == "ours"
+                rr = B["ratio"]
+                print(f"{name if first else '':34s} {dname if first else '':17s} {pname if first else '':10s} "
+                      f"{meth:9s} {r['bias']:+7.3f} {r['rmse']:6.3f} {r['cov95']:6.3f} {r['mc95']:5.3f} "
+                      f"{r['cov68']:6.3f} {r['width95']:6.2f} {r['ms_fit']:8.1f} {r['ms_ci']:9.1f}"
+                      + (f"  {rr[0]:.3f} [{rr[1]:.3f}, {rr[2]:.3f}]" if first else ""))
             ratios.append((B["psignifit"]["ms_fit"] / B["ours"]["ms_fit"], B["psignifit"]["ms_ci"] / B["ours"]["ms_ci"]))
         rf, rc = np.mean(ratios, axis=0)
         print(f"time psignifit / ours: {rf:.1f}x per point fit, {rc:.1f}x per fit with interval")
