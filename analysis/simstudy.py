@@ -21,7 +21,13 @@ pure functions (issue 15, items 1–3):
   *same* sets, with a percentile bootstrap interval that resamples the sets
   (both errors of a set together, so the pairing is kept);
 * :func:`coverage` — the fraction of intervals holding the truth and its Monte
-  Carlo standard error √(p (1 − p) / n).
+  Carlo standard error √(p (1 − p) / n);
+* :func:`paired_design_draws`, :func:`condition_counts` — one simulated study
+  of many conditions under several designs with common random numbers: the
+  same answers to the main trials in every design, ``c`` catch trials per
+  condition added on top (``bench/design_catch.py``);
+* :func:`observer_minutes` — the observer time of a design (its assumption
+  stated there).
 
 Nothing here fits: the fitter is :mod:`analysis.fit` / :mod:`analysis.bootstrap`.
 """
@@ -148,5 +154,45 @@ def coverage(lo, hi, true) -> tuple[float, float]:
     return p, math.sqrt(p * (1 - p) / len(hit))
 
 
+def observer_minutes(trials: int, rt_median: float, rt_sigma: float, pause_s: float) -> float:
+    """Minutes one observer spends on ``trials`` trials.
+
+    ASSUMPTION: a trial lasts the mean of the log-normal response time, rt_median · exp(rt_sigma² / 2),
+    plus the pause between stimuli; instructions, breaks and timeouts are not counted.
+    """
+    return trials * (rt_median * math.exp(rt_sigma ** 2 / 2) + pause_s) / 60.0
+
+
+def paired_design_draws(truths, eps, observers, alpha_spread, max_catch, rng):
+    """One simulated study of several designs at once: ψ and uniform draws of every observer's answers.
+
+    ``truths``: (α, β, γ, λ) per condition; ``eps``: the tested levels; each observer's α is the condition's
+    times one ``exp(N(0, alpha_spread²))`` per observer, shared by all conditions (as ``experiment simulate``).
+
+    Returns ``(p_main, p_catch, U_main, U_catch)``: ψ per condition × observer × level, ψ(0) = γ per
+    condition × observer, and uniforms of the same shapes (catch: ``max_catch`` per observer); an answer is
+    "yes" when U < ψ, so every design sees the same main-trial answers.
+    """
+    rng = np.random.default_rng(rng)
+    eps = np.asarray(eps, float)
+    mult = observer_alphas(1.0, observers, alpha_spread, rng)
+    a = np.array([t[0] for t in truths])[:, None] * mult[None, :]
+    b, g, lam = (np.array([t[j] for t in truths])[:, None] for j in (1, 2, 3))
+    p_main = psi(eps[None, None, :], a[:, :, None], b[:, :, None], g[:, :, None], lam[:, :, None])
+    p_catch = np.broadcast_to(g, a.shape)
+    return p_main, p_catch, rng.random(p_main.shape), rng.random(a.shape + (max_catch,))
+
+
+def condition_counts(p_main, p_catch, U_main, U_catch, eps, c):
+    """``(x, k, n)`` of one condition (one row of :func:`paired_design_draws`) with ``c`` catch trials per
+    observer (an ε = 0 level first when ``c`` > 0)."""
+    k_main = (U_main < p_main).sum(axis=0)
+    n_obs = p_main.shape[0]
+    if c == 0:
+        return eps, k_main, np.full(len(eps), n_obs)
+    k0 = (U_catch[:, :c] < p_catch[:, None]).sum()
+    return np.r_[0.0, eps], np.r_[k0, k_main], np.r_[c * n_obs, np.full(len(eps), n_obs)]
+
+
 __all__ = ["observer_alphas", "pooled_counts", "population_threshold", "dispersion_ratio", "paired_rmse_ratio",
-           "coverage"]
+           "coverage", "observer_minutes", "paired_design_draws", "condition_counts"]

@@ -13,12 +13,13 @@ configs set it up and fits it with the project's fitter, unchanged:
   conditions, as ``experiment simulate`` draws them;
 * the fit: :func:`analysis.fitting.fit_group` on each condition's pooled counts
   (Weibull, ``--boot`` parametric-bootstrap refits; the analysis defaults otherwise);
-* paired designs: in each simulated study the same panel gives the same answers
-  to the 240 main trials in every design (common random numbers), the catch
-  trials are added on top, so the designs differ by the catch trials alone.
+* paired designs (:func:`analysis.simstudy.paired_design_draws`): in each
+  simulated study the same panel gives the same answers to the 240 main trials
+  in every design (common random numbers), the catch trials are added on top,
+  so the designs differ by the catch trials alone.
 
 Printed per design: the trials per observer, the minutes of observer time
-(ASSUMPTION: a trial takes the mean response time of the configured log-normal,
+(:func:`analysis.simstudy.observer_minutes`; ASSUMPTION: a trial takes the mean response time of the configured log-normal,
 rt_median · exp(rt_sigma² / 2) ≈ 1.70 s, plus the configured pause of 2 s;
 instructions, breaks and timeouts left out), RMSE and bias of ε̂25 against the
 median observer's ε̂25 (equation 5 at the configured α; "below" entering as 0),
@@ -48,9 +49,9 @@ sys.path.insert(0, os.path.join(HERE, ".."))
 from analysis.config import AnalysisConfig  # noqa: E402
 from analysis.fitting import fit_group  # noqa: E402
 from analysis.groups import ALL, Group  # noqa: E402
-from analysis.simstudy import coverage, observer_alphas  # noqa: E402
+from analysis.simstudy import condition_counts, coverage, observer_minutes, paired_design_draws  # noqa: E402
 from experiment.config import load_experiment_config  # noqa: E402
-from experiment.psychometric import psi, threshold  # noqa: E402
+from experiment.psychometric import threshold  # noqa: E402
 from stimuli.config import load_config  # noqa: E402
 
 
@@ -60,36 +61,6 @@ def paper_design(stimuli_config=None):
     scenes = [tuple(s.split("/")) for s in c.render.scenes]
     conds = [(m, o, i) for m in c.materials.names for o, i in scenes]
     return conds, np.asarray(c.quantize.eps, float)
-
-
-def observer_minutes(trials: int, rt_median: float, rt_sigma: float, pause_s: float) -> float:
-    """Minutes one observer spends on ``trials`` trials: mean log-normal rt plus the pause (module docstring)."""
-    return trials * (rt_median * math.exp(rt_sigma ** 2 / 2) + pause_s) / 60.0
-
-
-def simulate_study(truths, eps, observers, alpha_spread, max_catch, rng):
-    """One study: per condition the uniform draws of every observer's answers and the panel's α multipliers.
-
-    Returns ``(p_main, p_catch, U_main, U_catch)``: ψ per condition × observer × level, ψ(0) = γ per
-    condition × observer, and uniforms of the same shapes (catch: ``max_catch`` per observer); an answer is
-    "yes" when U < ψ, so every design sees the same main-trial answers.
-    """
-    mult = observer_alphas(1.0, observers, alpha_spread, rng)
-    a = np.array([t[0] for t in truths])[:, None] * mult[None, :]
-    b, g, lam = (np.array([t[j] for t in truths])[:, None] for j in (1, 2, 3))
-    p_main = psi(eps[None, None, :], a[:, :, None], b[:, :, None], g[:, :, None], lam[:, :, None])
-    p_catch = np.broadcast_to(g, a.shape)
-    return p_main, p_catch, rng.random(p_main.shape), rng.random(a.shape + (max_catch,))
-
-
-def condition_counts(p_main, p_catch, U_main, U_catch, eps, c):
-    """``(x, k, n)`` of one condition with ``c`` catch trials per observer."""
-    k_main = (U_main < p_main).sum(axis=0)
-    n_obs = p_main.shape[0]
-    if c == 0:
-        return eps, k_main, np.full(len(eps), n_obs)
-    k0 = (U_catch[:, :c] < p_catch[:, None]).sum()
-    return np.r_[0.0, eps], np.r_[k0, k_main], np.r_[c * n_obs, np.full(len(eps), n_obs)]
 
 
 def run(studies, n_boot, catches, seed, experiment_config=None, stimuli_config=None, alpha_spread=None):
@@ -104,7 +75,7 @@ def run(studies, n_boot, catches, seed, experiment_config=None, stimuli_config=N
     rng = np.random.default_rng(seed)
     out = {c: {"est": [], "lo": [], "hi": [], "true": [], "nofit": 0, "seconds": 0.0} for c in catches}
     for s in range(studies):
-        pm, pc, um, uc = simulate_study(truths, eps, sim.participants, spread, max(catches), rng)
+        pm, pc, um, uc = paired_design_draws(truths, eps, sim.participants, spread, max(catches), rng)
         for ci, cond in enumerate(conds):
             for c in catches:
                 x, k, n = condition_counts(pm[ci], pc[ci], um[ci], uc[ci], eps, c)

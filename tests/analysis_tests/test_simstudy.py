@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from analysis.simstudy import (coverage, dispersion_ratio, observer_alphas, paired_rmse_ratio, pooled_counts,
-                               population_threshold)
+from analysis.simstudy import (condition_counts, coverage, dispersion_ratio, observer_alphas, observer_minutes,
+                               paired_design_draws, paired_rmse_ratio, pooled_counts, population_threshold)
 from experiment.psychometric import psi, threshold
 
 LEVELS = np.array([3, 6, 9, 12, 15, 18], float)
@@ -69,3 +69,29 @@ def test_paired_rmse_ratio_on_known_inputs():
 def test_coverage_and_its_monte_carlo_error():
     p, se = coverage([0, 0, 2, 0], [1, 1, 3, 1], 0.5)
     assert p == 0.75 and se == pytest.approx(math.sqrt(0.75 * 0.25 / 4))
+
+
+def test_paired_designs_share_the_main_answers_and_add_catch_trials():
+    truths = [(8.0, 2.5, 0.05, 0.03), (5.0, 3.0, 0.10, 0.02)]
+    pm, pc, um, uc = paired_design_draws(truths, LEVELS, 11, 0.2, 2, 4)
+    assert pm.shape == um.shape == (2, 11, 6) and pc.shape == (2, 11) and uc.shape == (2, 11, 2)
+    assert np.all(pc[1] == 0.10)
+    x0, k0, n0 = condition_counts(pm[1], pc[1], um[1], uc[1], LEVELS, 0)
+    x2, k2, n2 = condition_counts(pm[1], pc[1], um[1], uc[1], LEVELS, 2)
+    assert x0.tolist() == LEVELS.tolist() and n0.tolist() == [11] * 6
+    assert x2.tolist() == [0.0] + LEVELS.tolist() and n2.tolist() == [22] + [11] * 6
+    assert k2[1:].tolist() == k0.tolist() and 0 <= k2[0] <= 22        # the same main answers in both designs
+    assert observer_minutes(240, 1.5, 0.5, 2.0) == pytest.approx(240 * (1.5 * math.exp(0.125) + 2.0) / 60)
+
+
+@pytest.mark.parametrize("catch", [0, 2])
+def test_recovery_on_a_small_set_with_and_without_catch_trials(catch):
+    """The project's fitter (unchanged) recovers ε̂25 from a paired study of many observers, either design."""
+    from analysis.config import AnalysisConfig
+    from analysis.fitting import fit_group
+    from analysis.groups import ALL, Group
+    truth = (8.0, 2.5, 0.05, 0.03)
+    pm, pc, um, uc = paired_design_draws([truth], LEVELS, 200, 0.0, 2, 5)
+    x, k, n = condition_counts(pm[0], pc[0], um[0], uc[0], LEVELS, catch)
+    rec = fit_group(Group("condition", "m", "o", "i", ALL, x, k, n), AnalysisConfig(n_boot=0, families=("weibull",)))
+    assert rec.ok and rec.threshold(0.25)["value"] == pytest.approx(threshold(0.25, *truth).value, abs=1.0)
