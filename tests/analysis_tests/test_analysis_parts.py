@@ -94,3 +94,23 @@ def test_observer_summary_rates_and_spread(tmp_path):
     assert len(sp) == 3 and all(r["observers"] == 3 for r in sp)
     for r in sp:
         assert r["n_values"] + r["n_above"] + r["n_undefined"] == 3
+
+
+def test_observer_spread_per_condition_sits_beside_the_pooled_condition_fit(tmp_path):
+    """Issue 15 item 4: with per-observer condition fits, each condition's row carries the pooled ε̂25."""
+    m, files = make_study(tmp_path, observers=3)
+    t = load(files).trials
+    cfg = AnalysisConfig(n_boot=0)
+    groups = [g for g in build_groups(t, observer_fits="condition") if g.level in ("condition", "observer-condition")]
+    recs = [fit_group(g, cfg, 0) for g in groups]
+    pooled = {(r.group.material, r.group.object, r.group.illumination): r.threshold(0.25) for r in recs
+              if r.group.level == "condition"}
+    sp = observer_spread(recs)
+    assert len(sp) == len(pooled) and all(r["level"] == "condition" and r["observers"] == 3 for r in sp)
+    for r in sp:
+        p = pooled[(r["material"], r["object"], r["illumination"])]
+        assert r["pooled_status"] == p["status"]
+        assert r["pooled_eps25"] == p["value"] or (math.isnan(r["pooled_eps25"]) and math.isnan(p["value"]))
+    # without the pooled records the columns are there, empty
+    assert all(math.isnan(r["pooled_eps25"]) and r["pooled_status"] == "undefined"
+               for r in observer_spread([r for r in recs if r.group.level != "condition"]))
