@@ -24,7 +24,8 @@ rt_median · exp(rt_sigma² / 2) ≈ 1.70 s, plus the configured pause of 2 s;
 instructions, breaks and timeouts left out), RMSE and bias of ε̂25 against the
 median observer's ε̂25 (equation 5 at the configured α; "below" entering as 0),
 the share of ε̂25 "below" (printed "0 b"), the median width of the 95 %
-interval, its coverage with the Monte Carlo SE √(p(1−p)/n), and precision per
+interval, its coverage with the Monte Carlo SE √(p(1−p)/n) (``cov95 mix``: against
+the threshold of the pooled mixture ψ̄ instead, :func:`analysis.simstudy.population_threshold`), and precision per
 minute of observer time, 1 / (RMSE² · minutes), also relative to the paper's
 design (> 1: the catch trials pay for their time; the same for 1 / (w95² · minutes)).
 
@@ -49,7 +50,8 @@ sys.path.insert(0, os.path.join(HERE, ".."))
 from analysis.config import AnalysisConfig  # noqa: E402
 from analysis.fitting import fit_group  # noqa: E402
 from analysis.groups import ALL, Group  # noqa: E402
-from analysis.simstudy import condition_counts, coverage, observer_minutes, paired_design_draws  # noqa: E402
+from analysis.simstudy import (condition_counts, coverage, observer_minutes, paired_design_draws,  # noqa: E402
+                               population_threshold)
 from experiment.config import load_experiment_config  # noqa: E402
 from experiment.psychometric import threshold  # noqa: E402
 from stimuli.config import load_config  # noqa: E402
@@ -71,9 +73,10 @@ def run(studies, n_boot, catches, seed, experiment_config=None, stimuli_config=N
     conds, eps = paper_design(stimuli_config)
     truths = [sim.params_for(*c) for c in conds]
     true25 = np.array([threshold(0.25, *t).value for t in truths])
+    mix25 = np.array([population_threshold(0.25, *t, alpha_spread=spread) for t in truths])
     cfg = AnalysisConfig(n_boot=n_boot, family="weibull", families=("weibull",), workers=1)
     rng = np.random.default_rng(seed)
-    out = {c: {"est": [], "lo": [], "hi": [], "true": [], "nofit": 0, "seconds": 0.0} for c in catches}
+    out = {c: {"est": [], "lo": [], "hi": [], "true": [], "mix": [], "nofit": 0, "seconds": 0.0} for c in catches}
     for s in range(studies):
         pm, pc, um, uc = paired_design_draws(truths, eps, sim.participants, spread, max(catches), rng)
         for ci, cond in enumerate(conds):
@@ -91,19 +94,21 @@ def run(studies, n_boot, catches, seed, experiment_config=None, stimuli_config=N
                 o["lo"].append(t["ci95"][0])
                 o["hi"].append(t["ci95"][1])
                 o["true"].append(true25[ci])
+                o["mix"].append(mix25[ci])
     rows = []
     for c in catches:
         o = out[c]
-        est, lo, hi, tr = (np.asarray(o[k], float) for k in ("est", "lo", "hi", "true"))
+        est, lo, hi, tr, mix = (np.asarray(o[k], float) for k in ("est", "lo", "hi", "true", "mix"))
         err = est - tr
         trials = len(conds) * (len(eps) + c)
         minutes = observer_minutes(trials, sim.rt_median_s, sim.rt_sigma, ex.timing.pause_s)
         rmse = float(np.sqrt(np.mean(err ** 2)))
         cov, mc = coverage(lo, hi, tr)
+        cov_mix = coverage(lo, hi, mix)[0]
         w95 = float(np.median(hi - lo))
         rows.append({"catch": c, "trials": trials, "minutes": minutes, "fits": len(est), "no_fit": o["nofit"],
                      "bias": float(np.mean(err)), "rmse": rmse, "below": float(np.mean(est == 0.0)),
-                     "w95": w95, "cov95": cov, "mc95": mc, "prec_per_min": 1.0 / (rmse ** 2 * minutes),
+                     "w95": w95, "cov95": cov, "mc95": mc, "cov95_mix": cov_mix, "prec_per_min": 1.0 / (rmse ** 2 * minutes),
                      "wprec_per_min": 1.0 / (w95 ** 2 * minutes),
                      "ms_per_fit": 1e3 * o["seconds"] / max(len(est) + o["nofit"], 1)})
     base = next((r for r in rows if r["catch"] == 0), rows[0])
@@ -140,13 +145,13 @@ def main(argv=None):
           f"{info['observers']} Weibull observers (alpha {info['alpha']}, beta {info['beta']}, gamma {info['gamma']}, "
           f"lambda {info['lam']}, alpha spread {info['alpha_spread']:g}); {args.boot} bootstrap refits; seed {args.seed}")
     print(f"observer time: {info['trial_s']:.2f} s a trial (mean response time + pause; instructions and breaks "
-          f"not counted); RMSE and coverage against the median observer's eps25")
+          f"not counted); RMSE and cov95 against the median observer's eps25, cov95 mix against the pooled mixture's")
     print(f"{'catch/cond':>10s} {'trials':>6s} {'min':>6s} {'fits':>5s} {'bias':>7s} {'RMSE':>6s} {'below':>6s} "
-          f"{'w95':>6s} {'cov95':>6s} {'±MC':>5s} {'1/(RMSE²·min)':>13s} {'rel':>5s} {'1/(w95²·min)':>12s} "
+          f"{'w95':>6s} {'cov95':>6s} {'±MC':>5s} {'cov95 mix':>9s} {'1/(RMSE²·min)':>13s} {'rel':>5s} {'1/(w95²·min)':>12s} "
           f"{'rel':>5s} {'ms/fit':>7s}")
     for r in rows:
         print(f"{r['catch']:10d} {r['trials']:6d} {r['minutes']:6.1f} {r['fits']:5d} {r['bias']:+7.3f} "
-              f"{r['rmse']:6.3f} {r['below']:6.3f} {r['w95']:6.2f} {r['cov95']:6.3f} {r['mc95']:5.3f} "
+              f"{r['rmse']:6.3f} {r['below']:6.3f} {r['w95']:6.2f} {r['cov95']:6.3f} {r['mc95']:5.3f} {r['cov95_mix']:9.3f} "
               f"{r['prec_per_min']:13.5f} {r['rel_prec']:5.2f} {r['wprec_per_min']:12.5f} {r['rel_wprec']:5.2f} "
               f"{r['ms_per_fit']:7.1f}" + (f"  ({r['no_fit']} without a fit)" if r["no_fit"] else ""))
     print(f"total {time.perf_counter() - t0:.1f} s")
