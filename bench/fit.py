@@ -47,7 +47,8 @@ psignifit is not a dependency of this package.  ``make bench`` installs it into
 psignifit==4.3``; its own dependencies, numpy/scipy/matplotlib, are ours
 already); without it part B is skipped with a message.
 
-    .venv/bin/python bench/fit.py [--sets 500] [--boot 1000] [--psignifit-sets 100] [--baseline-refits 100]
+    .venv/bin/python bench/fit.py [--sets 500] [--boot 1000] [--psignifit-sets 100]
+                                  [--psignifit-sets-overdispersed 100] [--baseline-refits 100]
                                   [--scenarios all|homogeneous|overdispersed] [--quick] [--seed 0]
 """
 from __future__ import annotations
@@ -248,6 +249,8 @@ def main(argv=None):
     ap.add_argument("--observers", type=int, default=11)
     ap.add_argument("--baseline-refits", type=int, default=100,
                     help="part C: samples refitted one fit() at a time for the baseline")
+    ap.add_argument("--psignifit-sets-overdispersed", type=int, default=100,
+                    help="psignifit fits (eta free, ~15 s each) per overdispersed scenario")
     ap.add_argument("--scenarios", choices=sorted(SCENARIOS), default="all",
                     help="observer panels: homogeneous (identical observers), overdispersed (alpha with a 30 %% "
                          "log-normal spread; psignifit with eta free, ~15 s a fit) or all")
@@ -256,11 +259,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.quick:
         args.sets, args.boot, args.psignifit_sets, args.baseline_refits = 60, 300, 20, 20
+        args.psignifit_sets_overdispersed = 5
     args.psignifit_sets = min(args.psignifit_sets, args.sets)
+    args.psignifit_sets_overdispersed = min(args.psignifit_sets_overdispersed, args.sets)
     ps = import_psignifit()
     rng = np.random.default_rng(args.seed)
     print(f"{args.sets} sets per scenario, {args.boot} bootstrap refits, {args.observers} observers, seed {args.seed}"
-          + (f"; psignifit {getattr(ps, '__version__', '4.3')} on the first {args.psignifit_sets}" if ps else ""))
+          + (f"; psignifit {getattr(ps, '__version__', '4.3')} on the first {args.psignifit_sets} "
+             f"({args.psignifit_sets_overdispersed} overdispersed)" if ps else ""))
     print("A. our fit: recovery of eps25 and coverage of its bootstrap intervals")
     head = (f"{'truth':34s} {'design':17s} {'observers':10s} {'eps25':>6s} {'bias':>7s} {'med.err':>7s} "
             f"{'RMSE':>6s} {'cov95':>6s} {'±MC':>5s} {'cov68':>6s} {'w95':>6s} {'ms/fit':>7s} {'ms/fit+CI':>9s} "
@@ -273,7 +279,8 @@ def main(argv=None):
             for h in SCENARIOS[args.scenarios]:
                 pname, spread = PANELS[h]
                 # the homogeneous sets keep the seeds they had before the panels existed
-                A, B = run_scenario(truth, levels, args.sets, args.boot, args.psignifit_sets, rng, ps, args.observers,
+                n_ps = args.psignifit_sets if spread == 0 else args.psignifit_sets_overdispersed
+                A, B = run_scenario(truth, levels, args.sets, args.boot, n_ps, rng, ps, args.observers,
                                     data_seed=(args.seed, i, j) if h == 0 else (args.seed, i, j, h), alpha_spread=spread)
                 line = (f"{truth[0]:34s} {dname:17s} {pname:10s} {A['true']:6.2f} {A['bias']:+7.3f} "
                         f"{A['median_err']:+7.3f} {A['rmse']:6.3f} {A['cov95']:6.3f} {A['mc95']:5.3f} {A['cov68']:6.3f} "
@@ -286,7 +293,8 @@ def main(argv=None):
                 if B:
                     part_b.append((truth[0], dname, pname, A["true"], B))
     if part_b:
-        print(f"\nB. ours vs psignifit 4.3 on the same {args.psignifit_sets} sets per scenario "
+        print(f"\nB. ours vs psignifit 4.3 on the same {args.psignifit_sets} ({args.psignifit_sets_overdispersed} "
+              "overdispersed) sets per scenario "
               "(interval: ours bootstrap percentile, psignifit posterior credible)")
         print("  (psignifit: eta fixed at 0 with identical observers, eta free with the 30 % spread; "
               "RMSE ours/psi: paired ratio on the same sets, 95 % bootstrap interval over the sets)")
