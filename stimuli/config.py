@@ -135,6 +135,8 @@ class CompressConfig:
     scaling: str = ""
     #: Illumination of the scaling file to use; "" = the mean over its illuminations.
     illumination: str = ""
+    #: Use an s that analyze marked degenerate all the same (as ``--accept-degenerate``).
+    accept_degenerate: bool = False
     #: Scene of the Figure 14 panel and of the ΔE on rendered stimuli.
     scene: str = "tablecloth/point"
     #: Scenes of the LPCA-vs-LPCA+ pairs in the manifest (Figure 13's experiment).

@@ -95,7 +95,7 @@ def threshold_of(cfg, eps: float | None = None, scaling=None, illumination: str 
     Parameters
     ----------
     cfg : Config
-        ``[compress] eps``, ``scaling`` and ``illumination``: the defaults.
+        ``[compress] eps``, ``scaling``, ``illumination`` and ``accept_degenerate``: the defaults.
     eps : float, optional
         A fixed threshold (L*) for every material.
     scaling : path, optional
@@ -103,8 +103,10 @@ def threshold_of(cfg, eps: float | None = None, scaling=None, illumination: str 
     illumination : str, optional
         Whose s of the scaling file; only with a scaling.
     accept_degenerate : bool
-        Use a degenerate s all the same (``--accept-degenerate``).
+        Use a degenerate s all the same (``--accept-degenerate``; ``[compress] accept_degenerate``
+        says the same from the config).
     """
+    accept_degenerate = accept_degenerate or cfg.compress.accept_degenerate
     if eps is not None and not (math.isfinite(eps) and eps >= 0):
         raise CompressError(f"--eps {eps:g}: expected a finite threshold >= 0 (L* units)")
     path = None if eps is not None else (scaling if scaling is not None else cfg.compress.scaling)
@@ -122,7 +124,7 @@ def threshold_of(cfg, eps: float | None = None, scaling=None, illumination: str 
         sc.check_not_degenerate(illum, hint="rerun analyze with more data, choose another --illumination, or "
                                             "pass --accept-degenerate to use it anyway")
     elif any(k in sc.degenerate for k in sc.used(illum)):
-        log.warning(f"{sc.path}: degenerate s accepted (--accept-degenerate): "
+        log.warning(f"{sc.path}: degenerate s accepted (--accept-degenerate or [compress] accept_degenerate): "
                     + "; ".join(f"s.{k}: {sc.degenerate[k]}" for k in sc.used(illum) if k in sc.degenerate))
     return Threshold(scaling=sc, illumination=illum)
 

@@ -219,5 +219,9 @@ def test_a_degenerate_s_is_refused_unless_accepted(setup, capsys, caplog):
     assert threshold_of(c, scaling=str(sc), illumination="grace").scaling.s_for("grace") == 0.5   # the sound s
     rule = threshold_of(c, scaling=str(sc), accept_degenerate=True)
     assert "degenerate s(point) accepted" in rule.of(16.0)[1] and "degenerate s accepted" in caplog.text
+    # the config can say it too, for a scaling named in [compress] scaling
+    import dataclasses
+    c2 = dataclasses.replace(c, compress=dataclasses.replace(c.compress, accept_degenerate=True))
+    assert "degenerate s(point) accepted" in threshold_of(c2, scaling=str(sc)).of(16.0)[1]
     # a version-1 file (before the marks) is used as it always was
     assert threshold_of(c, scaling=str(_scaling(root))).scaling.degenerate == {}
