@@ -106,7 +106,6 @@ def threshold_of(cfg, eps: float | None = None, scaling=None, illumination: str 
         Use a degenerate s all the same (``--accept-degenerate``; ``[compress] accept_degenerate``
         says the same from the config).
     """
-    accept_degenerate = accept_degenerate or cfg.compress.accept_degenerate
     if eps is not None and not (math.isfinite(eps) and eps >= 0):
         raise CompressError(f"--eps {eps:g}: expected a finite threshold >= 0 (L* units)")
     path = None if eps is not None else (scaling if scaling is not None else cfg.compress.scaling)
@@ -120,6 +119,8 @@ def threshold_of(cfg, eps: float | None = None, scaling=None, illumination: str 
     sc = load_scaling(path if scaling is not None else cfg.resolve(path))
     if illum is not None:
         sc.s_for(illum)              # fails now, naming the file and s.NAME
+    # (cfg may be None where a caller passes the scaling itself)
+    accept_degenerate = accept_degenerate or (cfg is not None and cfg.compress.accept_degenerate)
     if not accept_degenerate:
         sc.check_not_degenerate(illum, hint="rerun analyze with more data, choose another --illumination, or "
                                             "pass --accept-degenerate to use it anyway")
