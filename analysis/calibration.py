@@ -59,7 +59,7 @@ from scipy import optimize
 
 from stimuli.cliutil import add_verbosity, run_command, setup_logging_from
 from stimuli.files import atomic_write_text
-from stimuli.progress import bar as progress_bar
+from stimuli.progress import bar as progress_bar, follow
 from stimuli.manifest import read_manifest
 from experiment.observers.calibration_model import (Condition, Constants, Curve, condition_curves,
                                                     critical_difference, invert_curve, population_p_yes,
@@ -355,12 +355,8 @@ def _calibrate(a) -> int:
     rows = read_manifest(a.manifest)
     cache = DifferenceCache(cfg.resolve(cfg.cache_dir))
     bar = progress_bar(total=len(rows), desc="calibrate: pair differences", unit="pair")
-
-    def progress(done, total):
-        bar.total = total
-        bar.update(done - bar.n)
     try:
-        summaries = cache.summaries(a.manifest, rows, cfg.metric_params(), jobs=a.jobs, progress=progress)
+        summaries = cache.summaries(a.manifest, rows, cfg.metric_params(), jobs=a.jobs, progress=follow(bar))
     finally:
         bar.close()
     curves = condition_curves(rows, summaries)

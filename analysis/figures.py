@@ -56,9 +56,9 @@ def axis_top(eps_max: float) -> float:
 
 
 def tested_max(records) -> float:
-    """The largest ε tested in any of the ``records``' groups (0 when none has data)."""
+    """The largest ε tested in any of the ``records``' groups (NaN when none has data)."""
     xm = [float(r.group.x.max()) for r in records if len(r.group.x)]
-    return max(xm) if xm else 0.0
+    return max(xm) if xm else math.nan
 
 
 def draw_clipped(ax, x: float, value: float, top: float, colour="black") -> bool:
@@ -102,8 +102,8 @@ def _curve(ax, rec, x_max, colour, label, lw=1.5, ls="-", ci_levels=(0.25,), cov
 
 
 def _x_max(recs):
-    xm = [float(r.group.x.max()) for r in recs if len(r.group.x)]
-    return 1.1 * max(xm) if xm else 1.0
+    t = tested_max(recs)
+    return 1.1 * t if math.isfinite(t) else 1.0
 
 
 def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "") -> bytes:

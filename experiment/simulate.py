@@ -25,7 +25,7 @@ import os
 
 from stimuli.configfile import ConfigError
 from stimuli.errors import UserError
-from stimuli.progress import bar as progress_bar
+from stimuli.progress import bar as progress_bar, follow
 from experiment.observers.weibull import WeibullModel
 
 MODELS = ("weibull", "image")
@@ -58,12 +58,8 @@ def _image_model(cfg, manifest_path, rows):
     except ConfigError as e:
         raise ModelError(str(e)) from None
     bar = progress_bar(total=len(rows), desc="image observer: pair differences", unit="pair", leave=False)
-
-    def progress(done, total):
-        bar.total = total
-        bar.update(done - bar.n)
     try:
-        model = ImageObserverModel(ocfg, manifest_path, rows, jobs=os.cpu_count() or 1, progress=progress)
+        model = ImageObserverModel(ocfg, manifest_path, rows, jobs=os.cpu_count() or 1, progress=follow(bar))
     except FileNotFoundError as e:
         raise ModelError(f"--model image: {e}") from None
     finally:

@@ -152,6 +152,15 @@ def bar(iterable: Iterable | None = None, *, total: int | None = None, desc: str
                         level=logging.INFO if leave else logging.DEBUG)
 
 
+def follow(bar):
+    """A ``progress(done, total)`` callback that moves ``bar`` to ``done`` of ``total``
+    (for code that reports its progress as counts, e.g. the difference cache)."""
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+    return progress
+
+
 class TqdmHandler(logging.StreamHandler):
     """A stream handler that writes through ``tqdm.write``, so a record never lands on a bar's line."""
 
@@ -204,5 +213,5 @@ def setup_logging(fmt: str, level: int = logging.INFO, stream=None) -> logging.H
     return handler
 
 
-__all__ = ["LOG_INTERVAL_S", "PROJECT_LOGGERS", "LineProgress", "TqdmHandler", "bar", "is_terminal", "setup_logging",
-           "verbosity_level"]
+__all__ = ["LOG_INTERVAL_S", "PROJECT_LOGGERS", "LineProgress", "TqdmHandler", "bar", "follow", "is_terminal",
+           "setup_logging", "verbosity_level"]

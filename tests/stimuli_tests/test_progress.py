@@ -146,3 +146,11 @@ def test_only_the_progress_module_draws_bars():
                 if isinstance(node, ast.Call) and any(map(_starts_with_cr, node.args)):
                     offenders.append(f"{f.relative_to(ROOT)}:{node.lineno} writes a carriage return")
     assert not offenders, offenders
+
+
+def test_follow_moves_a_bar_to_reported_counts():
+    b = progress.LineProgress(total=None, desc="pairs", interval=1e9)
+    cb = progress.follow(b)
+    cb(3, 10)
+    cb(7, 10)
+    assert (b.n, b.total) == (7, 10)
