@@ -10,7 +10,8 @@ values with :func:`check` in the field's metadata.  Supported field types:
 a nested dataclass (a TOML table), ``dict[str, str]`` (a table of strings) and
 ``dict[str, D]`` of a dataclass ``D`` (a table of tables).  A field whose
 metadata has ``internal`` set is not a TOML key (e.g. ``source``, the file
-the object was read from).
+the object was read from); where its metadata also has ``moved``, a TOML key of
+that name is refused with that text (a setting that now lives elsewhere).
 
 An unknown key, a wrong type or an impossible value is a :class:`ConfigError`
 whose message names the file, the dotted key and what was expected, e.g.::
@@ -147,6 +148,10 @@ def build(cls, table: dict, where: str = ""):
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
     unknown = sorted(set(table) - set(fields))
+    moved = {f.name: f.metadata["moved"] for f in dataclasses.fields(cls) if f.metadata.get("moved")}
+    gone = [k for k in unknown if k in moved]
+    if gone:
+        raise ConfigError(f"{where}.{gone[0]}".lstrip(".") + f": {moved[gone[0]]}")
     if unknown:
         key = f"{where}.{unknown[0]}".lstrip(".")
         raise ConfigError(f"{key}: unknown key (expected one of: {', '.join(fields)})")

@@ -48,7 +48,6 @@ its own, so the simulated observers always look at the screen the real ones do.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -128,7 +127,9 @@ class ObserverConfig:
     #: The experiment config whose ``[display]`` the observer looks at (relative to the
     #: project root); :func:`load_observer_config` fills :attr:`display` from it.
     experiment_config: str = "config/experiment.toml"
-    display: DisplayConfig = field(default=DisplayConfig(), metadata={"internal": True})
+    display: DisplayConfig = field(default=DisplayConfig(), metadata={
+        "internal": True, "moved": "the display is set in one place, [display] of the experiment config "
+                                   "(the experiment_config key here); remove [display] from this file"})
     metric: MetricConfig = MetricConfig()
     population: PopulationConfig = PopulationConfig()
     #: Where the difference summaries are cached (relative to the project root).
@@ -174,15 +175,7 @@ def load_observer_config(path=None, display: DisplaySection | None = None) -> Ob
         The file does not fit the schema, or it has a ``[display]`` table of its own.
     """
     path = Path(path) if path is not None else DEFAULT_OBSERVER_CONFIG
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        raw = {}                                   # load_toml says what is wrong with the file
-    if "display" in raw:
-        exp = raw.get("experiment_config", ObserverConfig.experiment_config)
-        raise ConfigError(f"{path}: display: the display is set in one place, [display] of the experiment "
-                          f"config ({exp}, the experiment_config key here); remove [display] from this file")
-    cfg = load_toml(ObserverConfig, path)
+    cfg = load_toml(ObserverConfig, path)           # a [display] of its own is refused ("moved")
     if display is None:
         exp = cfg.resolve(cfg.experiment_config)
         if not exp.is_file():

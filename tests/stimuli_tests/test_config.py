@@ -49,3 +49,26 @@ def test_bad_values_name_file_key_and_expectation(tmp_path, text, pattern):
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="cannot read"):
         load_config(tmp_path / "absent.toml")
+
+
+def test_a_key_that_moved_elsewhere_is_refused_with_where_it_went(tmp_path):
+    """configfile's ``moved`` metadata: a setting that now lives in another file is named as such."""
+    from dataclasses import dataclass, field
+    from stimuli.configfile import ConfigError, load_toml
+
+    @dataclass(frozen=True)
+    class Inner:
+        x: int = 1
+
+    @dataclass(frozen=True)
+    class Outer:
+        y: int = 0
+        inner: Inner = field(default=Inner(), metadata={"internal": True, "moved": "set in other.toml now"})
+
+    p = tmp_path / "c.toml"
+    p.write_text("y = 2\n[inner]\nx = 3\n")
+    with pytest.raises(ConfigError, match=r"c\.toml: inner: set in other\.toml now"):
+        load_toml(Outer, p)
+    p.write_text("y = 2\nz = 1\n")
+    with pytest.raises(ConfigError, match=r"z: unknown key \(expected one of: y\)"):
+        load_toml(Outer, p)
