@@ -20,6 +20,25 @@ posterior mean ψ̄ of :func:`predictive_psi`, which equals ψ̂ where the data
 determine ψ and keeps the guess rates that 11 observers cannot exclude where
 γ̂ sits near 0 (why the classic intervals miss low, see there).
 
+Observers who differ (``observers``): the pooled counts of a panel whose
+members differ in sensitivity are not independent binomials.  With one
+answer per observer and level each level's count still is, but one
+observer's answers at different levels agree (a sensitive observer says
+"yes" more often at every level), so the set as a whole varies more than
+binomial draws do, and intervals from independent draws come out too narrow.
+Given each observer's counts (:attr:`analysis.groups.Group.obs_k`), the
+samples keep the pooled margins ψ̄ but draw every simulated observer with a
+latent sensitivity z ~ N(0, 1): P(yes) = Φ((Φ⁻¹(ψ̄) − √ρ z) / √(1 − ρ))
+(:func:`observer_rates`, a probit random intercept whose average over z is
+ψ̄ exactly), with ρ̂ ≥ 0 the method-of-moments fit to the spread of the
+observers' total "yes" counts (:func:`observer_correlation`); ρ̂ = 0 (the
+totals vary no more than independent answers give) is the plain
+bootstrap, sample for sample.  Why not resample the observers themselves:
+with 11 of them, and γ̂ near 0 where no false alarm was seen, their
+resamples cannot reach the guess rates the data allow, and the intervals
+miss (coverage 0.89 at 150 sets of identical observers, against 0.96 from
+ψ̄; bench numbers in ``bench/fit.py``'s docstring).
+
 Speed: every refit of a bootstrap runs in one vectorised Levenberg–Marquardt
 iteration (:meth:`analysis.fit.Solver.lm`) started from the
 estimate and from three other starts (:func:`extra_starts`), keeping the best;
@@ -53,11 +72,13 @@ narrower intervals, 27× our time per point fit and 2× per fit with interval
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
+from scipy.special import ndtr, ndtri
 
 from experiment.psychometric import STATUSES, psi, thresholds_array
 
@@ -134,6 +155,8 @@ class BootstrapResult:
         The ψ the samples were drawn from ("predictive" or "fit").
     ess : float
         Effective sample size of the predictive importance sampling (NaN for "fit").
+    rho : float
+        The between-observer correlation the samples were drawn with (0 without ``observers``).
     """
 
     fit: Fit
@@ -151,6 +174,7 @@ class BootstrapResult:
     reason: str | None = None
     generator: str = "fit"
     ess: float = float("nan")
+    rho: float = 0.0
 
     def __getitem__(self, p: float) -> ThresholdCI:
         return self.thresholds[p]
@@ -311,9 +335,78 @@ MIN_ESS = 50.0
 GENERATORS = ("predictive", "fit")
 
 
+#: Gauss–Hermite nodes (probabilists') and weights over an observer's latent z ~ N(0, 1).
+_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(48)
+_GH_W = _GH_W / _GH_W.sum()
+
+
+def _probit(p):
+    return ndtri(np.clip(p, 1e-12, 1 - 1e-12))
+
+
+def observer_rates(pbar, rho, z):
+    """P(yes) of an observer with latent ``z`` at each level: Φ((Φ⁻¹(ψ̄) − √ρ z) / √(1 − ρ)).
+
+    The probit random-intercept model of :func:`observer_correlation`: averaged over z ~ N(0, 1) it is ψ̄
+    exactly, whatever ρ, so the simulated population keeps the pooled function; ρ only makes one observer's
+    answers at different levels agree more (a low z says "yes" more often at every level)."""
+    pbar = np.asarray(pbar, float)
+    if rho <= 0:
+        return np.broadcast_to(pbar, np.shape(z) + pbar.shape[-1:]).copy()
+    q = _probit(pbar)
+    return ndtr((q - math.sqrt(rho) * np.asarray(z, float)[..., None]) / math.sqrt(1 - rho))
+
+
+def _total_variance(pbar, n, rho):
+    """Var of one observer's total yes count Σ_l k_l (n[l] trials at level l) under :func:`observer_rates`."""
+    pz = observer_rates(pbar, rho, _GH_Z)                                  # (nodes, L)
+    within = np.sum(_GH_W[:, None] * n * pz * (1 - pz))
+    mean = pz @ n
+    return float(within + np.sum(_GH_W * (mean - np.sum(_GH_W * mean)) ** 2))
+
+
+def observer_correlation(pbar, obs_k, obs_n, rho_max: float = 0.95) -> float:
+    """ρ̂: how much more alike one observer's answers are across levels than independent answers, ≥ 0.
+
+    Observers who differ in sensitivity (issue: α spread over a panel) give counts whose per-level
+    proportions are binomial-like but whose *totals* per observer vary more than binomial: the pooled
+    counts are overdispersed as a set.  The model: observer j answers a trial at level l "yes" when
+    √ρ z_j + √(1 − ρ) e < Φ⁻¹(ψ̄_l), z_j, e ~ N(0, 1) (a probit random intercept with the pooled margins
+    ψ̄ held fixed).  ρ̂ is the method-of-moments solution of Var(T) = sample variance of the observers'
+    totals T_j = Σ_l k_jl (one ddof), by bisection (Var(T) rises with ρ); 0 when the totals vary no more
+    than independent answers give, or with fewer than 3 observers.  Observers' trial counts enter as
+    their mean per level.
+    """
+    obs_k, obs_n = np.asarray(obs_k, float), np.asarray(obs_n, float)
+    if obs_k.ndim != 2 or len(obs_k) < 3:
+        return 0.0
+    pbar = np.asarray(pbar, float)
+    n = obs_n.mean(axis=0)
+    target = float(np.var(obs_k.sum(axis=1), ddof=1))
+    if target <= _total_variance(pbar, n, 0.0):
+        return 0.0
+    if target >= _total_variance(pbar, n, rho_max):
+        return rho_max
+    lo, hi = 0.0, rho_max
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _total_variance(pbar, n, mid) < target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def correlated_counts(pbar, obs_n, rho, n_boot, rng):
+    """``(K, N)``: ``n_boot`` data sets of the observers' design (``obs_n``: trials of each observer at each
+    level), each observer drawn from :func:`observer_rates` with a new latent z, pooled over observers."""
+    obs_n = np.asarray(obs_n, np.int64)
+    z = rng.standard_normal((n_boot, len(obs_n)))
+    p = observer_rates(pbar, rho, z)                                     # (B, observers, L)
+    K = rng.binomial(np.broadcast_to(obs_n, p.shape), p).sum(axis=1).astype(float)
+    return K, np.broadcast_to(obs_n.sum(axis=0), K.shape).astype(float)
+
+
 def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LEVELS,
               coverages: Sequence[float] = COVERAGES, generic_start: bool = True,
-              generator: str = "predictive") -> BootstrapResult:
+              generator: str = "predictive", observers=None) -> BootstrapResult:
     """Parametric bootstrap of ``fit``: threshold intervals and the deviance p-value.
 
     Parameters
@@ -340,6 +433,12 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
         data determine ψ and kept away from the bounds where they do not
         (ψ̂ again if the importance sampling is poor, ESS < 50).  The
         refits and the reported estimate are the same in both.
+    observers : (obs_k, obs_n) or None
+        Each observer's yes and trial counts (rows) at ``fit.x`` (columns):
+        the samples then keep the observers' design and the correlation of
+        one observer's answers across levels that the data show
+        (:func:`observer_correlation`; module docstring, "Observers who
+        differ").  None: independent binomial counts per level.
 
     Returns
     -------
@@ -365,9 +464,19 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
         p_bar, ess = predictive_psi(model, fit, rng)
         if ess >= MIN_ESS:
             p_hat, used = p_bar, "predictive"
-    N = fit.n.astype(np.int64)
-    K = rng.binomial(N, p_hat, size=(n_boot, len(N))).astype(float)
-    Nf = np.broadcast_to(fit.n, K.shape).astype(float)
+    rho = 0.0
+    if observers is not None:
+        obs_k, obs_n = (np.asarray(a, float) for a in observers)
+        if obs_k.shape != obs_n.shape or obs_k.ndim != 2 or obs_k.shape[1] != len(fit.x):
+            raise ValueError(f"observers: two (observers, {len(fit.x)}) arrays expected, "
+                             f"got {obs_k.shape} and {obs_n.shape}")
+        rho = observer_correlation(p_hat, obs_k, obs_n)
+    if rho > 0:
+        K, Nf = correlated_counts(p_hat, obs_n, rho, n_boot, rng)
+    else:
+        N = fit.n.astype(np.int64)
+        K = rng.binomial(N, p_hat, size=(n_boot, len(N))).astype(float)
+        Nf = np.broadcast_to(fit.n, K.shape).astype(float)
     extra = extra_starts(model, fit) if generic_start else None
     th, _, conv = refit(model, fit.theta, K, Nf, extra)
     alpha, beta, gamma, lam = model.natural(th)
@@ -395,8 +504,9 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
                              float(np.mean(c == _EXTRAP)))
     secs = time.perf_counter() - t0
     return BootstrapResult(fit, n_boot, seed, ths, fit.deviance, p_dev, samples, codes, devs,
-                           np.stack([alpha, beta, gamma, lam], axis=1), int(np.sum(~conv)), secs, None, used, ess)
+                           np.stack([alpha, beta, gamma, lam], axis=1), int(np.sum(~conv)), secs, None, used, ess, rho)
 
 
 __all__ = ["LEVELS", "COVERAGES", "GENERATORS", "ThresholdCI", "BootstrapResult", "bootstrap", "refit",
+           "observer_rates", "observer_correlation", "correlated_counts",
            "extra_starts", "percentile_interval", "predictive_psi"]

@@ -108,7 +108,8 @@ def fit_group(group: Group, cfg: AnalysisConfig, n_boot: int | None = None) -> F
     rec.loglik, rec.deviance = f.loglik, f.deviance
     nb = cfg.n_boot if n_boot is None else n_boot
     if nb > 0:
-        bs = bootstrap(f, nb, seed=_seed(cfg.seed, group.key), levels=LEVELS, coverages=COVERAGES)
+        obs = None if group.obs_k is None else (group.obs_k, group.obs_n)
+        bs = bootstrap(f, nb, seed=_seed(cfg.seed, group.key), levels=LEVELS, coverages=COVERAGES, observers=obs)
         rec.p_deviance = bs.p_deviance
         rec.n_boot, rec.n_not_converged = nb, bs.n_not_converged
         for p, t in bs.thresholds.items():

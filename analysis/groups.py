@@ -38,6 +38,10 @@ class Group:
     k: np.ndarray
     n: np.ndarray
     n_missing: int = 0
+    #: Each observer's counts at ``x`` (rows: observers in sorted order; ``obs_k.sum(0) == k``), for the
+    #: bootstrap that resamples observers (:func:`analysis.bootstrap.bootstrap`); None where not known.
+    obs_k: np.ndarray | None = None
+    obs_n: np.ndarray | None = None
 
     @property
     def key(self) -> str:
@@ -61,6 +65,21 @@ def psychometric_trials(trials: Trials) -> Trials:
     return trials.select(m | ident)
 
 
+def observer_counts(participant, eps, yes, x):
+    """``(obs_k, obs_n)``: the yes and trial counts of each participant (rows, sorted) at the levels ``x``
+    (columns), missing answers dropped as :func:`analysis.fit.tally` drops them."""
+    participant = np.asarray(participant)
+    people = sorted(set(participant.tolist()))
+    obs_k = np.zeros((len(people), len(x)), np.int64)
+    obs_n = np.zeros((len(people), len(x)), np.int64)
+    for i, who in enumerate(people):
+        m = participant == who
+        xi, ki, ni, _ = tally(eps[m], yes[m])
+        j = np.searchsorted(x, xi)
+        obs_k[i, j], obs_n[i, j] = ki, ni
+    return obs_k, obs_n
+
+
 def _groups_by(trials: Trials, keys, level, fixed=None):
     cols = [getattr(trials, k) for k in keys]
     out = []
@@ -76,7 +95,9 @@ def _groups_by(trials: Trials, keys, level, fixed=None):
         d.update(dict(zip(keys, combo)))
         if fixed:
             d.update(fixed)
-        out.append(Group(level, d["material"], d["object"], d["illumination"], d["participant"], x, k, n, miss))
+        obs_k, obs_n = observer_counts(trials.participant[m], trials.eps[m], trials.yes[m], x)
+        out.append(Group(level, d["material"], d["object"], d["illumination"], d["participant"], x, k, n, miss,
+                         obs_k, obs_n))
     return out
 
 
@@ -95,4 +116,4 @@ def build_groups(trials: Trials, scaling_object: str = "sphere", observer_fits: 
     return groups
 
 
-__all__ = ["ALL", "LEVELS", "Group", "psychometric_trials", "build_groups"]
+__all__ = ["ALL", "LEVELS", "Group", "observer_counts", "psychometric_trials", "build_groups"]

@@ -9,6 +9,7 @@ pure functions (issue 15, items 1–3):
   observer's α is ``α · exp(N(0, alpha_spread²))`` (a log-normal spread: 0.3
   is "30 %"), so the pooled counts are overdispersed relative to binomial
   levels drawn independently;
+  (:func:`observer_counts` keeps each observer's row, for a bootstrap that resamples observers);
 * :func:`population_threshold` — ε at ψ̄ = p of the pooled (mixture)
   function ψ̄(ε) = E_α[ψ(ε; α, β, γ, λ)] under that spread, beside the median
   observer's threshold (equation 5 at α), the two targets a pooled fit can
@@ -65,13 +66,22 @@ def pooled_counts(levels, alpha, beta, gamma, lam, observers: int = 11, trials=1
     -------
     k : yes counts per level (summed over observers); n : trials per level; alphas : the observers' α.
     """
+    K, per, a = observer_counts(levels, alpha, beta, gamma, lam, observers, trials, alpha_spread, rng)
+    return K.sum(axis=0), (per * observers).astype(int), a
+
+
+def observer_counts(levels, alpha, beta, gamma, lam, observers: int = 11, trials=1, alpha_spread: float = 0.0,
+                    rng=None):
+    """:func:`pooled_counts` before pooling: ``(K, trials, alphas)``, ``K`` the yes counts of each observer
+    (rows) at each level (columns), ``trials`` the trials per observer at each level.  The same draws as
+    :func:`pooled_counts` for the same ``rng``: ``K.sum(axis=0)`` is its ``k``."""
     rng = np.random.default_rng(rng)
     x = np.asarray(levels, float)
     per = np.broadcast_to(np.asarray(trials, int), x.shape)
     a = observer_alphas(alpha, observers, alpha_spread, rng)
     p = psi(x[None, :], a[:, None], beta, gamma, lam)            # observers × levels
-    k = rng.binomial(np.broadcast_to(per, p.shape), p).sum(axis=0)
-    return k.astype(int), (per * observers).astype(int), a
+    K = rng.binomial(np.broadcast_to(per, p.shape), p)
+    return K.astype(int), per.astype(int), a
 
 
 def population_threshold(p, alpha, beta, gamma, lam, alpha_spread: float = 0.0, nodes: int = 64) -> float:
@@ -180,7 +190,13 @@ def paired_design_draws(truths, eps, observers, alpha_spread, max_catch, rng):
     b, g, lam = (np.array([t[j] for t in truths])[:, None] for j in (1, 2, 3))
     p_main = psi(eps[None, None, :], a[:, :, None], b[:, :, None], g[:, :, None], lam[:, :, None])
     p_catch = np.broadcast_to(g, a.shape)
-    return p_main, p_catch, rng.random(p_main.shape), rng.random(a.shape + (max_catch,))
+    return answer_draws(p_main, p_catch, max_catch, rng)
+
+
+def answer_draws(p_main, p_catch, max_catch, rng):
+    """``(p_main, p_catch, U_main, U_catch)`` of :func:`paired_design_draws` for given probabilities of "yes"
+    (condition × observer × level, condition × observer): any observer model, e.g. the image observer."""
+    return p_main, p_catch, rng.random(np.shape(p_main)), rng.random(np.shape(p_catch) + (max_catch,))
 
 
 def condition_counts(p_main, p_catch, U_main, U_catch, eps, c):
@@ -194,5 +210,5 @@ def condition_counts(p_main, p_catch, U_main, U_catch, eps, c):
     return np.r_[0.0, eps], np.r_[k0, k_main], np.r_[c * n_obs, np.full(len(eps), n_obs)]
 
 
-__all__ = ["observer_alphas", "pooled_counts", "population_threshold", "dispersion_ratio", "paired_rmse_ratio",
-           "coverage", "observer_minutes", "paired_design_draws", "condition_counts"]
+__all__ = ["observer_alphas", "pooled_counts", "observer_counts", "population_threshold", "dispersion_ratio", "paired_rmse_ratio",
+           "coverage", "observer_minutes", "paired_design_draws", "answer_draws", "condition_counts"]

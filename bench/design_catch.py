@@ -29,10 +29,17 @@ the threshold of the pooled mixture ψ̄ instead, :func:`analysis.simstudy.popul
 minute of observer time, 1 / (RMSE² · minutes), also relative to the paper's
 design (> 1: the catch trials pay for their time; the same for 1 / (w95² · minutes)).
 
-TODO (issue 15 item 1): the image observer (``--model image``, config/observer.toml)
-needs the rendered stimuli and is not simulated here yet.
+With ``--model image`` the observers are the image observer of
+``config/observer.toml`` (:mod:`experiment.observers.image`) looking at the
+rendered stimuli of the experiment config's manifest (``make stimuli`` first):
+P(yes) is ψ of each pair's pooled S-CIELAB difference with each observer's
+sensitivity (log-normal, shared by all conditions), a catch trial's is the
+guess rate, and the truth is the population curve's 25 % point
+(:meth:`~experiment.observers.image.ImageObserverModel.predicted_thresholds`),
+so both RMSE columns hold it.
 
-    .venv/bin/python bench/design_catch.py [--studies 25] [--boot 1000] [--catch 0 1 2] [--quick] [--seed 0]
+    .venv/bin/python bench/design_catch.py [--studies 25] [--boot 1000] [--catch 0 1 2] [--model weibull|image]
+                                           [--quick] [--seed 0]
 """
 from __future__ import annotations
 
@@ -50,11 +57,12 @@ sys.path.insert(0, os.path.join(HERE, ".."))
 from analysis.config import AnalysisConfig  # noqa: E402
 from analysis.fitting import fit_group  # noqa: E402
 from analysis.groups import ALL, Group  # noqa: E402
-from analysis.simstudy import (condition_counts, coverage, observer_minutes, paired_design_draws,  # noqa: E402
-                               population_threshold)
+from analysis.simstudy import (answer_draws, condition_counts, coverage, observer_minutes,  # noqa: E402
+                               paired_design_draws, population_threshold)
 from experiment.config import load_experiment_config  # noqa: E402
-from experiment.psychometric import threshold  # noqa: E402
+from experiment.psychometric import psi, threshold  # noqa: E402
 from stimuli.config import load_config  # noqa: E402
+from stimuli.manifest import read_manifest  # noqa: E402
 
 
 def paper_design(stimuli_config=None):
@@ -65,20 +73,53 @@ def paper_design(stimuli_config=None):
     return conds, np.asarray(c.quantize.eps, float)
 
 
-def run(studies, n_boot, catches, seed, experiment_config=None, stimuli_config=None, alpha_spread=None):
+def image_design(ex):
+    """``(conditions, eps, d, model)`` of the image observer on the stimuli of ``ex``'s manifest: ``d[c, l]`` is
+    the pooled difference of condition c's pair at eps[l] (:meth:`ImageObserverModel.difference`)."""
+    from experiment.simulate import load_model        # the image observer needs the renders: only on request
+    manifest = ex.resolve(ex.experiment.manifest)
+    if not os.path.exists(manifest):
+        raise SystemExit(f"--model image: {manifest} does not exist; run `make stimuli` first")
+    rows = [r for r in read_manifest(manifest) if r["pair_kind"] == "reduction" and r["eps"] > 0]
+    model = load_model("image", ex, manifest, rows)
+    by = {}
+    for r in rows:
+        by.setdefault((r["material"], r["object"], r["illumination"]), {})[float(r["eps"])] = model.difference(r)
+    conds = sorted(by)
+    eps = np.array(sorted(by[conds[0]]), float)
+    if any(sorted(v) != list(eps) for v in by.values()):
+        raise SystemExit(f"--model image: {manifest}: the conditions were not all tested at the same eps")
+    return conds, eps, np.array([[by[c][e] for e in eps] for c in conds]), model
+
+
+def run(studies, n_boot, catches, seed, experiment_config=None, stimuli_config=None, alpha_spread=None,
+        model="weibull"):
     """Per design (catch trials per condition): the numbers the module docstring lists."""
     ex = load_experiment_config(experiment_config)
     sim = ex.simulate
-    spread = sim.alpha_spread if alpha_spread is None else alpha_spread
-    conds, eps = paper_design(stimuli_config)
-    truths = [sim.params_for(*c) for c in conds]
-    true25 = np.array([threshold(0.25, *t).value for t in truths])
-    mix25 = np.array([population_threshold(0.25, *t, alpha_spread=spread) for t in truths])
+    if model == "image":
+        conds, eps, d, img = image_design(ex)
+        pop = img.cfg.population
+        spread = pop.alpha_log_sd
+        pred = img.predicted_thresholds()
+        true25 = mix25 = np.array([pred[c][0] for c in conds])      # the population curve's 25 % point
+        truths = [(pop.alpha_median, pop.beta, pop.guess, pop.lapse)]
+    else:
+        spread = sim.alpha_spread if alpha_spread is None else alpha_spread
+        conds, eps = paper_design(stimuli_config)
+        truths = [sim.params_for(*c) for c in conds]
+        true25 = np.array([threshold(0.25, *t).value for t in truths])
+        mix25 = np.array([population_threshold(0.25, *t, alpha_spread=spread) for t in truths])
     cfg = AnalysisConfig(n_boot=n_boot, family="weibull", families=("weibull",), workers=1)
     rng = np.random.default_rng(seed)
     out = {c: {"est": [], "lo": [], "hi": [], "true": [], "mix": [], "nofit": 0, "seconds": 0.0} for c in catches}
     for s in range(studies):
-        pm, pc, um, uc = paired_design_draws(truths, eps, sim.participants, spread, max(catches), rng)
+        if model == "image":           # each observer's sensitivity is shared by all conditions, as in simulate
+            a = img.alphas(rng.standard_normal(sim.participants))
+            p_main = psi(d[:, None, :], a[None, :, None], pop.beta, pop.guess, pop.lapse)
+            pm, pc, um, uc = answer_draws(p_main, np.full(p_main.shape[:2], pop.guess), max(catches), rng)
+        else:
+            pm, pc, um, uc = paired_design_draws(truths, eps, sim.participants, spread, max(catches), rng)
         for ci, cond in enumerate(conds):
             for c in catches:
                 x, k, n = condition_counts(pm[ci], pc[ci], um[ci], uc[ci], eps, c)
@@ -116,6 +157,7 @@ def run(studies, n_boot, catches, seed, experiment_config=None, stimuli_config=N
         r["rel_prec"] = r["prec_per_min"] / base["prec_per_min"]
         r["rel_wprec"] = r["wprec_per_min"] / base["wprec_per_min"]
     return rows, {"conditions": len(conds), "eps": eps, "observers": sim.participants, "alpha_spread": spread,
+                  "model": model,
                   "beta": sorted({t[1] for t in truths}), "alpha": sorted({t[0] for t in truths}),
                   "gamma": sorted({t[2] for t in truths}), "lam": sorted({t[3] for t in truths}),
                   "trial_s": sim.rt_median_s * math.exp(sim.rt_sigma ** 2 / 2) + ex.timing.pause_s}
@@ -131,6 +173,10 @@ def main(argv=None):
                     help="log-sd of the observers' alpha (default: [simulate] alpha_spread)")
     ap.add_argument("--experiment-config", default=None, help="default: config/experiment.toml")
     ap.add_argument("--stimuli-config", default=None, help="default: config/default.toml")
+    ap.add_argument("--model", choices=("weibull", "image"), default="weibull",
+                    help="the simulated observers: Weibull psi per condition ([simulate] of the experiment config) "
+                         "or the image observer (config/observer.toml) looking at the rendered stimuli of its "
+                         "manifest (run `make stimuli` first)")
     ap.add_argument("--quick", action="store_true", help="2 studies, 200 refits: a smoke run")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -140,10 +186,14 @@ def main(argv=None):
         ap.error("--catch: expected counts >= 0")
     t0 = time.perf_counter()
     rows, info = run(args.studies, args.boot, sorted(set(args.catch)), args.seed, args.experiment_config,
-                     args.stimuli_config, args.alpha_spread)
+                     args.stimuli_config, args.alpha_spread, args.model)
+    who = (f"{info['observers']} image observers (alpha_median {info['alpha'][0]:g}, beta {info['beta'][0]:g}, guess "
+           f"{info['gamma'][0]:g}, lapse {info['lam'][0]:g}, alpha_log_sd {info['alpha_spread']:g}; truth: the "
+           "population curve's 25 % point)" if args.model == "image" else
+           f"{info['observers']} Weibull observers (alpha {info['alpha']}, beta {info['beta']}, gamma {info['gamma']}, "
+           f"lambda {info['lam']}, alpha spread {info['alpha_spread']:g})")
     print(f"{args.studies} studies x {info['conditions']} conditions, eps {', '.join(f'{e:g}' for e in info['eps'])}; "
-          f"{info['observers']} Weibull observers (alpha {info['alpha']}, beta {info['beta']}, gamma {info['gamma']}, "
-          f"lambda {info['lam']}, alpha spread {info['alpha_spread']:g}); {args.boot} bootstrap refits; seed {args.seed}")
+          f"{who}; {args.boot} bootstrap refits; seed {args.seed}")
     print(f"observer time: {info['trial_s']:.2f} s a trial (mean response time + pause; instructions and breaks "
           f"not counted); RMSE and cov95 against the median observer's eps25, cov95 mix against the pooled mixture's")
     print(f"{'catch/cond':>10s} {'trials':>6s} {'min':>6s} {'fits':>5s} {'bias':>7s} {'RMSE':>6s} {'below':>6s} "

@@ -54,6 +54,10 @@ already); without it part B is skipped with a message.
 from __future__ import annotations
 
 import argparse
+import hashlib
+import inspect
+import json
+import multiprocessing
 import os
 import sys
 import time
@@ -66,7 +70,7 @@ sys.path.insert(0, os.path.join(HERE, ".."))
 
 from analysis.bootstrap import bootstrap  # noqa: E402
 from analysis.fit import fit  # noqa: E402
-from analysis.simstudy import coverage, paired_rmse_ratio, pooled_counts, population_threshold  # noqa: E402
+from analysis.simstudy import coverage, observer_counts, paired_rmse_ratio, population_threshold  # noqa: E402
 from experiment.psychometric import psi, threshold  # noqa: E402
 
 #: (name, alpha, beta, gamma, lambda) of the true Weibull functions.
@@ -90,6 +94,10 @@ PANELS = (
     ("alpha 30 %", 0.3),
 )
 SCENARIOS = {"homogeneous": (0,), "overdispersed": (1,), "all": (0, 1)}
+#: The truths whose overdispersed scenarios psignifit also fits (eta free, ~15 s a fit: 100 sets of each of
+#: the two designs is ~50 min of one core): the mid-range threshold.  The other truths' overdispersed
+#: scenarios run ours only (coverage, RMSE against the MLE); ``--psignifit-overdispersed-truths`` adds them.
+PSIGNIFIT_OVERDISPERSED_TRUTHS = (0,)
 
 
 def import_psignifit():
@@ -109,25 +117,32 @@ def import_psignifit():
 # ----------------------------------------------------------------------------- the two methods
 
 
-def ours(levels, k, n, n_boot, rng):
+def ours(levels, K_obs, per, n_boot, seed, baselines=True):
     """(ε̂25, (lo95, hi95), (lo68, hi68), seconds fit, seconds fit + bootstrap, ε̂25 of the bounded MLE,
-    (lo95, hi95) of the classic bootstrap from ψ̂)."""
+    (lo95, hi95) of the classic bootstrap from ψ̂) of one data set; ``K_obs``: each observer's yes counts
+    (rows) per level, ``per`` trials per observer and level.  The bootstrap gets the observers' rows when
+    it takes them (a tree before it did refits the pooled counts only), so one bench file measures both."""
+    k, n = K_obs.sum(axis=0), per * len(K_obs)
     t0 = time.perf_counter()
     f = fit(levels, k, n)
     t1 = time.perf_counter()
     if not f.ok:
         return None
-    bs = bootstrap(f, n_boot, seed=rng)
+    extra = {"observers": (K_obs, per)} if "observers" in inspect.signature(bootstrap).parameters else {}
+    bs = bootstrap(f, n_boot, seed=np.random.default_rng(seed), **extra)
     t2 = time.perf_counter()
     c = bs[0.25]
-    classic = bootstrap(f, n_boot, seed=rng, generator="fit")[0.25].ci95
+    if not baselines:
+        return c.value, c.ci95, c.ci68, t1 - t0, t2 - t0, np.nan, (np.nan, np.nan)
+    classic = bootstrap(f, n_boot, seed=np.random.default_rng(seed), generator="fit")[0.25].ci95
     return c.value, c.ci95, c.ci68, t1 - t0, t2 - t0, fit(levels, k, n, **MLE).threshold().value, classic
 
 
 def psignifit_fit(ps, levels, k, n, rng, n_samples=2000, eta_free=False):
     """psignifit 4.3 as the module docstring says: (ε̂25, ci95, ci68, seconds fit, seconds fit + interval).
 
-    ``eta_free``: its beta-binomial η is estimated (the overdispersed scenarios) instead of fixed at 0."""
+    ``eta_free``: its beta-binomial η is estimated (the overdispersed scenarios) instead of fixed at 0.
+    :func:`psignifit_cached` is the same with its results kept on disk."""
     pos = levels > 0
     lx = np.log(np.where(pos, levels, levels[pos].min() * np.exp(-5.0)))
     data = np.column_stack([lx, k, n]).astype(float)
@@ -162,6 +177,53 @@ def psignifit_fit(ps, levels, k, n, rng, n_samples=2000, eta_free=False):
     return est, (q[0], q[1]), (q[2], q[3]), t1 - t0, t2 - t0
 
 
+#: Where psignifit's results are kept: they depend on the data set and its settings only, never on our
+#: fitter, so a "before" and an "after" run (and a rerun) share them instead of paying ~15 s a fit again.
+PSIGNIFIT_CACHE = os.path.join(HERE, ".cache", "psignifit")
+_PS = None                          # psignifit, imported once per worker process
+
+
+def psignifit_key(levels, k, n, eta_free, n_samples=2000):
+    """The cache key of one psignifit fit: its inputs and settings (version included), hashed."""
+    h = hashlib.sha256(json.dumps({"v": "psignifit-4.3/bench-1", "x": list(map(float, levels)),
+                                   "k": list(map(int, k)), "n": list(map(int, n)), "eta_free": bool(eta_free),
+                                   "samples": n_samples}).encode())
+    return h.hexdigest()[:32]
+
+
+def psignifit_cached(levels, k, n, eta_free, cache=PSIGNIFIT_CACHE):
+    """:func:`psignifit_fit` of one data set, from ``cache`` when it was run before (then its times are the
+    stored ones).  Its posterior samples come from a generator seeded by the key, so a result does not
+    depend on the order the sets are fitted in.  Written by temporary name and rename."""
+    global _PS
+    key = psignifit_key(levels, k, n, eta_free)
+    path = os.path.join(cache, key[:2], key + ".json")
+    if os.path.exists(path):
+        with open(path) as fh:
+            r = json.load(fh)
+    else:
+        if _PS is None:
+            _PS = import_psignifit()
+        est, ci95, ci68, t_fit, t_ci = psignifit_fit(_PS, np.asarray(levels, float), k, n,
+                                                     np.random.default_rng(int(key[:16], 16)), eta_free=eta_free)
+        r = {"est": est, "ci95": [float(v) for v in ci95], "ci68": [float(v) for v in ci68],
+             "t_fit": t_fit, "t_ci": t_ci}
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        tmp = f"{path}.tmp-{os.getpid()}"
+        with open(tmp, "w") as fh:
+            json.dump(r, fh)
+        os.replace(tmp, path)
+    return r["est"], tuple(r["ci95"]), tuple(r["ci68"]), r["t_fit"], r["t_ci"]
+
+
+def _starmap(fn, jobs, args):
+    """``fn(*a)`` for each ``a`` of ``args``, in order; over ``jobs`` processes when ``jobs`` > 1."""
+    if jobs <= 1 or len(args) < 2:
+        return [fn(*a) for a in args]
+    with multiprocessing.get_context("fork").Pool(jobs) as pool:
+        return pool.starmap(fn, args, chunksize=max(1, len(args) // (8 * jobs)))
+
+
 # ----------------------------------------------------------------------------- summaries
 
 
@@ -178,24 +240,34 @@ def summarise(true, est, ci95, ci68, t_fit, t_ci):
             "ms_fit": 1e3 * float(np.mean(t_fit)), "ms_ci": 1e3 * float(np.mean(t_ci))}
 
 
-def run_scenario(truth, levels, n_sets, n_boot, n_ps, rng, ps=None, observers=11, data_seed=0, alpha_spread=0.0):
+def scenario_data(truth, levels, n_sets, observers, data_seed, alpha_spread):
+    """The simulated data sets of one scenario: ``n_sets`` matrices of each observer's answers (rows) at
+    ``levels``, one trial per observer and level, drawn from their own seed (the same sets whatever the
+    fitter, the bootstrap or the psignifit subset do)."""
+    _, a, b, g, l = truth
+    drng = np.random.default_rng(data_seed)
+    return [observer_counts(levels, a, b, g, l, observers, 1, alpha_spread, drng)[0] for _ in range(n_sets)]
+
+
+def run_scenario(truth, levels, n_sets, n_boot, n_ps, ps=None, observers=11, data_seed=0, alpha_spread=0.0,
+                 jobs=1, part="all", baselines=True):
     """Parts A and B of one truth × design × panel.  The truth ε̂25 is the median observer's (equation 5 at
     α, as the predictions file states it); with a spread, ``cov95 mix`` is also taken against the threshold
-    of the pooled mixture ψ̄ (analysis.simstudy.population_threshold)."""
+    of the pooled mixture ψ̄ (analysis.simstudy.population_threshold).  Set i's bootstrap draws from the seed
+    ``data_seed + (i,)``.  ``part="psignifit"`` only fills psignifit's cache (returns None, None)."""
     _, a, b, g, l = truth
     true = threshold(0.25, a, b, g, l).value
-    n = np.full(len(levels), observers)
-    drng = np.random.default_rng(data_seed)          # the data sets do not depend on how the fits draw
-    if alpha_spread > 0:
-        data = [pooled_counts(levels, a, b, g, l, observers, 1, alpha_spread, drng)[0] for _ in range(n_sets)]
-    else:                                            # the same draws as before the panels existed
-        data = [drng.binomial(n, psi(levels, a, b, g, l)) for _ in range(n_sets)]
-    mine, nofit = [], 0
-    for k in data:
-        r = ours(levels, k, n, n_boot, rng)
-        if r is None:
-            nofit += 1
-        mine.append(r)
+    per = np.ones(len(levels), int)
+    n = per * observers
+    data = scenario_data(truth, levels, n_sets, observers, data_seed, alpha_spread)
+    eta_free = alpha_spread > 0
+    if part == "psignifit":
+        if ps is not None and n_ps:
+            _starmap(psignifit_cached, jobs, [(levels, K.sum(axis=0), n, eta_free) for K in data[:n_ps]])
+        return None, None
+    mine = _starmap(ours, jobs, [(levels, K, per, n_boot, tuple(np.atleast_1d(data_seed)) + (s,), baselines)
+                                 for s, K in enumerate(data)])
+    nofit = sum(r is None for r in mine)
     ok = [r for r in mine if r is not None]
     A = summarise(true, [r[0] for r in ok], [r[1] for r in ok], [r[2] for r in ok], [r[3] for r in ok],
                   [r[4] for r in ok])
@@ -210,14 +282,16 @@ def run_scenario(truth, levels, n_sets, n_boot, n_ps, rng, ps=None, observers=11
     B = None
     if ps is not None and n_ps:
         # sets where our fit is undefined (all "no"/all "yes") count as misses for both
-        sub = [(k, r) for k, r in zip(data[:n_ps], mine[:n_ps])]
-        pr = [psignifit_fit(ps, levels, k, n, rng, eta_free=alpha_spread > 0) for k, _ in sub]
+        sub = list(zip(data[:n_ps], mine[:n_ps]))
+        pr = _starmap(psignifit_cached, jobs, [(levels, K.sum(axis=0), n, eta_free) for K, _ in sub])
         both = [(r, p) for (_, r), p in zip(sub, pr) if r is not None]
         B = {"ours": summarise(true, [r[0] for r, _ in both], [r[1] for r, _ in both], [r[2] for r, _ in both],
                                [r[3] for r, _ in both], [r[4] for r, _ in both]),
              "psignifit": summarise(true, [p[0] for _, p in both], [p[1] for _, p in both], [p[2] for _, p in both],
                                     [p[3] for _, p in both], [p[4] for _, p in both])}
         B["ratio"] = paired_rmse_ratio(B["ours"]["err"], B["psignifit"]["err"])
+        if eta_free:                  # ours against psignifit on the mixture threshold, the pooled fit's target
+            B["ratio_mix"] = paired_rmse_ratio(B["ours"]["err"] + true - mix, B["psignifit"]["err"] + true - mix)
     return A, B
 
 
@@ -254,6 +328,16 @@ def main(argv=None):
     ap.add_argument("--scenarios", choices=sorted(SCENARIOS), default="all",
                     help="observer panels: homogeneous (identical observers), overdispersed (alpha with a 30 %% "
                          "log-normal spread; psignifit with eta free, ~15 s a fit) or all")
+    ap.add_argument("--psignifit-overdispersed-truths", type=int, nargs="*", default=list(PSIGNIFIT_OVERDISPERSED_TRUTHS),
+                    help="indices into TRUTHS (0 mid, 1 low, 2 steep) whose overdispersed scenarios psignifit fits")
+    ap.add_argument("--no-baselines", dest="baselines", action="store_false",
+                    help="skip the bounded-MLE fit and the classic bootstrap from psi^ (half the time: for a "
+                         "'before' run that only needs ours and psignifit)")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                    help="processes for the per-set fits (default: all cores); the numbers do not depend on it")
+    ap.add_argument("--part", choices=("all", "psignifit"), default="all",
+                    help="psignifit: only fill psignifit's result cache (bench/.cache/psignifit), e.g. ahead of a "
+                         "before/after comparison; all: parts A-C")
     ap.add_argument("--quick", action="store_true", help="60 sets, 300 refits, 20 psignifit sets: a smoke run")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -263,10 +347,21 @@ def main(argv=None):
     args.psignifit_sets = min(args.psignifit_sets, args.sets)
     args.psignifit_sets_overdispersed = min(args.psignifit_sets_overdispersed, args.sets)
     ps = import_psignifit()
-    rng = np.random.default_rng(args.seed)
-    print(f"{args.sets} sets per scenario, {args.boot} bootstrap refits, {args.observers} observers, seed {args.seed}"
-          + (f"; psignifit {getattr(ps, '__version__', '4.3')} on the first {args.psignifit_sets} "
-             f"({args.psignifit_sets_overdispersed} overdispersed)" if ps else ""))
+    print(f"{args.sets} sets per scenario, {args.boot} bootstrap refits, {args.observers} observers, seed {args.seed}, "
+          f"{args.jobs} processes" + (f"; psignifit {getattr(ps, '__version__', '4.3')} on the first {args.psignifit_sets} "
+                                      f"({args.psignifit_sets_overdispersed} overdispersed)" if ps else ""))
+    if args.part == "psignifit":
+        for i, truth in enumerate(TRUTHS):
+            for j, (dname, levels) in enumerate(DESIGNS):
+                for h in SCENARIOS[args.scenarios]:
+                    n_ps = args.psignifit_sets if h == 0 else (
+                        args.psignifit_sets_overdispersed if i in args.psignifit_overdispersed_truths else 0)
+                    t0 = time.perf_counter()
+                    run_scenario(truth, levels, args.sets, args.boot, n_ps, ps, args.observers, (args.seed, i, j, h),
+                                 PANELS[h][1], args.jobs, part="psignifit")
+                    print(f"psignifit cache: {truth[0]} {dname} {PANELS[h][0]}: {n_ps} sets, "
+                          f"{time.perf_counter() - t0:.0f} s", flush=True)
+        return
     print("A. our fit: recovery of eps25 and coverage of its bootstrap intervals")
     head = (f"{'truth':34s} {'design':17s} {'observers':10s} {'eps25':>6s} {'bias':>7s} {'med.err':>7s} "
             f"{'RMSE':>6s} {'cov95':>6s} {'±MC':>5s} {'cov68':>6s} {'w95':>6s} {'ms/fit':>7s} {'ms/fit+CI':>9s} "
@@ -278,10 +373,10 @@ def main(argv=None):
         for j, (dname, levels) in enumerate(DESIGNS):
             for h in SCENARIOS[args.scenarios]:
                 pname, spread = PANELS[h]
-                # the homogeneous sets keep the seeds they had before the panels existed
-                n_ps = args.psignifit_sets if spread == 0 else args.psignifit_sets_overdispersed
-                A, B = run_scenario(truth, levels, args.sets, args.boot, n_ps, rng, ps, args.observers,
-                                    data_seed=(args.seed, i, j) if h == 0 else (args.seed, i, j, h), alpha_spread=spread)
+                n_ps = args.psignifit_sets if h == 0 else (
+                    args.psignifit_sets_overdispersed if i in args.psignifit_overdispersed_truths else 0)
+                A, B = run_scenario(truth, levels, args.sets, args.boot, n_ps, ps, args.observers,
+                                    (args.seed, i, j, h), spread, args.jobs, baselines=args.baselines)
                 line = (f"{truth[0]:34s} {dname:17s} {pname:10s} {A['true']:6.2f} {A['bias']:+7.3f} "
                         f"{A['median_err']:+7.3f} {A['rmse']:6.3f} {A['cov95']:6.3f} {A['mc95']:5.3f} {A['cov68']:6.3f} "
                         f"{A['width95']:6.2f} {A['ms_fit']:7.1f} {A['ms_ci']:9.1f} "
@@ -309,7 +404,9 @@ def main(argv=None):
                 print(f"{name if first else '':34s} {dname if first else '':17s} {pname if first else '':10s} "
                       f"{meth:9s} {r['bias']:+7.3f} {r['rmse']:6.3f} {r['cov95']:6.3f} {r['mc95']:5.3f} "
                       f"{r['cov68']:6.3f} {r['width95']:6.2f} {r['ms_fit']:8.1f} {r['ms_ci']:9.1f}"
-                      + (f"  {rr[0]:.3f} [{rr[1]:.3f}, {rr[2]:.3f}]" if first else ""))
+                      + (f"  {rr[0]:.3f} [{rr[1]:.3f}, {rr[2]:.3f}]" if first else "")
+                      + (f"  on mix25: {B['ratio_mix'][0]:.3f} [{B['ratio_mix'][1]:.3f}, {B['ratio_mix'][2]:.3f}]"
+                         if first and "ratio_mix" in B else ""))
             ratios.append((B["psignifit"]["ms_fit"] / B["ours"]["ms_fit"], B["psignifit"]["ms_ci"] / B["ours"]["ms_ci"]))
         rf, rc = np.mean(ratios, axis=0)
         print(f"time psignifit / ours: {rf:.1f}x per point fit, {rc:.1f}x per fit with interval")

@@ -63,6 +63,10 @@ def test_groups_pool_conditions_as_the_paper(tmp_path):
     parts = [g for g in by["condition"] if g.material == "alu" and g.object == "sphere"]
     assert mat.n.sum() == sum(g.n.sum() for g in parts)
     assert 0.0 in scene.x                                              # the catch trials are the ε = 0 level
+    # every group keeps each observer's counts at its levels, for the bootstrap's between-observer part
+    for g in gs:
+        assert g.obs_k.shape == g.obs_n.shape == (1 if g.level.startswith("observer") else 2, len(g.x))
+        assert np.array_equal(g.obs_k.sum(0), g.k) and np.array_equal(g.obs_n.sum(0), g.n)
 
 
 def test_fit_group_family_choice_and_degenerate(tmp_path):

@@ -175,3 +175,51 @@ def test_predictive_generator_is_psi_hat_when_determined_and_leaves_the_bound_wh
     assert r.generator in ("predictive", "fit") and bootstrap(f, 300, seed=1, generator="fit").generator == "fit"
     with pytest.raises(ValueError, match="generator"):
         bootstrap(f, 10, generator="other")
+
+
+def test_observer_correlation_is_zero_for_independent_answers_and_grows_with_the_spread():
+    """ρ̂ of the probit random intercept (the between-observer part of the bootstrap): about 0 when the
+    observers are alike, larger the more their α differ; it never moves the pooled margins ψ̄."""
+    from analysis.bootstrap import _GH_W, _GH_Z, observer_correlation, observer_rates
+    from analysis.simstudy import observer_counts
+    levels = LEVELS0[1:]
+    rng = np.random.default_rng(11)
+    mean_rho = {}
+    for spread in (0.0, 0.6):
+        r = []
+        for _ in range(60):
+            K = observer_counts(levels, *TRUE, observers=11, alpha_spread=spread, rng=rng)[0]
+            r.append(observer_correlation(np.clip(K.mean(0), 0.01, 0.99), K, np.ones_like(K)))
+        mean_rho[spread] = np.mean(r)
+    assert mean_rho[0.0] < 0.2 and mean_rho[0.6] > 0.4
+    p = psi(levels, *TRUE)
+    for rho in (0.0, 0.3, 0.9):                 # exact in theory; to the quadrature's error here
+        assert np.sum(_GH_W[:, None] * observer_rates(p, rho, _GH_Z), axis=0) == pytest.approx(p, abs=2e-3)
+    # fewer than 3 observers, or totals that agree exactly, give no correlation
+    assert observer_correlation(p, np.ones((2, 6)), np.ones((2, 6))) == 0.0
+    assert observer_correlation(p, np.ones((11, 6)), np.ones((11, 6))) == 0.0
+
+
+def test_bootstrap_with_observers_widens_intervals_only_when_their_totals_vary():
+    from analysis.bootstrap import correlated_counts
+    levels = LEVELS0[1:]
+    # every observer's total the same (3 "yes" each): no correlation, the very samples of the plain bootstrap
+    same = np.zeros((11, 6), int)
+    same[:, 3:] = 1
+    f = fit(levels, same.sum(0), np.full(6, 11))
+    plain = bootstrap(f, 300, seed=5)
+    with_obs = bootstrap(f, 300, seed=5, observers=(same, np.ones_like(same)))
+    assert np.array_equal(plain.samples, with_obs.samples)
+    # observers who split into "sees everything" and "sees nothing": the totals vary, the intervals widen
+    split = np.zeros((11, 6), int)
+    split[:7, 1:] = 1
+    split[7:, :] = 0
+    f2 = fit(levels, split.sum(0), np.full(6, 11))
+    w = [np.diff(bootstrap(f2, 400, seed=6, observers=o)[0.25].ci95)[0] for o in (None, (split, np.ones_like(split)))]
+    assert w[1] > w[0]
+    with pytest.raises(ValueError, match="observers"):
+        bootstrap(f, 10, observers=(np.ones((11, 5)), np.ones((11, 5))))
+    Kc, Nc = correlated_counts(psi(levels, *TRUE), np.ones((11, 6), int), 0.5, 4000, np.random.default_rng(0))
+    assert Nc.shape == Kc.shape == (4000, 6) and np.all(Nc == 11)
+    assert Kc.mean(0) == pytest.approx(11 * psi(levels, *TRUE), abs=0.15)
+    assert np.var(Kc.sum(1)) > 1.5 * np.sum(11 * psi(levels, *TRUE) * (1 - psi(levels, *TRUE)))
