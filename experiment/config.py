@@ -28,6 +28,9 @@ DEFAULT_EXPERIMENT_CONFIG = Path(__file__).resolve().parent.parent / "config" / 
 #: so they are limited to characters that cannot leave the results folder or confuse a shell.
 SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 
+#: The designs of ``[experiment] design``.
+DESIGNS = ("constant", "adaptive")
+
 QUESTION = "Can you spot any differences in the material covering the two objects?"
 
 INSTRUCTIONS = (
@@ -59,11 +62,39 @@ class ExperimentSection:
     #: Practice trials at the start of every session (``trial_type = practice``),
     #: drawn from the stimuli; analysis leaves them out.  Off in the paper.
     practice_trials: int = field(default=0, metadata=check(lo=0, hi=50))
+    #: ``constant``: the paper's design, every manifest stimulus once per participant;
+    #: ``adaptive``: QUEST+ chooses each trial's ε from the manifest's levels of its
+    #: condition ([adaptive]; :mod:`experiment.adaptive`).
+    design: str = field(default="constant", metadata=check(choices=DESIGNS))
+    #: The adaptive design's main trials per participant over all conditions and sessions
+    #: (120 over 40 conditions: 3 each), catch and practice trials not counted.
+    trials_per_observer: int = field(default=120, metadata=check(lo=1, hi=100000))
 
     def __post_init__(self):
         if not SAFE_NAME.fullmatch(self.name):
             raise ConfigError(f"experiment.name: expected letters, digits, '-' or '_' "
                               f"(it is part of the result file names), got {self.name!r}")
+
+
+@dataclass(frozen=True)
+class AdaptiveSection:
+    """The QUEST+ posteriors of the adaptive design (:mod:`experiment.adaptive`): a grid over
+    the parameters of ψ (equations 3–4), uniform prior.  α is geometric from ``alpha_min`` to
+    ``alpha_max``; wide enough that the prior, not the grid, bounds the thresholds."""
+    alpha_min: float = field(default=0.5, metadata=check(lo=0.0, lo_open=True))
+    alpha_max: float = field(default=40.0, metadata=check(lo=0.0, lo_open=True))
+    alpha_n: int = field(default=24, metadata=check(lo=2, hi=400))
+    beta: tuple[float, ...] = field(default=(1.5, 2.5, 4.0), metadata=check(lo=0.0, lo_open=True, nonempty=True))
+    gamma: tuple[float, ...] = field(default=(0.01, 0.05, 0.15), metadata=check(lo=0.0, hi=1.0, nonempty=True))
+    lam: tuple[float, ...] = field(default=(0.01, 0.05), metadata=check(lo=0.0, hi=1.0, nonempty=True))
+
+    def __post_init__(self):
+        if self.alpha_max <= self.alpha_min:
+            raise ConfigError(f"adaptive.alpha_max ({self.alpha_max}) must exceed adaptive.alpha_min "
+                              f"({self.alpha_min})")
+        if max(self.gamma) + max(self.lam) >= 1.0:
+            raise ConfigError(f"adaptive: the largest gamma + lam must be < 1, got "
+                              f"{max(self.gamma) + max(self.lam)}")
 
 
 @dataclass(frozen=True)
@@ -252,6 +283,7 @@ class ExperimentConfig:
     keys: KeysSection = KeysSection()
     text: TextSection = TextSection()
     simulate: SimulateSection = SimulateSection()
+    adaptive: AdaptiveSection = AdaptiveSection()
     #: The file this was read from (for messages); not a TOML key.
     source: str = field(default="<defaults>", metadata={"internal": True})
 
@@ -273,6 +305,9 @@ class ExperimentConfig:
         blob = json.dumps({"sessions": e.sessions, "seed_salt": e.seed_salt,
                            "catch_per_condition": e.catch_per_condition,
                            "practice_trials": e.practice_trials}, sort_keys=True)
+        if e.design == "adaptive":               # the constant design keeps its old orders
+            blob += json.dumps({"design": e.design, "trials_per_observer": e.trials_per_observer,
+                                "adaptive": asdict(self.adaptive)}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()
 
 

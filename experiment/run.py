@@ -54,8 +54,10 @@ from stimuli.files import file_sha256
 from stimuli.manifest import ManifestError, image_path, read_manifest
 
 from experiment import predictions_file, session_file
+from experiment.adaptive import AdaptiveRun, ParamGrid
 from experiment.config import SAFE_NAME, ExperimentConfig
-from experiment.schedule import Trial, build_schedule, schedule_seed, session_trials, stimulus_key
+from experiment.schedule import (Trial, build_schedule, condition_of, schedule_for, schedule_seed, session_trials,
+                                 stimulus_key, with_stimulus)
 from experiment.observers.weibull import WeibullModel
 from experiment.session_file import SessionFile
 from experiment.simulate import load_model
@@ -86,6 +88,8 @@ class Plan:
     todo: list[Trial]            # not yet answered
     file: Path | None            # existing session file to append to (resume), else None
     previous: list[dict]         # rows already answered in this session
+    #: The adaptive design's posteriors, replayed from every answer so far (None: constant design).
+    adaptive: AdaptiveRun | None = None
 
 
 def load_stimuli(cfg: ExperimentConfig):
@@ -115,10 +119,10 @@ def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: 
     manifest, rows = load_stimuli(cfg)
     seed = participant_seed(cfg, participant, rows)
     e = cfg.experiment
-    trials = session_trials(build_schedule(rows, participant, n, seed, e.catch_per_condition,
-                                           e.practice_trials), session)
+    schedule = schedule_for(rows, participant, seed, e)
+    trials = session_trials(schedule, session)
 
-    mine, previous = [], []
+    mine, previous, others = [], [], {}
     for path in session_file.session_files(cfg.results_path, participant, e.name):
         got = _read_session_file(path, repair=resume and not dry_run, keep_torn=resume and dry_run, log=log)
         if got.empty or got.rows[0]["participant"] != participant:
@@ -131,6 +135,7 @@ def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: 
                 f"since {participant}'s earlier session, and the sessions would overlap. Restore "
                 f"them, or use another experiment.name for a new experiment")
         if first["session"] != session:
+            others.setdefault(first["session"], []).extend(got.rows)
             continue
         bad = session_file.manifest_problems(got.rows, got.lines, rows, manifest)
         if bad:
@@ -146,7 +151,10 @@ def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: 
     by_trial = {t.trial: t for t in trials}
     for r in previous:
         t = by_trial.get(r["trial"])
-        if t is None or t.key != (r["trial"], r["trial_type"], r["stimulus_id"], r["full_side"]):
+        # an adaptive trial's stimulus is checked by the replay below
+        got_key = (r["trial"], r["trial_type"], t.stimulus_id if t is not None and t.open else r["stimulus_id"],
+                   r["full_side"])
+        if t is None or t.key != got_key:
             raise SessionError(f"trial {r['trial']} of session {session} in {mine[-1]} is not the "
                                f"trial the schedule has there; the file does not belong to this "
                                f"configuration")
@@ -156,8 +164,41 @@ def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: 
                            f"trials answered in {mine[-1]}; use --resume to continue it "
                            f"(a session is never run twice into new files)")
     todo = [t for t in trials if t.trial not in done]
+    adaptive = None
+    if e.design == "adaptive":
+        previous.sort(key=lambda r: r["trial"])
+        adaptive = replay_adaptive(cfg, participant, session, rows, schedule, others, previous,
+                                   mine[-1] if mine else None)
     return Plan(cfg, participant, session, manifest, file_sha256(manifest), seed, trials, todo,
-                mine[-1] if mine else None, previous)
+                mine[-1] if mine else None, previous, adaptive)
+
+
+def replay_adaptive(cfg: ExperimentConfig, participant: str, session: int, rows, schedule, others: dict,
+                    previous: list, path) -> AdaptiveRun:
+    """The posteriors of ``participant`` before the next trial of ``session``: every answer of the
+    earlier sessions (which must be complete: the posteriors carry over), then this session's,
+    replayed in the order they were given (:meth:`experiment.adaptive.AdaptiveRun.replay`)."""
+    later = sorted(k for k in others if k > session)
+    if later:
+        raise SessionError(f"{participant} already has answers in session {later[0]}: the adaptive design's "
+                           f"sessions run in order (each continues the posteriors of the one before), so "
+                           f"session {session} cannot start after it")
+    earlier = []
+    for k in range(1, session):
+        want = len(session_trials(schedule, k))
+        got = sorted(others.get(k, []), key=lambda r: r["trial"])
+        if len(got) != want:
+            raise SessionError(f"{participant} session {k} has {len(got)} of its {want} trials answered: in the "
+                               f"adaptive design session {session} continues the posteriors of session {k}, "
+                               f"so finish session {k} first (experiment run ... --session {k} --resume)")
+        earlier += got
+    run = AdaptiveRun(rows, ParamGrid.from_config(cfg.adaptive))
+    problems = run.replay(schedule, earlier + previous)
+    if problems:
+        raise SessionError(f"{participant}: replaying the answers so far does not give the trials the files "
+                           f"hold ({problems[0]}){' in ' + str(path) if path else ''}; the files were not "
+                           f"written with this configuration ([experiment] and [adaptive] of {cfg.source})")
+    return run
 
 
 def _refused(path) -> str:
@@ -235,7 +276,12 @@ def _listed(problems: list[str]) -> str:
 def check_images(plan: Plan, trials=None) -> None:
     """Every image the session still shows is usable (:func:`image_problems`); else a
     :class:`SessionError` that lists them all."""
-    problems = image_problems(plan.manifest, plan.todo if trials is None else trials, plan.cfg.display)
+    trials = plan.todo if trials is None else trials
+    if plan.adaptive is not None:                # any stimulus of an open trial's condition may come
+        conds = {condition_of(t.row): t for t in trials if t.open}
+        trials = [t for t in trials if not t.open] + [with_stimulus(t, r) for c, t in conds.items()
+                                                      for r in plan.adaptive.by_condition[c].values()]
+    problems = image_problems(plan.manifest, trials, plan.cfg.display)
     if problems:
         raise SessionError(f"{plan.participant} session {plan.session} cannot start: "
                            f"{len(problems)} problem(s) with the stimuli of {plan.manifest}:" + _listed(problems))
@@ -247,6 +293,7 @@ def check_stimuli(cfg: ExperimentConfig) -> tuple[Path, list, list]:
     manifest, rows = load_stimuli(cfg)
     e = cfg.experiment
     # Any participant's schedule shows every manifest row and its catch trials: the order does not matter here.
+    # (the constant design's schedule: every stimulus the adaptive design may choose, too)
     trials = build_schedule(rows, "check", e.sessions, 0, e.catch_per_condition, e.practice_trials)
     problems = image_problems(manifest, trials, cfg.display)
     if problems:
@@ -260,7 +307,8 @@ def _constant_fields(cfg: ExperimentConfig, plan: Plan, date_iso: str, observer:
     demo = demographics or {}
     return dict(expName=cfg.experiment.name, participant=plan.participant, session=plan.session,
                 schedule_seed=plan.seed, manifest=str(plan.manifest), manifest_sha256=plan.manifest_sha256,
-                date=date_iso, **session_file.setup_fields(cfg.display, cfg.timing, psychopy_version),
+                date=date_iso,
+                **session_file.setup_fields(cfg.display, cfg.timing, psychopy_version, cfg.experiment.design),
                 window_width_px=window_size[0] if window_size else None,
                 window_height_px=window_size[1] if window_size else None,
                 measured_refresh_hz=frame_rate, observer=observer,
@@ -497,7 +545,10 @@ def _trial_loop(cfg, plan: Plan, win, out: SessionFile, const: dict, to_session_
     t_blank = win.blank()
     i = 0
     while i < len(todo):
-        t = todo[i]
+        # In the pause: the adaptive design's choice of the stimulus (QUEST+ over the answers so
+        # far, the last one included); the pause's end below does not wait for it (t_blank is
+        # the offset flip), so the choice takes nothing from the observer's time.
+        t = todo[i] if plan.adaptive is None else plan.adaptive.choose(todo[i])
         try:
             left, right = read_pair(plan.manifest, t)
         except StimulusImageError as e:
@@ -523,6 +574,8 @@ def _trial_loop(cfg, plan: Plan, win, out: SessionFile, const: dict, to_session_
                    pause_s=res.onset - t_blank)
         out.append(row)                          # on disk before the next trial starts
         progress.answered += 1
+        if plan.adaptive is not None:            # in the pause: the offset flip came before the row
+            plan.adaptive.observe(t, row["response"])
         if row["pause_s"] > tm.pause_s + 0.1:
             log(f"trial {t.trial}: the pause before it was {row['pause_s']:.3f} s, "
                 f"not {tm.pause_s:g} s (recorded in pause_s)")
@@ -564,15 +617,17 @@ def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str,
     for k, obs in enumerate(observers, start=1):
         pid = check_participant(f"{prefix}{k:0{width}d}")
         pseed = participant_seed(cfg, pid, rows)
-        schedule = build_schedule(rows, pid, e.sessions, pseed, e.catch_per_condition, e.practice_trials)
+        schedule = schedule_for(rows, pid, pseed, e)
+        adaptive = AdaptiveRun(rows, ParamGrid.from_config(cfg.adaptive)) if e.design == "adaptive" else None
         for s in range(1, e.sessions + 1):
             trials = session_trials(schedule, s)
-            plan = Plan(cfg, pid, s, manifest, sha, pseed, trials, trials, None, [])
+            plan = Plan(cfg, pid, s, manifest, sha, pseed, trials, trials, None, [], adaptive)
             when = start + timedelta(days=s - 1)   # sessions on separate days, as a lab would
             const = _constant_fields(cfg, plan, when.isoformat(timespec="milliseconds"), label)
             clock = 0.0
             with SessionFile.create(out_dir, pid, e.name, when, durable=False) as f:
                 for t in trials:
+                    t = t if adaptive is None else adaptive.choose(t)
                     p = obs.p_yes(dict(t.row, pair_kind="identical") if t.trial_type == "catch" else t.row)
                     if not 0.0 <= p <= 1.0:
                         raise SessionError(f"model {model_name}: p_yes = {p} for {t.stimulus_id}")
@@ -584,6 +639,8 @@ def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str,
                                   response="yes" if says_yes and not timed_out else "no",
                                   rt=None if timed_out else rt, timed_out=int(timed_out),
                                   onset=clock, pause_s=tm.pause_s))
+                    if adaptive is not None:
+                        adaptive.observe(t, "yes" if says_yes and not timed_out else "no")
                     clock += tm.timeout_s if timed_out else rt
             written.append(f.path)
     _write_predictions(out_dir, model, model_name, rows)

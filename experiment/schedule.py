@@ -18,12 +18,18 @@ sessions", side by side with the full-data rendering on one side.  Here:
   (drawn from the stimuli) open every session.  Both are marked in
   ``trial_type`` so that the analysis can tell them apart.
 
+The adaptive design (:func:`build_adaptive_schedule`) fixes the same things in
+advance (which condition each trial belongs to, its type, its side, the order and
+the sessions) and leaves each main trial's ε open: QUEST+
+(:mod:`experiment.adaptive`) chooses it from the answers so far when the trial
+comes (:func:`with_stimulus`).
+
 Pure: numpy and the manifest rows in, a list of :class:`Trial` out.
 """
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -42,8 +48,16 @@ class Trial:
     full_side: str             # left | right: where the reference (full-data) image is
     left_png: str              # image paths relative to the manifest
     right_png: str
-    eps: float                 # 0 for catch trials
+    eps: float                 # 0 for catch trials; NaN for an adaptive trial not yet chosen
     row: dict = field(compare=False, repr=False)
+    #: An adaptive main trial: the condition is fixed (``row`` holds its material, object and
+    #: illumination), the stimulus and ε are chosen when it comes (:func:`with_stimulus`).
+    adaptive: bool = False
+
+    @property
+    def open(self) -> bool:
+        """An adaptive trial whose stimulus is not chosen yet."""
+        return self.adaptive and not self.stimulus_id
 
     @property
     def key(self) -> tuple:
@@ -87,6 +101,26 @@ def _assign_sides(items: list[dict], rng) -> None:
     # Alternating along the strata-ordered list balances every stratum (±1) and the whole (±1).
     for it, side in zip(ordered, _sides(len(ordered), rng)):
         it["full_side"] = side
+
+
+def condition_of(row) -> tuple[str, str, str]:
+    """(material, object, illumination): the condition of a manifest or session row."""
+    return row["material"], row["object"], row["illumination"]
+
+
+def _pair(row: dict, full_side: str, identical: bool) -> tuple[str, str]:
+    """(left, right) image paths of a trial: the reference on ``full_side`` (twice for a catch trial)."""
+    ref, test = row["reference_png"], (row["reference_png"] if identical else row["test_png"])
+    return (ref, test) if full_side == "left" else (test, ref)
+
+
+def with_stimulus(t: Trial, row: dict) -> Trial:
+    """The open adaptive trial ``t`` showing the manifest row ``row`` (of its condition)."""
+    if condition_of(row) != condition_of(t.row):
+        raise ValueError(f"{row['stimulus_id']} is not of the condition of trial {t.trial}")
+    left, right = _pair(row, t.full_side, identical=False)
+    return replace(t, stimulus_id=row["stimulus_id"], eps=float(row["eps"]), left_png=left, right_png=right,
+                   row=row)
 
 
 def _catch_rows(rows, per_condition: int) -> list[dict]:
@@ -137,13 +171,78 @@ def build_schedule(rows, participant: str, sessions: int, seed: int,
             items = practice + items
         for t, it in enumerate(items, start=1):
             r = it["row"]
-            identical = it["trial_type"] == "catch"
-            ref, test = r["reference_png"], (r["reference_png"] if identical else r["test_png"])
-            left, right = (ref, test) if it["full_side"] == "left" else (test, ref)
+            left, right = _pair(r, it["full_side"], identical=it["trial_type"] == "catch")
             trials.append(Trial(session=s + 1, trial=t, trial_type=it["trial_type"],
                                 stimulus_id=r["stimulus_id"], full_side=it["full_side"],
                                 left_png=left, right_png=right, eps=float(it["eps"]), row=r))
     return trials
+
+
+def build_adaptive_schedule(rows, participant: str, sessions: int, seed: int, trials_per_observer: int,
+                            catch_per_condition: int = 0, practice_trials: int = 0) -> list[Trial]:
+    """The adaptive design's trials of all sessions of one participant, in presentation order.
+
+    ``trials_per_observer`` main trials are shared out over the conditions (material ×
+    object × illumination of the non-identical manifest rows): ``T // C`` each, one more
+    for ``T % C`` conditions drawn by the seed.  Catch trials, practice trials, the
+    split into sessions, the random order and the balanced sides are those of
+    :func:`build_schedule`; a main trial is open (:attr:`Trial.open`): its condition and
+    side are fixed, its stimulus is chosen when it comes (:func:`with_stimulus`).
+    Deterministic for (``rows`` as a set, the counts, ``seed``).
+    """
+    if sessions < 1:
+        raise ValueError("sessions must be >= 1")
+    rows = sorted(rows, key=lambda r: r["stimulus_id"])
+    main_rows = [r for r in rows if r["pair_kind"] != "identical"]
+    conds = sorted({condition_of(r) for r in main_rows})
+    if not conds:
+        raise ValueError("the manifest has no stimulus pair for the adaptive design to choose from")
+    catch = [r for r in rows if r["pair_kind"] == "identical"] + _catch_rows(rows, catch_per_condition)
+    rng = np.random.default_rng(seed)
+    base, extra = divmod(trials_per_observer, len(conds))
+    more = set(rng.permutation(len(conds))[:extra].tolist())
+    main = [dict(zip(("material", "object", "illumination"), c)) for ci, c in enumerate(conds)
+            for _ in range(base + (ci in more))]
+    if len(main) + len(catch) < sessions:
+        raise ValueError(f"{len(main) + len(catch)} trials cannot fill {sessions} sessions")
+    main_parts = np.array_split(rng.permutation(len(main)), sessions)
+    catch_parts = np.array_split(rng.permutation(len(catch)), sessions)[::-1]
+    trials: list[Trial] = []
+    for s in range(sessions):
+        items = [dict(row=main[k], trial_type="main") for k in main_parts[s]]
+        catches = [dict(row=catch[k], trial_type="catch") for k in catch_parts[s]]
+        for group in (items, catches):           # ε is not known yet: balanced over the session
+            for it, side in zip([group[k] for k in rng.permutation(len(group))], _sides(len(group), rng)):
+                it["full_side"] = side
+        items = items + catches
+        items = [items[k] for k in rng.permutation(len(items))]
+        if practice_trials:
+            pick = rng.choice(len(main_rows), size=min(practice_trials, len(main_rows)), replace=False)
+            practice = [dict(row=main_rows[k], trial_type="practice") for k in pick]
+            for it, side in zip(practice, _sides(len(practice), rng)):
+                it["full_side"] = side
+            items = practice + items
+        for t, it in enumerate(items, start=1):
+            r, kind = it["row"], it["trial_type"]
+            if kind == "main":
+                trials.append(Trial(session=s + 1, trial=t, trial_type=kind, stimulus_id="", full_side=it["full_side"],
+                                    left_png="", right_png="", eps=float("nan"), row=r, adaptive=True))
+                continue
+            left, right = _pair(r, it["full_side"], identical=kind == "catch")
+            trials.append(Trial(session=s + 1, trial=t, trial_type=kind, stimulus_id=r["stimulus_id"],
+                                full_side=it["full_side"], left_png=left, right_png=right,
+                                eps=0.0 if kind == "catch" else float(r["eps"]), row=r))
+    return trials
+
+
+def schedule_for(rows, participant: str, seed: int, experiment) -> list[Trial]:
+    """The schedule of ``[experiment]`` (:class:`experiment.config.ExperimentSection`): the
+    constant design's (:func:`build_schedule`) or the adaptive one's (:func:`build_adaptive_schedule`)."""
+    e = experiment
+    if e.design == "adaptive":
+        return build_adaptive_schedule(rows, participant, e.sessions, seed, e.trials_per_observer,
+                                       e.catch_per_condition, e.practice_trials)
+    return build_schedule(rows, participant, e.sessions, seed, e.catch_per_condition, e.practice_trials)
 
 
 def session_trials(trials, session: int) -> list[Trial]:

@@ -72,7 +72,7 @@ from stimuli.errors import UserError
 from stimuli.files import atomic_write_text
 from stimuli.typed_csv import Column, Problem, Read, Table, TableError, where
 
-from experiment.config import DisplaySection, TimingSection
+from experiment.config import DESIGNS, DisplaySection, TimingSection
 
 TRIAL_TYPES = ("main", "catch", "practice")
 RESPONSES = ("yes", "no")
@@ -120,6 +120,8 @@ FIELDS: tuple[Column, ...] = (
     Column("age", int, "optional, from the start dialog", required=False),
     Column("sex", str, "optional, from the start dialog", required=False),
     Column("vision", str, "optional: normal | corrected", required=False),
+    Column("design", str, "constant (every stimulus once) | adaptive (QUEST+ chose each main trial's eps)",
+           allowed=DESIGNS),
 )
 NAMES = tuple(f.name for f in FIELDS)
 
@@ -128,12 +130,17 @@ NAMES = tuple(f.name for f in FIELDS)
 #: ``expName``, the name PsychoPy's own data files give the experiment name.
 RENAMED = {"exp_name": "expName"}
 
+#: Columns added since files were first written, ``{name: the value of a file without it}``:
+#: a file written before ``design`` was added is a constant-design session, read (and
+#: resumed, keeping its own header) as such.
+ADDED = {"design": "constant"}
+
 #: Columns that describe the session and keep one value in all rows of a file (one
 #: session per file): a resumed run must write the same values (:func:`continuation_problems`).
 SESSION_COLUMNS = ("expName", "participant", "session", "schedule_seed", "manifest", "manifest_sha256", "date",
                    "screen_width_px", "screen_height_px", "refresh_hz", "gamma", "viewing_distance_m",
                    "screen_width_cm", "object_deg", "timeout_s", "pause_target_s", "observer",
-                   "psychopy_version", "python_version", "app_version", "age", "sex", "vision")
+                   "psychopy_version", "python_version", "app_version", "age", "sex", "vision", "design")
 #: Condition columns that repeat the manifest row of the stimulus (:func:`manifest_problems`).
 CONDITION_COLUMNS = ("pair_kind", "material", "object", "illumination", "eps")
 
@@ -161,7 +168,7 @@ def _rules(row: dict):
 
 #: The session file's contract.  The header is exactly :data:`NAMES` in order: the
 #: runner appends lines to existing files.
-TABLE = Table(FIELDS, DataFileError, "session file", rule=_rules, renamed=RENAMED)
+TABLE = Table(FIELDS, DataFileError, "session file", rule=_rules, renamed=RENAMED, added=ADDED)
 HEADER = TABLE.header
 #: Every header a session file may start with, as bytes: today's, then those of older versions.
 KNOWN_HEADERS = tuple(h.encode() for h in (HEADER, *TABLE.old_headers))
@@ -192,11 +199,12 @@ def file_date(now: datetime) -> str:
     return now.strftime(FILE_DATE)[:-3]
 
 
-def setup_fields(display: DisplaySection, timing: TimingSection, psychopy_version: str | None = None) -> dict:
-    """The columns that record the configured display, protocol and software of a session
-    (the same in each of its rows): what the runner and every simulator write."""
+def setup_fields(display: DisplaySection, timing: TimingSection, psychopy_version: str | None = None,
+                 design: str = "constant") -> dict:
+    """The columns that record the configured display, protocol, design and software of a
+    session (the same in each of its rows): what the runner and every simulator write."""
     d = display
-    return dict(screen_width_px=d.width_px, screen_height_px=d.height_px, refresh_hz=d.refresh_hz, gamma=d.gamma,
+    return dict(design=design, screen_width_px=d.width_px, screen_height_px=d.height_px, refresh_hz=d.refresh_hz, gamma=d.gamma,
                 viewing_distance_m=d.viewing_distance_m, screen_width_cm=d.screen_width_cm,
                 object_deg=d.object_deg, timeout_s=timing.timeout_s, pause_target_s=timing.pause_s,
                 psychopy_version=psychopy_version, python_version=platform.python_version(),
@@ -265,8 +273,11 @@ def _write_all(fd: int, data: bytes) -> None:
 class SessionFile:
     """An open session file, appended one fsynced row at a time."""
 
-    def __init__(self, path: Path, fd: int, durable: bool = True):
+    def __init__(self, path: Path, fd: int, durable: bool = True, added: bool = True):
         self.path, self._fd, self.durable = Path(path), fd, durable
+        #: Whether the file's header has the :data:`ADDED` columns (False: a file written
+        #: before them, appended to in its own layout).
+        self.added = added
 
     @classmethod
     def create(cls, folder, participant: str, exp_name: str, now: datetime,
@@ -298,16 +309,27 @@ class SessionFile:
     def open_append(cls, path, durable: bool = True) -> "SessionFile":
         """Append to an existing, repaired session file (see :func:`repair_torn_tail`)."""
         path = Path(path)
+        with open(path, "rb") as f:
+            head = f.readline()
+        added = (header_of(head) or HEADER.encode()).rstrip(b"\n").endswith(("," + ",".join(ADDED)).encode())
         fd = os.open(path, os.O_WRONLY | os.O_APPEND | getattr(os, "O_BINARY", 0))
-        return cls(path, fd, durable)
+        return cls(path, fd, durable, added)
 
     def append(self, row: dict) -> None:
         """Write one complete row; it is on disk when this returns (``durable``).
 
         Ctrl-C and SIGTERM are held back while the line is written and synced: the
         runner stops on them by raising, and a raise between two ``write`` calls of
-        one line would tear it."""
-        line = format_row(row).encode("utf-8")
+        one line would tear it.  A file written before the :data:`ADDED` columns gets its
+        own layout, the row's values of them being those such a file means."""
+        if not self.added:
+            odd = [c for c, v in ADDED.items() if row.get(c, v) != v]
+            if odd:
+                raise DataFileError(f"{self.path}: written before column(s) {', '.join(odd)}, which this "
+                                    f"row sets to {', '.join(repr(row[c]) for c in odd)}")
+            line = TABLE.line_before_added({k: v for k, v in row.items() if k not in ADDED}).encode("utf-8")
+        else:
+            line = format_row(row).encode("utf-8")
         with _signals_held():
             _write_all(self._fd, line)
             if self.durable:
@@ -358,7 +380,8 @@ def torn_tail(data: bytes) -> int | None:
         return start
     if not text.strip():
         return None
-    return start if len(next(csv.reader([text]))) < len(NAMES) else None
+    fields = len(next(csv.reader([header.decode("utf-8")])))
+    return start if len(next(csv.reader([text]))) < fields else None
 
 
 def holds_no_trial(data: bytes) -> bool:
@@ -447,10 +470,12 @@ def _file_rules(rows: list, lines: list):
                                       f"(one session per file)")
         kind = row["trial_type"]
         # Where the schedule puts a stimulus: a main one once per participant, a practice one
-        # once per session; catch trials may repeat a stimulus, but not at the same onset flip.
-        key = (kind, row["stimulus_id"]) + ((row["onset"],) if kind == "catch" else ())
+        # once per session; catch trials (and the adaptive design's main trials, whose ε QUEST+
+        # may choose again) may repeat a stimulus, but not at the same onset flip.
+        repeats = kind == "catch" or (kind == "main" and row["design"] == "adaptive")
+        key = (kind, row["stimulus_id"]) + ((row["onset"],) if repeats else ())
         if key in seen:
-            what = f"the same {kind} stimulus {row['stimulus_id']!r}" + (" at the same onset" if kind == "catch"
+            what = f"the same {kind} stimulus {row['stimulus_id']!r}" + (" at the same onset" if repeats
                                                                            else "")
             yield Problem(k, "stimulus_id", f"{what} as line {seen[key]} (trial {row['trial']}: a duplicated "
                                             f"row with a new trial number?)")
@@ -607,7 +632,7 @@ def session_files(folder, participant: str, exp_name: str) -> list[Path]:
 
 
 __all__ = ["TRIAL_TYPES", "RESPONSES", "SIDES", "FIELDS", "NAMES", "SESSION_COLUMNS", "CONDITION_COLUMNS", "TABLE",
-           "HEADER", "KNOWN_HEADERS", "RENAMED", "header_of", "FILE_DATE", "APP_VERSION", "TORN_ADVICE", "DataFileError", "SessionLockedError",
+           "HEADER", "KNOWN_HEADERS", "RENAMED", "ADDED", "header_of", "FILE_DATE", "APP_VERSION", "TORN_ADVICE", "DataFileError", "SessionLockedError",
            "SessionRead", "result_filename", "file_date", "setup_fields", "format_row", "write_rows",
            "SessionFile", "torn_tail", "holds_no_trial", "repair_torn_tail", "check_files", "read_rows",
            "manifest_problems", "continuation_problems", "lock_filename", "session_lock", "session_files"]

@@ -202,11 +202,15 @@ class Table:
     renamed : mapping, optional
         ``{old name: column name}``: a header that still uses a column's old name is read
         as if it had the new one, so files written before a rename stay readable.
+    added : mapping, optional
+        ``{column name: value}`` for the last columns of ``columns``, added since files were
+        first written: a header without them (all of them, at its end) is read with each
+        such cell holding ``value``, so files written before the addition stay readable.
     """
 
     def __init__(self, columns: Sequence[Column], error: type = TableError, what: str = "file", *,
                  extra_columns: bool = False, ordered: bool = True, rule: RowRule | None = None,
-                 renamed: Mapping[str, str] | None = None):
+                 renamed: Mapping[str, str] | None = None, added: Mapping[str, object] | None = None):
         self.columns = tuple(columns)
         self.names = tuple(c.name for c in self.columns)
         dup = [n for n, k in Counter(self.names).items() if k > 1]
@@ -219,11 +223,21 @@ class Table:
         bad = [new for new in self.renamed.values() if new not in self.by_name]
         if bad:
             raise ValueError(f"renamed to {bad[0]!r}, which is no column")
+        self.added = dict(added or {})
+        if tuple(self.added) != self.names[len(self.names) - len(self.added):]:
+            raise ValueError(f"added columns {list(self.added)} must be the last columns, in order")
+        #: The names of a file written before the added columns.
+        self.names_before_added = self.names[:len(self.names) - len(self.added)]
         #: The header line, with its newline.
         self.header = _csv_line(self.names)
-        #: The header lines of files written before a rename, oldest names first.
+        #: The header lines of files written before a rename or an addition.
         old = {new: old for old, new in self.renamed.items()}
-        self.old_headers = (_csv_line([old.get(n, n) for n in self.names]),) if self.renamed else ()
+        heads = [_csv_line([old.get(n, n) for n in self.names])] if self.renamed else []
+        if self.added:
+            heads += [_csv_line(self.names_before_added)]
+            if self.renamed:
+                heads += [_csv_line([old.get(n, n) for n in self.names_before_added])]
+        self.old_headers = tuple(heads)
 
     # ------------------------------------------------------------------ writing
 
@@ -244,6 +258,10 @@ class Table:
     def line(self, row: Mapping, lineno: int | None = None) -> str:
         """One complete CSV line of ``row``, with its newline."""
         return _csv_line(self.cells(row, lineno))
+
+    def line_before_added(self, row: Mapping, lineno: int | None = None) -> str:
+        """The line of ``row`` in a file written before the ``added`` columns (for appending to one)."""
+        return _csv_line(self.cells(dict(row, **self.added), lineno)[:len(self.names_before_added)])
 
     def text(self, rows: Iterable[Mapping]) -> str:
         """The whole file of ``rows``: the header, then one line per row."""
@@ -303,7 +321,8 @@ class Table:
         return got
 
     def _check_header(self, header: list) -> list[Problem]:
-        missing = [n for n in self.names if n not in header]
+        names = self.names_before_added if self.added and tuple(header) == self.names_before_added else self.names
+        missing = [n for n in names if n not in header]
         unknown = [] if self.extra_columns else [h for h in header if h not in self.by_name]
         dup = [n for n, k in Counter(header).items() if k > 1 and n not in unknown]
         out = []
@@ -313,10 +332,10 @@ class Table:
             out.append(Problem(None, None, f"header has unknown column(s) {_unknown_names(unknown, header, self.names)}"))
         if dup:
             out.append(Problem(None, None, f"header repeats column(s) {', '.join(dup)}"))
-        if not out and self.ordered and tuple(header) != self.names:
-            j = next(j for j, (h, n) in enumerate(zip(header, self.names)) if h != n)
+        if not out and self.ordered and tuple(header) != names:
+            j = next(j for j, (h, n) in enumerate(zip(header, names)) if h != n)
             out.append(Problem(None, None, f"header has column {j + 1} {header[j]!r} where the {self.what} "
-                                           f"has {self.names[j]!r} (the columns are in another order)"))
+                                           f"has {names[j]!r} (the columns are in another order)"))
         return out
 
     def _validate(self, records, got: Read, starts=None) -> None:
@@ -361,6 +380,9 @@ class Table:
             by_row[k] = [Problem(line(k), None, f"{n} fields, expected {h}")]
         typed = []                                        # per column, the values of the valid records
         for c in self.columns:
+            if c.name not in header:                      # an added column (checked by _check_header)
+                typed.append([self.added[c.name]] * len(valid))
+                continue
             cells = records[header.index(c.name)]
             values, bad = _parse_column([cells[k] for k in valid], c)
             for i, msg in bad:

@@ -154,7 +154,7 @@ def _full_row(**kw):
                screen_width_px=1600, screen_height_px=1200, refresh_hz=60.0, gamma=2.2,
                viewing_distance_m=0.9, screen_width_cm=40.6, object_deg=9.0, window_width_px=1600,
                window_height_px=1200, measured_refresh_hz=None, timeout_s=10.0, pause_target_s=2.0,
-               age=None, sex=None, vision=None, response="yes", trial_type="main", full_side="left")
+               age=None, sex=None, vision=None, response="yes", trial_type="main", full_side="left", design="constant")
     row.update(kw)
     if "stimulus_id" not in kw:                  # the schedule shows a main stimulus once
         row["stimulus_id"] = f"s{row['trial']}"
@@ -204,7 +204,7 @@ def test_torn_last_line_goes_to_a_sidecar(tmp_path, tail):
     with open(f.path, "ab") as fh:
         fh.write(b"broken\n" + good.splitlines(keepends=True)[-1])
     repair_torn_tail(f.path)
-    with pytest.raises(DataFileError, match="line 4: 1 fields, expected 40"):
+    with pytest.raises(DataFileError, match=f"line 4: 1 fields, expected {len(NAMES)}"):
         read_rows(f.path)
 
 
@@ -544,3 +544,28 @@ def test_files_written_with_the_old_exp_name_column_are_read_resumed_and_repaire
     rows = read_rows(path)
     assert [r["trial"] for r in rows] == [1, 2] and rows[0]["expName"] == cfg.experiment.name
     assert path.read_bytes().startswith(b"exp_name,")              # the file keeps its own header
+
+
+def test_files_written_before_the_design_column_are_read_and_resumed_in_their_own_layout(study):
+    """``design`` was added as the last column; a file without it is a constant-design session:
+    read (design "constant"), resumed with lines of its own width, torn-repaired by its own header."""
+    from experiment.session_file import HEADER, KNOWN_HEADERS
+    root, cfg_path = study
+    cfg = load_experiment_config(cfg_path)
+    path, _ = answered_session(cfg, "P08", 2)
+    lines = path.read_bytes().splitlines(keepends=True)
+    assert lines[0] == HEADER.encode() and lines[0].endswith(b",design\n")
+    old = b"".join(line[:line.rindex(b",")] + b"\n" for line in lines)
+    assert old.startswith(KNOWN_HEADERS[2])
+    path.write_bytes(old[:-1])                                     # an old file, its last line torn
+    plan = plan_session(cfg, "P08", 1, resume=True, log=lambda m: None)
+    assert [r["trial"] for r in plan.previous] == [1] and plan.previous[0]["design"] == "constant"
+    with SessionFile.open_append(plan.file) as f:
+        f.append(_next_row(cfg, plan, plan.todo[0]))
+        with pytest.raises(DataFileError, match="written before column"):
+            f.append(dict(_next_row(cfg, plan, plan.todo[0]), design="adaptive"))
+    rows = read_rows(path)
+    assert [r["trial"] for r in rows] == [1, 2] and {r["design"] for r in rows} == {"constant"}
+    data = path.read_bytes()
+    assert data.startswith(KNOWN_HEADERS[2]) and b"design" not in data
+    assert len({line.count(b",") for line in data.splitlines()}) == 1     # every line as wide as the header

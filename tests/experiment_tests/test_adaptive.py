@@ -1,0 +1,206 @@
+"""The adaptive design: QUEST+ over an ε grid (experiment.adaptive), its schedule, replay and simulation."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from experiment.adaptive import AdaptiveRun, BatchPosterior, ParamGrid, QuestPlusPosterior, likelihood_yes
+from experiment.config import load_experiment_config
+from experiment.run import SessionError, plan_session, simulate_sessions
+from experiment.schedule import build_adaptive_schedule, condition_of, session_trials
+from experiment.session_file import SessionFile, read_rows, session_files
+from stimuli.manifest import read_manifest
+from fixtures.experiment import make_stimuli, write_config
+
+SMALL = ParamGrid.geometric(1.0, 30.0, 7, [1.5, 3.0], [0.02, 0.1], [0.01, 0.05])
+LEVELS = [2.0, 4.0, 6.0, 9.0, 13.0, 18.0]
+
+
+def test_questplus_own_weibull_is_the_projects_psi():
+    """questplus's linear-scale Weibull, which our ψ (equations 3-4) replaces in its table, is the same function."""
+    q = QuestPlusPosterior(LEVELS, SMALL)
+    assert q.qp.likelihoods.dims == q.questplus_likelihoods.dims
+    np.testing.assert_allclose(q.qp.likelihoods.values, q.questplus_likelihoods.values, rtol=0, atol=1e-14)
+    yes = likelihood_yes(LEVELS, SMALL)
+    assert yes.shape == (len(LEVELS),) + SMALL.shape and np.all((yes > 0) & (yes < 1))
+
+
+def test_vectorised_update_and_choice_equal_questplus():
+    """BatchPosterior (the benchmark's) against questplus: the same posterior, expected entropies and
+    chosen ε at every step, for posteriors that receive different answers (catch trials included)."""
+    rng = np.random.default_rng(3)
+    n = 4
+    batch = BatchPosterior(n, LEVELS, SMALL)
+    ref = [QuestPlusPosterior(LEVELS, SMALL) for _ in range(n)]
+    for step in range(14):
+        eh = batch.expected_entropy()
+        chosen = batch.next_eps()
+        for k in range(n):
+            np.testing.assert_allclose(eh[k], ref[k].expected_entropy(), rtol=1e-10, atol=1e-12)
+            assert chosen[k] == ref[k].next_eps()
+        eps = np.where(np.arange(n) == step % n, 0.0, chosen) if step % 3 == 2 else chosen   # some catch trials
+        yes = rng.random(n) < 0.5
+        batch.update(np.arange(n), eps, yes)
+        for k in range(n):
+            ref[k].update(float(eps[k]), "yes" if yes[k] else "no")
+            np.testing.assert_allclose(batch.P[k], ref[k].posterior().ravel(), rtol=1e-10, atol=1e-15)
+    assert len({tuple(p) for p in np.round(batch.P, 12)}) == n          # the answers did differ
+    # the posterior concentrates: after "no" at every level the mass sits at large alpha
+    b = BatchPosterior(1, LEVELS, SMALL)
+    for e in LEVELS * 3:
+        b.update([0], [e], [False])
+    marg = b.P[0].reshape(SMALL.shape).sum(axis=(1, 2, 3))
+    assert np.argmax(marg) == len(SMALL.alpha) - 1
+
+
+def _rows(tmp_path, materials=("alu", "wool"), eps=(2.0, 4.0, 6.0, 9.0)):
+    return read_manifest(make_stimuli(tmp_path, materials=materials, eps=eps))
+
+
+def test_adaptive_schedule_shares_the_budget_and_is_seeded(tmp_path):
+    rows = _rows(tmp_path, materials=("alu", "wool", "corduroy"))
+    trials = build_adaptive_schedule(rows, "P01", 2, 11, trials_per_observer=8, catch_per_condition=2,
+                                     practice_trials=1)
+    main = [t for t in trials if t.trial_type == "main"]
+    per = {}
+    for t in main:
+        assert t.open and np.isnan(t.eps) and t.stimulus_id == ""
+        per[condition_of(t.row)] = per.get(condition_of(t.row), 0) + 1
+    assert sorted(per.values()) == [2, 3, 3] and sum(per.values()) == 8      # 8 over 3 conditions
+    catch = [t for t in trials if t.trial_type == "catch"]
+    assert len(catch) == 6 and all(t.eps == 0 and t.left_png == t.right_png for t in catch)
+    assert [t.trial_type for t in session_trials(trials, 1)][0] == "practice"
+    for s in (1, 2):                                 # sides balanced within each session
+        sides = [t.full_side for t in session_trials(trials, s) if t.trial_type == "main"]
+        assert abs(sides.count("left") - sides.count("right")) <= 1
+    again = build_adaptive_schedule(list(reversed(rows)), "P01", 2, 11, 8, 2, 1)
+    assert [(t.key, condition_of(t.row)) for t in again] == [(t.key, condition_of(t.row)) for t in trials]
+    other = build_adaptive_schedule(rows, "P01", 2, 12, 8, 2, 1)
+    assert [t.key for t in other] != [t.key for t in trials]
+
+
+def _answer(t, alpha=5.0):
+    """A deterministic observer: yes from ε >= alpha on."""
+    return "yes" if t.eps >= alpha else "no"
+
+
+def test_replay_rebuilds_the_exact_posteriors_and_refuses_another_history(tmp_path):
+    rows = _rows(tmp_path)
+    trials = build_adaptive_schedule(rows, "P01", 1, 5, trials_per_observer=10, catch_per_condition=1)
+    live = AdaptiveRun(rows, SMALL)
+    answered = []
+    for t in trials:
+        t = live.choose(t)
+        r = dict(session=t.session, trial=t.trial, trial_type=t.trial_type, full_side=t.full_side,
+                 stimulus_id=t.stimulus_id, eps=t.eps, response=_answer(t))
+        live.observe(t, r["response"])
+        answered.append(r)
+    assert len({r["eps"] for r in answered if r["trial_type"] == "main"}) > 1          # it adapted
+    again = AdaptiveRun(rows, SMALL)
+    assert again.replay(trials, answered[:7]) == []
+    rest = AdaptiveRun(rows, SMALL)
+    assert rest.replay(trials, answered) == []
+    for cond, post in live.posteriors.items():
+        np.testing.assert_array_equal(rest.posteriors[cond].posterior(), post.posterior())
+    # the continuation after a replay of the first 7 answers is the live run's
+    for t, r in zip(trials[7:], answered[7:]):
+        t = again.choose(t)
+        assert t.stimulus_id == r["stimulus_id"]
+        again.observe(t, r["response"])
+    # a row whose eps QUEST+ would not have chosen is refused, naming the trial
+    k = next(i for i, r in enumerate(answered) if r["trial_type"] == "main")
+    cond_rows = [m for m in rows if m["stimulus_id"] != answered[k]["stimulus_id"] and m["material"] ==
+                 next(t for t in trials if t.trial == answered[k]["trial"]).row["material"]]
+    bad = [dict(r) for r in answered]
+    bad[k].update(stimulus_id=cond_rows[0]["stimulus_id"], eps=cond_rows[0]["eps"])
+    problems = AdaptiveRun(rows, SMALL).replay(trials, bad)
+    assert len(problems) == 1 and f"trial {answered[k]['trial']}:" in problems[0] and "QUEST+ chooses" in problems[0]
+
+
+@pytest.fixture
+def adaptive_study(tmp_path):
+    make_stimuli(tmp_path, materials=("alu", "wool"), eps=(2.0, 4.0, 6.0, 9.0, 13.0))
+    cfg = write_config(tmp_path, experiment={"sessions": 2, "design": "adaptive", "trials_per_observer": 12,
+                                             "catch_per_condition": 1},
+                       adaptive={"alpha_n": 8, "beta": [2.0, 4.0], "gamma": [0.02, 0.1], "lam": [0.02]},
+                       simulate={"alpha": 6.0, "alpha_spread": 0.0})
+    return tmp_path, cfg
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if k not in ("date", "python_version", "app_version")} for r in rows]
+
+
+def test_simulated_adaptive_sessions_are_deterministic_and_analysed(adaptive_study):
+    root, cfg_path = adaptive_study
+    cfg = load_experiment_config(cfg_path)
+    a = simulate_sessions(cfg, 2, "weibull", 7, root / "a", "sim")
+    b = simulate_sessions(cfg, 2, "weibull", 7, root / "b", "sim")
+    assert len(a) == 4
+    ra, rb = [_strip(read_rows(p)) for p in a], [_strip(read_rows(p)) for p in b]
+    assert ra == rb                                       # the same seed: the same run
+    rows = [r for f in ra for r in f]
+    assert {r["design"] for r in rows} == {"adaptive"}
+    main = [r for r in rows if r["trial_type"] == "main"]
+    assert len(main) == 2 * 12 and sum(r["trial_type"] == "catch" for r in rows) == 2 * 2
+    # repeated main stimuli are allowed in an adaptive file, and analyze reads the sessions
+    from analysis.data import load
+    data = load(a)
+    assert len(data.trials) == len(rows) and set(data.trials.eps[data.trials.trial_type == "main"]) <= {
+        2.0, 4.0, 6.0, 9.0, 13.0}
+
+
+def test_resume_replays_the_rows_and_continues_as_the_uninterrupted_run(adaptive_study):
+    """A killed adaptive session: --resume rebuilds the posteriors from its rows (and session 2 from
+    session 1's), and the trials shown next are those an uninterrupted run with the same answers shows."""
+    from datetime import datetime
+    from experiment.adaptive import ParamGrid
+    from experiment.run import _constant_fields, _trial_fields
+    from experiment.schedule import schedule_for
+    root, cfg_path = adaptive_study
+    cfg = load_experiment_config(cfg_path)
+    rows = read_manifest(root / "manifest.csv")
+    plan = plan_session(cfg, "P01", 1, resume=False)
+    assert plan.adaptive is not None and all(t.open for t in plan.todo if t.trial_type == "main")
+    uninterrupted = AdaptiveRun(rows, ParamGrid.from_config(cfg.adaptive))
+    full = []
+    for t in schedule_for(rows, "P01", plan.seed, cfg.experiment):   # sessions 1 and 2, in order
+        t = uninterrupted.choose(t)
+        full.append((t.session, t.trial, t.stimulus_id))
+        uninterrupted.observe(t, _answer(t))
+    const = _constant_fields(cfg, plan, "2026-05-01T10:00:00.000+00:00", "human")
+
+    def answer(plan, f, k0, n=None):
+        for k, t in enumerate(plan.todo[:n]):
+            t = plan.adaptive.choose(t)
+            assert (t.session, t.trial, t.stimulus_id) == full[k0 + k]
+            f.append(dict(const, **_trial_fields(t), response=_answer(t), rt=0.5, timed_out=0, onset=1.0 + k0 + k,
+                          pause_s=2.0))
+            plan.adaptive.observe(t, _answer(t))
+
+    with SessionFile.create(cfg.results_path, "P01", "test", datetime(2026, 5, 1)) as f:
+        answer(plan, f, 0, 4)                                          # then a kill
+    with pytest.raises(SessionError, match="session 1 has 4 of its"):
+        plan_session(cfg, "P01", 2, resume=False)                      # the sessions run in order
+    resumed = plan_session(cfg, "P01", 1, resume=True, log=lambda m: None)
+    assert [r["trial"] for r in resumed.previous] == [1, 2, 3, 4]
+    with SessionFile.open_append(resumed.file) as f:
+        answer(resumed, f, 4)
+    n1 = len(resumed.trials)
+    s2 = plan_session(cfg, "P01", 2, resume=False)                     # continues session 1's posteriors
+    for k, t in enumerate(s2.todo):
+        t = s2.adaptive.choose(t)
+        assert (t.session, t.trial, t.stimulus_id) == full[n1 + k]
+        s2.adaptive.observe(t, _answer(t))
+    # a row that QUEST+ would not have chosen: the resume is refused, naming the trial
+    got = read_rows(resumed.file)
+    k = next(i for i, r in enumerate(got) if r["trial_type"] == "main")
+    row = got[k]
+    other = next(m for m in rows if m["material"] == row["material"] and m["stimulus_id"] != row["stimulus_id"])
+    lines = resumed.file.read_text().splitlines(keepends=True)
+    lines[k + 1] = lines[k + 1].replace(row["stimulus_id"], other["stimulus_id"]).replace(
+        f",{row['eps']!r},", f",{other['eps']!r},")
+    resumed.file.write_text("".join(lines))
+    with pytest.raises(SessionError, match=f"trial {row['trial']}: .* QUEST\\+ chooses"):
+        plan_session(cfg, "P01", 1, resume=True, log=lambda m: None)
+    assert session_files(cfg.results_path, "P01", "test") == [resumed.file]
