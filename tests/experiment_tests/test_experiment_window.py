@@ -561,3 +561,67 @@ def test_seam_strip_wider_than_the_background_refuses_to_start(tmp_path, env):
     rc, out, err = finish(proc)
     assert rc == 2 and "Traceback" not in err
     assert "seam strip (display.seam_strip_px = 24) reaches 12 px" in err and "within 10 px" in err
+
+
+def _answer_measured(screen, obs, keys):
+    """Answer ``keys`` in turn; returns per trial the (lo, hi) of its onset and offset on screen."""
+    out = []
+    for key in keys:
+        obs.wait_pair()
+        on = screen.last
+        time.sleep(0.15)
+        screen.press(key)
+        obs.wait_gone()
+        out.append((on, screen.last))
+    return out
+
+
+def test_adaptive_session_in_the_window_pause_holds_with_the_update_inside_and_resume_replays(tmp_path, screen,
+                                                                                               env):
+    """design = "adaptive": QUEST+ updates and chooses the next eps in the 2 s pause (the paper's grid of
+    psi parameters, the default [adaptive]); the pauses measured on the screen stay within -1 frame /
+    +0.3 s; after a kill, --resume replays the rows into the same posteriors and goes on."""
+    from experiment.adaptive import AdaptiveRun, ParamGrid
+    from experiment.config import load_experiment_config
+    from experiment.schedule import schedule_for
+    from stimuli.manifest import read_manifest
+    make_stimuli(tmp_path, materials=("alu", "wool"), eps=(2.0, 4.0, 6.0, 9.0, 13.0))
+    cfg_path = write_config(tmp_path, experiment={"design": "adaptive", "trials_per_observer": 6,
+                                                  "catch_per_condition": 1},
+                            timing={"timeout_s": 8.0, "pause_s": 2.0})
+    proc = runner(cfg_path, "--participant", "P09", "--session", "1", "--no-gui", env=env)
+    obs = Observer(screen, proc)
+    try:
+        obs.start()
+        first = _answer_measured(screen, obs, ("y", "n", "y", "n"))
+        obs.wait_pair()                          # trial 5 on screen
+    finally:
+        proc.kill()
+        proc.communicate()
+    path = session_files(tmp_path / "results", "P09", "test")[0]
+    assert [r["trial"] for r in read_rows(path)] == [1, 2, 3, 4]
+    proc = runner(cfg_path, "--participant", "P09", "--session", "1", "--no-gui", "--resume", env=env)
+    obs = Observer(screen, proc)
+    try:
+        obs.start()
+        second = _answer_measured(screen, obs, ("n", "y", "y", "n"))
+    finally:
+        rc, out, err = finish(proc)
+    assert rc == 0, err
+    rows = read_rows(path)
+    assert [r["trial"] for r in rows] == list(range(1, 9)) and {r["design"] for r in rows} == {"adaptive"}
+    assert [r["response"] for r in rows] == ["yes", "no", "yes", "no", "no", "yes", "yes", "no"]
+    # the pauses between answered trials of one run, on the screen and as recorded
+    for run in (first, second):
+        for (_, off), (on, _) in zip(run, run[1:]):
+            lo, hi = on[0] - off[1], on[1] - off[0]
+            assert hi - lo < 0.1, "the screen polling was too slow to measure"
+            assert hi >= 2.0 - EARLY and lo <= 2.0 + LATE, (lo, hi)
+    for r in rows[1:]:
+        assert 2.0 - EARLY <= r["pause_s"] <= 2.0 + LATE
+    # the eps shown are QUEST+'s choices from the answers before them, across the kill
+    cfg = load_experiment_config(cfg_path)
+    mrows = read_manifest(tmp_path / "manifest.csv")
+    schedule = schedule_for(mrows, "P09", rows[0]["schedule_seed"], cfg.experiment)
+    assert AdaptiveRun(mrows, ParamGrid.from_config(cfg.adaptive)).replay(schedule, rows) == []
+    assert sum(r["trial_type"] == "catch" for r in rows) == 2
