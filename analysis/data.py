@@ -99,6 +99,7 @@ class Trials:
     rt: np.ndarray           # s, NaN when timed out
     timed_out: np.ndarray    # bool
     file: np.ndarray         # index into Dataset.files
+    design: np.ndarray       # constant | adaptive: the design of the trial's session
 
     def __len__(self):
         return len(self.eps)
@@ -274,7 +275,7 @@ def load(paths: Sequence, manifest=None, skip_bad: bool = False, timeouts: str =
 
 def _merge(good, bad, empty, mpath, mrows, timeouts) -> Dataset:
     cols = {k: [] for k in ("participant", "session", "trial", "trial_type", "stimulus_id", "pair_kind", "material",
-                            "object", "illumination", "eps", "yes", "rt", "timed_out", "file")}
+                            "object", "illumination", "eps", "yes", "rt", "timed_out", "file", "design")}
     participants = {}
     for fi, (rep, rows) in enumerate(good):
         s = rep.session
@@ -290,6 +291,7 @@ def _merge(good, bad, empty, mpath, mrows, timeouts) -> Dataset:
             cols["yes"].append(float("nan") if (to and timeouts == "missing") else float(row["response"] == "yes"))
             cols["rt"].append(float("nan") if row["rt"] is None or to else row["rt"])
             cols["file"].append(fi)
+            cols["design"].append(row["design"])
     arr = {}
     for k, v in cols.items():
         if k in ("eps", "yes", "rt"):

@@ -325,7 +325,16 @@ def _report(res: Result, cfg, figs, main_recs) -> str:
                f"{'no' if cfg.timeouts == 'no' else 'missing'}."),
         H.table([{"file": str(r.path), "problems": r.message()} for r in ds.skipped]) if ds.skipped else
         H.para("No file was skipped."),
+        H.para("Sessions and their design (constant: every stimulus once, the paper's; adaptive: QUEST+ chose "
+               "each main trial's ε from the observer's answers so far, see the README, 'Adaptive design'):"),
+        H.table(T.session_rows(ds.files), ["participant", "session", "design", "trials", "file"]),
         H.pre("\n".join(res.notes))]))
+    seqs = T.eps_sequence_rows(t)
+    if seqs:
+        S.append(("Adaptive sessions: the ε chosen per condition", [
+            H.para("Per condition and observer, the ε of the main trials in the order shown (over sessions); "
+                   "the fits above pool them like any other trials."),
+            H.table(seqs, ["material", "object", "illumination", "participant", "n", "levels", "eps_sequence"])]))
     t3 = T.table3_rows(main_recs, cfg.scaling_object)
     cols = ["material"] + [c for c in (t3[0] if t3 else {}) if c != "material" and not c.endswith((" status",
                                                                                                    " too_thin"))]

@@ -8,7 +8,11 @@
   and the best, flags, ``too_thin``, or the reason there is no fit;
 * :func:`table3_rows` — ε̂ at 0.25 as the paper's Table 3: materials as rows,
   scenes as columns (scaling object first) and AVG (the pooled fit), each
-  cell with its status and ``too_thin`` beside it.
+  cell with its status and ``too_thin`` beside it;
+* :func:`session_rows` — one row per session file: participant, session, its
+  design (constant or adaptive) and its trials;
+* :func:`eps_sequence_rows` — per condition and participant, the ε of the main
+  trials in the order they were shown (what QUEST+ chose in an adaptive session).
 
 ``too_thin`` (:func:`analysis.fit.thin_data`) is its own column, 1 or 0,
 so that a thin fit is seen without parsing the flags: it is reported all the
@@ -128,3 +132,30 @@ def table3_rows(records, scaling_object="sphere") -> list[dict]:
 
 
 __all__ = ["to_csv", "write_csv", "threshold_rows", "fit_rows", "table3_rows", "scene_order", "ALL"]
+
+
+def session_rows(files) -> list[dict]:
+    """One row per session file analysed (:class:`analysis.data.FileReport`): who, which
+    session, its design and how many trials."""
+    return [{"participant": r.session["participant"], "session": r.session["session"],
+             "design": r.session["design"], "trials": r.n_rows, "file": r.path.name}
+            for r in sorted(files, key=lambda r: (r.session["participant"], r.session["session"]))]
+
+
+def eps_sequence_rows(trials, adaptive_only: bool = True) -> list[dict]:
+    """Per condition (material, object, illumination) and participant, the ε of the main trials in
+    the order shown (session, then trial): ``eps_sequence`` as text, ``n`` and the distinct levels.
+    ``trials`` is :class:`analysis.data.Trials`; with ``adaptive_only`` only adaptive sessions count."""
+    keep = trials.trial_type == "main"
+    if adaptive_only:
+        keep &= trials.design == "adaptive"
+    t = trials.select(keep)
+    order = sorted(range(len(t)), key=lambda i: (t.material[i], t.object[i], t.illumination[i], t.participant[i],
+                                                 t.session[i], t.trial[i]))
+    rows: dict[tuple, list] = {}
+    for i in order:
+        rows.setdefault((t.material[i], t.object[i], t.illumination[i], t.participant[i]), []).append(float(t.eps[i]))
+    return [{"material": m, "object": o, "illumination": il, "participant": p, "n": len(e),
+             "levels": len(set(e)), "eps_sequence": " ".join(f"{v:g}" for v in e)}
+            for (m, o, il, p), e in rows.items()]
+

@@ -204,3 +204,28 @@ def test_resume_replays_the_rows_and_continues_as_the_uninterrupted_run(adaptive
     with pytest.raises(SessionError, match=f"trial {row['trial']}: .* QUEST\\+ chooses"):
         plan_session(cfg, "P01", 1, resume=True, log=lambda m: None)
     assert session_files(cfg.results_path, "P01", "test") == [resumed.file]
+
+
+def test_analyze_reports_the_design_of_each_session_and_the_eps_chosen(adaptive_study):
+    """The analysis fits adaptive sessions like constant ones; the report names each session's design
+    and lists, per condition and observer, the eps sequence QUEST+ chose."""
+    from analysis.config import AnalysisConfig
+    from analysis.pipeline import analyze
+    from analysis.tables import eps_sequence_rows
+    root, cfg_path = adaptive_study
+    cfg = load_experiment_config(cfg_path)
+    paths = simulate_sessions(cfg, 3, "weibull", 2, root / "sim", "sim")
+    res = analyze(paths, root / "report", AnalysisConfig(n_boot=20, workers=1), figures=False)
+    html = res.report.read_text()
+    assert "Sessions and their design" in html and html.count(">adaptive<") == 6
+    seqs = eps_sequence_rows(res.dataset.trials)
+    assert len(seqs) == 3 * 2 and sum(r["n"] for r in seqs) == 3 * 12
+    shown = [r for f in paths for r in read_rows(f) if r["trial_type"] == "main"]
+    first = sorted((r for r in shown if r["participant"] == "sim01" and r["material"] == "alu"),
+                   key=lambda r: (r["session"], r["trial"]))
+    row = next(r for r in seqs if r["participant"] == "sim01" and r["material"] == "alu")
+    assert row["eps_sequence"] == " ".join(f"{r['eps']:g}" for r in first)
+    assert row["eps_sequence"] in html
+    fitted = [r for r in res.records if r.group.level == "condition" and r.ok]
+    assert {(r.group.material, r.group.object, r.group.illumination) for r in fitted} == {
+        (r["material"], r["object"], r["illumination"]) for r in shown}
