@@ -22,7 +22,8 @@ offered here (:data:`FAMILIES`) in the same γ + (1 − γ − λ)F form:
 
 This module is the one ψ of the project: the simulated observers
 (:mod:`experiment.observers.weibull`, :mod:`experiment.observers.image`,
-:mod:`experiment.observers.calibration_model`) answer through it, and the fitter
+:mod:`experiment.observers.calibration_model`) answer through it, the adaptive
+design's QUEST+ posteriors (:mod:`experiment.adaptive`) place trials with it, and the fitter
 (:mod:`analysis.fit`) fits it and reads its thresholds back through
 :func:`threshold`.  It sits in ``experiment`` because that is the lowest layer
 that needs it (docs/architecture.md, Layers).
