@@ -19,6 +19,7 @@ from stimuli.configfile import ConfigError
 from experiment.config import DEFAULT_EXPERIMENT_CONFIG, load_experiment_config
 from experiment.run import (SessionError, check_demographics, check_images, check_stimuli, plan_session,
                             run_session, simulate_sessions)
+from experiment.schedule import schedule_for
 from experiment.simulate import MODELS
 
 
@@ -136,8 +137,11 @@ def _check(args) -> int:
               f"{len(plan.todo)} not yet answered; its images are fine")
         return 0
     manifest, rows, trials = check_stimuli(cfg)
+    e = cfg.experiment
+    if e.design == "adaptive":                   # the schedule's length, not the stimuli's
+        trials = schedule_for(rows, "check", 0, e)
     print(f"experiment: {manifest}: {len(rows)} stimuli, every image present at its size; "
-          f"{cfg.experiment.sessions} session(s) of about {len(trials) // cfg.experiment.sessions} trials")
+          f"{e.design} design, {e.sessions} session(s) of about {len(trials) // e.sessions} trials")
     return 0
 
 

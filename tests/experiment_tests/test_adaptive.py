@@ -229,3 +229,14 @@ def test_analyze_reports_the_design_of_each_session_and_the_eps_chosen(adaptive_
     fitted = [r for r in res.records if r.group.level == "condition" and r.ok]
     assert {(r.group.material, r.group.object, r.group.illumination) for r in fitted} == {
         (r["material"], r["object"], r["illumination"]) for r in shown}
+
+
+def test_the_commands_check_and_simulate_an_adaptive_study(adaptive_study, capsys):
+    from experiment import cli
+    root, cfg_path = adaptive_study
+    assert cli.main(["check", "--config", str(cfg_path)]) == 0
+    assert "adaptive design, 2 session(s) of about 7 trials" in capsys.readouterr().out   # (12 + 2 catch) / 2
+    assert cli.main(["check", "--config", str(cfg_path), "--participant", "P01", "--session", "1"]) == 0
+    assert cli.main(["simulate", "--config", str(cfg_path), "--participants", "2", "--out", str(root / "s")]) == 0
+    files = sorted((root / "s").glob("sim*.csv"))
+    assert len(files) == 4 and all(r["design"] == "adaptive" for f in files for r in read_rows(f))
