@@ -32,8 +32,8 @@ Printed per population and design: trials per observer (over the 40 conditions,
 catch trials included), fits, bias and RMSE of ε̂25 against the truth, the median
 width of the 95 % interval and its coverage with the Monte Carlo SE √(p(1−p)/n),
 the RMSE relative to the constant design's (the baseline, same studies, same
-observers), and the time and traced peak memory of simulating and fitting, also as
-ratios to the baseline's.  The last lines say, per population, the fewest adaptive
+observers), the time of simulating and fitting and the traced peak memory of the
+simulation (the posteriors), also as ratios to the baseline's.  The last lines say, per population, the fewest adaptive
 trials whose RMSE is at most the constant design's.
 
     .venv/bin/python bench/design.py [--studies 500] [--boot 1000] [--workers 2] [--quick] [--seed 0]
@@ -209,10 +209,11 @@ def run(args):
                     for T in args.trials]
         for design, T, simulate in designs:
             (K, N), t_sim, peak = measure(simulate)
-            fits, t_fit, peak_fit = measure(fit_all, x, K, N, args.boot, args.seed, args.workers)
+            t0 = time.perf_counter()                 # (tracemalloc would slow the fitter's Python severalfold)
+            fits = fit_all(x, K, N, args.boot, args.seed, args.workers)
             r = summarise(fits, truths)
             r.update(population=name, design=design, trials=T + CONDITIONS * catch, main=T,
-                     seconds=t_sim + t_fit, sim_s=t_sim, peak=max(peak, peak_fit))
+                     seconds=t_sim + time.perf_counter() - t0, sim_s=t_sim, peak=peak)
             rows.append(r)
     return rows, {"levels": levels, "paper": paper, "grid": grid, "catch": catch, "observers": sim.participants,
                   "beta": sim.beta, "gamma": sim.gamma, "lam": sim.lam, "spread": sim.alpha_spread}
@@ -249,7 +250,7 @@ def main(argv=None):
           f"observers beta {info['beta']:g}, gamma {info['gamma']:g}, lambda {info['lam']:g}, alpha spread "
           f"{info['spread']:g}")
     print(f"{'population':22s} {'design':9s} {'trials':>6s} {'fits':>5s} {'bias':>7s} {'RMSE':>6s} {'RMSE/c':>6s} "
-          f"{'w95':>6s} {'cov95':>6s} {'±MC':>5s} {'s':>7s} {'s/c':>5s} {'peak MB':>8s} {'mem/c':>6s}")
+          f"{'w95':>6s} {'cov95':>6s} {'±MC':>5s} {'s':>7s} {'s/c':>5s} {'sim s':>6s} {'sim MB':>7s} {'mem/c':>6s}")
     verdicts = []
     for name in dict.fromkeys(r["population"] for r in rows):
         group = [r for r in rows if r["population"] == name]
@@ -257,7 +258,7 @@ def main(argv=None):
         for r in group:
             print(f"{name:22s} {r['design']:9s} {r['trials']:6d} {r['fits']:5d} {r['bias']:+7.3f} {r['rmse']:6.3f} "
                   f"{r['rmse'] / base['rmse']:6.2f} {r['w95']:6.2f} {r['cov95']:6.3f} {r['mc95']:5.3f} "
-                  f"{r['seconds']:7.1f} {r['seconds'] / base['seconds']:5.2f} {r['peak'] / 2**20:8.1f} "
+                  f"{r['seconds']:7.1f} {r['seconds'] / base['seconds']:5.2f} {r['sim_s']:6.2f} {r['peak'] / 2**20:7.1f} "
                   f"{r['peak'] / base['peak']:6.2f}" + (f"  ({r['no_fit']} without a fit)" if r["no_fit"] else ""))
         ok = [r for r in group[1:] if r["rmse"] <= base["rmse"]]
         best = min(ok, key=lambda r: r["main"]) if ok else None

@@ -249,6 +249,13 @@ class AdaptiveRun:
             self.posteriors[cond] = self._make(sorted(self.by_condition[cond]), self.grid)
         return self.posteriors[cond]
 
+    def prepare(self, trials) -> None:
+        """Make the posteriors of the open ``trials``' conditions now (questplus and xarray load,
+        tens of ms a posterior), so that no pause of the session waits for them."""
+        for t in trials:
+            if t.open:
+                self.posterior_of(condition_of(t.row))
+
     def choose(self, t: Trial) -> Trial:
         """``t`` with its stimulus: for an open trial the manifest row of its condition at the ε
         QUEST+ chooses now; any other trial as it is."""

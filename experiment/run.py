@@ -462,6 +462,8 @@ def _run_locked(cfg: ExperimentConfig, plan: Plan, log, demographics, screenshot
                            f"one session only when these agree: run with the configuration, stimuli and "
                            f"software the session started with")
     progress = _Progress(cfg, plan, log, len(plan.trials) - len(plan.todo))
+    if plan.adaptive is not None:
+        plan.adaptive.prepare(plan.todo)         # before the window: the first pause must not wait for it
     with _sigterm_raises():
         try:
             win = open_window(cfg, screenshot_dir)   # before any file: a failure leaves nothing behind

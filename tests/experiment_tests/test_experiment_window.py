@@ -617,7 +617,7 @@ def test_adaptive_session_in_the_window_pause_holds_with_the_update_inside_and_r
             lo, hi = on[0] - off[1], on[1] - off[0]
             assert hi - lo < 0.1, "the screen polling was too slow to measure"
             assert hi >= 2.0 - EARLY and lo <= 2.0 + LATE, (lo, hi)
-    for r in rows[1:]:
+    for r in rows:              # the first of a run too: the posteriors are made before the window opens
         assert 2.0 - EARLY <= r["pause_s"] <= 2.0 + LATE
     # the eps shown are QUEST+'s choices from the answers before them, across the kill
     cfg = load_experiment_config(cfg_path)
