@@ -11,7 +11,7 @@ unchanged:
 * the adaptive design: ``T / 40`` trials per observer and condition (``T`` = 60,
   120, 240; a remainder is one more trial for that share of the conditions, here a
   coin per observer), each ε chosen by QUEST+ over the adaptive grid
-  (config/adaptive.toml, 1 … 20) from that observer's answers so far, with the
+  (config/adaptive.toml, 14 levels from 1 to 22) from that observer's answers so far, with the
   posterior grid of ``[adaptive]`` in config/experiment.toml
   (:class:`experiment.adaptive.BatchPosterior`, which a test holds equal to PyPI
   ``questplus``);
@@ -30,7 +30,8 @@ unchanged:
 
 Printed per population and design: trials per observer (over the 40 conditions,
 catch trials included), fits, bias and RMSE of ε̂25 against the truth, the median
-width of the 95 % interval and its coverage with the Monte Carlo SE √(p(1−p)/n),
+absolute error (``med|e|``: RMSE is ruled by the few fits extrapolated far beyond the
+tested range), the median width of the 95 % interval and its coverage with the Monte Carlo SE √(p(1−p)/n),
 the RMSE relative to the constant design's (the baseline, same studies, same
 observers), the time of simulating and fitting and the traced peak memory of the
 simulation (the posteriors), also as ratios to the baseline's.  The last lines say, per population, the fewest adaptive
@@ -173,7 +174,7 @@ def summarise(fits, truths):
     err = est - tr
     cov, mc = coverage(lo, hi, tr)
     return {"fits": len(got), "no_fit": len(fits) - len(got), "bias": float(np.mean(err)),
-            "rmse": float(np.sqrt(np.mean(err ** 2))), "w95": float(np.median(hi - lo)), "cov95": cov, "mc95": mc}
+            "rmse": float(np.sqrt(np.mean(err ** 2))), "mae50": float(np.median(np.abs(err))), "w95": float(np.median(hi - lo)), "cov95": cov, "mc95": mc}
 
 
 def run(args):
@@ -250,14 +251,14 @@ def main(argv=None):
           f"observers beta {info['beta']:g}, gamma {info['gamma']:g}, lambda {info['lam']:g}, alpha spread "
           f"{info['spread']:g}")
     print(f"{'population':22s} {'design':9s} {'trials':>6s} {'fits':>5s} {'bias':>7s} {'RMSE':>6s} {'RMSE/c':>6s} "
-          f"{'w95':>6s} {'cov95':>6s} {'±MC':>5s} {'s':>7s} {'s/c':>5s} {'sim s':>6s} {'sim MB':>7s} {'mem/c':>6s}")
+          f"{'med|e|':>6s} {'w95':>6s} {'cov95':>6s} {'±MC':>5s} {'s':>7s} {'s/c':>5s} {'sim s':>6s} {'sim MB':>7s} {'mem/c':>6s}")
     verdicts = []
     for name in dict.fromkeys(r["population"] for r in rows):
         group = [r for r in rows if r["population"] == name]
         base = group[0]
         for r in group:
             print(f"{name:22s} {r['design']:9s} {r['trials']:6d} {r['fits']:5d} {r['bias']:+7.3f} {r['rmse']:6.3f} "
-                  f"{r['rmse'] / base['rmse']:6.2f} {r['w95']:6.2f} {r['cov95']:6.3f} {r['mc95']:5.3f} "
+                  f"{r['rmse'] / base['rmse']:6.2f} {r['mae50']:6.3f} {r['w95']:6.2f} {r['cov95']:6.3f} {r['mc95']:5.3f} "
                   f"{r['seconds']:7.1f} {r['seconds'] / base['seconds']:5.2f} {r['sim_s']:6.2f} {r['peak'] / 2**20:7.1f} "
                   f"{r['peak'] / base['peak']:6.2f}" + (f"  ({r['no_fit']} without a fit)" if r["no_fit"] else ""))
         ok = [r for r in group[1:] if r["rmse"] <= base["rmse"]]
