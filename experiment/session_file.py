@@ -36,7 +36,13 @@ runner's ``--resume`` and for the analysis alike, every problem collected:
 * no trial twice: not the same trial number, not the same main or practice
   stimulus twice (the schedule shows a main stimulus once per participant and a
   practice stimulus once per session), not the same catch stimulus at the same
-  onset (catch trials may repeat a stimulus; one onset flip is one presentation).
+  onset (catch trials may repeat a stimulus; one onset flip is one presentation),
+  nor in an adaptive session (``design``) the same main stimulus at the same onset
+  (QUEST+ may show an ε again).
+
+The ``design`` column (constant | adaptive) was added last (:data:`ADDED`): a file
+written before it is a constant-design session, read as one and appended to in its
+own layout (:class:`SessionFile` sees which).
 
 A file that holds no trial (the header alone, or less: a run stopped before its
 first answer) is not bad: :attr:`SessionRead.empty`, which the runner ignores and

@@ -201,3 +201,24 @@ def test_parse_value_is_pythons_own_conversion():
         parse_value("2", Column("t", int, "", allowed=(0, 1)))
     with pytest.raises(ValueError, match="expected one of a, b, c, got 'd'"):
         parse_value("d", Column("k", str, "", allowed=("a", "b", "c")))
+
+
+def test_added_columns_read_files_written_before_them(tmp_path):
+    """``added``: the last columns may be missing (all of them) from a file written before them;
+    their cells then hold the declared value, and such a file is appended to in its own layout."""
+    cols = (Column("a", int, "a"), Column("b", str, "b"), Column("kind", str, "kind", allowed=("x", "y")))
+    t = Table(cols, TableError, "test file", added={"kind": "x"})
+    assert t.old_headers == ("a,b\n",) and t.names_before_added == ("a", "b")
+    old = tmp_path / "old.csv"
+    old.write_text("a,b\n1,p\n" + t.line_before_added({"a": 2, "b": "q"}))
+    assert t.read(old) == [{"a": 1, "b": "p", "kind": "x"}, {"a": 2, "b": "q", "kind": "x"}]
+    new = tmp_path / "new.csv"
+    new.write_text(t.text([{"a": 1, "b": "p", "kind": "y"}]))
+    assert t.read(new) == [{"a": 1, "b": "p", "kind": "y"}]
+    for header in ("a,kind\n", "b,a\n"):                    # another column missing, or another order
+        bad = tmp_path / "bad.csv"
+        bad.write_text(header + "1,x\n")
+        with pytest.raises(TableError):
+            t.read(bad)
+    with pytest.raises(ValueError, match="last columns"):
+        Table(cols, TableError, added={"a": 0})
