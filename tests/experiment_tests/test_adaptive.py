@@ -240,3 +240,31 @@ def test_the_commands_check_and_simulate_an_adaptive_study(adaptive_study, capsy
     assert cli.main(["simulate", "--config", str(cfg_path), "--participants", "2", "--out", str(root / "s")]) == 0
     files = sorted((root / "s").glob("sim*.csv"))
     assert len(files) == 4 and all(r["design"] == "adaptive" for f in files for r in read_rows(f))
+
+
+def test_image_observers_answer_adaptive_sessions(tmp_path):
+    """``--model image`` in the adaptive design: the observers look at the pair QUEST+ chose."""
+    from pathlib import Path
+    from experiment import cli
+    from fixtures.pairs import write_synthetic_manifest
+    manifest = write_synthetic_manifest(tmp_path / "stim", size=40, materials=["cloth"], objects=["sphere"],
+                                        eps=(2.0, 4.0, 8.0, 16.0), catch=False)
+    obs = tmp_path / "config" / "observer.toml"
+    obs.parent.mkdir(parents=True, exist_ok=True)
+    text = (Path(__file__).resolve().parents[2] / "config" / "observer.toml").read_text()
+    obs.write_text(text.replace('cache_dir = "cache/difference"', f'cache_dir = "{tmp_path / "diffcache"}"'))
+    cfg = write_config(tmp_path, manifest=str(manifest), experiment={"design": "adaptive", "trials_per_observer": 4},
+                       adaptive={"alpha_n": 8, "beta": [2.0], "gamma": [0.05], "lam": [0.02]},
+                       simulate={"observer_config": str(obs)})
+    assert cli.main(["simulate", "--config", str(cfg), "--model", "image", "--participants", "3"]) == 0
+    rows = [r for f in sorted((tmp_path / "results" / "simulated").glob("*.csv")) for r in read_rows(f)]
+    assert len(rows) == 3 * 4 and {r["observer"] for r in rows} == {"simulated:image"}
+    assert {r["design"] for r in rows} == {"adaptive"} and {r["eps"] for r in rows} <= {2.0, 4.0, 8.0, 16.0}
+    # the files replay: every eps is QUEST+'s choice from the image observer's answers before it
+    mrows = read_manifest(manifest)
+    from experiment.schedule import schedule_for
+    ecfg = load_experiment_config(cfg)
+    for pid in {r["participant"] for r in rows}:
+        mine = sorted((r for r in rows if r["participant"] == pid), key=lambda r: r["trial"])
+        sched = schedule_for(mrows, pid, mine[0]["schedule_seed"], ecfg.experiment)
+        assert AdaptiveRun(mrows, ParamGrid.from_config(ecfg.adaptive)).replay(sched, mine) == []
