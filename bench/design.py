@@ -74,12 +74,11 @@ def weibull_tables(alpha, beta, gamma, lam, levels, observers, studies, spread, 
     return psi(x[None, None, :], a[..., None], beta, gamma, lam)
 
 
-def image_tables(levels, observers, studies, rng, experiment_config=None):
-    """The image observer on the adaptive stimuli: (tables, truths) or (None, why)."""
+def image_tables(levels, observers, studies, rng, manifest, experiment_config=None):
+    """The image observer on the adaptive stimuli of ``manifest``: (tables, truths) or (None, why)."""
     from experiment.observers.image import ImageObserverModel, load_observer_config
     from stimuli.manifest import read_manifest
     ex = load_experiment_config(experiment_config)
-    manifest = os.path.join(ROOT, "out", "adaptive", "manifest.csv")
     if not os.path.isfile(manifest):
         return None, f"no {os.path.relpath(manifest, ROOT)} (make stimuli CONFIG=config/adaptive.toml)"
     rows = read_manifest(manifest)
@@ -198,7 +197,8 @@ def run(args):
                              sim.alpha_spread, rng)
         populations.append((f"weibull eps25={target:g}", tab, np.full(args.studies, float(target))))
     if not args.no_image:
-        tab, truths = image_tables(levels, sim.participants, args.studies, rng, args.experiment_config)
+        tab, truths = image_tables(levels, sim.participants, args.studies, rng, args.image_manifest,
+                                   args.experiment_config)
         if tab is None:
             print(f"image observer: skipped ({truths})")
         else:
@@ -226,10 +226,13 @@ def main(argv=None):
     ap.add_argument("--boot", type=int, default=1000, help="bootstrap refits per fit")
     ap.add_argument("--trials", type=int, nargs="+", default=[60, 120, 240],
                     help="adaptive main trials per observer over the 40 conditions")
-    ap.add_argument("--targets", type=float, nargs="+", default=[2.0, 10.0, 18.0],
+    ap.add_argument("--targets", type=float, nargs="*", default=[2.0, 10.0, 18.0],
                     help="the Weibull populations' median eps25: near the floor, mid, near the top of the grid")
     ap.add_argument("--workers", type=int, default=2, help="processes for the fits")
     ap.add_argument("--no-image", action="store_true", help="leave the image observer out")
+    ap.add_argument("--image-manifest", default=os.path.join(ROOT, "out", "adaptive", "manifest.csv"),
+                    help="the image observer's stimuli, every level of the adaptive grid in each condition "
+                         "(default: out/adaptive/manifest.csv)")
     ap.add_argument("--experiment-config", default=None, help="default: config/experiment.toml")
     ap.add_argument("--stimuli-config", default=os.path.join(ROOT, "config", "default.toml"),
                     help="the constant design's levels (default: config/default.toml)")
