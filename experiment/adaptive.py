@@ -20,7 +20,7 @@ Two implementations of the same update and choice, which a test holds equal:
   (what PsychoPy's ``QuestPlusHandler`` wraps), whose likelihood table is
   replaced by :func:`likelihood_yes` (this project's ψ; ``questplus``'s own
   linear-scale Weibull is the same function, to rounding); the runner and
-  ``experiment simulate`` use it, one update and choice taking milliseconds in
+  ``experiment simulate`` use it, one update and choice taking about 50 ms in
   the 2 s pause between two trials;
 * :class:`BatchPosterior` — many posteriors at once in NumPy (the benchmark's
   millions of simulated updates), the expected entropy by four matrix products.
@@ -119,12 +119,11 @@ class QuestPlusPosterior:
             stim_selection_method="min_entropy", param_estimation_method="mean")
         # This project's ψ in place of questplus's own (the same function; a test compares them).
         lik = self.qp.likelihoods
+        if lik.dims[0] != "response":              # pragma: no cover - another questplus layout
+            raise RuntimeError(f"questplus likelihoods in an unexpected layout {lik.dims}")
         yes = likelihood_yes(self.levels, grid)
         dims = ("intensity", "threshold", "slope", "lower_asymptote", "lapse_rate")
-        table = np.stack([yes, 1.0 - yes]).transpose(
-            [0] + [1 + dims.index(d) for d in lik.dims[1:]]) if lik.dims[0] == "response" else None
-        if table is None:                          # pragma: no cover - another questplus layout
-            raise RuntimeError(f"questplus likelihoods in an unexpected layout {lik.dims}")
+        table = np.stack([yes, 1.0 - yes]).transpose([0] + [1 + dims.index(d) for d in lik.dims[1:]])
         self.questplus_likelihoods = lik.copy()
         self.qp.likelihoods = xr.DataArray(table, dims=lik.dims, coords=lik.coords)
         self._catch = None
