@@ -131,7 +131,8 @@ def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: 
         if first["schedule_seed"] != seed:
             raise SessionError(
                 f"{path} was drawn from another schedule (schedule_seed {first['schedule_seed']}, now {seed}): "
-                f"the stimuli, experiment.sessions, seed_salt, catch or practice settings changed "
+                f"the stimuli, experiment.sessions, seed_salt, catch, practice or design settings "
+                f"([experiment] design, trials_per_observer, [adaptive]) changed "
                 f"since {participant}'s earlier session, and the sessions would overlap. Restore "
                 f"them, or use another experiment.name for a new experiment")
         if first["session"] != session:

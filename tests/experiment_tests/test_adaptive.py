@@ -268,3 +268,14 @@ def test_image_observers_answer_adaptive_sessions(tmp_path):
         mine = sorted((r for r in rows if r["participant"] == pid), key=lambda r: r["trial"])
         sched = schedule_for(mrows, pid, mine[0]["schedule_seed"], ecfg.experiment)
         assert AdaptiveRun(mrows, ParamGrid.from_config(ecfg.adaptive)).replay(sched, mine) == []
+
+
+def test_a_participant_cannot_switch_design_between_sessions(adaptive_study):
+    """The design and its grid are part of the schedule's seed: session 2 of another design is refused."""
+    from fixtures.experiment import answered_session
+    root, _ = adaptive_study
+    constant = load_experiment_config(write_config(root, experiment={"sessions": 2}))
+    answered_session(constant, "P02", 1)
+    adaptive = load_experiment_config(write_config(root, experiment={"sessions": 2, "design": "adaptive"}))
+    with pytest.raises(SessionError, match="another schedule.*design"):
+        plan_session(adaptive, "P02", 2, resume=False)
