@@ -198,7 +198,12 @@ class BatchPosterior:
         """Answers ``yes`` (bool array) of posteriors ``which`` (index array) to ε ``eps``
         (levels, or 0 for a catch trial)."""
         which = np.asarray(which)
-        col = np.searchsorted(np.concatenate([[0.0], self.levels]), np.asarray(eps, float))
+        x = np.concatenate([[0.0], self.levels])
+        eps = np.broadcast_to(np.asarray(eps, float), which.shape)
+        col = np.minimum(np.searchsorted(x, eps), len(x) - 1)
+        if np.any(x[col] != eps):
+            raise ValueError(f"eps {sorted(set(eps[x[col] != eps].tolist()))} is no level of this posterior "
+                             f"(0 or one of {self.levels.tolist()})")
         o = np.where(np.asarray(yes, bool), 0, 1)
         post = self.P[which] * self.L[o, col]
         self.P[which] = post / post.sum(axis=1, keepdims=True)

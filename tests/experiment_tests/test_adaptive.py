@@ -45,6 +45,8 @@ def test_vectorised_update_and_choice_equal_questplus():
             ref[k].update(float(eps[k]), "yes" if yes[k] else "no")
             np.testing.assert_allclose(batch.P[k], ref[k].posterior().ravel(), rtol=1e-10, atol=1e-15)
     assert len({tuple(p) for p in np.round(batch.P, 12)}) == n          # the answers did differ
+    with pytest.raises(ValueError, match="no level"):
+        batch.update([0], [5.0], [True])
     # the posterior concentrates: after "no" at every level the mass sits at large alpha
     b = BatchPosterior(1, LEVELS, SMALL)
     for e in LEVELS * 3:
