@@ -15,11 +15,24 @@ Counts k "yes" of n trials per level are fitted by binomial likelihood.
 *and* under weak Beta priors on γ/γ_max and λ/λ_max, so the estimate is a
 posterior mode (penalised likelihood) rather than a pure MLE:
 
-* γ/0.5 ~ Beta(1.2, 1.2): close to flat (its log density varies by 0.33
-  between γ = 0.025 and 0.25), vanishing at the ends;
-* λ/0.5 ~ Beta(1.2, 6): mode λ ≈ 0.02, mean 0.08, 95 % below 0.22 — lapses
-  are rare, but 11 observers at the top level still move it;
-* slope: log β ~ N(log 3, 1) for the Weibull shape (95 % in 0.4–21).
+* γ/0.5 ~ Beta(1.2, 6) and λ/0.5 ~ Beta(1.2, 6): mode 0.02, mean 0.08,
+  95 % below 0.22 — false alarms, like lapses, are rare, but 11 observers
+  at the bottom (top) level still move them;
+* slope: log β ~ N(log 3, 0.7) for the Weibull shape (95 % in 0.76–12, the
+  span of psignifit 4's default width prior on this design).
+
+Why these two (issue 15): without catch trials (the paper's ε = 3…18) γ rests
+on its prior.  Under the flat Beta(1.2, 1.2) of the first version the mean γ̂
+was 0.11 for a true 0.05 and ε̂25's RMSE 1.41× psignifit 4.3's on the same 300
+sets (1.89× for a threshold below the tested range); the lapse-like prior on γ
+and the tighter slope prior bring it to 0.77–0.98× in every homogeneous
+scenario of bench/fit.py, with and without catch trials.  The estimate stays
+the posterior mode (like psignifit's MAP): the posterior mean of ε̂25 by
+importance sampling did about as well on three scenarios (0.87–0.92× with
+the earlier slope prior) but costs a seeded Monte Carlo draw per fit and no
+longer lies on the fitted curve.  The price of the priors: a
+panel with many false alarms is shrunk towards fewer (12 of 22 catch trials
+"yes", 0.55, gives γ̂ = 0.32); fix γ or add catch trials where that matters.
 
 Why bounds and priors:
 
@@ -108,7 +121,7 @@ _LOG_BETA_WEIBULL = (math.log(0.1), math.log(50.0))
 _AT_BOUND = 0.02              # fraction of an interval that counts as "at its bound"
 _NONMONO_CRIT = 3.84          # χ²₁ 95 % point for the isotonic likelihood ratio
 # Default slope priors (mean, sd) of the internal slope coordinate, see FitOptions.
-_SLOPE_PRIOR = {"weibull": (math.log(3.0), 1.0), "gumbel": (math.log(0.1), 1.0), "logistic": (math.log(0.1), 1.0)}
+_SLOPE_PRIOR = {"weibull": (math.log(3.0), 0.7), "gumbel": (math.log(0.1), 1.0), "logistic": (math.log(0.1), 1.0)}
 #: The least data that is not ``too_thin`` (module docstring, "Too little data"): distinct levels with trials
 #: (ε = 0 included) and trials in all.  The paper's single observer (6 levels × 1 trial) meets both.
 MIN_LEVELS = 3
@@ -149,7 +162,7 @@ class FitOptions:
     lam: float | None = None
     gamma_max: float = 0.5
     lam_max: float = 0.5
-    gamma_prior: tuple[float, float] = (1.2, 1.2)
+    gamma_prior: tuple[float, float] = (1.2, 6.0)
     lam_prior: tuple[float, float] = (1.2, 6.0)
     log_beta_bounds: tuple[float, float] | None = None
     slope_prior: tuple[float, float] | str | None = "auto"

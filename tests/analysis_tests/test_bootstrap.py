@@ -98,8 +98,8 @@ def test_degenerate_fit_gives_nan_intervals():
 
 
 def test_below_and_above_fractions():
-    n = np.full(7, 11)
-    f = fit(LEVELS0, np.array([3, 4, 5, 7, 9, 10, 10]), n)      # high false-alarm rate
+    n = np.array([22] + [11] * 6)                                # two catch trials per observer
+    f = fit(LEVELS0, np.array([12, 5, 5, 7, 9, 10, 10]), n)     # high false-alarm rate (12 of 22)
     r = bootstrap(f, 400, seed=0)
     t = r[0.25]
     assert t.frac_below > 0.2                                   # γ* ≥ 0.25 often

@@ -128,6 +128,22 @@ def test_fit_with_and_without_catch_trials():
     assert fixed.gamma == 0.0 and fixed.n_free == 3 and np.isfinite(fixed.threshold().value)
 
 
+def test_the_guess_rate_is_not_inflated_where_the_paper_design_leaves_it_weakly_identified():
+    """Without catch trials (ε = 3…18, 11 observers) γ rests on the prior: under the flat Beta(1.2, 1.2) of γ/0.5
+    the mean γ̂ was about 0.11 for a true 0.05 and ε̂25's RMSE 1.4× psignifit's; the lapse-like Beta(1.2, 6) keeps
+    it near the truth (bench/fit.py holds the full comparison)."""
+    rng = np.random.default_rng(21)
+    x, n = LEVELS0[1:], np.full(6, 11)
+    true = threshold(0.25, **TRUE).value
+    g, e = [], []
+    for _ in range(40):
+        f = fit(x, rng.binomial(n, psi(x, **TRUE)), n)
+        g.append(f.gamma)
+        e.append(f.threshold().value)
+    assert np.mean(g) < 0.07
+    assert np.sqrt(np.mean((np.array(e) - true) ** 2)) < 1.8
+
+
 def test_degenerate_data_give_nan_with_reason():
     n = np.full(7, 11)
     for k, word in ((np.zeros(7), "'no'"), (n.copy(), "'yes'")):
