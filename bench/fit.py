@@ -128,7 +128,8 @@ def ours(levels, K_obs, per, n_boot, seed, baselines=True):
     t1 = time.perf_counter()
     if not f.ok:
         return None
-    extra = {"observers": (K_obs, per)} if "observers" in inspect.signature(bootstrap).parameters else {}
+    extra = ({"observers": (K_obs, np.broadcast_to(per, K_obs.shape))}
+             if "observers" in inspect.signature(bootstrap).parameters else {})
     bs = bootstrap(f, n_boot, seed=np.random.default_rng(seed), **extra)
     t2 = time.perf_counter()
     c = bs[0.25]
