@@ -42,14 +42,26 @@ out inverted or raises); a sample with γ ≥ 0.25 counts as 0
 ("below"), as for ours.  psignifit always computes the full posterior grid, so
 its "fit" time already holds most of the interval's cost.
 
+Each data set holds every observer's answers (rows), so our bootstrap gets
+them (:func:`analysis.bootstrap.bootstrap`'s ``observers``); a tree whose
+bootstrap does not take them (the "before" of issue 15) refits the pooled
+counts only, on the same sets.  Set i of a scenario draws its bootstrap from
+its own seed, so the numbers do not depend on ``--jobs``.  psignifit's results
+depend on the data set alone and are kept in ``bench/.cache/psignifit`` (one
+JSON per set, keyed by its counts and settings; ``--part psignifit`` fills it
+ahead of time), so a before/after pair of runs pays its ~15 s fits once.
+With the 30 % spread psignifit runs on the mid-range truth's two designs
+(``--psignifit-overdispersed-truths`` adds others, ~25 min of one core each).
+
 psignifit is not a dependency of this package.  ``make bench`` installs it into
 ``bench/.psignifit`` (``pip install --target bench/.psignifit --no-deps
 psignifit==4.3``; its own dependencies, numpy/scipy/matplotlib, are ours
 already); without it part B is skipped with a message.
 
-    .venv/bin/python bench/fit.py [--sets 500] [--boot 1000] [--psignifit-sets 100]
+    .venv/bin/python bench/fit.py [--sets 500] [--boot 1000] [--psignifit-sets 300]
                                   [--psignifit-sets-overdispersed 100] [--baseline-refits 100]
-                                  [--scenarios all|homogeneous|overdispersed] [--quick] [--seed 0]
+                                  [--scenarios all|homogeneous|overdispersed] [--jobs N] [--no-baselines]
+                                  [--part all|psignifit] [--quick] [--seed 0]
 """
 from __future__ import annotations
 
@@ -319,8 +331,13 @@ def refit_timing(n_boot=1000, n_baseline=100, seed=4):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sets", type=int, default=500, help="simulated data sets per scenario (>= 500 for the study)")
+    ap.add_argument("--sets-overdispersed", type=int, default=None,
+                    help="simulated data sets per overdispersed scenario (default: --sets)")
+    ap.add_argument("--skip", nargs="*", default=[], metavar="I.J.H",
+                    help="scenarios to leave out, as truth.design.panel indices (e.g. 0.0.0: mid, paper, identical)")
     ap.add_argument("--boot", type=int, default=1000, help="bootstrap refits per data set")
-    ap.add_argument("--psignifit-sets", type=int, default=100, help="of those, how many psignifit fits too")
+    ap.add_argument("--psignifit-sets", type=int, default=300,
+                    help="of those, how many psignifit fits too (>= 300 for the paired ratio's pass rule)")
     ap.add_argument("--observers", type=int, default=11)
     ap.add_argument("--baseline-refits", type=int, default=100,
                     help="part C: samples refitted one fit() at a time for the baseline")
@@ -374,9 +391,12 @@ def main(argv=None):
         for j, (dname, levels) in enumerate(DESIGNS):
             for h in SCENARIOS[args.scenarios]:
                 pname, spread = PANELS[h]
+                if f"{i}.{j}.{h}" in args.skip:
+                    continue
+                n_sets = args.sets if h == 0 or args.sets_overdispersed is None else args.sets_overdispersed
                 n_ps = args.psignifit_sets if h == 0 else (
                     args.psignifit_sets_overdispersed if i in args.psignifit_overdispersed_truths else 0)
-                A, B = run_scenario(truth, levels, args.sets, args.boot, n_ps, ps, args.observers,
+                A, B = run_scenario(truth, levels, n_sets, args.boot, min(n_ps, n_sets), ps, args.observers,
                                     (args.seed, i, j, h), spread, args.jobs, baselines=args.baselines)
                 line = (f"{truth[0]:34s} {dname:17s} {pname:10s} {A['true']:6.2f} {A['bias']:+7.3f} "
                         f"{A['median_err']:+7.3f} {A['rmse']:6.3f} {A['cov95']:6.3f} {A['mc95']:5.3f} {A['cov68']:6.3f} "
