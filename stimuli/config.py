@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from stimuli.configfile import check, load_toml, resolve_path
+from stimuli.materials.directions import DIRECTION_SETS
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "default.toml"
 
@@ -48,6 +49,10 @@ class MaterialsConfig:
     size: int = field(default=64, metadata=check(lo=1, hi=4096))
     #: Directions per ring kept of the 81 (0 = all 81).  Small values for tests.
     per_ring: int = field(default=0, metadata=check(lo=0, hi=24))
+    #: The direction set synthetic recipes are traced on, for light and view: "ubo81" (the
+    #: 81 directions of the paper's Figure 3) or "spiral151" (151 directions on a spiral,
+    #: the count of the Bonn 2014 database; :data:`stimuli.materials.directions.DIRECTION_SETS`).
+    directions: str = field(default="ubo81", metadata=check(choices=tuple(DIRECTION_SETS)))
     #: Supersampling per texel side when synthesising.
     supersample: int = field(default=2, metadata=check(lo=1, hi=8))
     #: Seed of the synthetic micro-geometry; materials are deterministic for it.

@@ -5,6 +5,13 @@ The Bonn (UBO2003) and UTIA databases sample each hemisphere with 81 directions
 1, 6, 12, 18, 20, 24 directions, φ = 0, 360/n, … on each ring.  Index 0 is the
 pole, then ring by ring with φ rising.
 
+Other samplings are just as welcome: every module downstream takes the direction
+set a BTF carries (its ``meta.json``, its reader, or a recipe option), never the
+81 rings.  :func:`spiral` makes a ring-free set of any size (``"spiral151"`` in
+:data:`DIRECTION_SETS`: 151 directions, the count of the Bonn 2014 database's
+``L151xV151`` files), which is how the tests run a 151-direction material through
+every stage.
+
 A BTF image is addressed by (i, v), illumination and view index; its flat index
 is ``m = v * ni + i`` (the paper's Table 2).  Light and view sets may differ
 (ni ≠ nv), so every function here takes the direction counts explicitly.
@@ -100,6 +107,39 @@ def ubo81() -> Directions:
         theta += [t] * n
         phi += list(np.arange(n) * (360.0 / n))
     return Directions(np.array(theta), np.array(phi))
+
+
+def spiral(n: int, theta_max: float = 75.0) -> Directions:
+    """``n`` directions of a Fibonacci (golden-angle) spiral on the cap θ ≤ ``theta_max``.
+
+    Direction k has ``cos θ_k = 1 − (1 − cos θ_max) k / (n − 1)`` (equal steps in cos θ,
+    so equal solid angle per direction: the pole first, the last exactly on ``theta_max``)
+    and ``φ_k = k · 137.507…°`` (the golden angle) mod 360.  No two share a θ ring, so it
+    is the opposite of the UBO rings: a test that passes on it assumes no rings.
+    """
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"a spiral needs at least one direction, got {n}")
+    k = np.arange(n, dtype=np.float64)
+    c = 1.0 - (1.0 - np.cos(np.radians(theta_max))) * k / max(1, n - 1)
+    theta = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+    golden = 180.0 * (3.0 - np.sqrt(5.0))
+    return Directions(theta, (k * golden) % 360.0)
+
+
+#: The named direction sets a recipe can be synthesised on (``[materials] directions``).
+DIRECTION_SETS = {"ubo81": ubo81, "spiral151": lambda: spiral(151)}
+
+
+def direction_set(name: str, per_ring: int = 0) -> Directions:
+    """The named set of :data:`DIRECTION_SETS`, or ``per_ring`` of each θ ring of it
+    (0 = all; on a set without shared rings, such as a spiral, every direction is its
+    own ring and is kept)."""
+    try:
+        dirs = DIRECTION_SETS[name]()
+    except KeyError:
+        raise KeyError(f"unknown direction set {name!r}; known: {', '.join(DIRECTION_SETS)}") from None
+    return dirs if per_ring == 0 else ring_subset(dirs, per_ring)
 
 
 def ring_subset(dirs: Directions, per_ring: int) -> Directions:

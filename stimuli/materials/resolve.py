@@ -34,7 +34,7 @@ from stimuli.files import source_hash
 from stimuli.materials import btf as btf_mod
 from stimuli.materials import synth  # light: Mitsuba itself is imported when a recipe is traced
 from stimuli.materials.readers import read_btf
-from stimuli.materials.directions import Directions, ring_subset, ubo81
+from stimuli.materials.directions import Directions, direction_set
 
 log = logging.getLogger(__name__)
 
@@ -52,10 +52,10 @@ def material_name(name_or_path: str) -> str:
     return p.name or str(name_or_path)
 
 
-def config_directions(per_ring: int) -> Directions:
-    """The 81 directions, or ``per_ring`` of each ring of them (0 = all)."""
-    dirs = ubo81()
-    return dirs if per_ring == 0 else ring_subset(dirs, per_ring)
+def config_directions(per_ring: int, directions: str = "ubo81") -> Directions:
+    """The direction set ``directions`` (:data:`stimuli.materials.directions.DIRECTION_SETS`;
+    the 81 UBO directions by default), or ``per_ring`` of each ring of it (0 = all)."""
+    return direction_set(directions, per_ring)
 
 
 #: The modules whose source decides what a synthesised material looks like.
@@ -98,7 +98,7 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
         raise MaterialError(f"{name!r} is neither an existing file or folder nor a synthetic "
                             f"recipe (recipes: {', '.join(sorted(synth.RECIPES))})")
     m = materials_cfg
-    dirs = config_directions(m.per_ring)
+    dirs = config_directions(m.per_ring, m.directions)
     key = synth_cache_key(name, m.size, dirs, dirs, m.supersample, m.seed, m.dtype)
     cached = Path(cache_dir) / "materials" / f"{name}-{m.size}px-{key}.btf"
     if cached.exists():
