@@ -160,41 +160,74 @@ class BTF:
     # --- cache -----------------------------------------------------------
     def save(self, path, dtype=np.float32) -> Path:
         """Write the cache folder atomically; returns its path."""
+        with CacheWriter(path, self.images.shape, dtype) as w:
+            for v in range(self.nv):
+                w.images[v] = self.images[v]
+            return w.finish(self.lights, self.views, self.provenance)
+
+
+class CacheWriter:
+    """A cache folder filled in place: images go straight into the memory-mapped
+    ``images.npy`` of a temporary folder, so a reader never holds the whole BTF.
+
+    Use as a context manager: write ``images[v, i]`` (shape ``(nv, ni, H, W, 3)``, of
+    ``dtype``), then :meth:`finish`, which hashes what was stored (one view at a time,
+    after any float16 rounding), writes ``meta.json`` and ``fingerprint.json`` and renames
+    the folder into place.  Leaving the block without :meth:`finish` (an exception) removes
+    the temporary folder: a half-written cache never looks complete.
+    """
+
+    def __init__(self, path, shape, dtype=np.float32):
         path = Path(path)
         if path.suffix != CACHE_SUFFIX:
             path = path.with_name(path.name + CACHE_SUFFIX)
+        if np.dtype(dtype) not in CACHE_DTYPES:
+            raise BTFError(f"{path}: a cache stores float32 or float16, not {np.dtype(dtype)}")
+        self.path = path
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = temp_path(path, suffix="")
-        tmp.mkdir()
+        self.tmp = temp_path(path, suffix="")
+        self.tmp.mkdir()
         try:
-            out = np.lib.format.open_memmap(tmp / IMAGES_FILE, mode="w+",
-                                            dtype=dtype, shape=self.images.shape)
-            for v in range(self.nv):
-                out[v] = self.images[v]
-            out.flush()
-            del out
-            # hash what was written, after any float16 rounding
-            record = HashRecord(tmp / FINGERPRINT_FILE)
-            before = record.fingerprints([tmp / IMAGES_FILE])
-            stored = BTF(np.load(tmp / IMAGES_FILE, mmap_mode="r"), self.lights, self.views)
-            content_hash = stored.content_hash()
-            del stored
-            meta = {"format": FORMAT_VERSION, "lights": self.lights.to_dict(),
-                    "views": self.views.to_dict(), "provenance": derived_provenance(self.provenance),
-                    "content_hash": content_hash}
-            (tmp / META_FILE).write_text(json.dumps(meta, indent=1))
-            # the fingerprints the hash was computed from: the first load hashes nothing
-            if record.fingerprints([tmp / IMAGES_FILE]) == before:
-                record.remember("content_hash", [tmp / IMAGES_FILE, tmp / META_FILE], content_hash)
-                record.save()
-            if path.is_dir() and not path.is_symlink():
-                shutil.rmtree(path)
-            elif path.exists() or path.is_symlink():
-                path.unlink()
-            os.replace(tmp, path)
+            self.images = np.lib.format.open_memmap(self.tmp / IMAGES_FILE, mode="w+",
+                                                    dtype=dtype, shape=tuple(shape))
         except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+            shutil.rmtree(self.tmp, ignore_errors=True)
             raise
+        self._done = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if not self._done:
+            self.images = None
+            shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def finish(self, lights: Directions, views: Directions, provenance: dict) -> Path:
+        """Hash, describe and rename the filled cache into place; returns its path."""
+        tmp, path = self.tmp, self.path
+        self.images.flush()
+        self.images = None
+        # hash what was written, after any float16 rounding
+        record = HashRecord(tmp / FINGERPRINT_FILE)
+        before = record.fingerprints([tmp / IMAGES_FILE])
+        stored = BTF(np.load(tmp / IMAGES_FILE, mmap_mode="r"), lights, views)
+        content_hash = stored.content_hash()
+        del stored
+        meta = {"format": FORMAT_VERSION, "lights": lights.to_dict(),
+                "views": views.to_dict(), "provenance": derived_provenance(provenance),
+                "content_hash": content_hash}
+        (tmp / META_FILE).write_text(json.dumps(meta, indent=1))
+        # the fingerprints the hash was computed from: the first load hashes nothing
+        if record.fingerprints([tmp / IMAGES_FILE]) == before:
+            record.remember("content_hash", [tmp / IMAGES_FILE, tmp / META_FILE], content_hash)
+            record.save()
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.exists() or path.is_symlink():
+            path.unlink()
+        os.replace(tmp, path)
+        self._done = True
         return path
 
 

@@ -3,7 +3,8 @@
 A material is one of
 
 * a ``.btf`` cache folder (:func:`stimuli.materials.btf.load`);
-* real measured data, a UBO2003 folder or zip or a UTIA folder (:mod:`stimuli.materials.readers`);
+* real measured data, a UBO2003 folder or zip or a UTIA folder (:mod:`stimuli.materials.readers`),
+  decoded once straight into a cache in ``CACHE_DIR/materials/imported`` (:func:`import_database`);
 * the name of a synthetic recipe (:mod:`stimuli.materials.synth`), synthesised once and
   then kept in the cache under a key made of everything that determines it
   (recipe, size, directions, supersampling, seed and the synthesis code itself),
@@ -92,7 +93,7 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
     if path.exists():
         if path.is_dir() and (path / btf_mod.META_FILE).is_file():
             return load_user_cache(path)
-        return read_btf(path, exr_colour=materials_cfg.exr_colour)
+        return import_database(path, materials_cfg, Path(cache_dir))
 
     if name not in synth.RECIPES:
         raise MaterialError(f"{name!r} is neither an existing file or folder nor a synthetic "
@@ -117,6 +118,56 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
     btf.save(cached, dtype=np.dtype(m.dtype))
     log.info("%s: synthesised in %.1f s -> %s", name, time.perf_counter() - t0, cached)
     return btf_mod.load(cached)
+
+
+#: The modules whose source decides what an imported database holds.
+READER_SOURCES = ("stimuli.materials.readers", "stimuli.materials.readers.source",
+                  "stimuli.materials.readers.ubo2003", "stimuli.materials.readers.utia")
+
+
+def source_listing(path: Path) -> list:
+    """``[relative name, size, mtime_ns]`` of every file of a database folder (or of the
+    zip file itself): what an imported cache's key sees of its source."""
+    if path.is_file():
+        st = path.stat()
+        return [[path.name, st.st_size, st.st_mtime_ns]]
+    out = []
+    for f in sorted(p for p in path.rglob("*") if p.is_file()):
+        st = f.stat()
+        out.append([f.relative_to(path).as_posix(), st.st_size, st.st_mtime_ns])
+    return out
+
+
+def import_database(path: Path, materials_cfg, cache_dir: Path, lights: Directions | None = None,
+                    views: Directions | None = None):
+    """Real measured data (a UBO2003 folder or zip, a UTIA folder), read once into
+    ``CACHE_DIR/materials/imported/`` and memory-mapped from there afterwards.
+
+    The reader decodes each image straight into the cache's memory-mapped file (bounded
+    memory, :func:`stimuli.materials.readers.source.assemble`), stored as float16 where
+    the source is 8-bit and as float32 for 16-bit PNGs and OpenEXR (``dtype="auto"``).
+    The key holds the source's listing (names, sizes, mtimes), ``exr_colour`` and the
+    readers' source, so an edited database or reader is imported again.  ``lights`` and
+    ``views``: the database's direction sets (default the 81 of each hemisphere).
+    """
+    sets = {k: d.to_dict() for k, d in (("lights", lights), ("views", views)) if d is not None}
+    spec = json.dumps({"path": str(path.resolve()), "files": source_listing(path), **sets,
+                       "exr_colour": materials_cfg.exr_colour, "dtype": "auto",
+                       "code": source_hash(*READER_SOURCES)}, sort_keys=True)
+    key = hashlib.blake2b(spec.encode(), digest_size=8).hexdigest()
+    cached = Path(cache_dir) / "materials" / "imported" / f"{material_name(str(path))}-{key}.btf"
+    if cached.exists():
+        try:
+            btf = btf_mod.load(cached)
+            log.info("%s: loading the imported cache %s", path, cached)
+            return btf
+        except btf_mod.BTFCacheError as e:
+            log.warning("%s: imported cache cannot be used, reading the database again (%s)", path, e)
+    t0 = time.perf_counter()
+    btf = read_btf(path, lights, views, dtype="auto", exr_colour=materials_cfg.exr_colour, cache=cached)
+    log.info("%s: imported %d images (%s) in %.1f s -> %s", path, btf.n_images, btf.images.dtype,
+             time.perf_counter() - t0, cached)
+    return btf
 
 
 def load_user_cache(path: Path):

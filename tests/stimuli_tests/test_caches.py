@@ -194,6 +194,29 @@ def make_ubo(root: Path) -> None:
             n += 1
 
 
+def test_a_database_is_imported_once_into_the_cache_and_again_when_it_changes(tmp_path, caplog):
+    from stimuli.materials.readers import read_btf
+
+    src = tmp_path / "wool"
+    make_ubo(src)
+    caplog.set_level(logging.INFO)
+    got = resolve.import_database(src, MaterialsConfig(), tmp_path / "cache", LIGHTS, VIEWS)
+    assert "imported 36 images (float16)" in caplog.text
+    assert isinstance(got.images, np.memmap) and got.images.dtype == np.float16
+    assert np.array_equal(got.images, read_btf(src, LIGHTS, VIEWS).images.astype(np.float16))
+    caplog.clear()
+    again = resolve.import_database(src, MaterialsConfig(), tmp_path / "cache", LIGHTS, VIEWS)
+    assert "loading the imported cache" in caplog.text and "imported 36" not in caplog.text
+    assert btf_mod.stored_hash(again) == btf_mod.stored_hash(got)
+    # an edited source file is a new import
+    f = next(p for p in src.rglob("*.jpg"))
+    f.write_bytes(f.read_bytes() + b"\0")
+    caplog.clear()
+    resolve.import_database(src, MaterialsConfig(), tmp_path / "cache", LIGHTS, VIEWS)
+    assert "imported 36 images" in caplog.text
+    assert len(list((tmp_path / "cache" / "materials" / "imported").iterdir())) == 2
+
+
 def test_a_changed_user_cache_is_read_again_from_its_source_and_left_alone(tmp_path, caplog):
     from stimuli.materials.readers import read_btf
 

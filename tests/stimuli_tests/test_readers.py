@@ -459,9 +459,10 @@ def test_utia_exr_config_override(tmp_path, monkeypatch):
     assert btf.provenance["exr_colour"] == ["xyz (exr_colour of the config)"]
 
     seen = {}
-    monkeypatch.setattr(resolve, "read_btf", lambda path, **kw: seen.update(kw) or "btf")
-    assert resolve.resolve_material(str(tmp_path / "silent"), materials, tmp_path / "cache") == "btf"
-    assert seen == {"exr_colour": "linear_srgb"}
+    silent = read_btf(tmp_path / "silent", LIGHTS, VIEWS)
+    monkeypatch.setattr(resolve, "read_btf", lambda path, *dirs, **kw: seen.update(kw) or silent)
+    assert resolve.resolve_material(str(tmp_path / "silent"), materials, tmp_path / "cache") is silent
+    assert seen["exr_colour"] == "linear_srgb" and seen["dtype"] == "auto"
     cfg.write_text('[materials]\nexr_colour = "rgb"\n')
     with pytest.raises(ConfigError, match=r"c\.toml: materials\.exr_colour: expected one of 'auto', 'xyz'"):
         load_config(cfg)
@@ -638,3 +639,67 @@ def test_result_is_a_btf(tmp_path):
     assert isinstance(btf, BTF) and btf.ni == 11 and btf.nv == 6 and btf.shape_xy == (H, W)
     assert btf.image(4, 3) is not None
     np.testing.assert_array_equal(btf.image(4, 3), btf.flat_images()[3 * btf.ni + 4])
+
+
+# --- streaming into the cache -------------------------------------------------------
+
+def test_ubo_streams_into_the_cache_as_float16(tmp_path):
+    """dtype="auto" with cache=: 8-bit JPEGs are stored as float16, the cache is returned
+    memory-mapped with its hash verified, and it equals the in-memory read."""
+    from stimuli.materials import btf as btf_mod
+    make_ubo(tmp_path / "mat")
+    mem = read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS)
+    got = read_btf(tmp_path / "mat", LIGHTS, VIEWS, dtype="auto", cache=tmp_path / "c" / "mat.btf")
+    assert isinstance(got.images, np.memmap) and got.images.dtype == np.float16
+    assert got.provenance["reader"] == "ubo2003" and "content_hash" in got.provenance
+    np.testing.assert_array_equal(got.images, mem.images.astype(np.float16))
+    # 8-bit values keep to within 2⁻¹¹ ≈ 4.9e-4 relative in float16
+    assert np.allclose(got.images, mem.images, rtol=2.0 ** -11, atol=0)
+    assert btf_mod.load(tmp_path / "c" / "mat.btf").content_hash() == got.content_hash()
+    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["mat.btf"]
+
+
+@pytest.mark.parametrize("bits, want", [(8, np.float16), (16, np.float32)])
+def test_utia_auto_dtype_by_bit_depth(tmp_path, bits, want):
+    make_utia(tmp_path / "mat", bits, "tv")
+    got = read_utia(tmp_path / "mat", LIGHTS, VIEWS, dtype="auto", cache=tmp_path / "mat.btf")
+    assert got.images.dtype == want
+    mem = read_utia(tmp_path / "mat", LIGHTS, VIEWS)
+    np.testing.assert_array_equal(got.images, mem.images.astype(want))
+
+
+def test_failed_streaming_read_leaves_no_cache(tmp_path):
+    names = make_ubo(tmp_path / "mat")
+    (tmp_path / "mat" / names[(3, 2)]).write_bytes(b"\xff\xd8 not a jpeg")
+    with pytest.raises(BTFError, match="cannot decode"):
+        read_ubo2003(tmp_path / "mat", LIGHTS, VIEWS, cache=tmp_path / "c" / "mat.btf")
+    assert list((tmp_path / "c").iterdir()) == []          # no cache, no temporary folder
+
+
+def test_streaming_read_peak_allocation_is_a_few_images(tmp_path):
+    """Decoding 66 images into the cache allocates a few images per thread at most
+    (tracemalloc sees NumPy's buffers; the memory map is file-backed), where the
+    in-memory read holds all of them."""
+    import tracemalloc
+    h, w = 128, 192
+    lights, views = LIGHTS, VIEWS
+    for v in range(len(views)):
+        for i in range(len(lights)):
+            f = tmp_path / "mat" / ubo_name(v * len(lights) + i, i, v)
+            f.parent.mkdir(parents=True, exist_ok=True)
+            a = np.random.default_rng(v * 100 + i).integers(0, 255, (h, w, 3), dtype=np.uint8)
+            f.write_bytes(jpeg_bytes(a))
+    image = h * w * 3 * 4                                  # one decoded float32 image
+    read_ubo2003(tmp_path / "mat", lights, views, workers=2, cache=tmp_path / "warm.btf")  # imports, LUTs
+    peaks = {}
+    for what, kw in (("cache", {"cache": tmp_path / "mat.btf", "dtype": "auto"}), ("memory", {})):
+        tracemalloc.start()
+        btf = read_ubo2003(tmp_path / "mat", lights, views, workers=2, **kw)
+        peaks[what] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        del btf
+    n = len(lights) * len(views)
+    assert peaks["memory"] > n * image                     # the whole BTF, float32
+    # a few images per decoding thread (its file's bytes, the 8-bit and the float array),
+    # and the main thread's first image: measured 7.7 images for 2 threads
+    assert peaks["cache"] < 3 * (2 + 1) * image, peaks

@@ -15,7 +15,8 @@
     A folder written by :meth:`stimuli.materials.btf.BTF.save`, loaded memory-mapped.
 
 Both database layouts sample light and view with the 81 directions of
-Filip et al. 2008, Figure 3 (:func:`stimuli.materials.directions.ubo81`).  Whatever the
+Filip et al. 2008, Figure 3 (:func:`stimuli.materials.directions.ubo81`) by default;
+any other set can be passed (``lights=``, ``views=``).  Whatever the
 layout, the result is a :class:`stimuli.materials.btf.BTF` of linear RGB apparent
 reflectance, ``images[v, i]`` being the image under light ``i`` and view ``v``.
 
@@ -61,7 +62,7 @@ def detect_layout(path) -> str:
 
 def read_btf(path, lights: Directions | None = None, views: Directions | None = None, *,
              ignore_extra: bool = False, workers: int | None = None, dtype=np.float32,
-             exr_colour: str = "auto") -> BTF:
+             exr_colour: str = "auto", cache=None) -> BTF:
     """Read a measured BTF, whatever its layout (see the module docstring).
 
     Parameters
@@ -75,11 +76,16 @@ def read_btf(path, lights: Directions | None = None, views: Directions | None = 
         Database layouts: skip images outside ``lights``/``views``.
     workers : int, optional
         Database layouts: decoding threads.
-    dtype : numpy dtype
-        Database layouts: float32 or float16.  A cache keeps its stored dtype.
+    dtype : numpy dtype or "auto"
+        Database layouts: float32, float16, or ``"auto"``, the reader's choice for its
+        source (float16 for 8-bit images; float32 for 16-bit PNGs and OpenEXR).  A cache
+        keeps its stored dtype.
     exr_colour : str
         UTIA: how EXR colour channels are read (:data:`stimuli.config.EXR_COLOUR`,
         :func:`stimuli.materials.readers.utia.exr_colour_matrix`).
+    cache : path, optional
+        Database layouts: a ``NAME.btf`` folder to decode the images straight into, in
+        bounded memory; the cache is returned, loaded memory-mapped.
 
     Returns
     -------
@@ -97,9 +103,9 @@ def read_btf(path, lights: Directions | None = None, views: Directions | None = 
         return _read_cache(Path(path), lights, views)
     if layout == "ubo2003":
         return read_ubo2003(path, lights, views, ignore_extra=ignore_extra, workers=workers,
-                            dtype=dtype)
+                            dtype=dtype, cache=cache)
     return read_utia(path, lights, views, ignore_extra=ignore_extra, workers=workers, dtype=dtype,
-                     exr_colour=exr_colour)
+                     exr_colour=exr_colour, cache=cache)
 
 
 def _read_cache(path: Path, lights, views) -> BTF:

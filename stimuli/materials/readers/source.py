@@ -21,7 +21,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from stimuli.materials.btf import BTF, BTFError, CACHE_SUFFIX
+from stimuli.materials.btf import BTF, BTFError, CACHE_SUFFIX, CacheWriter, load
 from stimuli.colour import srgb_to_linear
 from stimuli.materials.directions import Directions, ubo81
 from stimuli.progress import bar as progress_bar
@@ -216,8 +216,9 @@ class _Item:
 def assemble(source: Source, *, reader: str, parse: Callable[[str], "tuple | None"],
              decode: Callable[[bytes], np.ndarray], lights: Directions | None,
              views: Directions | None, ignore_extra: bool = False, workers: int | None = None,
-             dtype=np.float32) -> BTF:
-    """Read every image of ``source`` into one BTF.
+             dtype=np.float32, cache=None, native_dtype: Callable[[bytes], type] | None = None,
+             provenance: Callable[[], dict] | None = None) -> BTF:
+    """Read every image of ``source`` into one BTF, in memory or straight into a cache.
 
     Parameters
     ----------
@@ -239,8 +240,21 @@ def assemble(source: Source, *, reader: str, parse: Callable[[str], "tuple | Non
         database) instead of failing.
     workers : int or None
         Decoding threads (``None``: ThreadPoolExecutor's default).
-    dtype : numpy dtype
-        float32 (default) or float16, to halve the memory of a full database.
+    dtype : numpy dtype or "auto"
+        float32 (default) or float16, to halve the memory of a full database;
+        ``"auto"``: ``native_dtype(first file's bytes)``, the reader's choice for its
+        source (float16 for 8-bit images, which it holds to within 2⁻¹¹ ≈ 4.9e-4 relative).
+    cache : path, optional
+        A ``NAME.btf`` folder to write: each decoded image goes straight into its
+        memory-mapped ``images.npy`` (:class:`stimuli.materials.btf.CacheWriter`), so
+        the memory held is a few images per decoding thread whatever the database's
+        size, and the cache is returned loaded (memory-mapped, its hash verified).
+        Without it the images are assembled in memory.
+    native_dtype : callable, optional
+        ``bytes -> float16 | float32`` for ``dtype="auto"``.
+    provenance : callable, optional
+        ``() -> dict`` of entries to add to the provenance once every image is read
+        (a reader's own findings, e.g. how its EXR colours were read).
 
     Raises
     ------
@@ -329,7 +343,13 @@ def assemble(source: Source, *, reader: str, parse: Callable[[str], "tuple | Non
     # The first image fixes the size every other one must have.
     first = load_one(order[0])
     H, W = first.shape[:2]
-    images = np.empty((nv, ni, H, W, 3), dtype=dtype)
+    if isinstance(dtype, str):
+        if dtype != "auto" or native_dtype is None:
+            raise ValueError(f"dtype must be float32, float16 or 'auto' (with native_dtype), got {dtype!r}")
+        dtype = native_dtype(source.read(order[0].name))
+    shape = (nv, ni, H, W, 3)
+    writer = CacheWriter(cache, shape, dtype) if cache is not None else None
+    images = writer.images if writer is not None else np.empty(shape, dtype=dtype)
     images[0, 0] = first
     del first
 
@@ -342,15 +362,23 @@ def assemble(source: Source, *, reader: str, parse: Callable[[str], "tuple | Non
         images[item.v, item.i] = arr  # written in place: no decoded image outlives its task
 
     rest = order[1:]
-    with progress_bar(total=len(order), initial=1, desc=f"{reader} {source.path.name}", unit="img") as bar:
-        pool = ThreadPoolExecutor(max_workers=workers)
-        try:
-            futures = [pool.submit(fill, item) for item in rest]
-            for fut in as_completed(futures):
-                fut.result()
-                bar.update()
-        except BaseException:
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
-        pool.shutdown(wait=True)
-    return BTF(images, lights, views, {"reader": reader, "path": where})
+    try:
+        with progress_bar(total=len(order), initial=1, desc=f"{reader} {source.path.name}", unit="img") as bar:
+            pool = ThreadPoolExecutor(max_workers=workers)
+            try:
+                futures = [pool.submit(fill, item) for item in rest]
+                for fut in as_completed(futures):
+                    fut.result()
+                    bar.update()
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+            pool.shutdown(wait=True)
+        prov = {"reader": reader, "path": where, **(provenance() if provenance is not None else {})}
+        if writer is None:
+            return BTF(images, lights, views, prov)
+        del images
+        return load(writer.finish(lights, views, prov))
+    finally:
+        if writer is not None:
+            writer.__exit__(None, None, None)   # removes the temporary folder unless finished

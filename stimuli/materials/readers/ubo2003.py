@@ -75,7 +75,7 @@ def decode(data: bytes) -> np.ndarray:
 
 def read_ubo2003(path, lights: Directions | None = None, views: Directions | None = None, *,
                  ignore_extra: bool = False, workers: int | None = None,
-                 dtype=np.float32) -> BTF:
+                 dtype=np.float32, cache=None) -> BTF:
     """Read a UBO2003 material from its folder or zip.
 
     Parameters
@@ -91,9 +91,13 @@ def read_ubo2003(path, lights: Directions | None = None, views: Directions | Non
         subset of the database can be read; by default they are an error.
     workers : int, optional
         Decoding threads; Pillow releases the GIL while decoding.
-    dtype : numpy dtype
-        ``np.float32`` (default) or ``np.float16``.  The full database is
-        6561 x 256 x 256 x 3 values: 5.2 GB in float32.
+    dtype : numpy dtype or "auto"
+        ``np.float32`` (default) or ``np.float16``; ``"auto"`` is float16 (the JPEGs are
+        8-bit: float16 keeps every code value distinct, within 2⁻¹¹ ≈ 4.9e-4 relative).  The
+        full database is 6561 x 256 x 256 x 3 values: 5.2 GB in float32, 2.6 GB in float16.
+    cache : path, optional
+        A ``NAME.btf`` folder the images are decoded straight into (bounded memory;
+        :func:`stimuli.materials.readers.source.assemble`); the result is that cache, loaded.
 
     Returns
     -------
@@ -112,4 +116,9 @@ def read_ubo2003(path, lights: Directions | None = None, views: Directions | Non
     with open_source(path) as src:
         return assemble(src, reader="ubo2003", parse=parse_name, decode=decode,
                         lights=lights, views=views, ignore_extra=ignore_extra,
-                        workers=workers, dtype=dtype)
+                        workers=workers, dtype=dtype, cache=cache, native_dtype=native_dtype)
+
+
+def native_dtype(data: bytes):
+    """The storage type for ``dtype="auto"``: float16, as for every 8-bit source."""
+    return np.float16

@@ -316,6 +316,14 @@ def decode_exr(data: bytes, colour: str = "auto", *, unstated: str = "linear_srg
     return decode_exr_as(data, colour, unstated=unstated)[0]
 
 
+def native_dtype(data: bytes):
+    """The storage type for ``dtype="auto"`` from the first image's bytes: float16 for an
+    8-bit PNG, float32 for a 16-bit PNG or an OpenEXR image."""
+    if is_exr(data) or (data[:8] == _PNG_SIGNATURE and len(data) > 28 and data[24] == 16):
+        return np.float32
+    return np.float16
+
+
 def is_exr(data: bytes) -> bool:
     """Whether ``data`` starts with the OpenEXR magic number."""
     return data[:4] == b"\x76\x2f\x31\x01"
@@ -323,7 +331,7 @@ def is_exr(data: bytes) -> bool:
 
 def read_utia(path, lights: Directions | None = None, views: Directions | None = None, *,
               ignore_extra: bool = False, workers: int | None = None,
-              dtype=np.float32, exr_colour: str = "auto") -> BTF:
+              dtype=np.float32, exr_colour: str = "auto", cache=None) -> BTF:
     """Read a UTIA material from its folder (or a zip of it).
 
     Parameters
@@ -337,8 +345,14 @@ def read_utia(path, lights: Directions | None = None, views: Directions | None =
         Skip images whose directions are not in ``lights``/``views``.
     workers : int, optional
         Decoding threads.
-    dtype : numpy dtype
-        ``np.float32`` (default) or ``np.float16``.
+    dtype : numpy dtype or "auto"
+        ``np.float32`` (default) or ``np.float16``; ``"auto"`` by the first image
+        (:func:`native_dtype`): float16 for 8-bit PNGs, float32 for 16-bit PNGs and for
+        OpenEXR (half-float XYZ turned into linear sRGB by a matrix is no longer exact in
+        half, and HDR values above 1 keep their relative precision in float32).
+    cache : path, optional
+        A ``NAME.btf`` folder the images are decoded straight into (bounded memory;
+        :func:`stimuli.materials.readers.source.assemble`); the result is that cache, loaded.
     exr_colour : str
         How EXR colour channels are read, one of :data:`stimuli.config.EXR_COLOUR`
         (``[materials] exr_colour``); ``"auto"``: by the header where it says, else
@@ -370,13 +384,16 @@ def read_utia(path, lights: Directions | None = None, views: Directions | None =
             seen[how] = seen.get(how, 0) + 1
         return rgb
 
+    def found() -> dict:
+        # Say how the colours were read: an XYZ file taken as RGB looked plausible and was wrong.
+        return {"exr_colour": sorted(seen)} if seen else {}
+
     with open_source(path) as src:
         btf = assemble(src, reader="utia", parse=parse_name, decode=decode_one,
                        lights=lights, views=views, ignore_extra=ignore_extra,
-                       workers=workers, dtype=dtype)
+                       workers=workers, dtype=dtype, cache=cache, native_dtype=native_dtype,
+                       provenance=found)
     if seen:
-        # Say how the colours were read: an XYZ file taken as RGB looked plausible and was wrong.
-        btf.provenance["exr_colour"] = sorted(seen)
         for how, n in sorted(seen.items()):
             log.info("%s: %d EXR images read as %s", path, n, how)
         if len(seen) > 1:
