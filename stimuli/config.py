@@ -80,6 +80,9 @@ class QuantizeConfig:
     #: set at each larger ε is a subset of the one at the next smaller ε; see
     #: :mod:`stimuli.reduction.substitution`).
     method: str = field(default="table2", metadata=check(choices=("table2", "nested")))
+    #: The L* stack of the similarity: "float32" in memory, or "float16" memory-mapped on
+    #: disk (half the bytes, for real-scale BTFs; A within 0.0625 L* of the float32 one).
+    lstar: str = field(default="float32", metadata=check(choices=("float32", "float16")))
 
 
 @dataclass(frozen=True)

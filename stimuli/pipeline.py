@@ -174,7 +174,7 @@ def _quantize(cfg, materials, names, eps, eta, out, cache, figures) -> dict[str,
     for arg, name in zip(materials, names):
         btf = resolve_material(str(arg), cfg.materials, cache)
         t = time.perf_counter()
-        res = quantize_btf(btf, eps, eta, cache, cfg.quantize.method)
+        res = quantize_btf(btf, eps, eta, cache, cfg.quantize.method, cfg.quantize.lstar)
         folder = write_outputs(name, res, out, figures, record)
         ks = ", ".join(f"k({e:g})={k}" for e, k in zip(res.eps, res.k))
         how = "cached" if res.from_cache else f"computed in {time.perf_counter() - t:.1f} s"
@@ -219,7 +219,8 @@ def _make(cfg, names, out, cache, render) -> Path:
         label = material_name(name)
         btf = resolve_material(name, cfg.materials, cache)
         rows[label], extra[label] = statistics_of(cfg, name, btf)
-        res = quantize_btf(btf, cfg.quantize.eps, cfg.quantize.eta, cache, cfg.quantize.method)
+        res = quantize_btf(btf, cfg.quantize.eps, cfg.quantize.eta, cache, cfg.quantize.method,
+                           cfg.quantize.lstar)
         entries.append(_material_entry(label, name, btf, rows[label], res))
         write_outputs(label, res, out, record=record)
         extra[label].update({f"k_eps{e:g}": int(k) for e, k in zip(res.eps, res.k)})

@@ -113,9 +113,12 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
     log.info("%s: synthesising %dx%d texels, %d lights x %d views", name, m.size, m.size,
              len(dirs), len(dirs))
     t0 = time.perf_counter()
-    btf = synth.synthesize(name, size=m.size, lights=dirs, views=dirs,
-                           supersample=m.supersample, seed=m.seed, progress=progress)
-    btf.save(cached, dtype=np.dtype(m.dtype))
+    # traced straight into the cache's memory map: the BTF is never held in memory whole
+    with btf_mod.CacheWriter(cached, (len(dirs), len(dirs), m.size, m.size, 3), np.dtype(m.dtype)) as w:
+        btf = synth.synthesize(name, size=m.size, lights=dirs, views=dirs, supersample=m.supersample,
+                               seed=m.seed, progress=progress, out=w.images)
+        w.finish(btf.lights, btf.views, btf.provenance)
+        del btf
     log.info("%s: synthesised in %.1f s -> %s", name, time.perf_counter() - t0, cached)
     return btf_mod.load(cached)
 

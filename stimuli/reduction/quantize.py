@@ -30,6 +30,7 @@ import io
 import json
 import logging
 import math
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -108,13 +109,15 @@ def _normalise_eps(eps_list) -> np.ndarray:
     return eps
 
 
-def cache_key(btf_hash: str, eps, eta: float, method: str = "table2") -> str:
+def cache_key(btf_hash: str, eps, eta: float, method: str = "table2", lstar: str = "float32") -> str:
     """Hash of everything that determines the indices (Table 2's keys are those of before
-    the nested option existed, so their caches stay valid)."""
+    the nested option and the float16 L* stack existed, so their caches stay valid)."""
     d = {"btf": btf_hash, "eps": [float(e) for e in eps], "eta": float(eta),
          "code": CODE_VERSION, "what": "quantize"}
     if method != "table2":
         d["method"] = method
+    if lstar != "float32":
+        d["lstar"] = lstar
     blob = json.dumps(d, sort_keys=True)
     return hashlib.blake2b(blob.encode(), digest_size=16).hexdigest()
 
@@ -140,7 +143,8 @@ def _write_cache(cfile: Path, indices, eps, eta, k, stats, err) -> None:
     _atomic_bytes(cfile, buf.getvalue())
 
 
-def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None, method: str = "table2") -> QuantizeResult:
+def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None, method: str = "table2",
+                 lstar: str = "float32", work_dir=None) -> QuantizeResult:
     """Substitution indices and k(ε) of a BTF for several ε (Section 5, Table 2).
 
     Parameters
@@ -154,6 +158,12 @@ def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None, method: str = "
         Cache root; ``None`` computes without caching.
     method : str
         ``"table2"`` (the paper's, default) or ``"nested"`` (preserved sets nested in ε).
+    lstar : {"float32", "float16"}
+        The L* stack: float32 in memory (default), or float16 memory-mapped in a
+        temporary file under ``work_dir`` (default the system's temporary folder) and
+        read in chunks, for a BTF whose float32 stack does not fit in memory (14.6 GB at
+        400² × 151²); A is then within 0.0625 of the float32 result
+        (:func:`stimuli.reduction.similarity.float16_margin`).
 
     Returns
     -------
@@ -166,7 +176,9 @@ def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None, method: str = "
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     ni, nv = btf.ni, btf.nv
-    key = cache_key(stored_hash(btf), eps, eta, method)
+    if lstar not in ("float32", "float16"):
+        raise ValueError(f"lstar must be 'float32' or 'float16', got {lstar!r}")
+    key = cache_key(stored_hash(btf), eps, eta, method, lstar)
     cfile = Path(cache_dir) / "quantize" / f"{key}.npz" if cache_dir is not None else None
     if cfile is not None and cfile.is_file():
         got = _load_cached(cfile, eps, eta, ni, nv)
@@ -178,8 +190,20 @@ def quantize_btf(btf: BTF, eps_list, eta: float, cache_dir=None, method: str = "
                 _write_cache(cfile, indices, eps, eta, k, stats, err)
             log.info("cache hit %s", cfile)
             return QuantizeResult(eps, eta, indices, k, ni, nv, key, True, stats, err, method)
+    if lstar == "float16":
+        with tempfile.TemporaryDirectory(prefix="lstar-", dir=work_dir) as d:
+            L = np.lib.format.open_memmap(Path(d) / "lstar.npy", mode="w+", dtype=np.float16,
+                                          shape=(btf.n_images, int(np.prod(btf.shape_xy))))
+            lstar_stack(btf, out=L)
+            res = _compute(btf, L, eps, eta, method, key, cfile)
+            del L
+            return res
+    return _compute(btf, lstar_stack(btf), eps, eta, method, key, cfile)
+
+
+def _compute(btf, L, eps, eta, method, key, cfile) -> QuantizeResult:
+    ni, nv = btf.ni, btf.nv
     t0 = time.perf_counter()
-    L = lstar_stack(btf)
     sim = similarity_matrix(L, ni, nv, btf.views, eta=eta, eps_max=float(eps.max()), shape_xy=btf.shape_xy)
     assert sim.covers(eps, eta)
     full = btf.n_images <= FULL_CHECK_MAX_IMAGES

@@ -41,6 +41,13 @@ in float32 over 128 independent lanes within chunks of at most 2048 texels
 accumulated in float64; a sequential float32 sum over 65 536 texels would
 drift by ~1e-4 L*, this stays near 1e-6.
 
+A float16 L* stack (half the memory, e.g. memory-mapped on disk for a real-scale BTF)
+rounds each value by up to half a float16 step, 0.031 L* near 100; an entry of A,
+which compares two rounded images, moves by up to 0.0625 (:func:`float16_margin`: the
+stated bound, tested).  Entries are then within that of the float32 stack's, not within
+1e-4, and the skip test adds the bound to its margin (``bound >= eps_max + 1e-3 +
+0.0625``), so a skipped pair is ``≥ eps_max`` in the float32 reading too.
+
 Cost model
 ----------
 Work is ``N_eval · H·W`` absolute differences for the ``N_eval`` evaluated pairs
@@ -70,6 +77,26 @@ from stimuli.materials.directions import Directions, hemi_dist_matrix
 #: A lower-bound skip needs ``bound >= eps_max + BOUND_MARGIN`` (docs/architecture.md,
 #: "Similarity and substitution").
 BOUND_MARGIN = 1e-3
+#: The float16 L* stack: bits → float32 value, for the kernel (numba has no float16).
+FLOAT16_LUT = np.arange(1 << 16, dtype=np.uint32).astype(np.uint16).view(np.float16).astype(np.float32)
+
+
+def float16_margin(lmax: float) -> float:
+    """How far an entry of A computed from a float16 L* stack can lie from the float32 one.
+
+    float16 stores L* < 2^(e+1) with a step of 2^(e−10); rounding to nearest errs by up to
+    half a step, 2^(e−11): 0.03125 L* near 100 (64 ≤ L* < 128).  An entry of A compares
+    two rounded images, ``|a' − b'| − |a − b| ≤ |a' − a| + |b' − b|``, so it is off by at
+    most two half steps, 2^(e−10): 0.0625 for a stack whose largest L* is below 128.
+    :func:`similarity_matrix` adds this to the skip test's margin, so that a pair skipped
+    on the float16 bound is ≥ eps_max in the float32 reading too.  Returns 0 for lmax ≤ 0.
+    """
+    if not lmax > 0:
+        return 0.0
+    e = math.floor(math.log2(float(lmax)))
+    return float(2.0 ** (max(e, -14) - 10))
+
+
 #: float32 lanes of the inner sum: 128 independent accumulators let LLVM
 #: vectorise the loop without reassociating (fastmath stays off).
 LANES = 128
@@ -94,7 +121,8 @@ def lstar_stack(btf, dtype=np.float32, chunk_images: int = 256, out=None) -> np.
     ----------
     btf : stimuli.materials.btf.BTF
     dtype : numpy dtype, optional
-        float32 (default, what the kernels take) or float64 (for brute force).
+        float32 (default, what the kernels take), float16 (half the bytes: see
+        :func:`float16_margin`) or float64 (for brute force).
     chunk_images : int, optional
         Images converted at a time; bounds the float64 working memory to
         ``chunk_images · H·W · 3 · 8`` bytes.
@@ -195,8 +223,13 @@ def _tile_list(ngroups):
 
 
 @njit(parallel=True, cache=True, fastmath=False)
-def _similarity_kernel(L, C, CT0, coff, ni, nv, G, view_ok, thr, ta, tb, order, T, A, counts):
+def _similarity_kernel(L, L16, lut, C, CT0, coff, ni, nv, G, view_ok, thr, ta, tb, order, T, A, counts):
     """Fill A for the tiles ``order`` of the upper triangle.
+
+    ``L`` float32 (N, P), or, where ``L16`` has N rows, the float16 stack as its bits
+    (uint16, N × P) with ``lut`` the float32 value of every bit pattern: then each
+    texel chunk of a tile's images is decoded once into float32 scratch (exact), and
+    the sums are those the float32 path computes on ``L16.astype(float32)``.
 
     A tile is a pair of view groups (G views each, so ``G*ni`` images); within
     it, view pairs failing ``view_ok`` are never touched.  For one image m and
@@ -205,7 +238,9 @@ def _similarity_kernel(L, C, CT0, coff, ni, nv, G, view_ok, thr, ta, tb, order, 
     no per-pair call, float64); finer levels ``C`` pair by pair for survivors.  ``counts[tile, l]`` = pairs skipped at pyramid level l,
     ``counts[tile, -1]`` = pairs evaluated exactly.
     """
-    N, P = L.shape
+    half = L16.shape[0] > 0
+    N = L16.shape[0] if half else L.shape[0]
+    P = L16.shape[1] if half else L.shape[1]
     nlev = coff.size - 1
     for q in prange(order.size):
         k = order[q]
@@ -270,10 +305,29 @@ def _similarity_kernel(L, C, CT0, coff, ni, nv, G, view_ok, thr, ta, tb, order, 
         acc = np.zeros(cnt, np.float64)
         # Texel chunks outside the pair loop: a chunk of the tile's images stays
         # in cache while every surviving pair of the tile uses it.
-        for t0 in range(0, P, T):
-            t1 = min(P, t0 + T)
-            for p in range(cnt):
-                acc[p] += _absdiff_sum(L[pm[p]], L[pn[p]], t0, t1, buf)
+        if half:
+            ra0 = va0 * ni
+            nra = (va1 - va0) * ni
+            rb0 = vb0 * ni
+            nrb = (vb1 - vb0) * ni
+            scratch = np.empty((nra + nrb, T), np.float32)
+            for t0 in range(0, P, T):
+                t1 = min(P, t0 + T)
+                if cnt == 0:
+                    break
+                for r in range(nra):
+                    for t in range(t1 - t0):
+                        scratch[r, t] = lut[L16[ra0 + r, t0 + t]]
+                for r in range(nrb):
+                    for t in range(t1 - t0):
+                        scratch[nra + r, t] = lut[L16[rb0 + r, t0 + t]]
+                for p in range(cnt):
+                    acc[p] += _absdiff_sum(scratch[pm[p] - ra0], scratch[nra + pn[p] - rb0], 0, t1 - t0, buf)
+        else:
+            for t0 in range(0, P, T):
+                t1 = min(P, t0 + T)
+                for p in range(cnt):
+                    acc[p] += _absdiff_sum(L[pm[p]], L[pn[p]], t0, t1, buf)
         for p in range(cnt):
             val = np.float32(acc[p] / P)
             A[pm[p], pn[p]] = val
@@ -404,8 +458,11 @@ def similarity_matrix(L, ni: int, nv: int, views: Directions | None = None, eta:
 
     Parameters
     ----------
-    L : ndarray, shape (ni*nv, P), float32
-        L* stack from :func:`lstar_stack` (row ``m = v*ni + i``).
+    L : ndarray, shape (ni*nv, P), float32 or float16
+        L* stack from :func:`lstar_stack` (row ``m = v*ni + i``).  A float16 stack (a
+        memory map on disk, half the bytes) is read where it lies, chunk by chunk; its
+        entries of A are within :func:`float16_margin` (0.0625 for L* < 128) of the
+        float32 stack's, and the skip test's margin grows by that bound.
     ni, nv : int
         Light and view counts.
     views : Directions, optional
@@ -430,7 +487,17 @@ def similarity_matrix(L, ni: int, nv: int, views: Directions | None = None, eta:
         ``A`` exactly symmetric (asserted), ``+inf`` where skipped.
     """
     t_start = time.perf_counter()
-    L = np.ascontiguousarray(L, dtype=np.float32)
+    half = np.asarray(L[:0]).dtype == np.float16
+    if half:
+        # read where it lies (a memory map stays on disk), decoded by the kernel per chunk
+        L16 = np.asarray(L).view(np.uint16)
+        if not L16.flags.c_contiguous:
+            L16 = np.ascontiguousarray(L16)
+        L = L16        # for the shape and the pyramid below
+        Lk = np.zeros((0, 0), np.float32)
+    else:
+        L = np.ascontiguousarray(L, dtype=np.float32)
+        Lk, L16 = L, np.zeros((0, 0), np.uint16)
     N, P = L.shape
     if N != ni * nv:
         raise ValueError(f"L has {N} rows but ni*nv = {ni}*{nv} = {ni * nv}")
@@ -450,11 +517,13 @@ def similarity_matrix(L, ni: int, nv: int, views: Directions | None = None, eta:
             if side * side != P:
                 raise ValueError("pass shape_xy for non-square images")
             shape_xy = (side, side)
-        C, coff = pyramid(L, shape_xy, grids)
-        thr = float(eps_max) + BOUND_MARGIN
+        C, coff = pyramid(L16.view(np.float16) if half else L, shape_xy, grids)
+        margin = BOUND_MARGIN + (float16_margin(_max_chunked(L16.view(np.float16))) if half else 0.0)
+        thr = float(eps_max) + margin
     else:
         C, coff = np.zeros((N, 0), np.float32), np.zeros(1, np.int64)
         thr = math.inf
+        margin = None
     nlev = coff.size - 1
     # coarsest level transposed: one view's ni images are contiguous
     CT0 = np.ascontiguousarray(C[:, coff[0]:coff[1]].T) if nlev else np.zeros((0, N), np.float32)
@@ -467,8 +536,8 @@ def similarity_matrix(L, ni: int, nv: int, views: Directions | None = None, eta:
     order = np.random.default_rng(0).permutation(ta.size).astype(np.int64)
     counts = np.zeros((ta.size, nlev + 1), np.int64)
     with numba.parallel_chunksize(1):
-        _similarity_kernel(L, C, CT0, coff, int(ni), int(nv), G, view_ok, thr, ta, tb, order,
-                           int(chunk), A, counts)
+        _similarity_kernel(Lk, L16, FLOAT16_LUT, C, CT0, coff, int(ni), int(nv), G, view_ok, thr, ta,
+                           tb, order, int(chunk), A, counts)
     assert is_symmetric(A), "similarity matrix is not exactly symmetric"
     tot = counts.sum(axis=0)
     # masked pairs: ni² per masked view pair v1 < v2, ni(ni-1)/2 per masked v1 = v2
@@ -479,9 +548,15 @@ def similarity_matrix(L, ni: int, nv: int, views: Directions | None = None, eta:
              "skipped_bound": [int(x) for x in tot[:nlev]],
              "evaluated": int(tot[-1]),
              "grids": [int(math.isqrt(int(coff[l + 1] - coff[l]))) for l in range(nlev)],
+             "lstar_dtype": "float16" if half else "float32", "bound_margin": margin,
              "seconds": time.perf_counter() - t_start}
     return Similarity(A, int(ni), int(nv), None if eta is None else float(eta),
                       None if eps_max is None else float(eps_max), stats)
+
+
+def _max_chunked(L, rows: int = 256) -> float:
+    """Largest value of a (possibly memory-mapped) stack, a chunk of rows at a time."""
+    return max((float(np.max(L[a:a + rows])) for a in range(0, L.shape[0], rows)), default=0.0)
 
 
 def similarity_from_btf(btf, eta: float | None = None, eps_max: float | None = None,

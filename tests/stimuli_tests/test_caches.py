@@ -98,10 +98,14 @@ def test_hash_unless_unchanged_is_a_general_file_hash(tmp_path):
 
 
 def fake_synthesize(calls):
-    def synthesize(name, size=64, lights=None, views=None, supersample=2, seed=2008, progress=False):
+    def synthesize(name, size=64, lights=None, views=None, supersample=2, seed=2008, progress=False,
+                   out=None):
         calls.append(name)
         rng = np.random.default_rng(zlib.crc32(name.encode()) + seed)
         imgs = rng.random((len(views), len(lights), size, size, 3)).astype(np.float32)
+        if out is not None:          # the real one fills the caller's array (a memory map)
+            out[:] = imgs
+            imgs = out
         return BTF(imgs, lights, views, {"source": "synthetic", "recipe": name})
     return synthesize
 

@@ -91,3 +91,67 @@ def test_151_directions_through_every_stage(btf151, tmp_path):
         img, s = shade(g, b, I)
         ref_img, s_ref = shade_reference(g, b, I)
         assert np.abs(s - s_ref).max() < 1e-5 * max(1.0, np.abs(s_ref).max())
+
+
+# --- the float16 L* stack ---------------------------------------------------------------
+
+def test_float16_margin_is_the_stated_bound():
+    assert S.float16_margin(100.0) == 0.0625 and S.float16_margin(127.9) == 0.0625
+    assert S.float16_margin(64.0) == 0.0625 and S.float16_margin(63.9) == 0.03125
+    assert S.float16_margin(130.0) == 0.125 and S.float16_margin(0.0) == 0.0
+    # rounding to float16 errs by at most half the margin on every L* of its octave
+    x = np.linspace(0.0, 127.99, 200001)
+    assert np.abs(x.astype(np.float16).astype(np.float64) - x).max() <= S.float16_margin(127.99) / 2
+
+
+def _lstar_like(rng, ni, nv, side):
+    """A real-like L* stack near 100 (where float16 is coarsest): smooth images whose
+    level and texture vary with the direction, plus texel noise."""
+    y, x = np.mgrid[:side, :side] / side
+    tex = np.sin(2 * np.pi * (2 * x + y)) + 0.5 * np.cos(2 * np.pi * 3 * y)
+    m = np.arange(ni * nv)
+    level = 70 + 28 * np.sin(0.37 * m)[:, None, None]
+    amp = 4 + 3 * np.cos(0.11 * m)[:, None, None]
+    L = level + amp * tex[None] + rng.normal(0, 0.3, (ni * nv, side, side))
+    return np.clip(L, 0, 100).reshape(ni * nv, -1).astype(np.float32)
+
+
+def test_float16_stack_equals_its_float32_decoding_and_stays_within_the_bound(tmp_path):
+    """The float16 path (a memory map read where it lies) computes exactly what the
+    float32 kernel computes on the decoded stack, and every entry of A is within
+    float16_margin of the float32 stack's; a pair it skips is >= eps_max in the float32
+    reading too (the margin holds the bound)."""
+    rng = np.random.default_rng(5)
+    ni, nv, side = 9, 6, 16
+    views = spiral(nv, 40.0)
+    L32 = _lstar_like(rng, ni, nv, side)
+    L16 = np.lib.format.open_memmap(tmp_path / "L.npy", mode="w+", dtype=np.float16, shape=L32.shape)
+    L16[:] = L32
+    L16.flush()
+    L16 = np.load(tmp_path / "L.npy", mmap_mode="r")
+    kw = dict(views=views, eta=1.2, eps_max=4.0, shape_xy=(side, side), tile=8, chunk=64)
+    s16 = S.similarity_matrix(L16, ni, nv, **kw)
+    dec = S.similarity_matrix(np.asarray(L16, np.float32), ni, nv, **dict(kw, eps_max=None))
+    s32 = S.similarity_matrix(L32, ni, nv, **dict(kw, eps_max=None))
+    assert s16.stats["lstar_dtype"] == "float16" and s16.stats["bound_margin"] == pytest.approx(1e-3 + 0.0625)
+    done = np.isfinite(s16.A)
+    assert np.array_equal(s16.A[done], dec.A[done])           # the decoded kernel, exactly
+    brute32 = S.similarity_bruteforce(L32)
+    both = done & np.isfinite(s32.A)
+    assert np.abs(s16.A[both] - brute32[both]).max() <= S.float16_margin(100.0)
+    assert np.abs(s16.A[both] - brute32[both]).max() > 1e-3   # float16 does move A
+    skipped = ~done & np.isfinite(s32.A)
+    assert skipped.sum() > 50 and np.all(brute32[skipped] >= 4.0)
+    # the plain references agree with the fast kernels on the same float16 values
+    assert np.abs(dec.A - S.similarity_bruteforce(np.asarray(L16, np.float64))).max() < 1e-4
+
+
+def test_quantize_with_a_float16_stack_on_disk(btf151, tmp_path):
+    eps = [3.0, 9.0]
+    r16 = quantize_btf(btf151, eps, 0.8, cache_dir=tmp_path, lstar="float16", work_dir=tmp_path)
+    r32 = quantize_btf(btf151, eps, 0.8, cache_dir=tmp_path)
+    assert r16.key != r32.key and not list(tmp_path.glob("lstar-*"))   # its own key; file removed
+    A16 = S.similarity_bruteforce(np.asarray(S.lstar_stack(btf151, np.float16), np.float64))
+    for e, I in zip(eps, r16.indices):
+        check_index(I, A16, btf151.ni, btf151.nv, btf151.views, e, 0.8)
+    assert np.allclose(r16.lstar_error, r32.lstar_error, atol=0.0625)
