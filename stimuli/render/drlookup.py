@@ -13,8 +13,9 @@ against (``tests/test_drlookup.py``).
   in which the point is deepest is taken, and outside the hull the point is
   clamped to the nearest boundary edge.
 * :func:`texel_weights` — periodic bilinear weights between texel centres.
-* :class:`DrBTF` — the images in one flat buffer plus the substitution index
-  (eq. 2), and the 3 × 3 × 4-tap lookup.
+* :class:`DrBTF` — the images a scene reads (only those, at a chosen mip level, in the
+  cache's own float32 or float16) in flat buffers of at most 2³² entries each, plus the
+  substitution index (eq. 2), and the 3 × 3 × 4-tap lookup.
 
 Everything runs in float32 (the renderers' precision): weights agree with the
 float64 reference to ~1e-6, and directions exactly on a triangle edge may pick
@@ -197,53 +198,149 @@ def texel_weights(u, v, H: int, W: int):
     return texels, weights
 
 
+#: Entries (floats) of one drjit array at most: drjit's arrays and their 32-bit gather
+#: index stop at 2³²; larger uploads are split into parts by texel (a two-level index).
+MAX_ENTRIES = (1 << 32) - 1
+
+
+def mip_level(texels_per_pixel: float, shape_xy) -> int:
+    """The mip level for a scene whose pixel spans ``texels_per_pixel`` texels of level 0:
+    ``floor(log2(ratio))`` (so a texel of the chosen level spans half a pixel to a pixel),
+    0 when a texel is at least half a pixel, and never past a level whose texel counts
+    stop being whole (each level halves H and W; both must stay even to halve)."""
+    H, W = shape_xy
+    want = int(math.floor(math.log2(texels_per_pixel))) if texels_per_pixel >= 2 else 0
+    level = 0
+    while level < want and H % 2 == 0 and W % 2 == 0 and H > 1 and W > 1:
+        H, W, level = H // 2, W // 2, level + 1
+    return level
+
+
+def downsample(images: np.ndarray, level: int) -> np.ndarray:
+    """Box-filter images ``(..., H, W, 3)`` to mip ``level`` (2^level × 2^level texels
+    averaged, in float64; the tile stays periodic, so no border is special)."""
+    if level == 0:
+        return images
+    f = 1 << level
+    a = np.asarray(images, dtype=np.float64)
+    H, W = a.shape[-3] // f, a.shape[-2] // f
+    return a.reshape(a.shape[:-3] + (H, f, W, f, 3)).mean(axis=(-4, -2))
+
+
 class DrBTF:
-    """BTF images in one flat drjit buffer, read through a substitution index.
+    """BTF images in flat drjit buffers, read through a substitution index.
 
     Parameters
     ----------
     btf : BTF
-        Images ``(nv, ni, H, W, 3)``; uploaded once as float32.
+        Images ``(nv, ni, H, W, 3)``.
     index : array of int, shape (ni*nv,), or None
         Substitution index I (``-1`` = preserved).  :meth:`set_index` swaps it
         without re-uploading the images (one BTF, many ε).
+    needed : bool array, shape (ni*nv,), optional
+        The measured images the scene reads (:meth:`stimuli.render.geometry.Geometry.needed_images`);
+        default all.  Only the stored images these map to, under no index and under
+        each of ``indices``, are uploaded: after the substitution a reduced BTF has
+        only k distinct images.
+    indices : sequence of index arrays, optional
+        Every index :meth:`set_index` will be given besides ``index`` (their
+        substitutes are uploaded too).
+    level : int
+        Mip level (:func:`mip_level`): the images are box-filtered to ``H / 2^level``.
+    dtype : numpy dtype, optional
+        Upload type, float32 or float16; default the BTF's own (a float16 cache is
+        uploaded as float16, exactly; a float32 one as float32).
+    max_entries : int
+        Largest drjit array (floats); a larger upload is split by texel ranges.
     """
 
-    def __init__(self, btf, index=None, projection: str = "equidistant"):
+    def __init__(self, btf, index=None, projection: str = "equidistant", *, needed=None, indices=(),
+                 level: int = 0, dtype=None, max_entries: int = MAX_ENTRIES):
         mi, dr = mitsuba()
         self.ni, self.nv = btf.ni, btf.nv
-        self.H, self.W = btf.shape_xy
-        # Texel-major layout [texel][image][rgb]: one sample reads up to ni×3
+        n = self.ni * self.nv
+        f = 1 << int(level)
+        H0, W0 = btf.shape_xy
+        if H0 % f or W0 % f:
+            raise ValueError(f"mip level {level} needs texel counts divisible by {f}, got {H0}x{W0}")
+        self.level = int(level)
+        self.H, self.W = H0 // f, W0 // f
+        dtype = np.dtype(btf.images.dtype if dtype is None else dtype)
+        if dtype not in (np.float32, np.float16):
+            raise ValueError(f"upload dtype must be float32 or float16, got {dtype}")
+        self.dtype = dtype
+        need = np.ones(n, bool) if needed is None else np.asarray(needed, bool).reshape(-1)
+        if need.shape != (n,):
+            raise ValueError(f"needed has {need.size} entries, expected ni*nv = {n}")
+        self.needed = need
+        m = np.flatnonzero(need)
+        stored = [m] + [self._source(I)[m] for I in ([index] if index is not None else []) + list(indices)]
+        stored = np.unique(np.concatenate(stored))
+        self.stored = stored                              # flat indices of the uploaded images
+        self.slot = np.full(n, -1, np.int64)
+        self.slot[stored] = np.arange(stored.size)
+        self.n_images = max(1, stored.size)               # slots per texel
+        # Texel-major layout [texel][slot][rgb]: one sample reads up to ni×3
         # images at the same 4 texels, which then lie within a few tens of KB
-        # (neighbouring pixels share them), instead of one page per image.
-        self.n_images = self.ni * self.nv
-        H, W = self.H, self.W
-        texel_major = np.ascontiguousarray(
-            np.asarray(btf.images, dtype=np.float32).reshape(self.n_images, H * W, 3).transpose(1, 0, 2))
-        self.images = mi.Float(texel_major.ravel())
+        # (neighbouring pixels share them), instead of one page per image.  Split
+        # by texel ranges into arrays of at most max_entries floats.
+        T = self.H * self.W
+        per_part = max(1, int(max_entries) // (3 * self.n_images))
+        self.part_texels = per_part
+        flat = btf.flat_images()
+        self.images = []
+        for t0 in range(0, T, per_part):
+            t1 = min(T, t0 + per_part)
+            buf = np.zeros((t1 - t0, self.n_images, 3), dtype)
+            for s0 in range(0, stored.size, 64):            # 64 images at a time
+                ids = stored[s0:s0 + 64]
+                imgs = downsample(np.asarray(flat[ids]), self.level).reshape(len(ids), T, 3)
+                buf[:, s0:s0 + len(ids)] = imgs[:, t0:t1].transpose(1, 0, 2)
+            self.images.append(_upload(mi, dr, buf.ravel()))
+            del buf
         self.lights = DrTriangulation.of(btf.lights, projection)
         self.views = DrTriangulation.of(btf.views, projection)
         self.set_index(index)
 
+    def _source(self, index):
+        n = self.ni * self.nv
+        src = np.arange(n, dtype=np.int64)
+        if index is None:
+            return src
+        index = np.asarray(index, dtype=np.int64).reshape(-1)
+        if index.shape != (n,):
+            raise ValueError(f"substitution index has {index.size} entries, expected ni*nv = {n}")
+        return np.where(index < 0, src, index)
+
+    @property
+    def uploaded(self) -> int:
+        """Images uploaded (distinct stored images the scene reads)."""
+        return int(self.stored.size)
+
     def set_index(self, index):
         """Use substitution index ``index`` (eq. 2) from now on; None = full data."""
         mi, dr = mitsuba()
-        n = self.ni * self.nv
-        src = np.arange(n, dtype=np.int64)
-        if index is not None:
-            index = np.asarray(index, dtype=np.int64).reshape(-1)
-            if index.shape != (n,):
-                raise ValueError(f"substitution index has {index.size} entries, expected ni*nv = {n}")
-            src = np.where(index < 0, src, index)
-        self.src = mi.UInt32(src.astype(np.uint32))
+        slot = self.slot[self._source(index)]
+        lost = self.needed & (slot < 0)
+        if lost.any():
+            raise ValueError(f"the index maps {int(lost.sum())} images the scene reads to images that "
+                             f"were not uploaded: pass it in indices= when the DrBTF is made")
+        self.src = mi.UInt32(np.maximum(slot, 0).astype(np.uint32))
 
     def texel(self, m, texel, active=True):
-        """Linear RGB of image ``m`` (already substituted) at texel number ``texel``."""
+        """Linear RGB of uploaded slot ``m`` (already substituted) at texel number ``texel``."""
         mi, dr = mitsuba()
-        return dr.gather(mi.Color3f, self.images, texel * self.n_images + m, active)
+        if len(self.images) == 1:
+            return _gather_rgb(mi, dr, self.images[0], texel * self.n_images + m, active)
+        out = dr.zeros(mi.Color3f, dr.width(texel))
+        for p, part in enumerate(self.images):
+            t0 = p * self.part_texels
+            here = active & (texel >= t0) & (texel < t0 + self.part_texels)
+            out = dr.select(here, _gather_rgb(mi, dr, part, (texel - t0) * self.n_images + m, here), out)
+        return out
 
     def image(self, i, v, active=True):
-        """Stored image number of measured pair (light i, view v) through eq. 2."""
+        """Uploaded slot of measured pair (light i, view v) through eq. 2."""
         mi, dr = mitsuba()
         return dr.gather(mi.UInt32, self.src, v * self.ni + i, active)
 
@@ -263,3 +360,17 @@ class DrBTF:
                 for t in range(4):
                     out += (wab * tw[t]) * self.texel(m, texels[t], on)
         return out
+
+
+def _upload(mi, dr, flat: np.ndarray):
+    """A flat drjit array of the variant's Float, or of its float16 twin."""
+    if flat.dtype == np.float16:
+        return dr.float16_array_t(mi.Float)(flat)
+    return mi.Float(flat)
+
+
+def _gather_rgb(mi, dr, buf, idx, active):
+    """RGB at element ``idx`` of a flat buffer, as Color3f (a float16 buffer is widened)."""
+    if isinstance(buf, mi.Float):
+        return dr.gather(mi.Color3f, buf, idx, active)
+    return mi.Color3f(dr.gather(dr.float16_array_t(mi.Color3f), buf, idx, active))

@@ -90,6 +90,47 @@ class Geometry:
         """Fraction of each pixel covered by the object, (height, width)."""
         return self.hits / self.spp
 
+    def needed_images(self, nv: int, chunk: int = 1 << 16) -> np.ndarray:
+        """Which measured images the scene reads: a bool array over the flat index
+        ``m = v*ni + a`` (Table 2), true where some hit sample gives light direction
+        ``a`` a nonzero weight W and view direction ``v`` a nonzero view weight.  Every
+        other image is multiplied by 0 in the shading and need not be uploaded."""
+        need = np.zeros(nv * self.ni, bool)
+        mi, dr = mitsuba()
+        K = self.K
+        for c0 in range(0, self.n, chunk):
+            c1 = min(self.n, c0 + chunk)
+            slots = mi.UInt32(np.arange(c0 * K, c1 * K, dtype=np.uint32))
+            li = np.array(dr.gather(mi.UInt32, self.light_index, slots)).reshape(c1 - c0, K)
+            lw = np.array(dr.gather(mi.Color3f, self.light_weight, slots))
+            lon = (lw > 0).any(axis=0).reshape(c1 - c0, K)
+            m = self.view_index[c0:c1, :, None] * self.ni + li[:, None, :]       # (c, 3, K)
+            on = (self.view_weight[c0:c1, :, None] > 0) & lon[:, None, :]
+            need[m[on]] = True
+        return need
+
+    def texels_per_pixel(self, shape_xy) -> float:
+        """The scene's texel-to-pixel ratio for a texture of ``shape_xy`` = (H, W) texels
+        per tile: the median over the object's fully covered pixels of the larger of the
+        texel distances (in texels) from a pixel's mean uv to its right and lower
+        neighbours'.  The median keeps the sphere's seam (where u jumps by a tile) out."""
+        H, W = shape_xy
+        uv = np.zeros((self.spec.height * self.spec.width, 2))
+        for k in range(2):
+            uv[:, k] = np.bincount(self.pixel, weights=self.uv[:, k], minlength=uv.shape[0])
+        full = (self.hits == self.spp).reshape(-1)
+        uv[full] /= self.spp
+        uv = uv.reshape(self.spec.height, self.spec.width, 2) * np.array([W, H])
+        full = full.reshape(self.spec.height, self.spec.width)
+        right = np.full(full.shape, np.nan)
+        down = np.full(full.shape, np.nan)
+        ok = full[:, :-1] & full[:, 1:]
+        right[:, :-1][ok] = np.linalg.norm(uv[:, 1:] - uv[:, :-1], axis=-1)[ok]
+        ok = full[:-1] & full[1:]
+        down[:-1][ok] = np.linalg.norm(uv[1:] - uv[:-1], axis=-1)[ok]
+        d = np.fmax(right, down)[np.isfinite(np.fmax(right, down))]
+        return float(np.median(d)) if d.size else 0.0
+
 
 def sample_positions(spec: SceneSpec) -> tuple[np.ndarray, np.ndarray]:
     """Film positions in [0, 1]² of the stratified sub-pixel samples, and their pixel."""

@@ -50,9 +50,9 @@ from stimuli.errors import UserError
 from stimuli.files import HashRecord, atomic_write_text, file_sha256, hash_unless_unchanged, source_hash
 from stimuli.configfile import ConfigError
 from stimuli.render.scene import OBJECTS, SceneSpec
-from stimuli.render.drlookup import DrBTF
+from stimuli.render.drlookup import mip_level
 from stimuli.render.geometry import trace
-from stimuli.render.shade import object_mean, shade
+from stimuli.render.shade import object_mean, prepare, shade
 from stimuli.render.tonemap import (add_grey_background, clipped_share, displayed_delta_e, scene_exposure,
                                     to_srgb8, write_exr, write_png)
 from stimuli.scenes import envmap
@@ -234,7 +234,8 @@ def exposure_of_scene(sets, load_btf, cfg, label=None) -> tuple[float, dict]:
         for g in gs:
             if label is not None:
                 label(f"{g.scene.name}: {g.material.label}, full data")
-            img, samples = shade(geom, load_btf(g.material), None)
+            btf = load_btf(g.material)
+            img, samples = shade(geom, btf, None, prepare(geom, btf, level=scene_level(geom, btf)))
             fulls[g.folder] = img
             objects.append((object_mean(geom, samples), geom.hits == geom.spp))
     exposure = scene_exposure(objects, r.exposure_key, 1.0, r.exposure_percentile)
@@ -242,6 +243,20 @@ def exposure_of_scene(sets, load_btf, cfg, label=None) -> tuple[float, dict]:
         log.info("%s: exposure %.4g from the full-data renders of %d materials", sets[0][0].spec.name,
                  exposure, len(objects))
     return exposure, fulls
+
+
+def scene_level(geom, btf) -> int:
+    """The mip level of ``btf`` on the scene ``geom`` (:func:`stimuli.render.drlookup.mip_level`
+    of its texel-to-pixel ratio), logged once per scene and texture size."""
+    ratio = geom.texels_per_pixel(btf.shape_xy)
+    level = mip_level(ratio, btf.shape_xy)
+    said = geom.__dict__.setdefault("_levels_said", set())
+    if btf.shape_xy not in said:
+        said.add(btf.shape_xy)
+        H, W = btf.shape_xy
+        log.info("%s: %.2f texels per pixel at %dx%d texels (median over the object): mip level %d "
+                 "(%dx%d)", geom.spec.name, ratio, H, W, level, H >> level, W >> level)
+    return level
 
 
 def object_margin(geom) -> int:
@@ -272,7 +287,10 @@ def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, exposure:
 
     r = cfg.render
     g.folder.mkdir(parents=True, exist_ok=True)
-    drbtf = DrBTF(btf)
+    level = scene_level(geom, btf)
+    drbtf = prepare(geom, btf, list(g.material.indices), level=level)
+    log.info("%s / %s: %d of %d images uploaded (%s, %dx%d texels)", g.scene.name, g.material.label,
+             drbtf.uploaded, btf.n_images, drbtf.dtype, drbtf.H, drbtf.W)
     cover = geom.hits == geom.spp
     futures = []
     state = {"keys": g.keys, "scene": g.scene.name, "material": g.material.label, "sha256": {},

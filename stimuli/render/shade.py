@@ -26,7 +26,7 @@ import numpy as np
 
 from stimuli.materials.interp import btf_lookup
 from stimuli.variant import mitsuba
-from stimuli.render.drlookup import DrBTF, texel_weights
+from stimuli.render.drlookup import DrBTF, mip_level, texel_weights
 from stimuli.render.geometry import Geometry
 
 
@@ -91,19 +91,37 @@ def object_mean(geom: Geometry, samples: np.ndarray) -> np.ndarray:
     return out.reshape(H, W, 3)
 
 
+def prepare(geom: Geometry, btf, indices=(), level="auto", dtype=None) -> DrBTF:
+    """The upload of ``btf`` for the scene ``geom``: only the images it reads
+    (:meth:`~stimuli.render.geometry.Geometry.needed_images`), under no index and under each
+    of ``indices`` (so a reduced BTF uploads its k distinct images), at mip ``level``.
+
+    ``level="auto"``: from the scene's texel-to-pixel ratio
+    (:meth:`~stimuli.render.geometry.Geometry.texels_per_pixel`,
+    :func:`~stimuli.render.drlookup.mip_level`): a texel footprint below half a pixel is
+    prefiltered, so no lookup skips texels.  ``dtype``: the upload type (default the
+    BTF's own).
+    """
+    _check(geom, btf)
+    if level == "auto":
+        level = mip_level(geom.texels_per_pixel(btf.shape_xy), btf.shape_xy)
+    return DrBTF(btf, needed=geom.needed_images(btf.nv), indices=[I for I in indices if I is not None],
+                 level=level, dtype=dtype)
+
+
 def shade(geom: Geometry, btf, index=None, drbtf: DrBTF | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Render ``btf`` (reduced by ``index``) on ``geom``.
 
     Returns ``(image, samples)``: the linear radiance image (height, width, 3)
     with the background in the missing samples, and the per-sample radiance.
-    Pass a :class:`DrBTF` to reuse its uploaded images across ε (its index is
-    set to ``index``).
+    Pass a :class:`DrBTF` (:func:`prepare`) to reuse its uploaded images across ε (its
+    index is set to ``index``); without one, the images the scene reads under
+    ``index`` are uploaded at full resolution (the same image as uploading them all).
     """
     _check(geom, btf)
     if drbtf is None:
-        drbtf = DrBTF(btf, index)
-    else:
-        drbtf.set_index(index)
+        drbtf = prepare(geom, btf, [index], level=0)
+    drbtf.set_index(index)
     samples = shade_samples(geom, drbtf)
     return to_image(geom, samples), samples
 
