@@ -203,13 +203,19 @@ def texel_weights(u, v, H: int, W: int):
 MAX_ENTRIES = (1 << 32) - 1
 
 
-def mip_level(texels_per_pixel: float, shape_xy) -> int:
-    """The mip level for a scene whose pixel spans ``texels_per_pixel`` texels of level 0:
-    ``floor(log2(ratio))`` (so a texel of the chosen level spans half a pixel to a pixel),
-    0 when a texel is at least half a pixel, and never past a level whose texel counts
-    stop being whole (each level halves H and W; both must stay even to halve)."""
+def mip_level(texels_per_pixel: float, shape_xy, supersample: int = 1) -> int:
+    """The mip level for a scene whose pixel spans ``texels_per_pixel`` texels of level 0
+    and is sampled ``supersample`` × ``supersample`` times.
+
+    A pixel's samples resolve texels down to their spacing, ``1 / supersample`` pixels;
+    only a texel below half a sample spacing is prefiltered: the level is
+    ``floor(log2(ratio / supersample))`` (a texel of it spans half a sample to a sample),
+    0 below ``ratio / supersample = 2``, and never past a level whose texel counts stop
+    being whole (each level halves H and W; both must stay even to halve).  At 800²
+    pixels, 2 × 2 samples, the default scenes' 64² to 400² texels stay at level 0."""
     H, W = shape_xy
-    want = int(math.floor(math.log2(texels_per_pixel))) if texels_per_pixel >= 2 else 0
+    per_sample = texels_per_pixel / max(1, int(supersample))
+    want = int(math.floor(math.log2(per_sample))) if per_sample >= 2 else 0
     level = 0
     while level < want and H % 2 == 0 and W % 2 == 0 and H > 1 and W > 1:
         H, W, level = H // 2, W // 2, level + 1

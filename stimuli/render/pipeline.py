@@ -249,13 +249,14 @@ def scene_level(geom, btf) -> int:
     """The mip level of ``btf`` on the scene ``geom`` (:func:`stimuli.render.drlookup.mip_level`
     of its texel-to-pixel ratio), logged once per scene and texture size."""
     ratio = geom.texels_per_pixel(btf.shape_xy)
-    level = mip_level(ratio, btf.shape_xy)
+    level = mip_level(ratio, btf.shape_xy, geom.spec.supersample)
     said = geom.__dict__.setdefault("_levels_said", set())
     if btf.shape_xy not in said:
         said.add(btf.shape_xy)
         H, W = btf.shape_xy
-        log.info("%s: %.2f texels per pixel at %dx%d texels (median over the object): mip level %d "
-                 "(%dx%d)", geom.spec.name, ratio, H, W, level, H >> level, W >> level)
+        log.info("%s: %.2f texels per pixel at %dx%d texels (median over the object), %d samples per "
+                 "pixel side: mip level %d (%dx%d)", geom.spec.name, ratio, H, W, geom.spec.supersample,
+                 level, H >> level, W >> level)
     return level
 
 

@@ -98,13 +98,13 @@ def prepare(geom: Geometry, btf, indices=(), level="auto", dtype=None) -> DrBTF:
 
     ``level="auto"``: from the scene's texel-to-pixel ratio
     (:meth:`~stimuli.render.geometry.Geometry.texels_per_pixel`,
-    :func:`~stimuli.render.drlookup.mip_level`): a texel footprint below half a pixel is
-    prefiltered, so no lookup skips texels.  ``dtype``: the upload type (default the
+    :func:`~stimuli.render.drlookup.mip_level`): a texel below half a sample spacing is
+    prefiltered, so no sample skips texels.  ``dtype``: the upload type (default the
     BTF's own).
     """
     _check(geom, btf)
     if level == "auto":
-        level = mip_level(geom.texels_per_pixel(btf.shape_xy), btf.shape_xy)
+        level = mip_level(geom.texels_per_pixel(btf.shape_xy), btf.shape_xy, geom.spec.supersample)
     return DrBTF(btf, needed=geom.needed_images(btf.nv), indices=[I for I in indices if I is not None],
                  level=level, dtype=dtype)
 

@@ -155,3 +155,117 @@ def test_quantize_with_a_float16_stack_on_disk(btf151, tmp_path):
     for e, I in zip(eps, r16.indices):
         check_index(I, A16, btf151.ni, btf151.nv, btf151.views, e, 0.8)
     assert np.allclose(r16.lstar_error, r32.lstar_error, atol=0.0625)
+
+
+# --- render only what a scene needs --------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def scene_btf():
+    """A synthetic recipe at 32² texels on 21 × 16 directions (ni ≠ nv)."""
+    pytest.importorskip("mitsuba")
+    from stimuli.materials.directions import ring_subset, ubo81
+    from stimuli.materials.synth import synthesize
+    return synthesize("wool", size=32, lights=ring_subset(ubo81(), 4), views=ring_subset(ubo81(), 3),
+                      supersample=1, seed=4)
+
+
+def test_upload_of_only_the_needed_images_equals_the_full_upload(scene_btf):
+    """Only the images the geometry pass says carry weight, after the substitution only
+    the distinct ones, float16 exactly, and split into parts: the same render as
+    uploading everything."""
+    from stimuli.render.drlookup import DrBTF
+    from stimuli.render.geometry import trace
+    from stimuli.render.scene import SceneSpec
+    from stimuli.render.shade import prepare, shade
+    b = scene_btf
+    res = quantize_btf(b, [6.0], eta=0.8)
+    I = res.indices[0]
+    for ill, env in (("point", None), ("grassplain", "sky_grass")):
+        spec = SceneSpec("sphere", ill, env, width=20, height=20, supersample=1, n_lights=6, env_height=16)
+        g = trace(spec, b.lights, b.views)
+        need = g.needed_images(b.nv)
+        everything = DrBTF(b, indices=[I])
+        few = prepare(g, b, [I], level=0)
+        assert few.uploaded < everything.uploaded == b.n_images
+        # after the substitution index only its preserved images are read
+        reduced = prepare(g, b, [], level=0)
+        reduced_i = DrBTF(b, needed=need, indices=[I])
+        assert set(reduced_i.stored) <= set(reduced.stored) | set(np.flatnonzero(I < 0))
+        split = DrBTF(b, needed=need, indices=[I], max_entries=3 * few.uploaded * 100)  # 100 texels a part
+        assert len(split.images) == -(-32 * 32 // 100)
+        for index in (None, I):
+            want, _ = shade(g, b, index, everything)
+            for d in (few, split):
+                got, _ = shade(g, b, index, d)
+                assert np.array_equal(got, want), (ill, index is None, len(d.images))
+        # only the k preserved images of the reduced BTF (and none the scene does not read)
+        only = DrBTF(b, needed=need, indices=[I])
+        only_reduced = np.unique(np.where(I < 0, np.arange(I.size), I)[need])
+        with pytest.raises(ValueError, match="not uploaded"):
+            reduced.set_index(I)           # an index it was not made for is refused
+        assert set(only_reduced) <= set(only.stored)
+    # a float16 cache is uploaded as float16, exactly its values
+    b16 = btf_mod.BTF(b.images.astype(np.float16), b.lights, b.views, {})
+    b16_32 = btf_mod.BTF(b16.images.astype(np.float32), b.lights, b.views, {})
+    d16 = prepare(g, b16, [I], level=0)
+    assert d16.dtype == np.float16
+    assert np.array_equal(shade(g, b16, I, d16)[0], shade(g, b16_32, I)[0])
+
+
+def _delta_e(a, b, cover, exposure):
+    from stimuli.render.tonemap import displayed_lab, to_srgb8
+    return np.linalg.norm(displayed_lab(to_srgb8(a, exposure)[cover])
+                          - displayed_lab(to_srgb8(b, exposure)[cover]), axis=-1)
+
+
+def test_scene_upload_stays_within_the_bar_of_todays_full_resolution_render(scene_btf):
+    """The upload a scene gets (only what it reads, float16, the level its texel-to-pixel
+    ratio asks for: here 0) renders within mean ΔE 0.3 and 99th percentile 2 of today's
+    full-resolution float32 deferred render, over the object."""
+    from stimuli.render.geometry import trace
+    from stimuli.render.scene import SceneSpec
+    from stimuli.render.shade import object_mean, prepare, shade
+    from stimuli.render.tonemap import exposure_of
+    b = scene_btf
+    spec = SceneSpec("sphere", "grassplain", "sky_grass", width=64, height=64, supersample=2,
+                     n_lights=12, env_height=16)
+    g = trace(spec, b.lights, b.views)
+    full, s_full = shade(g, b)
+    d = prepare(g, b, level="auto", dtype=np.float16)
+    assert d.level == 0 and d.dtype == np.float16 and d.uploaded < b.n_images
+    new, _ = shade(g, b, None, d)
+    cover = g.hits == g.spp
+    de = _delta_e(full, new, cover, exposure_of(object_mean(g, s_full), cover))
+    assert de.mean() <= 0.3 and np.percentile(de, 99) <= 2.0, (de.mean(), np.percentile(de, 99))
+
+
+def test_mip_level_prefilters_texels_below_a_sample(scene_btf):
+    """Where texels fall below half a sample spacing the chosen mip level is prefiltered
+    (2^l box), and its render is closer to the converged pixel integral (8 × 8 samples,
+    full resolution) than today's full-resolution render at the same samples, which
+    aliases there."""
+    from stimuli.render.drlookup import downsample, mip_level
+    from stimuli.render.geometry import trace
+    from stimuli.render.scene import SceneSpec
+    from stimuli.render.shade import object_mean, prepare, shade
+    from stimuli.render.tonemap import exposure_of
+    assert mip_level(3.9, (32, 32), 2) == 0 and mip_level(4.0, (32, 32), 2) == 1
+    assert mip_level(2.0, (32, 32)) == 1 and mip_level(64, (12, 12)) == 2 and mip_level(64, (7, 8)) == 0
+    b = scene_btf
+    img = np.asarray(b.images[3, 5], np.float64)
+    assert np.allclose(downsample(img, 2)[1, 2], img[4:8, 8:12].mean(axis=(0, 1)))
+
+    def spec(ss):
+        return SceneSpec("sphere", "grassplain", "sky_grass", width=24, height=24, supersample=ss,
+                         n_lights=12, env_height=16)
+    g8 = trace(spec(8), b.lights, b.views)
+    converged, s8 = shade(g8, b)
+    g = trace(spec(2), b.lights, b.views)
+    assert g.texels_per_pixel(b.shape_xy) > 4
+    d = prepare(g, b, level="auto")
+    assert d.level == 1 and (d.H, d.W) == (16, 16)
+    cover = (g8.hits == g8.spp) & (g.hits == g.spp)
+    exposure = exposure_of(object_mean(g8, s8), g8.hits == g8.spp)
+    today = _delta_e(converged, shade(g, b)[0], cover, exposure)
+    mip = _delta_e(converged, shade(g, b, None, d)[0], cover, exposure)
+    assert mip.mean() < 0.8 * today.mean() and np.percentile(mip, 99) < np.percentile(today, 99)
