@@ -102,14 +102,9 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
     dirs = config_directions(m.per_ring, m.directions)
     key = synth_cache_key(name, m.size, dirs, dirs, m.supersample, m.seed, m.dtype)
     cached = Path(cache_dir) / "materials" / f"{name}-{m.size}px-{key}.btf"
-    if cached.exists():
-        try:
-            btf = btf_mod.load(cached)
-            log.info("%s: loading cached synthesis %s", name, cached)
-            return btf
-        except btf_mod.BTFCacheError as e:
-            # the project's own cache: what it holds can be made again, exactly
-            log.warning("%s: cached synthesis cannot be used, synthesising it again (%s)", name, e)
+    btf = load_own_cache(cached, name, "cached synthesis", "synthesising it again")
+    if btf is not None:
+        return btf
     log.info("%s: synthesising %dx%d texels, %d lights x %d views", name, m.size, m.size,
              len(dirs), len(dirs))
     t0 = time.perf_counter()
@@ -121,6 +116,21 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
         del btf
     log.info("%s: synthesised in %.1f s -> %s", name, time.perf_counter() - t0, cached)
     return btf_mod.load(cached)
+
+
+def load_own_cache(cached: Path, label, kind: str, redo: str):
+    """The project's own cache at ``cached`` if it is there and checks out, else None (a
+    cache that fails is logged with why and what is done instead: what it holds can be
+    made again, exactly)."""
+    if not cached.exists():
+        return None
+    try:
+        btf = btf_mod.load(cached)
+    except btf_mod.BTFCacheError as e:
+        log.warning("%s: %s cannot be used, %s (%s)", label, kind, redo, e)
+        return None
+    log.info("%s: loading %s %s", label, kind, cached)
+    return btf
 
 
 #: The modules whose source decides what an imported database holds.
@@ -159,13 +169,9 @@ def import_database(path: Path, materials_cfg, cache_dir: Path, lights: Directio
                        "code": source_hash(*READER_SOURCES)}, sort_keys=True)
     key = hashlib.blake2b(spec.encode(), digest_size=8).hexdigest()
     cached = Path(cache_dir) / "materials" / "imported" / f"{material_name(str(path))}-{key}.btf"
-    if cached.exists():
-        try:
-            btf = btf_mod.load(cached)
-            log.info("%s: loading the imported cache %s", path, cached)
-            return btf
-        except btf_mod.BTFCacheError as e:
-            log.warning("%s: imported cache cannot be used, reading the database again (%s)", path, e)
+    btf = load_own_cache(cached, path, "imported cache", "reading the database again")
+    if btf is not None:
+        return btf
     t0 = time.perf_counter()
     btf = read_btf(path, lights, views, dtype="auto", exr_colour=materials_cfg.exr_colour, cache=cached)
     log.info("%s: imported %d images (%s) in %.1f s -> %s", path, btf.n_images, btf.images.dtype,

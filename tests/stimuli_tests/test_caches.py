@@ -210,7 +210,7 @@ def test_a_database_is_imported_once_into_the_cache_and_again_when_it_changes(tm
     assert np.array_equal(got.images, read_btf(src, LIGHTS, VIEWS).images.astype(np.float16))
     caplog.clear()
     again = resolve.import_database(src, MaterialsConfig(), tmp_path / "cache", LIGHTS, VIEWS)
-    assert "loading the imported cache" in caplog.text and "imported 36" not in caplog.text
+    assert "loading imported cache" in caplog.text and "imported 36" not in caplog.text
     assert btf_mod.stored_hash(again) == btf_mod.stored_hash(got)
     # an edited source file is a new import
     f = next(p for p in src.rglob("*.jpg"))
