@@ -119,6 +119,10 @@ class RenderConfig:
     exposure_percentile: float = field(default=97.0, metadata=check(lo=50.0, hi=100.0))
     #: Largest share of a stimulus's object pixels with a clipped channel; a render above it is refused.
     max_clipped: float = field(default=0.05, metadata=check(lo=0.0, hi=1.0))
+    #: Mip levels: prefilter texels below half a "sample" spacing (default: keeps a render
+    #: within mean ΔE 0.3 of the full-resolution one) or below half a "pixel" (4× less upload
+    #: from 2 texels per pixel on, at ~1.4 mean ΔE there; :func:`stimuli.render.drlookup.mip_level`).
+    prefilter: str = field(default="sample", metadata=check(choices=("sample", "pixel")))
     #: Also write the linear render as EXR beside each PNG.
     exr: bool = True
     #: Thumbnail size of the contact sheet, pixels.

@@ -204,15 +204,18 @@ MAX_ENTRIES = (1 << 32) - 1
 
 
 def mip_level(texels_per_pixel: float, shape_xy, supersample: int = 1) -> int:
-    """The mip level for a scene whose pixel spans ``texels_per_pixel`` texels of level 0
-    and is sampled ``supersample`` × ``supersample`` times.
+    """The mip level for a scene whose pixel spans ``texels_per_pixel`` texels of level 0,
+    prefiltering texels below half of ``1 / supersample`` pixels.
 
-    A pixel's samples resolve texels down to their spacing, ``1 / supersample`` pixels;
-    only a texel below half a sample spacing is prefiltered: the level is
-    ``floor(log2(ratio / supersample))`` (a texel of it spans half a sample to a sample),
-    0 below ``ratio / supersample = 2``, and never past a level whose texel counts stop
-    being whole (each level halves H and W; both must stay even to halve).  At 800²
-    pixels, 2 × 2 samples, the default scenes' 64² to 400² texels stay at level 0."""
+    ``supersample = s`` (``[render] prefilter = "sample"``, the default): a pixel's s × s
+    samples resolve texels down to their spacing, so only a texel below half a sample
+    spacing is prefiltered, ``floor(log2(ratio / s))`` (a texel of it spans half a sample
+    to a sample).  ``supersample = 1`` (``"pixel"``): a texel below half a pixel is
+    prefiltered, ``floor(log2(ratio))``; 4× less to upload from 2 texels per pixel on,
+    but at 2 texels per pixel and 2 × 2 samples it moved a tiny test scene by mean ΔE
+    1.4 from the full-resolution render, against 0 for ``"sample"`` (level 0 there).  0 below 2, and never past a level whose
+    texel counts stop being whole (each level halves H and W; both must stay even).  At
+    800² pixels the default scenes' 64² texels (0.29–0.45 per pixel) stay at level 0."""
     H, W = shape_xy
     per_sample = texels_per_pixel / max(1, int(supersample))
     want = int(math.floor(math.log2(per_sample))) if per_sample >= 2 else 0

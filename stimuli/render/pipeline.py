@@ -50,9 +50,8 @@ from stimuli.errors import UserError
 from stimuli.files import HashRecord, atomic_write_text, file_sha256, hash_unless_unchanged, source_hash
 from stimuli.configfile import ConfigError
 from stimuli.render.scene import OBJECTS, SceneSpec
-from stimuli.render.drlookup import mip_level
 from stimuli.render.geometry import trace
-from stimuli.render.shade import object_mean, prepare, shade
+from stimuli.render.shade import auto_level, object_mean, prepare, shade
 from stimuli.render.tonemap import (add_grey_background, clipped_share, displayed_delta_e, scene_exposure,
                                     to_srgb8, write_exr, write_png)
 from stimuli.scenes import envmap
@@ -165,7 +164,7 @@ def index_hash(index) -> str:
 def plan(cfg, materials: list[MaterialEntry], out: Path) -> list[Group]:
     """Every (scene, material) group with the key of each of its images."""
     r = cfg.render
-    look = (r.background, r.exposure_key, r.exposure_percentile, r.exr)
+    look = (r.background, r.exposure_key, r.exposure_percentile, r.exr, r.prefilter)
     code = render_code_hash()
     # the scene's exposure depends on every material rendered in it
     together = key_hash(*sorted(m.btf_hash for m in materials))
@@ -235,7 +234,7 @@ def exposure_of_scene(sets, load_btf, cfg, label=None) -> tuple[float, dict]:
             if label is not None:
                 label(f"{g.scene.name}: {g.material.label}, full data")
             btf = load_btf(g.material)
-            img, samples = shade(geom, btf, None, prepare(geom, btf, level=scene_level(geom, btf)))
+            img, samples = shade(geom, btf, None, prepare(geom, btf, level=scene_level(geom, btf, r.prefilter)))
             fulls[g.folder] = img
             objects.append((object_mean(geom, samples), geom.hits == geom.spp))
     exposure = scene_exposure(objects, r.exposure_key, 1.0, r.exposure_percentile)
@@ -245,18 +244,17 @@ def exposure_of_scene(sets, load_btf, cfg, label=None) -> tuple[float, dict]:
     return exposure, fulls
 
 
-def scene_level(geom, btf) -> int:
-    """The mip level of ``btf`` on the scene ``geom`` (:func:`stimuli.render.drlookup.mip_level`
-    of its texel-to-pixel ratio), logged once per scene and texture size."""
-    ratio = geom.texels_per_pixel(btf.shape_xy)
-    level = mip_level(ratio, btf.shape_xy, geom.spec.supersample)
+def scene_level(geom, btf, prefilter: str) -> int:
+    """The mip level of ``btf`` on the scene ``geom`` (:func:`stimuli.render.shade.auto_level`),
+    logged once per scene and texture size."""
+    level = auto_level(geom, btf, prefilter)
     said = geom.__dict__.setdefault("_levels_said", set())
     if btf.shape_xy not in said:
         said.add(btf.shape_xy)
         H, W = btf.shape_xy
-        log.info("%s: %.2f texels per pixel at %dx%d texels (median over the object), %d samples per "
-                 "pixel side: mip level %d (%dx%d)", geom.spec.name, ratio, H, W, geom.spec.supersample,
-                 level, H >> level, W >> level)
+        log.info("%s: %.2f texels per pixel at %dx%d texels (median over the object), prefilter below "
+                 "half a %s: mip level %d (%dx%d)", geom.spec.name, geom.texels_per_pixel(btf.shape_xy),
+                 H, W, prefilter, level, H >> level, W >> level)
     return level
 
 
@@ -288,7 +286,7 @@ def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, exposure:
 
     r = cfg.render
     g.folder.mkdir(parents=True, exist_ok=True)
-    level = scene_level(geom, btf)
+    level = scene_level(geom, btf, r.prefilter)
     drbtf = prepare(geom, btf, list(g.material.indices), level=level)
     log.info("%s / %s: %d of %d images uploaded (%s, %dx%d texels)", g.scene.name, g.material.label,
              drbtf.uploaded, btf.n_images, drbtf.dtype, drbtf.H, drbtf.W)

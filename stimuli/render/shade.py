@@ -91,20 +91,33 @@ def object_mean(geom: Geometry, samples: np.ndarray) -> np.ndarray:
     return out.reshape(H, W, 3)
 
 
-def prepare(geom: Geometry, btf, indices=(), level="auto", dtype=None) -> DrBTF:
+#: How the mip level is chosen (``[render] prefilter``): texels below half a sample
+#: spacing (the default), or below half a pixel (:func:`stimuli.render.drlookup.mip_level`).
+PREFILTER = ("sample", "pixel")
+
+
+def auto_level(geom: Geometry, btf, prefilter: str = "sample") -> int:
+    """The mip level of ``btf`` on the scene ``geom`` from its texel-to-pixel ratio."""
+    if prefilter not in PREFILTER:
+        raise ValueError(f"prefilter must be one of {PREFILTER}, got {prefilter!r}")
+    per = geom.spec.supersample if prefilter == "sample" else 1
+    return mip_level(geom.texels_per_pixel(btf.shape_xy), btf.shape_xy, per)
+
+
+def prepare(geom: Geometry, btf, indices=(), level="auto", dtype=None, prefilter: str = "sample") -> DrBTF:
     """The upload of ``btf`` for the scene ``geom``: only the images it reads
     (:meth:`~stimuli.render.geometry.Geometry.needed_images`), under no index and under each
     of ``indices`` (so a reduced BTF uploads its k distinct images), at mip ``level``.
 
-    ``level="auto"``: from the scene's texel-to-pixel ratio
-    (:meth:`~stimuli.render.geometry.Geometry.texels_per_pixel`,
-    :func:`~stimuli.render.drlookup.mip_level`): a texel below half a sample spacing is
-    prefiltered, so no sample skips texels.  ``dtype``: the upload type (default the
-    BTF's own).
+    ``level="auto"``: :func:`auto_level` (the scene's texel-to-pixel ratio,
+    :meth:`~stimuli.render.geometry.Geometry.texels_per_pixel`, and
+    :func:`~stimuli.render.drlookup.mip_level`: texels below half a sample spacing, or
+    with ``prefilter="pixel"`` below half a pixel, are prefiltered).  ``dtype``: the
+    upload type (default the BTF's own).
     """
     _check(geom, btf)
     if level == "auto":
-        level = mip_level(geom.texels_per_pixel(btf.shape_xy), btf.shape_xy, geom.spec.supersample)
+        level = auto_level(geom, btf, prefilter)
     return DrBTF(btf, needed=geom.needed_images(btf.nv), indices=[I for I in indices if I is not None],
                  level=level, dtype=dtype)
 

@@ -703,3 +703,111 @@ def test_streaming_read_peak_allocation_is_a_few_images(tmp_path):
     # a few images per decoding thread (its file's bytes, the 8-bit and the float array),
     # and the main thread's first image: measured 7.7 images for 2 threads
     assert peaks["cache"] < 3 * (2 + 1) * image, peaks
+
+
+# --- UBO2014 (.btf container) ---------------------------------------------------------
+
+def write_dfmf(path, lights, views, W, H, U, SxV, model=0, version=4, rotations=True, tail=b""):
+    """A DFMF08FC file laid out field by field as the public UBO2014 reader reads it:
+    U[ch] (nv*ni, nc) and SxV[ch] (W*H, nc) as float16."""
+    ext = b""
+    if version > 1:
+        ext += struct.pack("<I", 0)                                  # cosine flag
+    if version > 2:
+        xml = b"<material name='test'/>"
+        ext += struct.pack("<I", len(xml)) + xml
+    if version > 3:
+        ext += struct.pack("<I", 3) + b"".join(struct.pack("<I", 1) + n for n in (b"R", b"G", b"B"))
+    common = struct.pack("<II80s80s80sf3f", 264 + len(ext), version, b"setup", b"sensor", b"leds",
+                         10.0, 1.0, 1.0, 1.0)
+    out = [b"!DFMF08FC" + (b"R" if rotations else b""), common, ext, struct.pack("<I", len(views))]
+    la = b"".join(struct.pack("<2f", np.radians(t), np.radians(p)) for t, p in zip(lights.theta, lights.phi))
+    for t, p in zip(views.theta, views.phi):
+        out += [struct.pack("<2f", np.radians(t), np.radians(p)), struct.pack("<I", len(lights)), la]
+    out.append(struct.pack("<II", W, H))
+    if rotations:
+        out.append(struct.pack("<I", 1) + np.eye(3, dtype="<f4").tobytes())
+    out.append(struct.pack("<II", U[0].shape[1], model) + np.zeros(12, "<f4").tobytes())
+    for u, s in zip(U, SxV):
+        nc = u.shape[1]
+        out += [bytes([2]), struct.pack("<III", nc, u.shape[0], s.shape[0]), np.ones(nc, "<f2").tobytes(),
+                u.astype("<f2").tobytes(), s.astype("<f2").tobytes()]
+    path.write_bytes(b"".join(out) + tail)
+
+
+def _dfmf_factors(ni, nv, W, H, nc=5, seed=0):
+    rng = np.random.default_rng(seed)
+    U = [rng.uniform(0, 0.5, (nv * ni, nc)) for _ in range(3)]
+    SxV = [rng.uniform(0, 0.5, (W * H, nc)) for _ in range(3)]
+    return U, SxV
+
+
+def test_ubo2014_container_values_directions_and_orientation(tmp_path):
+    from stimuli.materials.readers import ubo2014
+    lights = views = ring_subset(ubo81(), 2)   # the format has ni = nv
+    ni, nv, W, H = len(lights), len(views), 5, 4
+    U, SxV = _dfmf_factors(ni, nv, W, H)
+    f = tmp_path / "mat_W5xH4_L11xV11.btf"
+    write_dfmf(f, lights, views, W, H, U, SxV)
+    assert detect_layout(f) == "ubo2014"
+    btf = read_btf(f)
+    assert btf.images.shape == (nv, ni, H, W, 3) and btf.lights == lights and btf.views == views
+    assert btf.provenance == {"reader": "ubo2014", "path": str(f)}
+    head = ubo2014.read_header(f)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        i, v, x, y = rng.integers(ni), rng.integers(nv), rng.integers(W), rng.integers(H)
+        ref = ubo2014.fetch_reference(f, head, i, v, x, y)
+        np.testing.assert_allclose(btf.images[v, i, y, x], ref, rtol=1e-5)
+        # the definition by hand, float64: Σ_c U·SxV of column (H-1-y)·W + x
+        m, col = v * ni + i, (H - 1 - y) * W + x
+        by_hand = [np.dot(U[c][m].astype(np.float16).astype(float), SxV[c][col].astype(np.float16).astype(float))
+                   for c in range(3)]
+        np.testing.assert_allclose(btf.images[v, i, y, x], by_hand, rtol=1e-5)
+    # the older header without XML or channel names, no rotations: the same images
+    g = tmp_path / "v1.btf"
+    write_dfmf(g, lights, views, W, H, U, SxV, version=1, rotations=False)
+    np.testing.assert_array_equal(read_btf(g).images, btf.images)
+
+
+def test_ubo2014_log_yuv_colour_model_and_streaming(tmp_path):
+    from stimuli.materials.readers import ubo2014
+    lights = views = ring_subset(ubo81(), 1)
+    ni, W, H = len(lights), 3, 2
+    U, SxV = _dfmf_factors(ni, ni, W, H, nc=3, seed=2)
+    f = tmp_path / "m.btf"
+    write_dfmf(f, lights, views, W, H, U, SxV, model=11)
+    btf = ubo2014.read_ubo2014(f)
+    c = [float(np.dot(U[k][7].astype(np.float16).astype(float), SxV[k][(H - 1) * W].astype(np.float16).astype(float)))
+         for k in range(3)]
+    y = np.exp(c[0]) - 1e-5
+    yuv = np.array([y, c[1] * y + 1e-5, c[2] * y + 1e-5])
+    want = np.clip(np.array([[1, 0, 1.13983], [1, -0.39465, -0.5806], [1, 2.03211, 0]]) @ yuv, 0, 1)
+    v, i = divmod(7, ni)
+    np.testing.assert_allclose(btf.images[v, i, 0, 0], want, rtol=1e-5, atol=1e-7)
+    cached = read_btf(f, dtype="auto", cache=tmp_path / "c" / "m.btf")
+    assert isinstance(cached.images, np.memmap) and cached.images.dtype == np.float16
+    np.testing.assert_array_equal(cached.images, btf.images.astype(np.float16))
+    head = ubo2014.read_header(f)
+    np.testing.assert_allclose(btf.images[2, 3, 1, 2], ubo2014.fetch_reference(f, head, 3, 2, 2, 1), rtol=1e-5)
+
+
+def test_ubo2014_bad_files_are_named(tmp_path):
+    lights = views = ring_subset(ubo81(), 1)
+    U, SxV = _dfmf_factors(len(lights), len(views), 3, 2)
+    f = tmp_path / "m.btf"
+    write_dfmf(f, lights, views, 3, 2, U, SxV)
+    good = f.read_bytes()
+    f.write_bytes(good[:-10])
+    with pytest.raises(BTFError, match=r"m\.btf: truncated at byte \d+: channel 2's SxV"):
+        read_btf(f)
+    f.write_bytes(good + b"xx")
+    with pytest.raises(BTFError, match="2 bytes after the last channel"):
+        read_btf(f)
+    f.write_bytes(b"!FMF0" + good[5:])
+    with pytest.raises(BTFError, match="an FMF container"):
+        read_btf(f)
+    f.write_bytes(good)
+    with pytest.raises(BTFError, match="carries its own 6 light directions"):
+        read_btf(f, ubo81(), ubo81())
+    assert not list(tmp_path.glob(".*tmp*"))

@@ -220,7 +220,8 @@ def _delta_e(a, b, cover, exposure):
 
 def test_scene_upload_stays_within_the_bar_of_todays_full_resolution_render(scene_btf):
     """The upload a scene gets (only what it reads, float16, the level its texel-to-pixel
-    ratio asks for: here 0) renders within mean ΔE 0.3 and 99th percentile 2 of today's
+    ratio asks for under the default prefilter: here 0, at 2.0 texels per pixel and 2 × 2
+    samples) renders within mean ΔE 0.3 and 99th percentile 2 of today's
     full-resolution float32 deferred render, over the object."""
     from stimuli.render.geometry import trace
     from stimuli.render.scene import SceneSpec
@@ -232,6 +233,7 @@ def test_scene_upload_stays_within_the_bar_of_todays_full_resolution_render(scen
     g = trace(spec, b.lights, b.views)
     full, s_full = shade(g, b)
     d = prepare(g, b, level="auto", dtype=np.float16)
+    assert g.texels_per_pixel(b.shape_xy) > 1.5                # near the real scale's 1.2–2.8
     assert d.level == 0 and d.dtype == np.float16 and d.uploaded < b.n_images
     new, _ = shade(g, b, None, d)
     cover = g.hits == g.spp
@@ -239,11 +241,12 @@ def test_scene_upload_stays_within_the_bar_of_todays_full_resolution_render(scen
     assert de.mean() <= 0.3 and np.percentile(de, 99) <= 2.0, (de.mean(), np.percentile(de, 99))
 
 
-def test_mip_level_prefilters_texels_below_a_sample(scene_btf):
-    """Where texels fall below half a sample spacing the chosen mip level is prefiltered
-    (2^l box), and its render is closer to the converged pixel integral (8 × 8 samples,
-    full resolution) than today's full-resolution render at the same samples, which
-    aliases there."""
+@pytest.mark.parametrize("prefilter, want", [("sample", 1), ("pixel", 2)])
+def test_mip_level_prefilters_small_texels(scene_btf, prefilter, want):
+    """Where texels fall below half a pixel (or half a sample spacing) the chosen mip level
+    is prefiltered (2^l box), and its render is closer to the converged pixel integral
+    (8 × 8 samples, full resolution) than today's full-resolution render at the same
+    samples, which aliases there."""
     from stimuli.render.drlookup import downsample, mip_level
     from stimuli.render.geometry import trace
     from stimuli.render.scene import SceneSpec
@@ -262,8 +265,8 @@ def test_mip_level_prefilters_texels_below_a_sample(scene_btf):
     converged, s8 = shade(g8, b)
     g = trace(spec(2), b.lights, b.views)
     assert g.texels_per_pixel(b.shape_xy) > 4
-    d = prepare(g, b, level="auto")
-    assert d.level == 1 and (d.H, d.W) == (16, 16)
+    d = prepare(g, b, level="auto", prefilter=prefilter)
+    assert d.level == want and (d.H, d.W) == (32 >> want, 32 >> want)
     cover = (g8.hits == g8.spp) & (g.hits == g.spp)
     exposure = exposure_of(object_mean(g8, s8), g8.hits == g8.spp)
     today = _delta_e(converged, shade(g, b)[0], cover, exposure)

@@ -11,6 +11,9 @@
     The UTIA BTF database (Filip and Haindl 2009): per-view folders of
     ``tlTTT_plPPP_tvTTT_pvPPP.png`` (8 or 16 bit sRGB) or ``.exr`` (half-float
     CIE XYZ, D65, unless the header or ``exr_colour`` says otherwise).
+``UBO2014`` (:mod:`stimuli.materials.readers.ubo2014`)
+    The Bonn BTF database 2014: one ``NAME_W400xH400_L151xV151.btf`` file per material
+    (``DFMF08FC``: per-channel factors in half floats), carrying its own directions.
 ``.btf`` cache
     A folder written by :meth:`stimuli.materials.btf.BTF.save`, loaded memory-mapped.
 
@@ -31,18 +34,19 @@ import numpy as np
 
 from stimuli.materials.btf import CACHE_SUFFIX, BTF, BTFError, load
 from stimuli.materials.directions import Directions
-from stimuli.materials.readers import ubo2003, utia
+from stimuli.materials.readers import ubo2003, ubo2014, utia
 from stimuli.materials.readers.source import LAYOUTS, MAX_LISTED, fmt_angles, open_source  # noqa: F401
 from stimuli.materials.readers.ubo2003 import read_ubo2003
+from stimuli.materials.readers.ubo2014 import read_ubo2014
 from stimuli.materials.readers.utia import read_utia
 
-__all__ = ["read_btf", "read_ubo2003", "read_utia", "detect_layout", "fmt_angles", "LAYOUTS"]
+__all__ = ["read_btf", "read_ubo2003", "read_ubo2014", "read_utia", "detect_layout", "fmt_angles", "LAYOUTS"]
 
 
 # --- dispatch ----------------------------------------------------------------
 
 def detect_layout(path) -> str:
-    """``"btf"``, ``"ubo2003"`` or ``"utia"`` for ``path``; ``BTFError`` if none fits.
+    """``"btf"``, ``"ubo2003"``, ``"ubo2014"`` or ``"utia"`` for ``path``; ``BTFError`` if none fits.
 
     The database layouts are told apart by the first image file whose name
     fits one of them, so a stray file does not decide.
@@ -50,6 +54,8 @@ def detect_layout(path) -> str:
     path = Path(path)
     if path.is_dir() and (path.suffix == CACHE_SUFFIX or (path / "meta.json").is_file()):
         return "btf"
+    if ubo2014.looks_like(path):
+        return "ubo2014"
     with open_source(path) as src:
         for name in src.names():
             if ubo2003.looks_like(name):
@@ -101,6 +107,8 @@ def read_btf(path, lights: Directions | None = None, views: Directions | None = 
     layout = detect_layout(path)
     if layout == "btf":
         return _read_cache(Path(path), lights, views)
+    if layout == "ubo2014":
+        return read_ubo2014(path, lights, views, dtype=dtype, cache=cache)
     if layout == "ubo2003":
         return read_ubo2003(path, lights, views, ignore_extra=ignore_extra, workers=workers,
                             dtype=dtype, cache=cache)

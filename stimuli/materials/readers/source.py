@@ -30,6 +30,7 @@ from stimuli.progress import bar as progress_bar
 LAYOUTS = (
     "UBO2003: a folder or .zip of 'tvTTT_pvPPP/NNNNN tlTTT plPPP tvTTT pvPPP.jpg'",
     "UTIA: a folder of per-view folders of 'tlTTT_plPPP_tvTTT_pvPPP.png' or '.exr'",
+    "UBO2014: a file 'NAME_W400xH400_L151xV151.btf' starting '!DFMF08FC'",
     f"BTF cache: a folder 'NAME{CACHE_SUFFIX}/' holding meta.json and images.npy",
 )
 
