@@ -168,7 +168,7 @@ def render(args, work: Path, code: str, btf) -> dict:
     g = trace(spec, btf.lights, btf.views)
     info = {}
     if code == "new":
-        d = shade_mod.prepare(g, btf, [I], level="auto", dtype=np.float16)
+        d = shade_mod.prepare(g, btf, [I], level="auto", dtype=np.float16, prefilter=args.prefilter)
         info = {"uploaded": d.uploaded, "level": d.level, "parts": len(d.images),
                 "ratio": g.texels_per_pixel(btf.shape_xy)}
         imgs = [shade_mod.shade(g, btf, index, d)[0] for index in (None, I)]
@@ -213,7 +213,8 @@ def real_like_database(folder: Path, dirs, size: int, seed: int = 0) -> int:
 def run_child(args, work: Path, code: str, stage: str, scene: str | None, src: Path) -> dict:
     code = "new" if code == "new" else "baseline"
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--work", str(work), "--code", code,
-           "--stage", stage, "--dirs", args.dirs, "--width", str(args.width)] + (["--scene", scene] if scene else [])
+           "--stage", stage, "--dirs", args.dirs, "--width", str(args.width), "--prefilter", args.prefilter] \
+        + (["--scene", scene] if scene else [])
     env = dict(os.environ, PYTHONPATH=str(src))
     p = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if p.returncode != 0:
@@ -235,6 +236,8 @@ def main():
     ap.add_argument("--dirs", default="ubo81", help="a named direction set: ubo81 (default) or spiral151")
     ap.add_argument("--width", type=int, default=800, help="render size in pixels (default 800)")
     ap.add_argument("--full", action="store_true", help="400² texels, 151 × 151 directions (~60 GB disk)")
+    ap.add_argument("--prefilter", default="sample", choices=("sample", "pixel"),
+                    help="the new renderer's mip rule ([render] prefilter; default sample)")
     ap.add_argument("--baseline-rev", default=BASELINE_REV, help="git revision of today's code")
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--keep", action="store_true", help="keep the work folder")

@@ -123,6 +123,9 @@ class RenderConfig:
     #: within mean ΔE 0.3 of the full-resolution one) or below half a "pixel" (4× less upload
     #: from 2 texels per pixel on, at ~1.4 mean ΔE there; :func:`stimuli.render.drlookup.mip_level`).
     prefilter: str = field(default="sample", metadata=check(choices=("sample", "pixel")))
+    #: Largest upload of BTF images at a time, GB (0: no limit); above it a render is shaded
+    #: in groups of light directions, each uploaded alone (:func:`stimuli.render.shade.shade_in_groups`).
+    max_upload_gb: float = field(default=0.0, metadata=check(lo=0.0))
     #: Also write the linear render as EXR beside each PNG.
     exr: bool = True
     #: Thumbnail size of the contact sheet, pixels.

@@ -201,6 +201,8 @@ def texel_weights(u, v, H: int, W: int):
 #: Entries (floats) of one drjit array at most: drjit's arrays and their 32-bit gather
 #: index stop at 2³²; larger uploads are split into parts by texel (a two-level index).
 MAX_ENTRIES = (1 << 32) - 1
+#: Images uploaded per scatter.
+UPLOAD_CHUNK = 64
 
 
 def mip_level(texels_per_pixel: float, shape_xy, supersample: int = 1) -> int:
@@ -261,10 +263,13 @@ class DrBTF:
         uploaded as float16, exactly; a float32 one as float32).
     max_entries : int
         Largest drjit array (floats); a larger upload is split by texel ranges.
+    light_group : sequence of int, optional
+        Light directions this upload serves (:func:`stimuli.render.shade.shade` in
+        groups, for an upload above a memory budget); default all.
     """
 
     def __init__(self, btf, index=None, projection: str = "equidistant", *, needed=None, indices=(),
-                 level: int = 0, dtype=None, max_entries: int = MAX_ENTRIES):
+                 level: int = 0, dtype=None, max_entries: int = MAX_ENTRIES, light_group=None):
         mi, dr = mitsuba()
         self.ni, self.nv = btf.ni, btf.nv
         n = self.ni * self.nv
@@ -281,6 +286,14 @@ class DrBTF:
         need = np.ones(n, bool) if needed is None else np.asarray(needed, bool).reshape(-1)
         if need.shape != (n,):
             raise ValueError(f"needed has {need.size} entries, expected ni*nv = {n}")
+        # A group of light directions: only their images are uploaded, and the shading
+        # adds only their terms (the rest come from the other groups' passes).
+        self.light_group = None
+        if light_group is not None:
+            group = np.zeros(self.ni, bool)
+            group[np.asarray(light_group, np.int64)] = True
+            need = need & np.tile(group, self.nv)
+            self.light_group = mi.Bool(group)
         self.needed = need
         m = np.flatnonzero(need)
         stored = [m] + [self._source(I)[m] for I in ([index] if index is not None else []) + list(indices)]
@@ -296,17 +309,24 @@ class DrBTF:
         T = self.H * self.W
         per_part = max(1, int(max_entries) // (3 * self.n_images))
         self.part_texels = per_part
+        # Filled 64 images at a time by scatters into the drjit array, so the host holds
+        # one chunk besides the upload itself (not a second, texel-major copy).
         flat = btf.flat_images()
+        F = dr.float16_array_t(mi.Float) if dtype == np.float16 else mi.Float
         self.images = []
         for t0 in range(0, T, per_part):
             t1 = min(T, t0 + per_part)
-            buf = np.zeros((t1 - t0, self.n_images, 3), dtype)
-            for s0 in range(0, stored.size, 64):            # 64 images at a time
-                ids = stored[s0:s0 + 64]
-                imgs = downsample(np.asarray(flat[ids]), self.level).reshape(len(ids), T, 3)
-                buf[:, s0:s0 + len(ids)] = imgs[:, t0:t1].transpose(1, 0, 2)
-            self.images.append(_upload(mi, dr, buf.ravel()))
-            del buf
+            part = dr.zeros(F, (t1 - t0) * self.n_images * 3)
+            rows = np.arange(t1 - t0, dtype=np.int64)[:, None] * self.n_images
+            for s0 in range(0, stored.size, UPLOAD_CHUNK):
+                ids = stored[s0:s0 + UPLOAD_CHUNK]
+                imgs = downsample(np.asarray(flat[ids]), self.level).reshape(len(ids), T, 3)[:, t0:t1]
+                slots = rows + (s0 + np.arange(len(ids)))[None, :]              # (texels, k)
+                at = (slots[:, :, None] * 3 + np.arange(3)).astype(np.uint32).ravel()
+                dr.scatter(part, F(np.ascontiguousarray(imgs.transpose(1, 0, 2), dtype).ravel()),
+                           mi.UInt32(at))
+                dr.eval(part)
+            self.images.append(part)
         self.lights = DrTriangulation.of(btf.lights, projection)
         self.views = DrTriangulation.of(btf.views, projection)
         self.set_index(index)
@@ -369,13 +389,6 @@ class DrBTF:
                 for t in range(4):
                     out += (wab * tw[t]) * self.texel(m, texels[t], on)
         return out
-
-
-def _upload(mi, dr, flat: np.ndarray):
-    """A flat drjit array of the variant's Float, or of its float16 twin."""
-    if flat.dtype == np.float16:
-        return dr.float16_array_t(mi.Float)(flat)
-    return mi.Float(flat)
 
 
 def _gather_rgb(mi, dr, buf, idx, active):

@@ -51,7 +51,7 @@ from stimuli.files import HashRecord, atomic_write_text, file_sha256, hash_unles
 from stimuli.configfile import ConfigError
 from stimuli.render.scene import OBJECTS, SceneSpec
 from stimuli.render.geometry import trace
-from stimuli.render.shade import auto_level, object_mean, prepare, shade
+from stimuli.render.shade import auto_level, object_mean, prepare, shade, shade_in_groups, upload_bytes
 from stimuli.render.tonemap import (add_grey_background, clipped_share, displayed_delta_e, scene_exposure,
                                     to_srgb8, write_exr, write_png)
 from stimuli.scenes import envmap
@@ -164,7 +164,7 @@ def index_hash(index) -> str:
 def plan(cfg, materials: list[MaterialEntry], out: Path) -> list[Group]:
     """Every (scene, material) group with the key of each of its images."""
     r = cfg.render
-    look = (r.background, r.exposure_key, r.exposure_percentile, r.exr, r.prefilter)
+    look = (r.background, r.exposure_key, r.exposure_percentile, r.exr, r.prefilter, r.max_upload_gb)
     code = render_code_hash()
     # the scene's exposure depends on every material rendered in it
     together = key_hash(*sorted(m.btf_hash for m in materials))
@@ -234,7 +234,7 @@ def exposure_of_scene(sets, load_btf, cfg, label=None) -> tuple[float, dict]:
             if label is not None:
                 label(f"{g.scene.name}: {g.material.label}, full data")
             btf = load_btf(g.material)
-            img, samples = shade(geom, btf, None, prepare(geom, btf, level=scene_level(geom, btf, r.prefilter)))
+            img, samples = shade_version(geom, btf, None, scene_upload(geom, btf, [], r), r)
             fulls[g.folder] = img
             objects.append((object_mean(geom, samples), geom.hits == geom.spp))
     exposure = scene_exposure(objects, r.exposure_key, 1.0, r.exposure_percentile)
@@ -256,6 +256,29 @@ def scene_level(geom, btf, prefilter: str) -> int:
                  "half a %s: mip level %d (%dx%d)", geom.spec.name, geom.texels_per_pixel(btf.shape_xy),
                  H, W, prefilter, level, H >> level, W >> level)
     return level
+
+
+def scene_upload(geom, btf, indices, r):
+    """The upload of ``btf`` for the scene (:func:`stimuli.render.shade.prepare`), or None
+    where it would pass ``[render] max_upload_gb``: :func:`shade_version` then shades in
+    groups of light directions."""
+    level = scene_level(geom, btf, r.prefilter)
+    if r.max_upload_gb > 0:
+        total = upload_bytes(geom, btf, indices, level).sum()
+        if total > r.max_upload_gb * 1e9:
+            log.info("%s: the upload would be %.1f GB, above render.max_upload_gb = %g: shading in "
+                     "groups of light directions", geom.spec.name, total / 1e9, r.max_upload_gb)
+            return None
+    return prepare(geom, btf, indices, level=level)
+
+
+def shade_version(geom, btf, index, drbtf, r):
+    """One render of ``btf`` under ``index``: from the upload ``drbtf``, or in light groups."""
+    if drbtf is not None:
+        return shade(geom, btf, index, drbtf)
+    img, samples, _ = shade_in_groups(geom, btf, index, r.max_upload_gb * 1e9,
+                                      scene_level(geom, btf, r.prefilter))
+    return img, samples
 
 
 def object_margin(geom) -> int:
@@ -286,10 +309,10 @@ def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, exposure:
 
     r = cfg.render
     g.folder.mkdir(parents=True, exist_ok=True)
-    level = scene_level(geom, btf, r.prefilter)
-    drbtf = prepare(geom, btf, list(g.material.indices), level=level)
-    log.info("%s / %s: %d of %d images uploaded (%s, %dx%d texels)", g.scene.name, g.material.label,
-             drbtf.uploaded, btf.n_images, drbtf.dtype, drbtf.H, drbtf.W)
+    drbtf = scene_upload(geom, btf, list(g.material.indices), r)
+    if drbtf is not None:
+        log.info("%s / %s: %d of %d images uploaded (%s, %dx%d texels)", g.scene.name, g.material.label,
+                 drbtf.uploaded, btf.n_images, drbtf.dtype, drbtf.H, drbtf.W)
     cover = geom.hits == geom.spp
     futures = []
     state = {"keys": g.keys, "scene": g.scene.name, "material": g.material.label, "sha256": {},
@@ -301,7 +324,7 @@ def render_group(g: Group, geom, btf, cfg, writer: ThreadPoolExecutor, exposure:
         if name == "full" and full_img is not None:
             img = full_img
         else:
-            img, _ = shade(geom, btf, index, drbtf)
+            img, _ = shade_version(geom, btf, index, drbtf, r)
         state["clipped"][name] = clipped_share(img, exposure, cover)
         check_clipping(f"{g.scene.name} / {g.material.label} / {name}", state["clipped"][name], r.max_clipped)
         if g.scene.illumination == "point" or g.scene.envmap is None:

@@ -59,6 +59,8 @@ def shade_samples(geom: Geometry, drbtf: DrBTF):
         a = dr.gather(mi.UInt32, geom.light_index, slot)
         wa = dr.gather(mi.Color3f, geom.light_weight, slot)
         on = (wa.x > 0) | (wa.y > 0) | (wa.z > 0)
+        if drbtf.light_group is not None:
+            on &= dr.gather(mi.Bool, drbtf.light_group, a, on)
         for b in range(3):
             m = drbtf.image(a, vi[b], on & (vw[b] > 0))
             for t in range(4):
@@ -120,6 +122,57 @@ def prepare(geom: Geometry, btf, indices=(), level="auto", dtype=None, prefilter
         level = auto_level(geom, btf, prefilter)
     return DrBTF(btf, needed=geom.needed_images(btf.nv), indices=[I for I in indices if I is not None],
                  level=level, dtype=dtype)
+
+
+def upload_bytes(geom: Geometry, btf, indices=(), level: int = 0, dtype=None) -> np.ndarray:
+    """Bytes :func:`prepare` would upload per light direction (the distinct stored images
+    that light's needed pairs map to, under no index and each of ``indices``), ``(ni,)``."""
+    need = geom.needed_images(btf.nv).reshape(btf.nv, btf.ni)
+    n = btf.ni * btf.nv
+    src = [np.arange(n)] + [np.where(np.asarray(I) < 0, np.arange(n), I) for I in indices if I is not None]
+    item = np.dtype(btf.images.dtype if dtype is None else dtype).itemsize
+    per_image = (btf.shape_xy[0] >> level) * (btf.shape_xy[1] >> level) * 3 * item
+    out = np.zeros(btf.ni)
+    for a in range(btf.ni):
+        v = np.flatnonzero(need[:, a])
+        out[a] = np.unique(np.concatenate([s[v * btf.ni + a] for s in src])).size * per_image
+    return out
+
+
+def light_groups(per_light: np.ndarray, max_bytes: float) -> list[np.ndarray]:
+    """Consecutive light directions in groups whose summed upload stays within
+    ``max_bytes`` (a light above it alone is a group of its own)."""
+    groups, cur, total = [], [], 0.0
+    for a, b in enumerate(per_light):
+        if cur and total + b > max_bytes:
+            groups.append(np.array(cur))
+            cur, total = [], 0.0
+        cur.append(a)
+        total += b
+    if cur:
+        groups.append(np.array(cur))
+    return groups
+
+
+def shade_in_groups(geom: Geometry, btf, index=None, max_bytes: float = 4e9, level="auto", dtype=None,
+                    prefilter: str = "sample") -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`shade` with an upload of at most about ``max_bytes`` at a time: the light
+    directions are split into groups (:func:`light_groups`), each group's images are
+    uploaded alone and its terms of eq. ``L_o = Σ_a W_a BTF(x, a, v)`` shaded, and the
+    groups' sums are added.  The same image as one pass up to float32 rounding (the
+    terms are summed in another order).  Returns ``(image, samples, groups)``."""
+    _check(geom, btf)
+    if level == "auto":
+        level = auto_level(geom, btf, prefilter)
+    groups = light_groups(upload_bytes(geom, btf, [index], level, dtype), max_bytes)
+    need = geom.needed_images(btf.nv)
+    samples = np.zeros((geom.n, 3))
+    for g in groups:
+        d = DrBTF(btf, needed=need, indices=[index], level=level, dtype=dtype, light_group=g)
+        d.set_index(index)
+        samples += shade_samples(geom, d)
+        del d
+    return to_image(geom, samples), samples, len(groups)
 
 
 def shade(geom: Geometry, btf, index=None, drbtf: DrBTF | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -272,3 +272,25 @@ def test_mip_level_prefilters_small_texels(scene_btf, prefilter, want):
     today = _delta_e(converged, shade(g, b)[0], cover, exposure)
     mip = _delta_e(converged, shade(g, b, None, d)[0], cover, exposure)
     assert mip.mean() < 0.8 * today.mean() and np.percentile(mip, 99) < np.percentile(today, 99)
+
+
+def test_shading_in_light_groups_equals_one_pass(scene_btf):
+    """Above a memory budget the lights are shaded in groups, each uploaded alone: the
+    same image as one pass, to float32 rounding."""
+    from stimuli.render.geometry import trace
+    from stimuli.render.scene import SceneSpec
+    from stimuli.render.shade import light_groups, prepare, shade, shade_in_groups, upload_bytes
+    b = scene_btf
+    I = quantize_btf(b, [6.0], eta=0.8).indices[0]
+    spec = SceneSpec("sphere", "grace", "interior_windows", width=20, height=20, supersample=1,
+                     n_lights=12, env_height=16)
+    g = trace(spec, b.lights, b.views)
+    per = upload_bytes(g, b, [I])
+    # per light its distinct images: a substitute serving two lights counts for both
+    assert per.sum() >= prepare(g, b, [I], level=0).uploaded * 32 * 32 * 3 * 4 > 0
+    assert [list(x) for x in light_groups(np.array([3.0, 3, 5, 1, 9, 1]), 6.0)] == [[0, 1], [2, 3], [4], [5]]
+    for index in (None, I):
+        want, _ = shade(g, b, index)
+        got, _, n = shade_in_groups(g, b, index, max_bytes=per.sum() / 4, level=0)
+        assert n >= 4
+        np.testing.assert_allclose(got, want, rtol=2e-6, atol=1e-7)
