@@ -168,10 +168,20 @@ def render(args, work: Path, code: str, btf) -> dict:
     g = trace(spec, btf.lights, btf.views)
     info = {}
     if code == "new":
-        d = shade_mod.prepare(g, btf, [I], level="auto", dtype=np.float16, prefilter=args.prefilter)
-        info = {"uploaded": d.uploaded, "level": d.level, "parts": len(d.images),
-                "ratio": g.texels_per_pixel(btf.shape_xy)}
-        imgs = [shade_mod.shade(g, btf, index, d)[0] for index in (None, I)]
+        level = shade_mod.auto_level(g, btf, args.prefilter)
+        total = shade_mod.upload_bytes(g, btf, [I], level, np.float16).sum()
+        info = {"level": level, "ratio": g.texels_per_pixel(btf.shape_xy)}
+        if args.max_upload_gb > 0 and total > args.max_upload_gb * 1e9:
+            imgs, groups = [], 0
+            for index in (None, I):
+                img, _, groups = shade_mod.shade_in_groups(g, btf, index, args.max_upload_gb * 1e9, level,
+                                                           np.float16)
+                imgs.append(img)
+            info.update(uploaded=f"{total / 1e9:.1f} GB in {groups} light groups", parts=groups)
+        else:
+            d = shade_mod.prepare(g, btf, [I], level=level, dtype=np.float16)
+            info.update(uploaded=f"{d.uploaded} images", parts=len(d.images))
+            imgs = [shade_mod.shade(g, btf, index, d)[0] for index in (None, I)]
     else:
         from stimuli.render.drlookup import DrBTF
         d = DrBTF(btf)                                # today: every image, float32
@@ -213,7 +223,8 @@ def real_like_database(folder: Path, dirs, size: int, seed: int = 0) -> int:
 def run_child(args, work: Path, code: str, stage: str, scene: str | None, src: Path) -> dict:
     code = "new" if code == "new" else "baseline"
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--work", str(work), "--code", code,
-           "--stage", stage, "--dirs", args.dirs, "--width", str(args.width), "--prefilter", args.prefilter] \
+           "--stage", stage, "--dirs", args.dirs, "--width", str(args.width), "--prefilter", args.prefilter,
+           "--max-upload-gb", str(args.max_upload_gb)] \
         + (["--scene", scene] if scene else [])
     env = dict(os.environ, PYTHONPATH=str(src))
     p = subprocess.run(cmd, env=env, capture_output=True, text=True)
@@ -236,6 +247,8 @@ def main():
     ap.add_argument("--dirs", default="ubo81", help="a named direction set: ubo81 (default) or spiral151")
     ap.add_argument("--width", type=int, default=800, help="render size in pixels (default 800)")
     ap.add_argument("--full", action="store_true", help="400² texels, 151 × 151 directions (~60 GB disk)")
+    ap.add_argument("--max-upload-gb", type=float, default=0.0, dest="max_upload_gb",
+                    help="the new renderer's upload budget ([render] max_upload_gb; --full: 4)")
     ap.add_argument("--prefilter", default="sample", choices=("sample", "pixel"),
                     help="the new renderer's mip rule ([render] prefilter; default sample)")
     ap.add_argument("--baseline-rev", default=BASELINE_REV, help="git revision of today's code")
@@ -254,6 +267,7 @@ def main():
         return
     if args.full:
         args.size, args.dirs = 400, "spiral151"
+        args.max_upload_gb = args.max_upload_gb or 4.0
     dirs = directions(args.dirs)
     n = len(dirs) ** 2
     texels = args.size ** 2
