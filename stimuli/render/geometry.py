@@ -26,7 +26,7 @@ Cost: one primary pass, plus one shadow ray and one triangulation lookup per
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -77,6 +77,8 @@ class Geometry:
     misses: np.ndarray
     ni: int
     raw: dict | None = None
+    #: what :meth:`needed_images` and :meth:`texels_per_pixel` computed, by argument
+    memo: dict = field(default_factory=dict, repr=False)
 
     @property
     def n(self) -> int:
@@ -95,6 +97,14 @@ class Geometry:
         ``m = v*ni + a`` (Table 2), true where some hit sample gives light direction
         ``a`` a nonzero weight W and view direction ``v`` a nonzero view weight.  Every
         other image is multiplied by 0 in the shading and need not be uploaded."""
+        key = ("needed", int(nv))
+        if key not in self.memo:
+            need = self._needed_images(int(nv), chunk)
+            need.flags.writeable = False
+            self.memo[key] = need
+        return self.memo[key]
+
+    def _needed_images(self, nv: int, chunk: int) -> np.ndarray:
         need = np.zeros(nv * self.ni, bool)
         mi, dr = mitsuba()
         K = self.K
@@ -114,7 +124,12 @@ class Geometry:
         per tile: the median over the object's fully covered pixels of the larger of the
         texel distances (in texels) from a pixel's mean uv to its right and lower
         neighbours'.  The median keeps the sphere's seam (where u jumps by a tile) out."""
-        H, W = shape_xy
+        key = ("texels_per_pixel", tuple(int(x) for x in shape_xy))
+        if key not in self.memo:
+            self.memo[key] = self._texels_per_pixel(*key[1])
+        return self.memo[key]
+
+    def _texels_per_pixel(self, H: int, W: int) -> float:
         uv = np.zeros((self.spec.height * self.spec.width, 2))
         for k in range(2):
             uv[:, k] = np.bincount(self.pixel, weights=self.uv[:, k], minlength=uv.shape[0])

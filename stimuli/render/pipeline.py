@@ -248,7 +248,7 @@ def scene_level(geom, btf, prefilter: str) -> int:
     """The mip level of ``btf`` on the scene ``geom`` (:func:`stimuli.render.shade.auto_level`),
     logged once per scene and texture size."""
     level = auto_level(geom, btf, prefilter)
-    said = geom.__dict__.setdefault("_levels_said", set())
+    said = geom.memo.setdefault("levels_said", set())
     if btf.shape_xy not in said:
         said.add(btf.shape_xy)
         H, W = btf.shape_xy
