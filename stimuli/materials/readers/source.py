@@ -350,8 +350,13 @@ def assemble(source: Source, *, reader: str, parse: Callable[[str], "tuple | Non
         dtype = native_dtype(source.read(order[0].name))
     shape = (nv, ni, H, W, 3)
     writer = CacheWriter(cache, shape, dtype) if cache is not None else None
-    images = writer.images if writer is not None else np.empty(shape, dtype=dtype)
-    images[0, 0] = first
+    try:
+        images = writer.images if writer is not None else np.empty(shape, dtype=dtype)
+        images[0, 0] = first
+    except BaseException:
+        if writer is not None:
+            writer.__exit__(None, None, None)
+        raise
     del first
 
     def fill(item: _Item) -> None:
