@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from stimuli.configfile import check, load_toml, resolve_path
+from stimuli.materials.directions import DIRECTION_SETS
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "default.toml"
 
@@ -48,6 +49,10 @@ class MaterialsConfig:
     size: int = field(default=64, metadata=check(lo=1, hi=4096))
     #: Directions per ring kept of the 81 (0 = all 81).  Small values for tests.
     per_ring: int = field(default=0, metadata=check(lo=0, hi=24))
+    #: The direction set synthetic recipes are traced on, for light and view: "ubo81" (the
+    #: 81 directions of the paper's Figure 3) or "spiral151" (151 directions on a spiral,
+    #: the count of the Bonn 2014 database; :data:`stimuli.materials.directions.DIRECTION_SETS`).
+    directions: str = field(default="ubo81", metadata=check(choices=tuple(DIRECTION_SETS)))
     #: Supersampling per texel side when synthesising.
     supersample: int = field(default=2, metadata=check(lo=1, hi=8))
     #: Seed of the synthetic micro-geometry; materials are deterministic for it.
@@ -75,6 +80,9 @@ class QuantizeConfig:
     #: set at each larger ε is a subset of the one at the next smaller ε; see
     #: :mod:`stimuli.reduction.substitution`).
     method: str = field(default="table2", metadata=check(choices=("table2", "nested")))
+    #: The L* stack of the similarity: "float32" in memory, or "float16" memory-mapped on
+    #: disk (half the bytes, for real-scale BTFs; A within 0.0625 L* of the float32 one).
+    lstar: str = field(default="float32", metadata=check(choices=("float32", "float16")))
 
 
 @dataclass(frozen=True)
@@ -111,6 +119,13 @@ class RenderConfig:
     exposure_percentile: float = field(default=97.0, metadata=check(lo=50.0, hi=100.0))
     #: Largest share of a stimulus's object pixels with a clipped channel; a render above it is refused.
     max_clipped: float = field(default=0.05, metadata=check(lo=0.0, hi=1.0))
+    #: Mip levels: prefilter texels below half a "sample" spacing (default: keeps a render
+    #: within mean ΔE 0.3 of the full-resolution one) or below half a "pixel" (4× less upload
+    #: from 2 texels per pixel on, at ~1.4 mean ΔE there; :func:`stimuli.render.drlookup.mip_level`).
+    prefilter: str = field(default="sample", metadata=check(choices=("sample", "pixel")))
+    #: Largest upload of BTF images at a time, GB (0: no limit); above it a render is shaded
+    #: in groups of light directions, each uploaded alone (:func:`stimuli.render.shade.shade_in_groups`).
+    max_upload_gb: float = field(default=0.0, metadata=check(lo=0.0))
     #: Also write the linear render as EXR beside each PNG.
     exr: bool = True
     #: Thumbnail size of the contact sheet, pixels.

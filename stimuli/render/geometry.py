@@ -26,7 +26,7 @@ Cost: one primary pass, plus one shadow ray and one triangulation lookup per
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -77,6 +77,8 @@ class Geometry:
     misses: np.ndarray
     ni: int
     raw: dict | None = None
+    #: what :meth:`needed_images` and :meth:`texels_per_pixel` computed, by argument
+    memo: dict = field(default_factory=dict, repr=False)
 
     @property
     def n(self) -> int:
@@ -89,6 +91,60 @@ class Geometry:
     def coverage(self) -> np.ndarray:
         """Fraction of each pixel covered by the object, (height, width)."""
         return self.hits / self.spp
+
+    def needed_images(self, nv: int, chunk: int = 1 << 16) -> np.ndarray:
+        """Which measured images the scene reads: a bool array over the flat index
+        ``m = v*ni + a`` (Table 2), true where some hit sample gives light direction
+        ``a`` a nonzero weight W and view direction ``v`` a nonzero view weight.  Every
+        other image is multiplied by 0 in the shading and need not be uploaded."""
+        key = ("needed", int(nv))
+        if key not in self.memo:
+            need = self._needed_images(int(nv), chunk)
+            need.flags.writeable = False
+            self.memo[key] = need
+        return self.memo[key]
+
+    def _needed_images(self, nv: int, chunk: int) -> np.ndarray:
+        need = np.zeros(nv * self.ni, bool)
+        mi, dr = mitsuba()
+        K = self.K
+        for c0 in range(0, self.n, chunk):
+            c1 = min(self.n, c0 + chunk)
+            slots = mi.UInt32(np.arange(c0 * K, c1 * K, dtype=np.uint32))
+            li = np.array(dr.gather(mi.UInt32, self.light_index, slots)).reshape(c1 - c0, K)
+            lw = np.array(dr.gather(mi.Color3f, self.light_weight, slots))
+            lon = (lw > 0).any(axis=0).reshape(c1 - c0, K)
+            m = self.view_index[c0:c1, :, None] * self.ni + li[:, None, :]       # (c, 3, K)
+            on = (self.view_weight[c0:c1, :, None] > 0) & lon[:, None, :]
+            need[m[on]] = True
+        return need
+
+    def texels_per_pixel(self, shape_xy) -> float:
+        """The scene's texel-to-pixel ratio for a texture of ``shape_xy`` = (H, W) texels
+        per tile: the median over the object's fully covered pixels of the larger of the
+        texel distances (in texels) from a pixel's mean uv to its right and lower
+        neighbours'.  The median keeps the sphere's seam (where u jumps by a tile) out."""
+        key = ("texels_per_pixel", tuple(int(x) for x in shape_xy))
+        if key not in self.memo:
+            self.memo[key] = self._texels_per_pixel(*key[1])
+        return self.memo[key]
+
+    def _texels_per_pixel(self, H: int, W: int) -> float:
+        uv = np.zeros((self.spec.height * self.spec.width, 2))
+        for k in range(2):
+            uv[:, k] = np.bincount(self.pixel, weights=self.uv[:, k], minlength=uv.shape[0])
+        full = (self.hits == self.spp).reshape(-1)
+        uv[full] /= self.spp
+        uv = uv.reshape(self.spec.height, self.spec.width, 2) * np.array([W, H])
+        full = full.reshape(self.spec.height, self.spec.width)
+        right = np.full(full.shape, np.nan)
+        down = np.full(full.shape, np.nan)
+        ok = full[:, :-1] & full[:, 1:]
+        right[:, :-1][ok] = np.linalg.norm(uv[:, 1:] - uv[:, :-1], axis=-1)[ok]
+        ok = full[:-1] & full[1:]
+        down[:-1][ok] = np.linalg.norm(uv[1:] - uv[:-1], axis=-1)[ok]
+        d = np.fmax(right, down)[np.isfinite(np.fmax(right, down))]
+        return float(np.median(d)) if d.size else 0.0
 
 
 def sample_positions(spec: SceneSpec) -> tuple[np.ndarray, np.ndarray]:

@@ -26,7 +26,7 @@ import numpy as np
 
 from stimuli.materials.interp import btf_lookup
 from stimuli.variant import mitsuba
-from stimuli.render.drlookup import DrBTF, texel_weights
+from stimuli.render.drlookup import DrBTF, mip_level, texel_weights
 from stimuli.render.geometry import Geometry
 
 
@@ -59,6 +59,8 @@ def shade_samples(geom: Geometry, drbtf: DrBTF):
         a = dr.gather(mi.UInt32, geom.light_index, slot)
         wa = dr.gather(mi.Color3f, geom.light_weight, slot)
         on = (wa.x > 0) | (wa.y > 0) | (wa.z > 0)
+        if drbtf.light_group is not None:
+            on &= dr.gather(mi.Bool, drbtf.light_group, a, on)
         for b in range(3):
             m = drbtf.image(a, vi[b], on & (vw[b] > 0))
             for t in range(4):
@@ -91,19 +93,101 @@ def object_mean(geom: Geometry, samples: np.ndarray) -> np.ndarray:
     return out.reshape(H, W, 3)
 
 
+#: How the mip level is chosen (``[render] prefilter``): texels below half a sample
+#: spacing (the default), or below half a pixel (:func:`stimuli.render.drlookup.mip_level`).
+PREFILTER = ("sample", "pixel")
+
+
+def auto_level(geom: Geometry, btf, prefilter: str = "sample") -> int:
+    """The mip level of ``btf`` on the scene ``geom`` from its texel-to-pixel ratio."""
+    if prefilter not in PREFILTER:
+        raise ValueError(f"prefilter must be one of {PREFILTER}, got {prefilter!r}")
+    per = geom.spec.supersample if prefilter == "sample" else 1
+    return mip_level(geom.texels_per_pixel(btf.shape_xy), btf.shape_xy, per)
+
+
+def prepare(geom: Geometry, btf, indices=(), level="auto", dtype=None, prefilter: str = "sample") -> DrBTF:
+    """The upload of ``btf`` for the scene ``geom``: only the images it reads
+    (:meth:`~stimuli.render.geometry.Geometry.needed_images`), under no index and under each
+    of ``indices`` (so a reduced BTF uploads its k distinct images), at mip ``level``.
+
+    ``level="auto"``: :func:`auto_level` (the scene's texel-to-pixel ratio,
+    :meth:`~stimuli.render.geometry.Geometry.texels_per_pixel`, and
+    :func:`~stimuli.render.drlookup.mip_level`: texels below half a sample spacing, or
+    with ``prefilter="pixel"`` below half a pixel, are prefiltered).  ``dtype``: the
+    upload type (default the BTF's own).
+    """
+    _check(geom, btf)
+    if level == "auto":
+        level = auto_level(geom, btf, prefilter)
+    return DrBTF(btf, needed=geom.needed_images(btf.nv), indices=[I for I in indices if I is not None],
+                 level=level, dtype=dtype)
+
+
+def upload_bytes(geom: Geometry, btf, indices=(), level: int = 0, dtype=None) -> np.ndarray:
+    """Bytes :func:`prepare` would upload per light direction (the distinct stored images
+    that light's needed pairs map to, under no index and each of ``indices``), ``(ni,)``."""
+    need = geom.needed_images(btf.nv).reshape(btf.nv, btf.ni)
+    n = btf.ni * btf.nv
+    src = [np.arange(n)] + [np.where(np.asarray(I) < 0, np.arange(n), I) for I in indices if I is not None]
+    item = np.dtype(btf.images.dtype if dtype is None else dtype).itemsize
+    per_image = (btf.shape_xy[0] >> level) * (btf.shape_xy[1] >> level) * 3 * item
+    out = np.zeros(btf.ni)
+    for a in range(btf.ni):
+        v = np.flatnonzero(need[:, a])
+        out[a] = np.unique(np.concatenate([s[v * btf.ni + a] for s in src])).size * per_image
+    return out
+
+
+def light_groups(per_light: np.ndarray, max_bytes: float) -> list[np.ndarray]:
+    """Consecutive light directions in groups whose summed upload stays within
+    ``max_bytes`` (a light above it alone is a group of its own)."""
+    groups, cur, total = [], [], 0.0
+    for a, b in enumerate(per_light):
+        if cur and total + b > max_bytes:
+            groups.append(np.array(cur))
+            cur, total = [], 0.0
+        cur.append(a)
+        total += b
+    if cur:
+        groups.append(np.array(cur))
+    return groups
+
+
+def shade_in_groups(geom: Geometry, btf, index=None, max_bytes: float = 4e9, level="auto", dtype=None,
+                    prefilter: str = "sample") -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`shade` with an upload of at most about ``max_bytes`` at a time: the light
+    directions are split into groups (:func:`light_groups`), each group's images are
+    uploaded alone and its terms of eq. ``L_o = Σ_a W_a BTF(x, a, v)`` shaded, and the
+    groups' sums are added.  The same image as one pass up to float32 rounding (the
+    terms are summed in another order).  Returns ``(image, samples, groups)``."""
+    _check(geom, btf)
+    if level == "auto":
+        level = auto_level(geom, btf, prefilter)
+    groups = light_groups(upload_bytes(geom, btf, [index], level, dtype), max_bytes)
+    need = geom.needed_images(btf.nv)
+    samples = np.zeros((geom.n, 3))
+    for g in groups:
+        d = DrBTF(btf, needed=need, indices=[index], level=level, dtype=dtype, light_group=g)
+        d.set_index(index)
+        samples += shade_samples(geom, d)
+        del d
+    return to_image(geom, samples), samples, len(groups)
+
+
 def shade(geom: Geometry, btf, index=None, drbtf: DrBTF | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Render ``btf`` (reduced by ``index``) on ``geom``.
 
     Returns ``(image, samples)``: the linear radiance image (height, width, 3)
     with the background in the missing samples, and the per-sample radiance.
-    Pass a :class:`DrBTF` to reuse its uploaded images across ε (its index is
-    set to ``index``).
+    Pass a :class:`DrBTF` (:func:`prepare`) to reuse its uploaded images across ε (its
+    index is set to ``index``); without one, the images the scene reads under
+    ``index`` are uploaded at full resolution (the same image as uploading them all).
     """
     _check(geom, btf)
     if drbtf is None:
-        drbtf = DrBTF(btf, index)
-    else:
-        drbtf.set_index(index)
+        drbtf = prepare(geom, btf, [index], level=0)
+    drbtf.set_index(index)
     samples = shade_samples(geom, drbtf)
     return to_image(geom, samples), samples
 

@@ -11,11 +11,15 @@
     The UTIA BTF database (Filip and Haindl 2009): per-view folders of
     ``tlTTT_plPPP_tvTTT_pvPPP.png`` (8 or 16 bit sRGB) or ``.exr`` (half-float
     CIE XYZ, D65, unless the header or ``exr_colour`` says otherwise).
+``UBO2014`` (:mod:`stimuli.materials.readers.ubo2014`)
+    The Bonn BTF database 2014: one ``NAME_W400xH400_L151xV151.btf`` file per material
+    (``DFMF08FC``: per-channel factors in half floats), carrying its own directions.
 ``.btf`` cache
     A folder written by :meth:`stimuli.materials.btf.BTF.save`, loaded memory-mapped.
 
 Both database layouts sample light and view with the 81 directions of
-Filip et al. 2008, Figure 3 (:func:`stimuli.materials.directions.ubo81`).  Whatever the
+Filip et al. 2008, Figure 3 (:func:`stimuli.materials.directions.ubo81`) by default;
+any other set can be passed (``lights=``, ``views=``).  Whatever the
 layout, the result is a :class:`stimuli.materials.btf.BTF` of linear RGB apparent
 reflectance, ``images[v, i]`` being the image under light ``i`` and view ``v``.
 
@@ -30,18 +34,19 @@ import numpy as np
 
 from stimuli.materials.btf import CACHE_SUFFIX, BTF, BTFError, load
 from stimuli.materials.directions import Directions
-from stimuli.materials.readers import ubo2003, utia
+from stimuli.materials.readers import ubo2003, ubo2014, utia
 from stimuli.materials.readers.source import LAYOUTS, MAX_LISTED, fmt_angles, open_source  # noqa: F401
 from stimuli.materials.readers.ubo2003 import read_ubo2003
+from stimuli.materials.readers.ubo2014 import read_ubo2014
 from stimuli.materials.readers.utia import read_utia
 
-__all__ = ["read_btf", "read_ubo2003", "read_utia", "detect_layout", "fmt_angles", "LAYOUTS"]
+__all__ = ["read_btf", "read_ubo2003", "read_ubo2014", "read_utia", "detect_layout", "fmt_angles", "LAYOUTS"]
 
 
 # --- dispatch ----------------------------------------------------------------
 
 def detect_layout(path) -> str:
-    """``"btf"``, ``"ubo2003"`` or ``"utia"`` for ``path``; ``BTFError`` if none fits.
+    """``"btf"``, ``"ubo2003"``, ``"ubo2014"`` or ``"utia"`` for ``path``; ``BTFError`` if none fits.
 
     The database layouts are told apart by the first image file whose name
     fits one of them, so a stray file does not decide.
@@ -49,6 +54,8 @@ def detect_layout(path) -> str:
     path = Path(path)
     if path.is_dir() and (path.suffix == CACHE_SUFFIX or (path / "meta.json").is_file()):
         return "btf"
+    if ubo2014.looks_like(path):
+        return "ubo2014"
     with open_source(path) as src:
         for name in src.names():
             if ubo2003.looks_like(name):
@@ -61,7 +68,7 @@ def detect_layout(path) -> str:
 
 def read_btf(path, lights: Directions | None = None, views: Directions | None = None, *,
              ignore_extra: bool = False, workers: int | None = None, dtype=np.float32,
-             exr_colour: str = "auto") -> BTF:
+             exr_colour: str = "auto", cache=None) -> BTF:
     """Read a measured BTF, whatever its layout (see the module docstring).
 
     Parameters
@@ -75,11 +82,16 @@ def read_btf(path, lights: Directions | None = None, views: Directions | None = 
         Database layouts: skip images outside ``lights``/``views``.
     workers : int, optional
         Database layouts: decoding threads.
-    dtype : numpy dtype
-        Database layouts: float32 or float16.  A cache keeps its stored dtype.
+    dtype : numpy dtype or "auto"
+        Database layouts: float32, float16, or ``"auto"``, the reader's choice for its
+        source (float16 for 8-bit images; float32 for 16-bit PNGs and OpenEXR).  A cache
+        keeps its stored dtype.
     exr_colour : str
         UTIA: how EXR colour channels are read (:data:`stimuli.config.EXR_COLOUR`,
         :func:`stimuli.materials.readers.utia.exr_colour_matrix`).
+    cache : path, optional
+        Database layouts: a ``NAME.btf`` folder to decode the images straight into, in
+        bounded memory; the cache is returned, loaded memory-mapped.
 
     Returns
     -------
@@ -95,11 +107,13 @@ def read_btf(path, lights: Directions | None = None, views: Directions | None = 
     layout = detect_layout(path)
     if layout == "btf":
         return _read_cache(Path(path), lights, views)
+    if layout == "ubo2014":
+        return read_ubo2014(path, lights, views, dtype=dtype, cache=cache)
     if layout == "ubo2003":
         return read_ubo2003(path, lights, views, ignore_extra=ignore_extra, workers=workers,
-                            dtype=dtype)
+                            dtype=dtype, cache=cache)
     return read_utia(path, lights, views, ignore_extra=ignore_extra, workers=workers, dtype=dtype,
-                     exr_colour=exr_colour)
+                     exr_colour=exr_colour, cache=cache)
 
 
 def _read_cache(path: Path, lights, views) -> BTF:
