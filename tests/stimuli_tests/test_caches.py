@@ -98,10 +98,14 @@ def test_hash_unless_unchanged_is_a_general_file_hash(tmp_path):
 
 
 def fake_synthesize(calls):
-    def synthesize(name, size=64, lights=None, views=None, supersample=2, seed=2008, progress=False):
+    def synthesize(name, size=64, lights=None, views=None, supersample=2, seed=2008, progress=False,
+                   out=None):
         calls.append(name)
         rng = np.random.default_rng(zlib.crc32(name.encode()) + seed)
         imgs = rng.random((len(views), len(lights), size, size, 3)).astype(np.float32)
+        if out is not None:          # the real one fills the caller's array (a memory map)
+            out[:] = imgs
+            imgs = out
         return BTF(imgs, lights, views, {"source": "synthetic", "recipe": name})
     return synthesize
 
@@ -192,6 +196,29 @@ def make_ubo(root: Path) -> None:
             Image.fromarray(rng.integers(0, 256, (4, 4, 3), dtype=np.uint8)).save(buf, "JPEG", quality=95)
             name.write_bytes(buf.getvalue())
             n += 1
+
+
+def test_a_database_is_imported_once_into_the_cache_and_again_when_it_changes(tmp_path, caplog):
+    from stimuli.materials.readers import read_btf
+
+    src = tmp_path / "wool"
+    make_ubo(src)
+    caplog.set_level(logging.INFO)
+    got = resolve.import_database(src, MaterialsConfig(), tmp_path / "cache", LIGHTS, VIEWS)
+    assert "imported 36 images (float16)" in caplog.text
+    assert isinstance(got.images, np.memmap) and got.images.dtype == np.float16
+    assert np.array_equal(got.images, read_btf(src, LIGHTS, VIEWS).images.astype(np.float16))
+    caplog.clear()
+    again = resolve.import_database(src, MaterialsConfig(), tmp_path / "cache", LIGHTS, VIEWS)
+    assert "loading imported cache" in caplog.text and "imported 36" not in caplog.text
+    assert btf_mod.stored_hash(again) == btf_mod.stored_hash(got)
+    # an edited source file is a new import
+    f = next(p for p in src.rglob("*.jpg"))
+    f.write_bytes(f.read_bytes() + b"\0")
+    caplog.clear()
+    resolve.import_database(src, MaterialsConfig(), tmp_path / "cache", LIGHTS, VIEWS)
+    assert "imported 36 images" in caplog.text
+    assert len(list((tmp_path / "cache" / "materials" / "imported").iterdir())) == 2
 
 
 def test_a_changed_user_cache_is_read_again_from_its_source_and_left_alone(tmp_path, caplog):
