@@ -78,7 +78,6 @@ from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
-from scipy.special import ndtr, ndtri
 
 from experiment.psychometric import STATUSES, psi, thresholds_array
 
@@ -341,6 +340,7 @@ _GH_W = _GH_W / _GH_W.sum()
 
 
 def _probit(p):
+    from scipy.special import ndtri      # lazy: `analyze --help` and the import of analysis stay light
     return ndtri(np.clip(p, 1e-12, 1 - 1e-12))
 
 
@@ -353,6 +353,7 @@ def observer_rates(pbar, rho, z):
     pbar = np.asarray(pbar, float)
     if rho <= 0:
         return np.broadcast_to(pbar, np.shape(z) + pbar.shape[-1:]).copy()
+    from scipy.special import ndtr       # lazy, as in _probit
     q = _probit(pbar)
     return ndtr((q - math.sqrt(rho) * np.asarray(z, float)[..., None]) / math.sqrt(1 - rho))
 

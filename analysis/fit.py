@@ -70,8 +70,12 @@ polished by ``scipy.optimize`` L-BFGS-B with the analytic gradient; the same
 vectorised iteration refits bootstrap samples (:mod:`analysis.bootstrap`).
 
 Without ε = 0 trials ("catch trials") γ is only weakly identified: the fit
-still runs (prior and bound keep it defined) and is flagged ``no_zero_level``;
-include catch trials, or fix γ (``gamma=0.0``) if the design justifies it.
+still runs (prior and bound keep it defined) and is flagged ``no_zero_level``,
+which says what the design is, not that the fit is poor: with the priors above
+the paper's design (no catch trials) is the default, since one or two catch
+trials per condition cost more observer time than they return in precision
+(bench/design_catch.py; README, "Catch trials or not").  Fix γ
+(``gamma=0.0``) only if the design justifies it.
 
 Data that cannot define a fit (fewer than two levels, all "no", all "yes")
 return a :class:`Fit` full of NaN with the ``reason``; everything else is
