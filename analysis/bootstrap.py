@@ -46,29 +46,13 @@ estimate and from three other starts (:func:`extra_starts`), keeping the best;
 25 ms (bench/fit.py, part C, beside one fit() per sample).  Results are deterministic for a given seed
 (``numpy.random.default_rng``).
 
-Recovery and coverage (bench/fit.py, seed 0: 500 simulated 11-observer data
-sets per row, 1000 refits each, default options; ε̂ at ψ = 0.25, "below"
-entering as 0; times on a shared 2-core machine; ``cov95 ψ̂``: the classic
-bootstrap from ψ̂ on the same sets)::
-
-    true Weibull (α, β, γ, λ)   design        ε̂25   bias   RMSE  cov95  cov68  cov95 ψ̂  ms/fit  ms/fit+CI
-    10, 2.5, .05, .03          ε = 3…18      5.70  +0.17  1.67  0.980  0.748   0.910     12.8    244
-    10, 2.5, .05, .03          ε = 0, 3…18   5.70  +0.28  1.28  0.974  0.764   0.912     14.7    231
-     6, 2,   .10, .02          ε = 3…18      2.59  −0.79  1.89  0.978  0.656   0.982     17.9    235
-     6, 2,   .10, .02          ε = 0, 3…18   2.59  +0.15  1.23  0.966  0.766   0.926     15.4    241
-    10, 6,   .05, .03          ε = 3…18      7.91  −0.08  0.76  0.960  0.706   0.964     11.4    189
-    10, 6,   .05, .03          ε = 0, 3…18   7.91  −0.10  0.76  0.968  0.710   0.956     13.1    202
-
-The bounded MLE without priors has RMSE 0.92–2.02 on the same data (ratio
-0.74–0.94).  Every row's 95 % coverage lies in the target band 0.92–0.98
-(Monte Carlo SE about 0.007 at 0.97); the classic bootstrap falls to 0.91
-for the mid-range threshold.  When the true ε̂ lies below the smallest
-tested ε and there are no catch trials, estimates often come out "below"
-(bias −0.8) and intervals reach 0.  psignifit 4.3 on the first 100 sets of
-each row: RMSE 0.75–1.41 (better than ours for the mid and low thresholds,
-worse for the steep one), 95 % coverage of its credible intervals 0.94–1.00,
-narrower intervals, 27× our time per point fit and 2× per fit with interval
-(bench/fit.py, part B).
+Recovery and coverage: bench/fit.py (500 simulated 11-observer sets per
+scenario, 1000 refits each, default options), its table in the README
+("Parameter recovery"): 95 % coverage 0.906–0.978 with identical observers,
+0.920–0.975 against the pooled function's threshold with observers whose α
+differs by 30 %; the classic bootstrap from ψ̂ fell to 0.91 for the mid-range
+threshold under the first version's priors, which is why the default draws
+from ψ̄.
 """
 from __future__ import annotations
 

@@ -51,11 +51,13 @@ Why bounds and priors:
   ``FitOptions(gamma_prior=(1, 1), lam_prior=(1, 1), slope_prior=None)``
   gives the bounded MLE instead.
 
-Recovery (bench/fit.py, 11 observers, 500 simulated sets per scenario):
-the bias of ε̂ at 0.25 is between −0.8 and +0.3 (ε units; true ε̂ 2.6–7.9),
-its RMSE 0.76–1.9, and the 95 % percentile intervals of
-:mod:`analysis.bootstrap` cover the true value 0.960–0.980 of the time
-(table and discussion in :mod:`analysis.bootstrap`).
+Recovery (bench/fit.py, 11 observers, 500 simulated sets per scenario, the
+README's "Parameter recovery" table): the bias of ε̂ at 0.25 is between −0.28
+and +0.57 (ε units; true ε̂ 2.6–7.9), its RMSE 0.82–1.17, and the 95 %
+percentile intervals of :mod:`analysis.bootstrap` cover the true value
+0.906–0.978 of the time: below the 0.92–0.98 band for a threshold under the
+tested range with γ = 0.10 and no catch trials (0.906) and for a steep β = 6
+with catch trials (0.914), where these priors pull γ̂ and β̂.
 
 The slope and location live on wide boxes in a stable parameterisation:
 log α and log β for the Weibull (positive, scale-free), α and log β for the
