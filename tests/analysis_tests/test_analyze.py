@@ -484,7 +484,8 @@ def test_an_s_on_degenerate_inputs_is_said_and_marked(tmp_path):
         w = base(mat, obj, ill)
         return Y.Weibull(w.alpha, w.beta, 0.45, w.lam) if ill == "grace" else w
 
-    m, files = make_study(tmp_path, scenes=(("sphere", "point"), ("sphere", "grace")), observers=6, truth=truth)
+    # 80 observers: enough catch trials that the data, not γ's prior (which shrinks a high rate), place γ̂
+    m, files = make_study(tmp_path, scenes=(("sphere", "point"), ("sphere", "grace")), observers=80, truth=truth)
     res = analyze(files, tmp_path / "o", dataclasses.replace(CFG, n_boot=0, observer_fits="none"), figures=False)
     assert {res.record("condition", mat, "sphere", "grace").threshold(0.25)["status"] for mat in SIG} == {"below"}
     sc = load_scaling(tmp_path / "o" / "scaling.json")
@@ -497,7 +498,7 @@ def test_an_s_on_degenerate_inputs_is_said_and_marked(tmp_path):
 
 
 def test_one_extrapolated_input_beyond_twice_the_tested_range_makes_s_degenerate():
-    """Item 12 on fitted records: an ε̂ of ~400 at a largest tested ε of 9 enters s(point) as it is (the
+    """Item 12 on fitted records: an ε̂ of ~70 at a largest tested ε of 9 enters s(point) as it is (the
     paper's convention) and marks it degenerate; a thin fit is left out of it and named in the notes."""
     from analysis import section7 as S7
     from analysis.fitting import fit_group
@@ -507,10 +508,11 @@ def test_one_extrapolated_input_beyond_twice_the_tested_range_makes_s_degenerate
     with tempfile.TemporaryDirectory() as d:
         manifest = make_manifest(f"{d}/m.csv", SIG, (("sphere", "point"),), eps=(3.0, 6.0, 9.0))
     x, n = np.array([0.0, 3.0, 6.0, 9.0]), np.full(4, 11.0)
-    data = {"alu": np.array([2, 2, 2, 2.0]), "leather_dark": np.array([0, 3, 7, 10.0]),
-            "wool": np.array([1, 4, 8, 11.0])}
-    recs = [fit_group(Group("condition", mat, "sphere", "point", "*", x, k, n), CFG, n_boot=0)
-            for mat, k in data.items()]
+    # alu: 100 trials a level, flat at 3 %: the data (not the slope prior) put its threshold far beyond 9
+    data = {"alu": (np.array([3, 3, 3, 3.0]), np.full(4, 100.0)), "leather_dark": (np.array([0, 3, 7, 10.0]), n),
+            "wool": (np.array([1, 4, 8, 11.0]), n)}
+    recs = [fit_group(Group("condition", mat, "sphere", "point", "*", x, k, nk), CFG, n_boot=0)
+            for mat, (k, nk) in data.items()]
     alu = recs[0].threshold(0.25)
     assert alu["status"] == "extrapolated" and alu["value"] > 2 * 9
     sec = S7.run(recs, manifest, CFG)
