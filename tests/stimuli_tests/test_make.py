@@ -248,62 +248,42 @@ def test_a_stimulus_that_clips_too_much_is_refused(tiny_config, capsys):
     assert not (tiny_config.parent.parent / "out" / "manifest.csv").exists()
 
 
+def _spy(monkeypatch, owners, name, note):
+    """Put a function that calls ``note(*args)`` and then the original ``name`` in place of it on each of
+    ``owners`` (the first one holds the original)."""
+    original = getattr(owners[0], name)
+
+    def spy(*a, **k):
+        note(*a, **k)
+        return original(*a, **k)
+    for owner in owners:
+        monkeypatch.setattr(owner, name, spy)
+
+
 class _Calls:
     """What a build drew, rendered and hashed: monkeypatched counters (issue 19)."""
 
     def __init__(self, monkeypatch, out):
         from stimuli import files, pipeline
         from stimuli.reduction import figures, statistics_table
-        from stimuli.render import pipeline as rp
-        self.out, self.figures, self.sheets, self.shaded, self.traced, self.hashed, self.stored = \
-            out, [], 0, [], 0, 0, 0
-
-        def saving(fig, path):
-            self.figures.append(Path(path).relative_to(self.out).as_posix())
-            return figures.save_figure.__wrapped__(fig, path)
-        saving.__wrapped__ = figures.save_figure
-        for mod in (figures, statistics_table):
-            monkeypatch.setattr(mod, "save_figure", saving)
-
-        def sheet(*a, **k):
-            self.sheets += 1
-            return sheet.__wrapped__(*a, **k)
-        sheet.__wrapped__ = pipeline.contact_sheet
-        monkeypatch.setattr(pipeline, "contact_sheet", sheet)
-
         from stimuli.render import contact_sheet as cs
-        self.lines = []
+        from stimuli.render import pipeline as rp
+        self.figures, self.lines, self.shaded = [], [], []
+        self._sheets, self._traced, self._hashed, self._stored = [], [], [], []
+        _spy(monkeypatch, (figures, statistics_table), "save_figure",
+             lambda fig, path: self.figures.append(Path(path).relative_to(out).as_posix()))
+        _spy(monkeypatch, (pipeline,), "contact_sheet", lambda *a, **k: self._sheets.append(a))
+        _spy(monkeypatch, (cs,), "draw_line", lambda key, *a, **k: self.lines.append("-".join(key)))
+        _spy(monkeypatch, (rp,), "shade", lambda geom, *a, **k: self.shaded.append(geom.spec.name))
+        _spy(monkeypatch, (rp,), "trace", lambda *a, **k: self._traced.append(a))
+        _spy(monkeypatch, (files, rp), "file_sha256", lambda path: self._hashed.append(path))
+        # every hash computed (or output written) is stored
+        _spy(monkeypatch, (files.HashRecord,), "store", lambda rec, *a, **k: self._stored.append(rec))
 
-        def line(key, *a, **k):
-            self.lines.append("-".join(key))
-            return line.__wrapped__(key, *a, **k)
-        line.__wrapped__ = getattr(cs, "draw_line", None)   # None: a sheet not drawn row by row
-        monkeypatch.setattr(cs, "draw_line", line, raising=False)
-
-        def shading(geom, btf, index, *a, **k):
-            self.shaded.append(geom.spec.name)
-            return shading.__wrapped__(geom, btf, index, *a, **k)
-        shading.__wrapped__ = rp.shade
-        monkeypatch.setattr(rp, "shade", shading)
-
-        def tracing(*a, **k):
-            self.traced += 1
-            return tracing.__wrapped__(*a, **k)
-        tracing.__wrapped__ = rp.trace
-        monkeypatch.setattr(rp, "trace", tracing)
-
-        def sha(path):
-            self.hashed += 1
-            return sha.__wrapped__(path)
-        sha.__wrapped__ = files.file_sha256
-        for mod in (files, rp):
-            monkeypatch.setattr(mod, "file_sha256", sha)
-
-        def store(rec, *a, **k):                 # every hash computed (or output written) is stored
-            self.stored += 1
-            return store.__wrapped__(rec, *a, **k)
-        store.__wrapped__ = files.HashRecord.store
-        monkeypatch.setattr(files.HashRecord, "store", store)
+    sheets = property(lambda self: len(self._sheets))
+    traced = property(lambda self: len(self._traced))
+    hashed = property(lambda self: len(self._hashed))
+    stored = property(lambda self: len(self._stored))
 
 
 def _outputs(out):
