@@ -37,7 +37,7 @@ bootstrap, sample for sample.  Why not resample the observers themselves:
 with 11 of them, and γ̂ near 0 where no false alarm was seen, their
 resamples cannot reach the guess rates the data allow, and the intervals
 miss (coverage 0.89 at 150 sets of identical observers, against 0.96 from
-ψ̄; bench numbers in ``bench/fit.py``'s docstring).
+ψ̄, in the simulations that chose this model; bench/fit.py has the study).
 
 Speed: every refit of a bootstrap runs in one vectorised Levenberg–Marquardt
 iteration (:meth:`analysis.fit.Solver.lm`) started from the

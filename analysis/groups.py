@@ -39,7 +39,7 @@ class Group:
     n: np.ndarray
     n_missing: int = 0
     #: Each observer's counts at ``x`` (rows: observers in sorted order; ``obs_k.sum(0) == k``), for the
-    #: bootstrap that resamples observers (:func:`analysis.bootstrap.bootstrap`); None where not known.
+    #: bootstrap's between-observer correlation (:func:`analysis.bootstrap.bootstrap`); None where not known.
     obs_k: np.ndarray | None = None
     obs_n: np.ndarray | None = None
 
@@ -65,7 +65,7 @@ def psychometric_trials(trials: Trials) -> Trials:
     return trials.select(m | ident)
 
 
-def observer_counts(participant, eps, yes, x):
+def observer_tallies(participant, eps, yes, x):
     """``(obs_k, obs_n)``: the yes and trial counts of each participant (rows, sorted) at the levels ``x``
     (columns), missing answers dropped as :func:`analysis.fit.tally` drops them."""
     participant = np.asarray(participant)
@@ -95,7 +95,7 @@ def _groups_by(trials: Trials, keys, level, fixed=None):
         d.update(dict(zip(keys, combo)))
         if fixed:
             d.update(fixed)
-        obs_k, obs_n = observer_counts(trials.participant[m], trials.eps[m], trials.yes[m], x)
+        obs_k, obs_n = observer_tallies(trials.participant[m], trials.eps[m], trials.yes[m], x)
         out.append(Group(level, d["material"], d["object"], d["illumination"], d["participant"], x, k, n, miss,
                          obs_k, obs_n))
     return out
@@ -116,4 +116,4 @@ def build_groups(trials: Trials, scaling_object: str = "sphere", observer_fits: 
     return groups
 
 
-__all__ = ["ALL", "LEVELS", "Group", "observer_counts", "psychometric_trials", "build_groups"]
+__all__ = ["ALL", "LEVELS", "Group", "observer_tallies", "psychometric_trials", "build_groups"]

@@ -9,7 +9,7 @@ pure functions (issue 15, items 1–3):
   observer's α is ``α · exp(N(0, alpha_spread²))`` (a log-normal spread: 0.3
   is "30 %"), so the pooled counts are overdispersed relative to binomial
   levels drawn independently;
-  (:func:`observer_counts` keeps each observer's row, for a bootstrap that resamples observers);
+  (:func:`observer_counts` keeps each observer's row, for the bootstrap's between-observer part);
 * :func:`population_threshold` — ε at ψ̄ = p of the pooled (mixture)
   function ψ̄(ε) = E_α[ψ(ε; α, β, γ, λ)] under that spread, beside the median
   observer's threshold (equation 5 at α), the two targets a pooled fit can

@@ -274,9 +274,9 @@ def run_scenario(truth, levels, n_sets, n_boot, n_ps, ps=None, observers=11, dat
     n = per * observers
     data = scenario_data(truth, levels, n_sets, observers, data_seed, alpha_spread)
     eta_free = alpha_spread > 0
+    ps_args = [(levels, K.sum(axis=0), n, eta_free) for K in data[:n_ps]] if ps is not None else []
     if part == "psignifit":
-        if ps is not None and n_ps:
-            _starmap(psignifit_cached, jobs, [(levels, K.sum(axis=0), n, eta_free) for K in data[:n_ps]])
+        _starmap(psignifit_cached, jobs, ps_args)
         return None, None
     mine = _starmap(ours, jobs, [(levels, K, per, n_boot, tuple(np.atleast_1d(data_seed)) + (s,), baselines)
                                  for s, K in enumerate(data)])
@@ -295,9 +295,8 @@ def run_scenario(truth, levels, n_sets, n_boot, n_ps, ps=None, observers=11, dat
     B = None
     if ps is not None and n_ps:
         # sets where our fit is undefined (all "no"/all "yes") count as misses for both
-        sub = list(zip(data[:n_ps], mine[:n_ps]))
-        pr = _starmap(psignifit_cached, jobs, [(levels, K.sum(axis=0), n, eta_free) for K, _ in sub])
-        both = [(r, p) for (_, r), p in zip(sub, pr) if r is not None]
+        pr = _starmap(psignifit_cached, jobs, ps_args)
+        both = [(r, p) for r, p in zip(mine[:n_ps], pr) if r is not None]
         B = {"ours": summarise(true, [r[0] for r, _ in both], [r[1] for r, _ in both], [r[2] for r, _ in both],
                                [r[3] for r, _ in both], [r[4] for r, _ in both]),
              "psignifit": summarise(true, [p[0] for _, p in both], [p[1] for _, p in both], [p[2] for _, p in both],
@@ -326,6 +325,13 @@ def refit_timing(n_boot=1000, n_baseline=100, seed=4):
         fit(f.x, row, f.n)
     t_one = (time.perf_counter() - t0) / n_baseline
     return t_vec, t_one * n_boot, r.n_not_converged
+
+
+def psignifit_sets(args, i, h):
+    """How many of scenario (truth i, panel h)'s sets psignifit fits too."""
+    if h == 0:
+        return args.psignifit_sets
+    return args.psignifit_sets_overdispersed if i in args.psignifit_overdispersed_truths else 0
 
 
 def main(argv=None):
@@ -372,8 +378,7 @@ def main(argv=None):
         for i, truth in enumerate(TRUTHS):
             for j, (dname, levels) in enumerate(DESIGNS):
                 for h in SCENARIOS[args.scenarios]:
-                    n_ps = args.psignifit_sets if h == 0 else (
-                        args.psignifit_sets_overdispersed if i in args.psignifit_overdispersed_truths else 0)
+                    n_ps = psignifit_sets(args, i, h)
                     t0 = time.perf_counter()
                     run_scenario(truth, levels, args.sets, args.boot, n_ps, ps, args.observers, (args.seed, i, j, h),
                                  PANELS[h][1], args.jobs, part="psignifit")
@@ -394,8 +399,7 @@ def main(argv=None):
                 if f"{i}.{j}.{h}" in args.skip:
                     continue
                 n_sets = args.sets if h == 0 or args.sets_overdispersed is None else args.sets_overdispersed
-                n_ps = args.psignifit_sets if h == 0 else (
-                    args.psignifit_sets_overdispersed if i in args.psignifit_overdispersed_truths else 0)
+                n_ps = psignifit_sets(args, i, h)
                 A, B = run_scenario(truth, levels, n_sets, args.boot, min(n_ps, n_sets), ps, args.observers,
                                     (args.seed, i, j, h), spread, args.jobs, baselines=args.baselines)
                 line = (f"{truth[0]:34s} {dname:17s} {pname:10s} {A['true']:6.2f} {A['bias']:+7.3f} "
