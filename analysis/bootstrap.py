@@ -18,7 +18,13 @@ Which ψ the samples come from (``generator``): the classic parametric
 bootstrap draws them from the fit ψ̂; the default draws them from the
 posterior mean ψ̄ of :func:`predictive_psi`, which equals ψ̂ where the data
 determine ψ and keeps the guess rates that 11 observers cannot exclude where
-γ̂ sits near 0 (why the classic intervals miss low, see there).
+γ̂ sits near 0 (why the classic intervals miss low, see there).  ψ̄ is taken
+under the fit's priors except γ's, which is the weak Beta(1.2, 1.2) of
+:data:`GENERATOR_GAMMA_PRIOR` (:func:`generator_options`): the estimate is
+shrunk towards few false alarms, which lowers its error, but a generator so
+shrunk cannot simulate the guess rates a panel may have, and the intervals
+missed low where the true γ is high (coverage 0.906 for a threshold below the
+tested range with γ = 0.10, 0.955 with the weak generator prior; bench/fit.py).
 
 Observers who differ (``observers``): the pooled counts of a panel whose
 members differ in sensitivity are not independent binomials.  With one
@@ -48,14 +54,13 @@ estimate and from three other starts (:func:`extra_starts`), keeping the best;
 
 Recovery and coverage: bench/fit.py (500 simulated 11-observer sets per
 scenario, 1000 refits each, default options), its table in the README
-("Parameter recovery"): 95 % coverage 0.906–0.978 with identical observers,
-0.920–0.975 against the pooled function's threshold with observers whose α
-differs by 30 %; the classic bootstrap from ψ̂ fell to 0.91 for the mid-range
-threshold under the first version's priors, which is why the default draws
-from ψ̄.
+("Parameter recovery") has the 95 % coverage of every scenario; the classic bootstrap from ψ̂ fell to
+0.91 for the mid-range threshold under the first version's priors, which is
+why the default draws from ψ̄.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -249,12 +254,13 @@ def predictive_psi(model: Solver, fit: Fit, rng, n_draws: int = 16000, dof: floa
     keeps the rates the data cannot exclude; where the data pin ψ down it is
     ψ̂ itself.
 
-    The posterior is the fit's objective (likelihood × the priors of
-    :class:`~analysis.fit.FitOptions`) in its internal coordinates,
+    The posterior is ``model``'s objective (likelihood × the priors of its
+    :class:`~analysis.fit.FitOptions`; :func:`bootstrap` passes those of
+    :func:`generator_options`) in its internal coordinates,
     except that the parameters named in ``natural_scale`` take their prior
     on their own scale (Beta on γ/γ_max, i.e. with the Jacobian of the
-    logit): the fit's logit-scale prior piles γ's mass at 0 exactly where the
-    data say nothing, the stated Beta(1.2, 1.2) does not.  λ keeps the
+    logit): the logit-scale prior piles γ's mass at 0 exactly where the
+    data say nothing, the stated Beta does not.  λ keeps the
     logit-scale prior by default: taking it on its own scale too lifts the
     lapse rate of ψ̄ and over-covers (0.94–0.99, against 0.947–0.98 for
     γ alone; 300-set runs; the target band is 0.92–0.98).
@@ -316,6 +322,17 @@ def _psi_rows(x, a, b, g, l, family):
 #: Below this effective sample size the predictive generator falls back to ψ̂.
 MIN_ESS = 50.0
 GENERATORS = ("predictive", "fit")
+#: The prior of γ/γ_max under which the generator's ψ̄ is taken (module docstring, "Which ψ").
+GENERATOR_GAMMA_PRIOR = (1.2, 1.2)
+
+
+def generator_options(options):
+    """The fit options whose posterior :func:`predictive_psi` averages for the bootstrap's generator ψ̄: the
+    fit's own, with γ's prior replaced by the weak :data:`GENERATOR_GAMMA_PRIOR` (where γ is fitted)."""
+    if options.gamma is not None:
+        return options
+    return dataclasses.replace(options, gamma_prior=GENERATOR_GAMMA_PRIOR)
+
 
 
 #: Gauss–Hermite nodes (probabilists') and weights over an observer's latent z ~ N(0, 1).
@@ -414,7 +431,8 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
     generator : {"predictive", "fit"}
         The ψ the samples are drawn from: ``"fit"`` is ψ̂ itself (Wichmann
         and Hill's parametric bootstrap); ``"predictive"`` (default) is the
-        posterior mean ψ̄ of :func:`predictive_psi`, equal to ψ̂ where the
+        posterior mean ψ̄ of :func:`predictive_psi` (under
+        :func:`generator_options`' priors), equal to ψ̂ where the
         data determine ψ and kept away from the bounds where they do not
         (ψ̂ again if the importance sampling is poor, ESS < 50).  The
         refits and the reported estimate are the same in both.
@@ -446,7 +464,7 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
     p_hat = np.clip(fit.psi(fit.x), 0.0, 1.0)
     ess, used = float("nan"), "fit"
     if generator == "predictive":
-        p_bar, ess = predictive_psi(model, fit, rng)
+        p_bar, ess = predictive_psi(Solver(fit.x, generator_options(fit.options)), fit, rng)
         if ess >= MIN_ESS:
             p_hat, used = p_bar, "predictive"
     rho = 0.0
@@ -494,4 +512,5 @@ def bootstrap(fit: Fit, n_boot: int = 1000, seed=0, levels: Sequence[float] = LE
 
 __all__ = ["LEVELS", "COVERAGES", "GENERATORS", "ThresholdCI", "BootstrapResult", "bootstrap", "refit",
            "observer_rates", "observer_correlation", "correlated_counts",
-           "extra_starts", "percentile_interval", "predictive_psi"]
+           "extra_starts", "percentile_interval", "predictive_psi", "generator_options",
+           "GENERATOR_GAMMA_PRIOR"]

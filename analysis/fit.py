@@ -158,8 +158,8 @@ class FitOptions:
         scale β is bounded relative to the tested range instead.
     slope_prior : (mean, sd), "auto" or None
         Normal prior on log β (Weibull) or log(β / largest level)
-        (gumbel/logistic).  "auto" is N(log 3, 1) for the Weibull shape
-        (95 % of its mass on 0.4 ≤ β ≤ 21) and N(log 0.1, 1) for the scale of
+        (gumbel/logistic).  "auto" is N(log 3, 0.7) for the Weibull shape
+        (95 % of its mass on 0.76 ≤ β ≤ 12) and N(log 0.1, 1) for the scale of
         the other two; ``None`` turns it off (slopes then only have the box).
     """
 

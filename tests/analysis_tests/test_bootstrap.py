@@ -1,5 +1,6 @@
 """analysis.bootstrap: determinism, intervals, deviance p-value, recovery and coverage (loose band);
 its speed is bench/fit.py's."""
+import dataclasses
 import math
 
 import numpy as np
@@ -155,7 +156,7 @@ def test_recovery_and_coverage_loose_band():
 
 
 def test_predictive_generator_is_psi_hat_when_determined_and_leaves_the_bound_when_not():
-    from analysis.bootstrap import predictive_psi
+    from analysis.bootstrap import GENERATOR_GAMMA_PRIOR, generator_options, predictive_psi
     rng = np.random.default_rng(3)
     # 1100 observers: the posterior is narrow, ψ̄ = ψ̂ to well under 1 %
     x = LEVELS0
@@ -171,6 +172,13 @@ def test_predictive_generator_is_psi_hat_when_determined_and_leaves_the_bound_wh
     pbar, ess = predictive_psi(Solver(f.x, f.options), f, rng)
     assert ess >= 50 and f.gamma < 0.03 and pbar[0] > f.gamma + 0.005
     assert np.all(np.diff(pbar) > 0) and 0 < pbar[0] < pbar[-1] < 1
+    # the generator's weaker γ prior keeps more of the guess rates 11 observers cannot exclude
+    gen = generator_options(f.options)
+    assert gen.gamma_prior == GENERATOR_GAMMA_PRIOR and dataclasses.replace(gen, gamma_prior=f.options.gamma_prior) == f.options
+    pgen, ess = predictive_psi(Solver(f.x, gen), f, np.random.default_rng(3))
+    assert ess >= 50 and pgen[0] > pbar[0] and np.max(np.abs(pgen[3:] - pbar[3:])) < 0.05
+    fixed = dataclasses.replace(f.options, gamma=0.05)
+    assert generator_options(fixed) is fixed
     r = bootstrap(f, 300, seed=1)
     assert r.generator in ("predictive", "fit") and bootstrap(f, 300, seed=1, generator="fit").generator == "fit"
     with pytest.raises(ValueError, match="generator"):
