@@ -18,14 +18,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stimuli import pipeline
+from stimuli import build, pipeline
 from stimuli.cliutil import (add_cache_dir, add_common, add_verbosity, config_from, run_command,
                              setup_logging_from)
 
 
 # --------------------------------------------------------------------------- commands
 def cmd_make(args) -> int:
-    pipeline.make(config_from(args), render=not args.no_render)
+    build.make(config_from(args), render=not args.no_render, scheduler=args.scheduler, workers=args.workers)
     return 0
 
 
@@ -132,10 +132,17 @@ def build_parser() -> argparse.ArgumentParser:
                 "Bring every output of the config up to date: synthesise or import the materials "
                 "(cached), their statistics (Table 1), the substitution indices at each ε (Section 5), "
                 "the renders of every scene (Section 6) and manifest.csv. What is up to date is skipped, "
-                "and the log says so.")
+                "and the log says so. The stages run as tasks on a Dask LocalCluster, or on the "
+                "cluster of --scheduler.")
     add_common(p)
     p.add_argument("--no-render", action="store_true",
                    help="stop after statistics and substitution indices")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the tasks on the Dask cluster of this scheduler, e.g. tcp://login1:8786 "
+                        "(default: [cluster] scheduler; none: a LocalCluster, started only when there is work)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="workers of the LocalCluster (default: [cluster] workers, 0 = one per core); "
+                        "1 = no cluster, the serial build in this process")
     p.set_defaults(func=cmd_make)
 
     p = command("synth", "synthesise recipes into the cache",

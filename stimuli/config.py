@@ -161,6 +161,23 @@ class CompressConfig:
 
 
 @dataclass(frozen=True)
+class ClusterConfig:
+    """Where ``stimuli make`` runs its tasks (:mod:`stimuli.cluster`, :mod:`stimuli.build`)."""
+    #: Address of a running Dask scheduler (``tcp://HOST:8786``); "" = a LocalCluster on this
+    #: machine, started only when there is work for it.
+    scheduler: str = ""
+    #: Workers of the LocalCluster: 0 = one per core; 1 = no cluster, every stage in this
+    #: process, one after the other (the serial build).
+    workers: int = field(default=0, metadata=check(lo=0, hi=4096))
+    #: Memory of each LocalCluster worker in GB, its ``MEMORY`` resource and the limit its
+    #: nanny enforces (0 = this machine's memory divided among the workers).
+    memory_gb: float = field(default=0.0, metadata=check(lo=0.0))
+    #: Threads of drjit and numba per task (0 = a LocalCluster worker's share of the cores;
+    #: on a scheduler's workers, a worker's cores divided by its task slots).
+    threads: int = field(default=0, metadata=check(lo=0, hi=4096))
+
+
+@dataclass(frozen=True)
 class Config:
     output: OutputConfig = OutputConfig()
     materials: MaterialsConfig = MaterialsConfig()
@@ -168,6 +185,7 @@ class Config:
     quantize: QuantizeConfig = QuantizeConfig()
     render: RenderConfig = RenderConfig()
     compress: CompressConfig = CompressConfig()
+    cluster: ClusterConfig = ClusterConfig()
     #: Illumination name → environment map: a procedural map
     #: (``interior_windows``, ``sky_grass``) or an ``.hdr``/``.exr`` file.
     #: ``point`` is always the point light.

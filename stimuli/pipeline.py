@@ -82,7 +82,7 @@ def statistics_of(cfg: Config, name: str, btf: BTF, progress: bool = True) -> tu
     """
     H, W = btf.shape_xy
     shape = {"ni": btf.ni, "nv": btf.nv, "height": H, "width": W}
-    cached = cfg.resolve(cfg.output.cache_dir) / "statistics" / f"{stored_hash(btf)}.json"
+    cached = statistics_cache(cfg, stored_hash(btf))
     if cached.is_file():
         log.info("%s: statistics from cache %s", name, cached)
         return BTFStatistics(**json.loads(cached.read_text())), shape
@@ -96,6 +96,11 @@ def statistics_of(cfg: Config, name: str, btf: BTF, progress: bool = True) -> tu
     log.info("%s: statistics of %d images of %dx%d texels in %.2f s", name, btf.n_images,
              H, W, time.perf_counter() - t0)
     return st, shape
+
+
+def statistics_cache(cfg: Config, btf_hash: str) -> Path:
+    """Where :func:`statistics_of` keeps the statistics of the BTF of content hash ``btf_hash``."""
+    return cfg.resolve(cfg.output.cache_dir) / "statistics" / f"{btf_hash}.json"
 
 
 def stats(cfg: Config, names, csv_path=None) -> Path:
@@ -202,34 +207,95 @@ def make(cfg: Config, render: bool = True) -> Path:
     Path
         The output folder (``[output] dir``).
     """
+    names, out, cache = make_inputs(cfg, render)
+    with build_lock(cache, out):
+        return _make(cfg, names, out, cache, render)
+
+
+def make_inputs(cfg: Config, render: bool) -> tuple[list[str], Path, Path]:
+    """The materials, output and cache folders of a build, logged; a bad scene entry of
+    the config fails here, before any work."""
     names = list(cfg.materials.names) + list(cfg.materials.validation)
     out, cache = cfg.resolve(cfg.output.dir), cfg.resolve(cfg.output.cache_dir)
     log.info("config %s: %d materials at %d texels -> %s", cfg.source, len(names),
              cfg.materials.size, out)
     if render:
-        scene_specs(cfg)                      # a bad scene entry fails before any work
-    with build_lock(cache, out):
-        return _make(cfg, names, out, cache, render)
+        scene_specs(cfg)
+    return names, out, cache
 
 
 def _make(cfg, names, out, cache, render) -> Path:
-    rows, extra, results, entries = {}, {}, {}, []
+    done = []
     record = output_record(out)               # the keys of the figures, tables and contact sheet
     for name in names:
         label = material_name(name)
         btf = resolve_material(name, cfg.materials, cache)
-        rows[label], extra[label] = statistics_of(cfg, name, btf)
+        st, shape = statistics_of(cfg, name, btf)
         res = quantize_btf(btf, cfg.quantize.eps, cfg.quantize.eta, cache, cfg.quantize.method,
                            cfg.quantize.lstar)
-        entries.append(_material_entry(label, name, btf, rows[label], res))
-        write_outputs(label, res, out, record=record)
-        extra[label].update({f"k_eps{e:g}": int(k) for e, k in zip(res.eps, res.k)})
-        log.info("%s: k(eps) = %s [%s]", label, ", ".join(f"{e:g}:{k}" for e, k in
-                                                         zip(res.eps, res.k)),
-                 "cached" if res.from_cache else "computed")
-        results[label] = res
+        write_material(label, res, out, record)
+        done.append(MaterialDone(label, name, btf_info(btf), st, shape, res))
         del btf                               # one material's images in memory at a time
-    write_summary(results, out, record=record)
+    entries = write_tables(done, out, record)
+    if not render:
+        log.info("--no-render: stimuli not rendered")
+        return out
+    t0 = time.perf_counter()
+    rows = render_all(cfg, entries, out, lambda m: load_entry(cfg, m, cache))
+    write_render_outputs(cfg, rows, out, cache, record, t0)
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class BTFInfo:
+    """What the later stages of a build need of a material's BTF without loading it: its
+    verified content hash, the key of its direction sets, and its shape and item size
+    (for the memory estimates of :mod:`stimuli.build`)."""
+
+    btf_hash: str
+    directions_key: str
+    ni: int
+    nv: int
+    height: int
+    width: int
+    itemsize: int
+
+    @property
+    def n_images(self) -> int:
+        return self.ni * self.nv
+
+
+def btf_info(btf: BTF) -> BTFInfo:
+    H, W = btf.shape_xy
+    return BTFInfo(stored_hash(btf), directions_key(btf), btf.ni, btf.nv, H, W, btf.images.dtype.itemsize)
+
+
+@dataclasses.dataclass
+class MaterialDone:
+    """One material through the material stages of a build: statistics and indices."""
+
+    label: str
+    source: str
+    info: BTFInfo
+    stats: BTFStatistics
+    shape: dict
+    result: QuantizeResult
+
+
+def write_material(label: str, res: QuantizeResult, out: Path, record) -> None:
+    """One material's quantize outputs (indices, k(ε), maps; keyed), and its k(ε) logged."""
+    write_outputs(label, res, out, record=record)
+    log.info("%s: k(eps) = %s [%s]", label, ", ".join(f"{e:g}:{k}" for e, k in zip(res.eps, res.k)),
+             "cached" if res.from_cache else "computed")
+
+
+def write_tables(done: list[MaterialDone], out: Path, record) -> list[MaterialEntry]:
+    """Over all materials (``done``, in the config's order): k(ε) and Figure 4, Table 1
+    printed, ``statistics.csv`` and ``.png`` (keyed); the render stage's entries."""
+    rows = {d.label: d.stats for d in done}
+    extra = {d.label: {**d.shape, **{f"k_eps{e:g}": int(k) for e, k in zip(d.result.eps, d.result.k)}}
+             for d in done}
+    write_summary({d.label: d.result for d in done}, out, record=record)
     print(format_table(rows))
     key = table_key(rows, extra)
     written = [p.name for p, write in ((out / "statistics.csv", lambda p: write_csv(rows, p, extra)),
@@ -238,25 +304,20 @@ def _make(cfg, names, out, cache, render) -> Path:
     record.save()
     log.info("%s in %s: %s", "statistics.csv and .png", out,
              f"written ({', '.join(written)})" if written else "up to date, not redrawn")
-    if not render:
-        log.info("--no-render: stimuli not rendered")
-        return out
-    _render(cfg, entries, out, cache, record)
-    return out
+    return [_material_entry(d) for d in done]
 
 
-def _material_entry(label, name, btf, stats, res) -> MaterialEntry:
-    return MaterialEntry(label=label, source=name, btf_hash=stored_hash(btf),
-                         sigma=(stats.sigma1, stats.sigma2, stats.sigma3), eps=res.eps,
-                         indices=res.indices, k=res.k, n_images=btf.n_images,
-                         directions_key=directions_key(btf), lstar_error=res.lstar_error)
+def _material_entry(d: MaterialDone) -> MaterialEntry:
+    st, res = d.stats, d.result
+    return MaterialEntry(label=d.label, source=d.source, btf_hash=d.info.btf_hash,
+                         sigma=(st.sigma1, st.sigma2, st.sigma3), eps=res.eps,
+                         indices=res.indices, k=res.k, n_images=d.info.n_images,
+                         directions_key=d.info.directions_key, lstar_error=res.lstar_error)
 
 
-def _render(cfg, entries, out, cache, record) -> None:
-    """Section 6's stimuli: every scene x material x eps, the manifest, the contact sheet
-    (keyed by the manifest rows it shows: rebuilt only when one of them changed)."""
-    t0 = time.perf_counter()
-    rows = render_all(cfg, entries, out, lambda m: load_entry(cfg, m, cache))
+def write_render_outputs(cfg, rows, out, cache, record, t0: float) -> None:
+    """After the renders: the manifest, the contact sheet (keyed by the manifest rows it
+    shows: rebuilt only when one of them changed), and the falling-difference warnings."""
     manifest, sheet = out / "manifest.csv", out / "contact_sheet.png"
     wrote = keyed_output(manifest, manifest_key(rows), record, lambda p: write_manifest(p, rows))
     drawn = bool(rows) and keyed_output(sheet, sheet_key(rows, cfg.render.thumbnail), record,
@@ -354,12 +415,20 @@ def load_entry(cfg: Config, entry: MaterialEntry, cache: Path) -> BTF:
     BTFError
         The material's content changed during the build.
     """
-    btf = resolve_material(entry.source, cfg.materials, cache, progress=False)
+    return load_version(cfg, entry.source, entry.btf_hash, cache)
+
+
+def load_version(cfg: Config, source: str, btf_hash: str, cache: Path) -> BTF:
+    """The BTF of ``source`` if its verified content hash is still ``btf_hash`` (the
+    version the build's earlier stages read), else :class:`BTFError`."""
+    btf = resolve_material(source, cfg.materials, cache, progress=False)
     got = stored_hash(btf)
-    if got != entry.btf_hash:
-        raise BTFError(f"{entry.source}: its content changed during the build (hash {got[:12]}…, its "
-                       f"statistics and indices are of {entry.btf_hash[:12]}…); run the build again")
+    if got != btf_hash:
+        raise BTFError(f"{source}: its content changed during the build (hash {got[:12]}…, its "
+                       f"statistics and indices are of {btf_hash[:12]}…); run the build again")
     return btf
 
 
-__all__ = ["PipelineError", "statistics_of", "stats", "synth", "quantize", "make", "load_entry", "probe"]
+__all__ = ["PipelineError", "statistics_of", "statistics_cache", "stats", "synth", "quantize", "make", "make_inputs",
+           "BTFInfo", "btf_info", "MaterialDone", "write_material", "write_tables", "write_render_outputs",
+           "load_entry", "load_version", "probe"]

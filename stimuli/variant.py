@@ -3,7 +3,8 @@
 ``cuda_ad_rgb`` when drjit sees a CUDA device, ``llvm_ad_rgb`` otherwise; the
 environment variable ``STIMULI_VARIANT`` (or ``[render] variant``) overrides it.
 Mitsuba is imported here, lazily, and nowhere at module level: importing
-:mod:`stimuli` stays cheap.
+:mod:`stimuli` stays cheap.  ``STIMULI_THREADS`` (set by a cluster task,
+:func:`stimuli.cluster.limit_threads`) sets the size of drjit's thread pool when it is imported.
 """
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ import os
 #: Environment variable naming the Mitsuba variant (e.g. ``cuda_ad_rgb`` on a GPU).
 VARIANT_ENV = "STIMULI_VARIANT"
 DEFAULT_VARIANT = "llvm_ad_rgb"
+#: Environment variable with the number of threads drjit (and numba) may use; unset = all cores.
+THREADS_ENV = "STIMULI_THREADS"
 
 _modules = None
 
@@ -47,6 +50,9 @@ def mitsuba():
     except ImportError as e:  # pragma: no cover - a broken installation
         raise RuntimeError("stimuli needs the 'mitsuba' and 'drjit' packages "
                            f"(pip install 'mitsuba>=3.9,<3.10'): {e}") from e
+    threads = os.environ.get(THREADS_ENV, "").strip()
+    if threads.isdigit() and int(threads) > 0:
+        dr.set_thread_count(int(threads))
     want = os.environ.get(VARIANT_ENV, "").strip()
     if want == "auto":
         want = ""

@@ -95,13 +95,9 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
             return load_user_cache(path)
         return import_database(path, materials_cfg, Path(cache_dir))
 
-    if name not in synth.RECIPES:
-        raise MaterialError(f"{name!r} is neither an existing file or folder nor a synthetic "
-                            f"recipe (recipes: {', '.join(sorted(synth.RECIPES))})")
     m = materials_cfg
     dirs = config_directions(m.per_ring, m.directions)
-    key = synth_cache_key(name, m.size, dirs, dirs, m.supersample, m.seed, m.dtype)
-    cached = Path(cache_dir) / "materials" / f"{name}-{m.size}px-{key}.btf"
+    cached = synth_cache_path(name, m, cache_dir)
     btf = load_own_cache(cached, name, "cached synthesis", "synthesising it again")
     if btf is not None:
         return btf
@@ -116,6 +112,43 @@ def resolve_material(name: str, materials_cfg, cache_dir: Path, progress: bool =
         del btf
     log.info("%s: synthesised in %.1f s -> %s", name, time.perf_counter() - t0, cached)
     return btf_mod.load(cached)
+
+
+def synth_cache_path(name: str, materials_cfg, cache_dir) -> Path:
+    """Where the synthesis of recipe ``name`` for ``materials_cfg`` is cached.
+
+    Raises
+    ------
+    MaterialError
+        ``name`` is no recipe (and, as the caller has found, no file or folder).
+    """
+    if name not in synth.RECIPES:
+        raise MaterialError(f"{name!r} is neither an existing file or folder nor a synthetic "
+                            f"recipe (recipes: {', '.join(sorted(synth.RECIPES))})")
+    m = materials_cfg
+    dirs = config_directions(m.per_ring, m.directions)
+    key = synth_cache_key(name, m.size, dirs, dirs, m.supersample, m.seed, m.dtype)
+    return Path(cache_dir) / "materials" / f"{name}-{m.size}px-{key}.btf"
+
+
+def cached_material(name: str, materials_cfg, cache_dir):
+    """The BTF of ``name`` if :func:`resolve_material` would only load it (its cache is there
+    and checks out), else None: it would synthesise, import or read it.  Logs nothing;
+    raises :class:`MaterialError` for a name that is nothing."""
+    path = Path(name)
+    if path.exists():
+        if path.is_dir() and (path / btf_mod.META_FILE).is_file():
+            cached = path
+        else:
+            cached = import_cache_path(path, materials_cfg, Path(cache_dir))
+    else:
+        cached = synth_cache_path(name, materials_cfg, cache_dir)
+    if not cached.exists():
+        return None
+    try:
+        return btf_mod.load(cached)
+    except btf_mod.BTFCacheError:
+        return None
 
 
 def load_own_cache(cached: Path, label, kind: str, redo: str):
@@ -163,12 +196,7 @@ def import_database(path: Path, materials_cfg, cache_dir: Path, lights: Directio
     readers' source, so an edited database or reader is imported again.  ``lights`` and
     ``views``: the database's direction sets (default the 81 of each hemisphere).
     """
-    sets = {k: d.to_dict() for k, d in (("lights", lights), ("views", views)) if d is not None}
-    spec = json.dumps({"path": str(path.resolve()), "files": source_listing(path), **sets,
-                       "exr_colour": materials_cfg.exr_colour, "dtype": "auto",
-                       "code": source_hash(*READER_SOURCES)}, sort_keys=True)
-    key = hashlib.blake2b(spec.encode(), digest_size=8).hexdigest()
-    cached = Path(cache_dir) / "materials" / "imported" / f"{material_name(str(path))}-{key}.btf"
+    cached = import_cache_path(path, materials_cfg, cache_dir, lights, views)
     btf = load_own_cache(cached, path, "imported cache", "reading the database again")
     if btf is not None:
         return btf
@@ -177,6 +205,17 @@ def import_database(path: Path, materials_cfg, cache_dir: Path, lights: Directio
     log.info("%s: imported %d images (%s) in %.1f s -> %s", path, btf.n_images, btf.images.dtype,
              time.perf_counter() - t0, cached)
     return btf
+
+
+def import_cache_path(path: Path, materials_cfg, cache_dir: Path, lights: Directions | None = None,
+                      views: Directions | None = None) -> Path:
+    """Where :func:`import_database` keeps the import of the database ``path``."""
+    sets = {k: d.to_dict() for k, d in (("lights", lights), ("views", views)) if d is not None}
+    spec = json.dumps({"path": str(path.resolve()), "files": source_listing(path), **sets,
+                       "exr_colour": materials_cfg.exr_colour, "dtype": "auto",
+                       "code": source_hash(*READER_SOURCES)}, sort_keys=True)
+    key = hashlib.blake2b(spec.encode(), digest_size=8).hexdigest()
+    return Path(cache_dir) / "materials" / "imported" / f"{material_name(str(path))}-{key}.btf"
 
 
 def load_user_cache(path: Path):

@@ -30,8 +30,10 @@ whose object clips on more than ``[render] max_clipped`` of its pixels is refuse
 
 The shading kernels use all cores through drjit's thread pool; PNG/EXR
 encoding of one image overlaps the shading of the next in a writer thread.
-The graph is plain data (:func:`plan`), so a lab that outgrows one machine
-can hand the scenes to a distributed engine (e.g. Dask) one per task.
+The graph is plain data (:func:`plan`): :mod:`stimuli.build` runs the same groups as
+tasks of a Dask graph, a full-data render per (scene, material) (:func:`full_render`),
+then, once the scene's exposure is known (:func:`exposure_from`), a task per group
+(:func:`render_group`).
 """
 from __future__ import annotations
 
@@ -227,21 +229,42 @@ def exposure_of_scene(sets, load_btf, cfg, label=None) -> tuple[float, dict]:
     Returns the exposure and the full-data images by group folder, for
     :func:`render_group` to write without shading them again.
     """
-    r = cfg.render
     fulls, objects = {}, []
     for geom, gs in sets:
         for g in gs:
             if label is not None:
                 label(f"{g.scene.name}: {g.material.label}, full data")
-            btf = load_btf(g.material)
-            img, samples = shade_version(geom, btf, None, scene_upload(geom, btf, [], r), r)
-            fulls[g.folder] = img
-            objects.append((object_mean(geom, samples), geom.hits == geom.spp))
-    exposure = scene_exposure(objects, r.exposure_key, 1.0, r.exposure_percentile)
+            fulls[g.folder], obj = full_render(geom, load_btf(g.material), cfg)
+            objects.append(obj)
+    exposure = exposure_from(objects, cfg)
     if sets:
         log.info("%s: exposure %.4g from the full-data renders of %d materials", sets[0][0].spec.name,
                  exposure, len(objects))
     return exposure, fulls
+
+
+def full_render(geom, btf, cfg) -> tuple[np.ndarray, tuple]:
+    """The full-data render of ``btf`` on the traced scene ``geom`` and what the scene's
+    exposure reads of it: ``(image, (object radiance, full cover))``."""
+    r = cfg.render
+    img, samples = shade_version(geom, btf, None, scene_upload(geom, btf, [], r), r)
+    return img, (object_mean(geom, samples), geom.hits == geom.spp)
+
+
+def exposure_from(objects, cfg) -> float:
+    """The scene's exposure (:func:`stimuli.render.tonemap.scene_exposure`) from the
+    ``(object radiance, full cover)`` of each material, in the scene's order."""
+    return scene_exposure(objects, cfg.render.exposure_key, 1.0, cfg.render.exposure_percentile)
+
+
+def compact_object(radiance: np.ndarray, cover: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The part of ``(radiance, cover)`` that the exposure reads, as a smaller pair it reads
+    the same: the finite radiance of the covered pixels, in their order, as an ``(n, 1, 3)``
+    column with an all-true cover.  :func:`exposure_from` of compacted objects is
+    bit-identical to that of the full ones (for a build graph that ships them)."""
+    x = np.asarray(radiance, np.float64)[np.asarray(cover, bool)]
+    x = x[np.isfinite(x).all(axis=-1)]
+    return x[:, None, :], np.ones((len(x), 1), bool)
 
 
 def scene_level(geom, btf, prefilter: str) -> int:
@@ -366,17 +389,10 @@ def render_all(cfg, materials: list[MaterialEntry], out: Path, load_btf, progres
 
     ``load_btf(entry)`` returns the BTF of a material (from its cache).
     """
-    if cfg.render.variant != "auto" and not os.environ.get("STIMULI_VARIANT"):
-        os.environ["STIMULI_VARIANT"] = cfg.render.variant
+    use_config_variant(cfg)
     groups = plan(cfg, materials, out)
-    todo = [g for g in groups if up_to_date(g, cfg.render.exr) is None]
+    todo = todo_groups(cfg, groups)
     n_images = sum(len(g.keys) for g in todo)
-    if not todo:
-        log.info("stimuli: all %d renders of %d scenes are up to date; nothing rendered",
-                 sum(len(g.keys) for g in groups), len({g.scene.name for g in groups}))
-    else:
-        log.info("stimuli: %d of %d (scene, material) groups to render (%d images); %d up to date",
-                 len(todo), len(groups), n_images, len(groups) - len(todo))
     bar = progress_bar(total=n_images, desc="stimuli: rendering", unit="img", disable=not progress or not todo)
     todo_ids = {id(g) for g in todo}
     with ThreadPoolExecutor(max_workers=1) as writer:
@@ -399,22 +415,52 @@ def render_all(cfg, materials: list[MaterialEntry], out: Path, load_btf, progres
     return manifest_rows(groups, out, cfg.render.exr, cfg.render.max_clipped)
 
 
+def use_config_variant(cfg) -> None:
+    """``[render] variant`` for this process's Mitsuba, unless ``STIMULI_VARIANT`` says otherwise."""
+    if cfg.render.variant != "auto" and not os.environ.get("STIMULI_VARIANT"):
+        os.environ["STIMULI_VARIANT"] = cfg.render.variant
+
+
+def todo_groups(cfg, groups: list[Group]) -> list[Group]:
+    """The groups that are not up to date (:func:`up_to_date`), logged with the rest."""
+    todo = [g for g in groups if up_to_date(g, cfg.render.exr) is None]
+    if not todo:
+        log.info("stimuli: all %d renders of %d scenes are up to date; nothing rendered",
+                 sum(len(g.keys) for g in groups), len({g.scene.name for g in groups}))
+    else:
+        log.info("stimuli: %d of %d (scene, material) groups to render (%d images); %d up to date",
+                 len(todo), len(groups), sum(len(g.keys) for g in todo), len(groups) - len(todo))
+    return todo
+
+
+def scene_sets(groups: list[Group]) -> dict:
+    """``{(scene, directions key): groups}``, in the groups' order: the groups that share a
+    geometry pass, in the order the scene's exposure takes them."""
+    by_scene: dict = {}
+    for g in groups:
+        by_scene.setdefault((g.scene, g.material.directions_key), []).append(g)
+    return by_scene
+
+
+def trace_scene(spec: SceneSpec, btf):
+    """The geometry pass of ``spec`` for ``btf``'s direction sets, logged with its time."""
+    t0 = time.perf_counter()
+    geom = trace(spec, btf.lights, btf.views)
+    log.info("%s: geometry pass, %d hit samples x %d lights, %.1f s", spec.name, geom.n,
+             len(geom.lights), time.perf_counter() - t0)
+    return geom
+
+
 def traced(todo, load_btf, on_geometry=None):
     """Yield ``(geometry, groups)``: one geometry pass per scene and direction set of the
     groups ``todo`` (materials measured on the same directions share it).  The
     geometry is dropped before the next scene's is traced, so one is held at a time.
     ``on_geometry(spec)`` is called before each pass (a progress bar's label)."""
-    by_scene: dict = {}
-    for g in todo:
-        by_scene.setdefault((g.scene, g.material.directions_key), []).append(g)
-    for (spec, _), gs in by_scene.items():
+    for (spec, _), gs in scene_sets(todo).items():
         btf0 = load_btf(gs[0].material)
         if on_geometry is not None:
             on_geometry(spec)
-        t0 = time.perf_counter()
-        geom = trace(spec, btf0.lights, btf0.views)
-        log.info("%s: geometry pass, %d hit samples x %d lights, %.1f s", spec.name, geom.n,
-                 len(geom.lights), time.perf_counter() - t0)
+        geom = trace_scene(spec, btf0)
         yield geom, gs
         del geom
 
