@@ -28,7 +28,8 @@ worker's cores (:func:`limit_threads`), so that the workers of one machine do no
 oversubscribe it.
 
 **Logs, errors, temporary files.**  The records of the project's loggers on a worker
-reach the client's handlers (``Client.forward_logging``), at the client's level.  A task
+reach the client's handlers (``Client.forward_logging``), at the client's level (a
+LocalCluster's own workers say nothing themselves: the client reports their failures).  A task
 that fails is named by its material and stage (:class:`TaskError` for a user's mistake,
 one line; :class:`TaskCrash` with the worker's traceback for a bug); a task whose
 worker dies is run again on another (Dask's ``allowed-failures``); the build runs the
@@ -261,7 +262,7 @@ class Runner:
             self.threads = self.cfg.threads or max(1, cores // n)
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                          memory_limit=memory, resources={MEMORY: memory},
-                                         dashboard_address=None, silence_logs=logging.ERROR)
+                                         dashboard_address=None, silence_logs=logging.CRITICAL)
             self.client = Client(self._cluster)
             where = f"a LocalCluster of {n} workers ({format_bytes(memory)}, {self.threads} threads each)"
         self.started = True

@@ -1,8 +1,14 @@
+import os
+
 import numpy as np
 import pytest
 
 from stimuli.materials.btf import BTF
 from stimuli.materials.directions import ring_subset, ubo81
+
+# Every `stimuli make` of the suite is the serial build unless a test asks for a cluster
+# (--workers N, --scheduler): a tiny build pays more for starting workers than it gains.
+os.environ.setdefault("STIMULI_WORKERS", "1")
 
 
 @pytest.fixture
