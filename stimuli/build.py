@@ -5,8 +5,9 @@ serial build, :func:`stimuli.pipeline.make`)::
 
     per material        read (synthesise or import) ──► statistics (Table 1)
                                                     └─► quantize (A, then I(ε) and k(ε): Section 5)
-    the client          each material's figures and k(ε) as it is done; then Table 1, Figure 4,
-                        and the render plan (:func:`stimuli.render.pipeline.plan`)
+                        (the quantize task also writes the material's indices and maps; the
+                        client keeps their keys in the one record of the output folder)
+    the client          Table 1, Figure 4, and the render plan (:func:`stimuli.render.pipeline.plan`)
     per (scene, material) of a scene with work
                         full (the geometry pass and the full-data render) ──► the client: the
                         scene's exposure, from every material of the scene, in the serial order
@@ -44,13 +45,13 @@ from stimuli import pipeline
 from stimuli.cluster import BASE_BYTES, Runner, Task, TaskCrash, TaskError
 from stimuli.config import Config
 from stimuli.configfile import ConfigError
-from stimuli.files import build_lock, format_bytes, output_record
+from stimuli.files import OUTPUT_RECORD, HashRecord, build_lock, format_bytes, output_record
 from stimuli.materials.resolve import cached_material, config_directions, material_name, resolve_material
-from stimuli.pipeline import (BTFInfo, MaterialDone, btf_info, load_entry, load_version, make_inputs,
+from stimuli.pipeline import (BTFInfo, MaterialDone, btf_info, load_entry, load_version, log_k, make_inputs,
                               statistics_cache, statistics_of, write_material, write_render_outputs,
                               write_tables)
 from stimuli.progress import bar as progress_bar
-from stimuli.reduction.quantize import cache_key, quantize_btf
+from stimuli.reduction.quantize import cache_key, quantize_btf, write_outputs
 from stimuli.render.pipeline import (compact_object, exposure_from, full_render, manifest_rows, plan,
                                      render_group, scene_sets, todo_groups, trace_scene, use_config_variant)
 
@@ -136,10 +137,30 @@ def statistics_task(cfg: Config, source: str, btf_hash: str, cache: Path):
     return statistics_of(cfg, source, load_version(cfg, source, btf_hash, cache), progress=False)
 
 
-def quantize_task(cfg: Config, source: str, btf_hash: str, cache: Path):
-    """A, then I(ε) and k(ε) of the version ``btf_hash`` of a material (Section 5)."""
+class TaskRecord(HashRecord):
+    """The output folder's record as a task sees it: read from the folder, never saved; what
+    the task stores is handed back (:attr:`stored`) for the build's one record to keep."""
+
+    def __init__(self, path):
+        super().__init__(path)
+        self.stored: dict = {}
+
+    def store(self, key: str, fingerprints: dict, value: str) -> None:
+        super().store(key, fingerprints, value)
+        self.stored[key] = (fingerprints, value)
+
+    def save(self) -> bool:
+        return True
+
+
+def quantize_task(cfg: Config, source: str, btf_hash: str, cache: Path, label: str, out: Path):
+    """A, then I(ε) and k(ε) of the version ``btf_hash`` of a material (Section 5), and its
+    outputs (indices, k(ε), maps; keyed): ``(QuantizeResult, the record entries it wrote)``."""
     q = cfg.quantize
-    return quantize_btf(load_version(cfg, source, btf_hash, cache), q.eps, q.eta, cache, q.method, q.lstar)
+    res = quantize_btf(load_version(cfg, source, btf_hash, cache), q.eps, q.eta, cache, q.method, q.lstar)
+    record = TaskRecord(out / OUTPUT_RECORD)
+    write_outputs(label, res, out, record=record)
+    return res, record.stored
 
 
 #: The geometry pass a worker traced last, by (scene, directions key): the next task of
@@ -244,7 +265,7 @@ def material_stages(cfg: Config, names, out: Path, cache: Path, record, runner: 
 
     def stats_and_quantize(label, name, info):
         return [_task("statistics", label, statistics_task, (cfg, name, info.btf_hash, cache), info, cfg),
-                _task("quantize", label, quantize_task, (cfg, name, info.btf_hash, cache), info, cfg)]
+                _task("quantize", label, quantize_task, (cfg, name, info.btf_hash, cache, label, out), info, cfg)]
 
     for name in names:
         label = material_name(name)
@@ -294,9 +315,10 @@ def material_stages(cfg: Config, names, out: Path, cache: Path, record, runner: 
         elif t.stage == "statistics":
             st["stats"] = value
         else:
-            st["result"] = value
-        if t.stage != "read" and "stats" in st and "result" in st:
-            write_material(t.what, st["result"], out, record)
+            st["result"], stored = value
+            for key, (fingerprints, output_key) in stored.items():
+                record.store(key, fingerprints, output_key)
+            log_k(t.what, st["result"])
     bar.close()
     raise_failures(failures)
     return [MaterialDone(label, st["source"], st["info"], *st["stats"], st["result"])

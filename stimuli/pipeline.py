@@ -285,6 +285,11 @@ class MaterialDone:
 def write_material(label: str, res: QuantizeResult, out: Path, record) -> None:
     """One material's quantize outputs (indices, k(ε), maps; keyed), and its k(ε) logged."""
     write_outputs(label, res, out, record=record)
+    log_k(label, res)
+
+
+def log_k(label: str, res: QuantizeResult) -> None:
+    """Log a material's k(ε), and whether its indices were cached or computed."""
     log.info("%s: k(eps) = %s [%s]", label, ", ".join(f"{e:g}:{k}" for e, k in zip(res.eps, res.k)),
              "cached" if res.from_cache else "computed")
 
@@ -430,5 +435,5 @@ def load_version(cfg: Config, source: str, btf_hash: str, cache: Path) -> BTF:
 
 
 __all__ = ["PipelineError", "statistics_of", "statistics_cache", "stats", "synth", "quantize", "make", "make_inputs",
-           "BTFInfo", "btf_info", "MaterialDone", "write_material", "write_tables", "write_render_outputs",
+           "BTFInfo", "btf_info", "MaterialDone", "write_material", "log_k", "write_tables", "write_render_outputs",
            "load_entry", "load_version", "probe"]

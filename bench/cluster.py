@@ -1,0 +1,147 @@
+"""Benchmark: a tiny database built serially and on a LocalCluster of two workers.
+
+Six synthetic materials at a small size go through every stage of ``stimuli make``
+(synthesis, statistics, similarity and indices, the renders of two or three scenes,
+the manifest and the contact sheet) twice from scratch, each build in its own
+process and its own folders:
+
+* baseline: the serial build (``--workers 1``: every stage in the one process, as
+  before the build graph);
+* cluster: the build graph on a LocalCluster of ``--workers`` workers (default 2),
+  started by the build itself (its start-up is in the time).
+
+Then each build is run again with nothing changed (no cluster starts).  The table
+prints wall-clock seconds, the ratio cluster / serial (the goal: at most 0.65 from
+scratch), the peak resident memory of the largest process of the build (``ru_maxrss``
+of its reaped processes: the client, or a worker) and whether the two builds' outputs
+are identical (SHA-256 of every file of the output folder but the stat-fingerprint
+records).  The load average before and after each build is printed: on a shared
+machine the other jobs take cores from the workers.
+
+    .venv/bin/python bench/cluster.py                    # 6 materials at 32^2, 21 x 21 directions
+    .venv/bin/python bench/cluster.py --size 16 --per-ring 3 --width 64    # smaller
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+MATERIALS = ("impalla", "leather_dark", "alu", "wool", "corduroy", "wood_dark")
+#: Files of an output folder that record stat fingerprints (inodes, times), not outputs.
+RECORDS = ("outputs.json", "fingerprint.json", ".build.lock")
+
+CONFIG = """
+[output]
+dir = "out"
+cache_dir = "cache"
+[materials]
+names = {names}
+size = {size}
+per_ring = {per_ring}
+supersample = 1
+[quantize]
+eps = [3, 9]
+[render]
+scenes = {scenes}
+width = {width}
+height = {width}
+supersample = 1
+n_lights = 16
+env_height = 16
+thumbnail = 24
+max_clipped = 0.5
+"""
+
+# Runs one build and prints, as its last line, its peak: the largest ru_maxrss of the
+# processes it reaped (its workers are children of the build's process).
+CHILD = """
+import json, resource, subprocess, sys, time
+t0 = time.perf_counter()
+r = subprocess.run(sys.argv[1:], capture_output=True, text=True)
+dt = time.perf_counter() - t0
+if r.returncode:
+    sys.stderr.write(r.stderr[-4000:])
+    sys.exit(r.returncode)
+print(json.dumps({"seconds": dt, "maxrss_kb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss}))
+"""
+
+
+def outputs(out: Path) -> dict:
+    return {str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(out.rglob("*")) if p.is_file() and p.name not in RECORDS}
+
+
+def build(folder: Path, text: str, workers: int) -> dict:
+    conf = folder / "config" / "bench.toml"
+    conf.parent.mkdir(parents=True, exist_ok=True)
+    conf.write_text(text)
+    cmd = [sys.executable, "-m", "stimuli.cli", "-q", "make", "--config", str(conf), "--workers", str(workers)]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop("STIMULI_WORKERS", None)
+    load0 = os.getloadavg()[0]
+    r = subprocess.run([sys.executable, "-c", CHILD, *cmd], capture_output=True, text=True, cwd=ROOT, env=env)
+    if r.returncode:
+        sys.stderr.write(r.stderr[-4000:])
+        raise SystemExit(f"bench/cluster: the build with --workers {workers} failed ({r.returncode})")
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    got["load"] = (load0, os.getloadavg()[0])
+    return got
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--size", type=int, default=32, help="texels per side (default 32)")
+    ap.add_argument("--per-ring", type=int, default=4, dest="per_ring",
+                    help="directions per ring of the 81 (default 4: 21 x 21 images)")
+    ap.add_argument("--width", type=int, default=96, help="render size in pixels (default 96)")
+    ap.add_argument("--scenes", nargs="+", default=["sphere/point", "sphere/grace", "sphere/grassplain"])
+    ap.add_argument("--workers", type=int, default=2, help="LocalCluster workers (default 2)")
+    ap.add_argument("--dir", default=None, help="where the temporary folder goes (default: the system's)")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary folder")
+    args = ap.parse_args()
+    text = CONFIG.format(names=json.dumps(list(MATERIALS)), size=args.size, per_ring=args.per_ring,
+                         scenes=json.dumps(args.scenes), width=args.width)
+    tmp = Path(tempfile.mkdtemp(prefix="bench-cluster-", dir=args.dir))
+    print(f"bench/cluster: {len(MATERIALS)} materials at {args.size}^2, per_ring {args.per_ring}, "
+          f"{len(args.scenes)} scenes at {args.width}^2, eps 3 and 9; {os.cpu_count()} cores; in {tmp}")
+    try:
+        rows = []
+        for label, workers in (("serial", 1), (f"cluster x{args.workers}", args.workers)):
+            folder = tmp / label.split()[0]
+            first = build(folder, text, workers)
+            again = build(folder, text, workers)
+            rows.append((label, first, again, outputs(folder / "out")))
+        base = rows[0]
+        print(f"{'build':12s} {'scratch s':>10s} {'ratio':>6s} {'no-op s':>8s} {'ratio':>6s} "
+              f"{'peak MiB':>9s} {'outputs':>10s}   load before/after")
+        for label, first, again, hashes in rows:
+            same = "identical" if hashes == base[3] else "DIFFER"
+            print(f"{label:12s} {first['seconds']:10.1f} {first['seconds'] / base[1]['seconds']:6.2f} "
+                  f"{again['seconds']:8.2f} {again['seconds'] / base[2]['seconds']:6.2f} "
+                  f"{first['maxrss_kb'] / 1024:9.0f} {same:>10s}   "
+                  f"{first['load'][0]:.1f}/{first['load'][1]:.1f}")
+        ratio = rows[1][1]["seconds"] / base[1]["seconds"]
+        print(f"{len(base[3])} output files compared; cluster / serial from scratch {ratio:.2f} "
+              f"(goal <= 0.65: {'met' if ratio <= 0.65 else 'not met'})")
+        if rows[1][3] != base[3]:
+            print("outputs differ: " + ", ".join(k for k in sorted(set(base[3]) | set(rows[1][3]))
+                                                 if base[3].get(k) != rows[1][3].get(k))[:2000])
+            return 1
+    finally:
+        if args.keep:
+            print(f"kept {tmp}")
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
