@@ -12,7 +12,8 @@ process and its own folders:
 
 Then each build is run again with nothing changed (no cluster starts).  The table
 prints wall-clock seconds, the ratio cluster / serial (the goal: at most 0.65 from
-scratch), the peak resident memory of the largest process of the build (``ru_maxrss``
+scratch), the CPU seconds of all its processes (the cluster's overhead: what an idle
+machine's cores must do), the peak resident memory of the largest process of the build (``ru_maxrss``
 of its reaped processes: the client, or a worker) and whether the two builds' outputs
 are identical (SHA-256 of every file of the output folder but the stat-fingerprint
 records).  The load average before and after each build is printed: on a shared
@@ -70,7 +71,8 @@ dt = time.perf_counter() - t0
 if r.returncode:
     sys.stderr.write(r.stderr[-4000:])
     sys.exit(r.returncode)
-print(json.dumps({"seconds": dt, "maxrss_kb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss}))
+u = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(json.dumps({"seconds": dt, "maxrss_kb": u.ru_maxrss, "cpu": u.ru_utime + u.ru_stime}))
 """
 
 
@@ -120,11 +122,12 @@ def main() -> int:
             again = build(folder, text, workers)
             rows.append((label, first, again, outputs(folder / "out")))
         base = rows[0]
-        print(f"{'build':12s} {'scratch s':>10s} {'ratio':>6s} {'no-op s':>8s} {'ratio':>6s} "
-              f"{'peak MiB':>9s} {'outputs':>10s}   load before/after")
+        print(f"{'build':12s} {'scratch s':>10s} {'ratio':>6s} {'CPU s':>7s} {'ratio':>6s} {'no-op s':>8s} "
+              f"{'ratio':>6s} {'peak MiB':>9s} {'outputs':>10s}   load before/after")
         for label, first, again, hashes in rows:
             same = "identical" if hashes == base[3] else "DIFFER"
             print(f"{label:12s} {first['seconds']:10.1f} {first['seconds'] / base[1]['seconds']:6.2f} "
+                  f"{first['cpu']:7.1f} {first['cpu'] / base[1]['cpu']:6.2f} "
                   f"{again['seconds']:8.2f} {again['seconds'] / base[2]['seconds']:6.2f} "
                   f"{first['maxrss_kb'] / 1024:9.0f} {same:>10s}   "
                   f"{first['load'][0]:.1f}/{first['load'][1]:.1f}")

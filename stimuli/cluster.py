@@ -234,6 +234,10 @@ class Runner:
         there are two or more, else in this process.  The estimates of ``tasks`` (those
         known now) are checked against the workers' memory before anything runs."""
         if not self.started and n_tasks >= 2:
+            if not self.cfg.scheduler:       # a LocalCluster's workers are known before they start
+                self.largest = self._local_plan()[1]
+                for t in tasks:
+                    self.check(t, force=True)
             self.start()
         self._inline = not self.started
         for t in tasks:
@@ -243,7 +247,6 @@ class Runner:
         """Start the LocalCluster, or connect to ``[cluster] scheduler``; check its workers."""
         try:
             from distributed import Client, LocalCluster
-            from distributed.system import MEMORY_LIMIT
         except ImportError as e:         # pragma: no cover - a broken installation
             raise ClusterError(f"stimuli make needs the 'distributed' package for a cluster ({e}); "
                                f"run with --workers 1 for the serial build") from e
@@ -256,23 +259,29 @@ class Runner:
             self.threads = self.cfg.threads or -1
             where = f"the cluster at {self.cfg.scheduler}"
         else:
-            cores = len(os.sched_getaffinity(0))
-            n = self.cfg.workers or cores
-            memory = int(self.cfg.memory_gb * 1e9) if self.cfg.memory_gb > 0 else int(MEMORY_LIMIT / n)
-            self.threads = self.cfg.threads or max(1, cores // n)
+            n, memory, self.threads = self._local_plan()
+            # the scheduler and nannies of a LocalCluster live in this process: their news only
+            logging.getLogger("distributed").setLevel(logging.WARNING)
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                          memory_limit=memory, resources={MEMORY: memory},
                                          dashboard_address=None, silence_logs=logging.CRITICAL)
             self.client = Client(self._cluster)
-            where = f"a LocalCluster of {n} workers ({format_bytes(memory)}, {self.threads} threads each)"
+            where = (f"a LocalCluster of {n} workers ({format_bytes(memory)}, {self.threads} "
+                     f"thread{'s' if self.threads > 1 else ''} each)")
         self.started = True
-        # the scheduler and nanny of a LocalCluster live in this process: their news only
-        logging.getLogger("distributed").setLevel(logging.WARNING)
         self.client.forward_logging("stimuli")
         self._check_workers(where)
         from distributed import as_completed
         self._ac = as_completed([])
         log.info("tasks run on %s", where)
+
+    def _local_plan(self) -> tuple[int, int, int]:
+        """A LocalCluster's workers, the memory of each (bytes) and the threads of a task."""
+        from distributed.system import MEMORY_LIMIT
+        cores = len(os.sched_getaffinity(0))
+        n = self.cfg.workers or cores
+        memory = int(self.cfg.memory_gb * 1e9) if self.cfg.memory_gb > 0 else int(MEMORY_LIMIT / n)
+        return n, memory, self.cfg.threads or max(1, cores // n)
 
     def _check_workers(self, where: str) -> None:
         info = self.client.scheduler_info(n_workers=-1)["workers"]
@@ -295,9 +304,10 @@ class Runner:
                                    f"(stimuli's source differs): install the same version there")
 
     # ----------------------------------------------------------------- tasks
-    def check(self, task: Task) -> None:
-        """Refuse ``task`` if its memory estimate is more than the largest worker's ``MEMORY``."""
-        if self.started and task.memory > self.largest:
+    def check(self, task: Task, force: bool = False) -> None:
+        """Refuse ``task`` if its memory estimate is more than the largest worker's ``MEMORY``
+        (on a cluster, or with ``force`` before a LocalCluster starts)."""
+        if (self.started or force) and task.memory > self.largest:
             basis = f" (estimated from {task.basis})" if task.basis else ""
             raise TaskTooLarge(f"{task.name} needs about {format_bytes(task.memory)} of memory{basis}, more "
                                f"than any worker may use (the largest declares {MEMORY} = "

@@ -1,5 +1,6 @@
 """`stimuli make` on a Dask cluster: the serial build's outputs bit for bit, a killed worker
-survived, a task too large for every worker refused before it starts, a failed task named."""
+survived, a task too large for every worker refused before it starts, a failed task named
+and a rerun that redoes only it.  The build's own LocalCluster and a running one (``--scheduler``)."""
 import hashlib
 import logging
 import os
@@ -70,31 +71,19 @@ def cluster():
         yield c.scheduler_address
 
 
-def test_a_local_cluster_build_is_the_serial_build_and_a_noop_starts_none(serial, tmp_path, caplog):
-    caplog.set_level(logging.INFO)
-    cfg = _config(tmp_path)
-    assert cli.main(["make", "--config", str(cfg), "--workers", "2"]) == 0
-    assert "tasks run on a LocalCluster of 2 workers" in caplog.text
-    # tasks of both phases ran there, and the workers' logs reached this process
-    assert "materials: 6 tasks (2 reads)" in caplog.text and "synthesised in" in caplog.text
-    assert _outputs(tmp_path / "out") == serial[1]
-    caplog.clear()
-    assert cli.main(["make", "--config", str(cfg), "--workers", "2"]) == 0
-    assert "tasks run on" not in caplog.text and "up to date; nothing rendered" in caplog.text
-    assert not [p for p in tmp_path.rglob(".*tmp-*")]
-
-
-def test_a_worker_killed_mid_task_is_survived(serial, cluster, tmp_path, caplog):
-    """The first synthesis that shows its temporary folder loses its worker (SIGKILL); the
-    task runs again, the outputs are the serial build's, and the next build removes the
-    dead worker's leftover, found by the host and pid its name carries."""
+def test_a_local_cluster_build_survives_a_killed_worker_is_the_serial_build_and_a_noop_starts_none(
+        serial, tmp_path, caplog):
+    """The build's own LocalCluster of two workers; the first synthesis that shows its
+    temporary folder loses its worker (SIGKILL) and runs again; the outputs are the serial
+    build's, bit for bit; a second build starts no cluster, renders nothing, and removes
+    the dead worker's leftover, found by the host and pid its name carries."""
     caplog.set_level(logging.INFO)
     cfg = _config(tmp_path)
     materials = tmp_path / "cache" / "materials"
     killed = []
 
     def kill_first_writer():
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120
         while not killed and time.monotonic() < deadline:
             for p in materials.glob(".*.btf.tmp-*") if materials.is_dir() else ():
                 owner = parse_temp_name(p.name)
@@ -106,14 +95,19 @@ def test_a_worker_killed_mid_task_is_survived(serial, cluster, tmp_path, caplog)
 
     watcher = threading.Thread(target=kill_first_writer, daemon=True)
     watcher.start()
-    assert cli.main(["make", "--config", str(cfg), "--scheduler", cluster]) == 0
+    assert cli.main(["make", "--config", str(cfg), "--workers", "2"]) == 0
     watcher.join()
+    assert "tasks run on a LocalCluster of 2 workers" in caplog.text
+    # tasks of both phases ran there, and the workers' logs reached this process
+    assert "materials: 6 tasks (2 reads)" in caplog.text and "synthesised in" in caplog.text
     assert killed, "no synthesis was seen running"
     assert killed[0].exists()                   # the killed task's own, never renamed
     assert _outputs(tmp_path / "out") == serial[1]
     caplog.clear()
-    assert cli.main(["make", "--config", str(cfg), "--scheduler", cluster]) == 0
+    assert cli.main(["make", "--config", str(cfg), "--workers", "2"]) == 0
+    assert "tasks run on" not in caplog.text and "up to date; nothing rendered" in caplog.text
     assert not killed[0].exists() and "temporary file of killed builds" in caplog.text
+    assert not [p for p in tmp_path.rglob(".*tmp-*")]
 
 
 def test_a_task_larger_than_every_worker_is_refused_before_it_starts(cluster, tmp_path, capsys):
