@@ -42,10 +42,11 @@ from pathlib import Path
 import numpy as np
 
 from stimuli import pipeline
-from stimuli.cluster import BASE_BYTES, Runner, Task, TaskCrash, TaskError
+from stimuli.cluster import BASE_BYTES, Runner, Task, TaskError
 from stimuli.config import Config
 from stimuli.configfile import ConfigError
 from stimuli.files import OUTPUT_RECORD, HashRecord, build_lock, format_bytes, output_record
+from stimuli.materials import synth
 from stimuli.materials.resolve import cached_material, config_directions, material_name, resolve_material
 from stimuli.pipeline import (BTFInfo, MaterialDone, btf_info, load_entry, load_version, log_k, make_inputs,
                               statistics_cache, statistics_of, write_material, write_render_outputs,
@@ -231,7 +232,6 @@ def estimate(stage: str, info: BTFInfo, cfg: Config) -> tuple[float, str]:
 
 def planned_info(source: str, cfg: Config) -> BTFInfo | None:
     """The shape a recipe will be synthesised at (None for a database: known once read)."""
-    from stimuli.materials import synth
     if Path(source).exists() or source not in synth.RECIPES:
         return None
     m = cfg.materials
@@ -284,11 +284,10 @@ def material_stages(cfg: Config, names, out: Path, cache: Path, record, runner: 
             tasks.append(stats_and_quantize(label, name, info)[0])
         if (cache / "quantize" / f"{cache_key(info.btf_hash, eps, q.eta, q.method, q.lstar)}.npz").is_file():
             st["result"] = quantize_btf(btf, q.eps, q.eta, cache, q.method, q.lstar)
+            write_material(label, st["result"], out, record)
         else:
             tasks.append(stats_and_quantize(label, name, info)[1])
         del btf
-        if "stats" in st and "result" in st:
-            write_material(label, st["result"], out, record)
     n = sum(3 if t.stage == "read" else 1 for t in tasks)
     runner.begin(n, tasks + planned)
     if n:
@@ -403,4 +402,4 @@ def raise_failures(failures: list) -> None:
 
 __all__ = ["WORKERS_ENV", "cluster_settings", "make", "read_task", "statistics_task", "quantize_task",
            "full_task", "render_task", "estimate", "planned_info", "material_stages", "render_stages",
-           "raise_failures", "TaskCrash"]
+           "raise_failures", "TaskRecord"]
