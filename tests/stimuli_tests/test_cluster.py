@@ -7,12 +7,16 @@ import os
 import signal
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from stimuli import cli
+from stimuli.config import Config
 from stimuli.files import LOCK_NAME, OUTPUT_RECORD, parse_temp_name
+from stimuli.render.pipeline import compact_object, exposure_from
 
 pytest.importorskip("mitsuba")
 distributed = pytest.importorskip("distributed")
@@ -106,6 +110,8 @@ def test_a_local_cluster_build_survives_a_killed_worker_is_the_serial_build_and_
     caplog.clear()
     assert cli.main(["make", "--config", str(cfg), "--workers", "2"]) == 0
     assert "tasks run on" not in caplog.text and "up to date; nothing rendered" in caplog.text
+    # the keys of the maps the workers drew are in the client's one record: nothing is redrawn
+    assert "outputs written" not in caplog.text and "statistics.csv and .png" in caplog.text
     assert not killed[0].exists() and "temporary file of killed builds" in caplog.text
     assert not [p for p in tmp_path.rglob(".*tmp-*")]
 
@@ -136,3 +142,16 @@ def test_a_failed_task_names_its_material_and_stage_and_a_rerun_redoes_only_it(s
     assert cli.main(["make", "--config", str(cfg), "--scheduler", cluster]) == 0
     assert "2 of 4 (scene, material) groups to render" in caplog.text
     assert _outputs(tmp_path / "out") == serial[1]
+
+
+def test_the_exposure_of_compacted_objects_is_that_of_the_whole_ones():
+    """What a full-data task ships of its render (the finite radiance of the covered pixels)
+    gives the scene's exposure bit for bit, NaN pixels, uncovered ones and a black object included."""
+    rng = np.random.default_rng(3)
+    objects = []
+    for k in range(4):
+        radiance = rng.random((12, 10, 3)) * (0 if k == 3 else 2 ** k)
+        radiance[rng.random((12, 10)) < 0.2] = np.nan
+        objects.append((radiance, rng.random((12, 10)) < 0.7))
+    for cfg in (Config(), replace(Config(), render=replace(Config().render, exposure_percentile=60.0))):
+        assert exposure_from([compact_object(*o) for o in objects], cfg) == exposure_from(objects, cfg)
