@@ -19,8 +19,16 @@ are identical (SHA-256 of every file of the output folder but the stat-fingerpri
 records).  The load average before and after each build is printed: on a shared
 machine the other jobs take cores from the workers.
 
+``--estimates`` checks the memory estimates the tasks declare instead
+(:func:`stimuli.build.estimate`): one material (``--size``, ``--per-ring``, default 64²
+and all 81 directions, renders of ``--width``) goes through the build's own task
+functions, each in a fresh process, and the table puts each task's peak resident memory
+(``VmHWM``: every resident page, the memory-mapped BTF's too, as a worker's nanny counts
+them) beside its estimate.
+
     .venv/bin/python bench/cluster.py                    # 6 materials at 32^2, 21 x 21 directions
     .venv/bin/python bench/cluster.py --size 16 --per-ring 3 --width 64    # smaller
+    .venv/bin/python bench/cluster.py --estimates --size 64 --per-ring 0 --width 800
 """
 from __future__ import annotations
 
@@ -98,6 +106,73 @@ def build(folder: Path, text: str, workers: int) -> dict:
     return got
 
 
+# Runs one task of the build graph in this fresh process; prints its peak and estimate.
+TASK = """
+import json, sys
+from pathlib import Path
+import numpy as np
+from stimuli import build, pipeline
+from stimuli.config import load_config
+from stimuli.render.pipeline import MaterialEntry, plan
+conf, stage, name = sys.argv[1:4]
+cfg = load_config(conf)
+cache, out = cfg.resolve(cfg.output.cache_dir), cfg.resolve(cfg.output.dir)
+info = json.loads(Path(conf).with_name("info.json").read_text()) if stage != "read" else None
+kind = stage
+if stage == "read":
+    got = build.read_task(cfg, name, cache)
+    Path(conf).with_name("info.json").write_text(json.dumps(got.__dict__))
+    info = got.__dict__
+elif stage == "statistics":
+    build.statistics_task(cfg, name, info["btf_hash"], cache)
+elif stage == "quantize":
+    build.quantize_task(cfg, name, info["btf_hash"], cache, name, out)
+else:
+    btf = pipeline.load_version(cfg, name, info["btf_hash"], cache)
+    st, _ = pipeline.statistics_of(cfg, name, btf, progress=False)
+    q = cfg.quantize
+    res = pipeline.quantize_btf(btf, q.eps, q.eta, cache, q.method, q.lstar)
+    entry = MaterialEntry(name, name, info["btf_hash"], (st.sigma1, st.sigma2, st.sigma3), res.eps,
+                          res.indices, res.k, info["ni"] * info["nv"], info["directions_key"], res.lstar_error)
+    del btf
+    g = [g for g in plan(cfg, [entry], out) if g.scene.name == stage.split(":")[1]][0]
+    kind = "render-point" if g.scene.illumination == "point" else "render-env"
+    full = build.full_task(cfg, g, cache)
+    build.render_task(cfg, g, cache, 1.0, full)
+hwm = [int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmHWM:")][0]
+est, basis = build.estimate(kind, pipeline.BTFInfo(**info), cfg)
+print(json.dumps({"hwm": hwm, "estimate": est, "basis": basis}))
+"""
+
+
+def check_estimates(args, tmp: Path) -> int:
+    """Each task of one material in a fresh process: its peak beside its estimate."""
+    text = CONFIG.format(names=json.dumps([MATERIALS[0]]), size=args.size, per_ring=args.per_ring,
+                         scenes=json.dumps(args.scenes), width=args.width)
+    for small, default in (("supersample = 1", "supersample = 2"), ("n_lights = 16", "n_lights = 144"),
+                           ("env_height = 16", "env_height = 128")):
+        text = text.replace(small, default)          # the default build's sampling and lights
+    conf = tmp / "config" / "bench.toml"
+    conf.parent.mkdir(parents=True)
+    conf.write_text(text)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    print(f"{'task':28s} {'peak MiB':>9s} {'estimate MiB':>13s} {'est/peak':>9s}   estimated from")
+    worst = float("inf")
+    for stage in ["read", "statistics", "quantize"] + [f"render:{s.replace('/', '-')}" for s in args.scenes]:
+        r = subprocess.run([sys.executable, "-c", TASK, str(conf), stage, MATERIALS[0]], capture_output=True,
+                           text=True, cwd=ROOT, env=env)
+        if r.returncode:
+            sys.stderr.write(r.stderr[-4000:])
+            raise SystemExit(f"bench/cluster: the {stage} task failed")
+        got = json.loads(r.stdout.strip().splitlines()[-1])
+        ratio = got["estimate"] / got["hwm"]
+        worst = min(worst, ratio)
+        print(f"{MATERIALS[0] + ': ' + stage:28s} {got['hwm'] / 2**20:9.0f} {got['estimate'] / 2**20:13.0f} "
+              f"{ratio:9.2f}   {got['basis']}")
+    print(f"smallest estimate / peak {worst:.2f} ({'every estimate covers its task' if worst >= 1 else 'an estimate is short'})")
+    return 0 if worst >= 1 else 1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=32, help="texels per side (default 32)")
@@ -108,7 +183,15 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2, help="LocalCluster workers (default 2)")
     ap.add_argument("--dir", default=None, help="where the temporary folder goes (default: the system's)")
     ap.add_argument("--keep", action="store_true", help="keep the temporary folder")
+    ap.add_argument("--estimates", action="store_true",
+                    help="check the tasks' memory estimates against their peaks instead (one material)")
     args = ap.parse_args()
+    if args.estimates:
+        tmp = Path(tempfile.mkdtemp(prefix="bench-cluster-", dir=args.dir))
+        try:
+            return check_estimates(args, tmp)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
     text = CONFIG.format(names=json.dumps(list(MATERIALS)), size=args.size, per_ring=args.per_ring,
                          scenes=json.dumps(args.scenes), width=args.width)
     tmp = Path(tempfile.mkdtemp(prefix="bench-cluster-", dir=args.dir))

@@ -199,6 +199,12 @@ def render_task(cfg: Config, group, cache: Path, exposure: float, full) -> int:
 
 
 # --------------------------------------------------------------------------- memory
+#: Bytes a render holds per sub-pixel sample besides its light weights: the trace's rays
+#: and surface interactions, the hit's uv, frame and view weights, the shaded samples
+#: (about 590 measured at 800² × 4 samples under the point light, ``bench/cluster.py
+#: --estimates``).
+SAMPLE_BYTES = 600
+
 def estimate(stage: str, info: BTFInfo, cfg: Config) -> tuple[float, str]:
     """Peak resident bytes of a task of ``stage`` on a BTF of ``info``'s shape, and what it
     was estimated from.
@@ -207,9 +213,10 @@ def estimate(stage: str, info: BTFInfo, cfg: Config) -> tuple[float, str]:
     read, and counted in a worker's memory), the synthesis' rays of one view, the float64
     chunks of the statistics and of the L* conversion, the L* stack and A (N² float32) of
     the similarity, and for a render the float32 upload of the BTF, the geometry pass
-    (per sub-pixel sample its hit, uv, view weights and K light weights: K = 3 under the
+    (:data:`SAMPLE_BYTES` per sub-pixel sample, and its K light weights: K = 3 under the
     point light, up to min(ni, 3·lights) under an environment) and the images; plus
-    :data:`stimuli.cluster.BASE_BYTES` for the process.
+    :data:`stimuli.cluster.BASE_BYTES` for the process.  ``bench/cluster.py --estimates``
+    puts each estimate beside its task's measured peak.
     """
     n, P = info.ni * info.nv, info.height * info.width
     btf = n * P * 3 * info.itemsize
@@ -225,7 +232,7 @@ def estimate(stage: str, info: BTFInfo, cfg: Config) -> tuple[float, str]:
         r = cfg.render
         samples = r.width * r.height * r.supersample ** 2
         k = 3 if stage.endswith("point") else min(info.ni, 3 * r.n_lights)
-        work = n * P * 12 + samples * (64 + 16 * k + 48) + r.width * r.height * 3 * 8 * 10
+        work = n * P * 12 + samples * (SAMPLE_BYTES + 16 * k) + r.width * r.height * 3 * 8 * 10
         shape += f", {r.width}x{r.height} px x {r.supersample ** 2} samples"
     return float(BASE_BYTES + btf + work), shape
 

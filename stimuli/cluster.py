@@ -174,7 +174,7 @@ def run_task(fn, name: str, level: int, threads: int, folders, args):
     try:
         with build_lock(*folders, clean=False):
             return fn(*args)
-    except UserError as e:
+    except (UserError, FileNotFoundError) as e:       # what run_command reports as the user's mistake
         raise TaskError(f"{name}: {e}") from None
     except Exception as e:
         raise TaskCrash(f"{name} failed on {this_host()} (pid {os.getpid()}): {type(e).__name__}: {e}\n"
@@ -277,7 +277,11 @@ class Runner:
 
     def _local_plan(self) -> tuple[int, int, int]:
         """A LocalCluster's workers, the memory of each (bytes) and the threads of a task."""
-        from distributed.system import MEMORY_LIMIT
+        try:
+            from distributed.system import MEMORY_LIMIT      # this machine's, or its cgroup's
+        except ImportError as e:         # pragma: no cover - a broken installation
+            raise ClusterError(f"stimuli make needs the 'distributed' package for a cluster ({e}); "
+                               f"run with --workers 1 for the serial build") from e
         cores = len(os.sched_getaffinity(0))
         n = self.cfg.workers or cores
         memory = int(self.cfg.memory_gb * 1e9) if self.cfg.memory_gb > 0 else int(MEMORY_LIMIT / n)
