@@ -116,7 +116,7 @@ def make(cfg: Config, render: bool = True, scheduler: str | None = None, workers
 
 def _make(cfg, names, out, cache, render, runner) -> Path:
     record = output_record(out)
-    done = material_stages(cfg, names, out, cache, record, runner)
+    done = material_stages(cfg, names, out, cache, record, runner, render)
     entries = write_tables(done, out, record)
     if not render:
         log.info("--no-render: stimuli not rendered")
@@ -262,9 +262,11 @@ def _read(cfg, name, label, cache) -> Task:
 
 
 # --------------------------------------------------------------------------- phases
-def material_stages(cfg: Config, names, out: Path, cache: Path, record, runner: Runner) -> list[MaterialDone]:
+def material_stages(cfg: Config, names, out: Path, cache: Path, record, runner: Runner,
+                    render: bool = False) -> list[MaterialDone]:
     """Every material through read, statistics and quantize; each one's outputs written as
-    it is done.  Returns them in the config's order."""
+    it is done.  Returns them in the config's order.  With ``render``, the estimates of
+    the renders to come are checked (and size a LocalCluster) before anything starts."""
     q = cfg.quantize
     eps = np.unique(np.asarray(list(q.eps), np.float64))          # as quantize_btf takes them
     state: dict[str, dict] = {}
@@ -274,6 +276,11 @@ def material_stages(cfg: Config, names, out: Path, cache: Path, record, runner: 
         return [_task("statistics", label, statistics_task, (cfg, name, info.btf_hash, cache), info, cfg),
                 _task("quantize", label, quantize_task, (cfg, name, info.btf_hash, cache, label, out), info, cfg)]
 
+    kinds = {"render-point" if s.endswith("/point") else "render-env" for s in cfg.render.scenes} if render else ()
+
+    def renders(label, info):
+        return [_task("render", label, render_task, (), info, cfg, kind) for kind in sorted(kinds)]
+
     for name in names:
         label = material_name(name)
         st = state[label] = {"source": name}
@@ -282,9 +289,10 @@ def material_stages(cfg: Config, names, out: Path, cache: Path, record, runner: 
             tasks.append(_read(cfg, name, label, cache))
             info = planned_info(name, cfg)
             if info is not None:           # what its later tasks will need, checked now
-                planned += stats_and_quantize(label, name, replace(info, btf_hash="?"))
+                planned += stats_and_quantize(label, name, replace(info, btf_hash="?")) + renders(label, info)
             continue
         info = st["info"] = btf_info(btf)
+        planned += renders(label, info)
         if statistics_cache(cfg, info.btf_hash).is_file():
             st["stats"] = statistics_of(cfg, name, btf)
         else:

@@ -5,7 +5,9 @@ the material it is for, and an estimate of its peak memory) and hands back their
 outcomes as they finish (:meth:`Runner.completed`).  It runs them
 
 * on a ``LocalCluster`` of this machine (``[cluster] workers`` processes of one task
-  slot each), started only when a phase of the build has at least two tasks to run
+  slot each; by default one per core, or fewer where the largest task planned would not
+  fit in a worker's share of the memory), started only when a phase of the build has at
+  least two tasks to run
   (:meth:`Runner.begin`): a build with nothing to do, or with one task, imports no Dask
   and starts no process;
 * on a running cluster whose scheduler is ``[cluster] scheduler`` (``--scheduler``):
@@ -212,6 +214,7 @@ class Runner:
         self._done: collections.deque = collections.deque()
         self._futures: dict = {}
         self._ac = None
+        self._need = 0.0                     # the largest estimate planned so far
         self.started = False
 
     # ----------------------------------------------------------------- lifetime
@@ -233,6 +236,8 @@ class Runner:
         """Start a phase of ``n_tasks`` tasks: on the cluster (started now if need be) when
         there are two or more, else in this process.  The estimates of ``tasks`` (those
         known now) are checked against the workers' memory before anything runs."""
+        tasks = sorted(tasks, key=lambda t: -t.memory)      # a refusal names the largest
+        self._need = max([self._need] + [t.memory for t in tasks])
         if not self.started and n_tasks >= 2:
             if not self.cfg.scheduler:       # a LocalCluster's workers are known before they start
                 self.largest = self._local_plan()[1]
@@ -266,8 +271,10 @@ class Runner:
                                          memory_limit=memory, resources={MEMORY: memory},
                                          dashboard_address=None, silence_logs=logging.CRITICAL)
             self.client = Client(self._cluster)
-            where = (f"a LocalCluster of {n} workers ({format_bytes(memory)}, {self.threads} "
-                     f"thread{'s' if self.threads > 1 else ''} each)")
+            where = (f"a LocalCluster of {n} worker{'s' if n > 1 else ''} ({format_bytes(memory)}, "
+                     f"{self.threads} thread{'s' if self.threads > 1 else ''} each)")
+            if not self.cfg.workers and n < len(os.sched_getaffinity(0)):
+                where += f", fewer than cores: the largest task needs about {format_bytes(self._need)}"
         self.started = True
         self.client.forward_logging("stimuli")
         self._check_workers(where)
@@ -276,14 +283,21 @@ class Runner:
         log.info("tasks run on %s", where)
 
     def _local_plan(self) -> tuple[int, int, int]:
-        """A LocalCluster's workers, the memory of each (bytes) and the threads of a task."""
+        """A LocalCluster's workers, the memory of each (bytes) and the threads of a task.
+
+        ``[cluster] workers = 0`` is one worker per core, or fewer where the largest task
+        planned so far would not fit in a worker's share of this machine's memory (one
+        worker has it all)."""
         try:
             from distributed.system import MEMORY_LIMIT      # this machine's, or its cgroup's
         except ImportError as e:         # pragma: no cover - a broken installation
             raise ClusterError(f"stimuli make needs the 'distributed' package for a cluster ({e}); "
                                f"run with --workers 1 for the serial build") from e
         cores = len(os.sched_getaffinity(0))
-        n = self.cfg.workers or cores
+        n = self.cfg.workers
+        if not n:
+            fit = int(MEMORY_LIMIT // self._need) if self._need > 0 and self.cfg.memory_gb <= 0 else cores
+            n = max(1, min(cores, fit))
         memory = int(self.cfg.memory_gb * 1e9) if self.cfg.memory_gb > 0 else int(MEMORY_LIMIT / n)
         return n, memory, self.cfg.threads or max(1, cores // n)
 
