@@ -120,7 +120,7 @@ def test_a_task_larger_than_every_worker_is_refused_before_it_starts(cluster, tm
     cfg = _config(tmp_path, size=256, per_ring=0)          # 81 x 81 images of 256^2: 5.2 GB
     assert cli.main(["make", "--config", str(cfg), "--scheduler", cluster]) == 2
     err = capsys.readouterr().err
-    assert "impalla: read needs about" in err and "81 x 81 images of 256x256 texels" in err
+    assert "impalla: render needs about" in err and "81 x 81 images of 256x256 texels" in err
     assert "more than any worker may use" in err and "MEMORY = 3.0 GB" in err
     assert not list((tmp_path / "cache").rglob("*.btf*"))    # nothing was started
 
