@@ -166,8 +166,9 @@ class ClusterConfig:
     #: Address of a running Dask scheduler (``tcp://HOST:8786``); "" = a LocalCluster on this
     #: machine, started only when there is work for it.
     scheduler: str = ""
-    #: Workers of the LocalCluster: 0 = one per core; 1 = no cluster, every stage in this
-    #: process, one after the other (the serial build).
+    #: Workers of the LocalCluster: 0 = one per core (fewer where the largest task would not
+    #: fit in a worker's share of the memory); 1 = no cluster, every stage in this process,
+    #: one after the other (the serial build).
     workers: int = field(default=0, metadata=check(lo=0, hi=4096))
     #: Memory of each LocalCluster worker in GB, its ``MEMORY`` resource and the limit its
     #: nanny enforces (0 = this machine's memory divided among the workers).

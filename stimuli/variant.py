@@ -13,7 +13,7 @@ import os
 #: Environment variable naming the Mitsuba variant (e.g. ``cuda_ad_rgb`` on a GPU).
 VARIANT_ENV = "STIMULI_VARIANT"
 DEFAULT_VARIANT = "llvm_ad_rgb"
-#: Environment variable with the number of threads drjit (and numba) may use; unset = all cores.
+#: Environment variable with the size of drjit's thread pool; unset = all cores.
 THREADS_ENV = "STIMULI_THREADS"
 
 _modules = None
