@@ -356,17 +356,16 @@ def render_stages(cfg: Config, entries, infos: dict, out: Path, cache: Path, run
     def what(g):
         return f"{g.scene.name} / {g.material.label}"
 
-    fulls = [_task("full", what(g), full_task, (cfg, g, cache), infos[g.material.label], cfg, kind[s])
+    fulls = [(g, _task("full", what(g), full_task, (cfg, g, cache), infos[g.material.label], cfg, kind[s]))
              for s in scenes for g in order[s]]
-    runner.begin(len(fulls) + len(todo), fulls)
+    runner.begin(len(fulls) + len(todo), [t for _, t in fulls])
     bar = progress_bar(total=sum(len(g.keys) for g in todo), desc="stimuli: rendering", unit="img",
                        disable=not todo)
     full_of, objects, waiting, failures = {}, {}, {s: len(order[s]) for s in scenes}, []
-    for s in scenes:
-        for g in order[s]:
-            t = fulls.pop(0)
-            full_of[id(g)] = h = runner.submit(t)
-            runner.submit(Task("exposure input", t.what, operator.getitem, (h, 0)))
+    for g, t in fulls:
+        full_of[id(g)] = h = runner.submit(t)
+        # what the exposure reads of it, on its own: the image stays where it is, for the group's render
+        runner.submit(Task("exposure input", t.what, operator.getitem, (h, 0)))
     by_what = {what(g): g for g in groups if g.scene in waiting}
     for h in runner.completed():
         t = h.task
