@@ -84,7 +84,34 @@ def installed(tmp_path_factory):
     r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
                         "--target", str(target), str(src)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
+    _share_numba_caches(ROOT, target)
     return target
+
+
+def _share_numba_caches(checkout: Path, target: Path) -> None:
+    """Let the installed copy load the numba kernels that the checkout's tests compiled already.
+
+    numba's on-disk cache (``__pycache__/*.nbi`` index, ``*.nbc`` code) is valid for a source
+    file of the same modification time and size, and holds one entry per bytecode hash and
+    signature.  pip gives the installed files new times, so without this the tiny build
+    compiles the same kernels a second time (the larger part of its run).  Only a module whose
+    installed source is byte-identical gets the checkout's time and caches; where the checkout
+    has none (this file run alone), the installed copy compiles its own, as a user's first run
+    does.  The tiny build still runs every kernel, from the installed package's own folder.
+    """
+    for index in checkout.glob("*/**/__pycache__/*.nbi"):
+        rel = index.parent.parent.relative_to(checkout)
+        if rel.parts[0] not in PACKAGES:
+            continue
+        module = index.name.split(".")[0] + ".py"
+        src, dst = checkout / rel / module, target / rel / module
+        if not dst.exists() or src.read_bytes() != dst.read_bytes():
+            continue
+        (target / rel / "__pycache__").mkdir(exist_ok=True)
+        for f in index.parent.glob(index.name.rsplit(".", 2)[0] + ".*.nb[ic]"):
+            shutil.copy2(f, target / rel / "__pycache__" / f.name)
+        st = src.stat()
+        os.utime(dst, ns=(st.st_atime_ns, st.st_mtime_ns))
 
 
 def _run(installed, args, cwd):
