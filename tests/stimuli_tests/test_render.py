@@ -26,12 +26,29 @@ LIGHTS = ring_subset(ubo81(), 4)     # 21 directions
 VIEWS = ring_subset(ubo81(), 3)      # 16: ni != nv everywhere
 
 
+def _flt(a):
+    """``mi.Float`` of a float32 copy of ``a`` that starts on a 64-byte boundary.
+
+    drjit reads NumPy memory in place and compiles an aligned and an unaligned load
+    differently, so inputs at wherever malloc put them give a new kernel (seconds of LLVM
+    build for the BTF lookup) almost every time; aligned ones give one kernel per lookup,
+    which the tests of one process share and drjit's kernel cache keeps between runs.
+    """
+    a = np.ascontiguousarray(a, np.float32).ravel()
+    buf = np.empty(a.size + 16, np.float32)
+    start = (-buf.ctypes.data % 64) // 4
+    out = buf[start:start + a.size]
+    out[:] = a
+    return mi.Float(out)
+
+
 def _vec(a):
     a = np.asarray(a, np.float32)
-    return mi.Vector3f(*[mi.Float(a[:, k]) for k in range(3)])
+    return mi.Vector3f(*[_flt(a[:, k]) for k in range(3)])
 
 
 def _np3(v):
+    dr.eval(v)                 # the three components in one kernel, not one kernel each
     return np.stack([np.array(v[k]) for k in range(3)], axis=-1)
 
 
@@ -65,6 +82,7 @@ def test_drjit_weights_equal_numpy_reference(dirs):
     tri = triangulation(dirs)
     idx, w = tri.locate(v)
     i2, w2 = drlookup.DrTriangulation(tri).locate(_vec(v))
+    dr.eval(i2, w2)                                      # one kernel for the six outputs
     i2 = np.stack([np.array(x) for x in i2], 1)
     w2 = np.stack([np.array(x) for x in w2], 1)
     d1, d2 = np.zeros((len(v), tri.n)), np.zeros((len(v), tri.n))
@@ -85,7 +103,7 @@ def test_measured_direction_returns_its_image_exactly(btf):
     wi = angles_to_vector(LIGHTS.theta, LIGHTS.phi)
     wo = np.repeat(angles_to_vector(VIEWS.theta[5:6], VIEWS.phi[5:6]), len(wi), axis=0)
     # texel centre of (row 3, column 2)
-    uv = mi.Point2f(mi.Float(np.full(len(wi), 2.5 / 6, np.float32)), mi.Float(np.full(len(wi), 3.5 / 8, np.float32)))
+    uv = mi.Point2f(_flt(np.full(len(wi), 2.5 / 6)), _flt(np.full(len(wi), 3.5 / 8)))
     got = _np3(d.eval(_vec(wi), _vec(wo), uv))
     assert np.allclose(got, btf.images[5, :, 3, 2], rtol=1e-5, atol=1e-6)
 
@@ -102,7 +120,7 @@ def test_drjit_btf_eval_equals_numpy_lookup(btf):
     for I in (None, index):
         ref = btf_lookup(btf, I, wi, wo, u, v)
         d = drlookup.DrBTF(btf, I)
-        uv = mi.Point2f(mi.Float(u.astype(np.float32)), mi.Float(v.astype(np.float32)))
+        uv = mi.Point2f(_flt(u), _flt(v))
         got = _np3(d.eval(_vec(wi), _vec(wo), uv))
         assert np.abs(got - ref).max() < 2e-4 * np.abs(ref).max()
 
@@ -111,7 +129,8 @@ def test_texel_weights_match_bilinear_reference():
     rng = np.random.default_rng(5)
     u, v = rng.uniform(-3, 3, 500), rng.uniform(-3, 3, 500)
     rows, cols, w = bilinear_weights(u, v, 5, 7)
-    tex, tw = drlookup.texel_weights(mi.Float(u.astype(np.float32)), mi.Float(v.astype(np.float32)), 5, 7)
+    tex, tw = drlookup.texel_weights(_flt(u), _flt(v), 5, 7)
+    dr.eval(tex, tw)
     tex = np.stack([np.array(t) for t in tex], 1)
     tw = np.stack([np.array(t) for t in tw], 1)
     assert np.array_equal(tex, rows * 7 + cols)
@@ -126,7 +145,7 @@ def test_lookup_is_continuous_across_direction_cells(btf):
     theta = np.linspace(0, 90, n)
     wo = angles_to_vector(theta, np.full(n, 37.0))
     wi = np.repeat(angles_to_vector([30.0], [100.0]), n, axis=0)
-    uv = mi.Point2f(mi.Float(np.full(n, 0.3, np.float32)), mi.Float(np.full(n, 0.6, np.float32)))
+    uv = mi.Point2f(_flt(np.full(n, 0.3)), _flt(np.full(n, 0.6)))
     val = _np3(d.eval(_vec(wi), _vec(wo), uv))[:, 0]
     steps = np.abs(np.diff(val))
     # Lipschitz: the largest step is of the order of the mean slope, not a jump
@@ -251,13 +270,16 @@ def test_plugin_sample_weight_and_pdf(tmp_path):
     wi = np.where(np.arange(N)[:, None] < N - 8, wi, [0.3, 0.1, -0.5])   # the last 8 from below
     si = dr.zeros(mi.SurfaceInteraction3f, N)
     si.wi = _vec(wi / np.linalg.norm(wi, axis=1, keepdims=True))
-    si.uv = mi.Point2f(mi.Float(u2), mi.Float(u1))
+    si.uv = mi.Point2f(_flt(u2), _flt(u1))
     si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
     ctx = mi.BSDFContext()
-    sample2 = mi.Point2f(mi.Float(u1), mi.Float(u2))
-    bs, weight = bsdf.sample(ctx, si, mi.Float(np.full(N, 0.5, np.float32)), sample2)
+    sample2 = mi.Point2f(_flt(u1), _flt(u2))
+    bs, weight = bsdf.sample(ctx, si, _flt(np.full(N, 0.5)), sample2)
     ptr = dr.gather(mi.BSDFPtr, mi.BSDFPtr(bsdf), mi.UInt32(np.zeros(N, np.uint32)))
-    bs_v, weight_v = ptr.sample(ctx, si, mi.Float(np.full(N, 0.5, np.float32)), sample2)
+    bs_v, weight_v = ptr.sample(ctx, si, _flt(np.full(N, 0.5)), sample2)
+    value, pdf_of_wo = bsdf.eval(ctx, si, bs.wo), bsdf.pdf(ctx, si, bs.wo)
+    # all of it in one launch: each kernel holds the BTF lookup, seconds of LLVM build apiece
+    dr.eval(bs, weight, bs_v, weight_v, value, pdf_of_wo)
     wo, pdf, w = _np3(bs.wo), np.array(bs.pdf), _np3(weight)
     np.testing.assert_array_equal(_np3(weight_v), w)
     np.testing.assert_array_equal(np.array(bs_v.pdf), pdf)
@@ -269,10 +291,10 @@ def test_plugin_sample_weight_and_pdf(tmp_path):
     z = z_all[up]
     np.testing.assert_allclose(pdf[up], z / math.pi, rtol=1e-5)
     np.testing.assert_allclose(w[up], c / z[:, None], rtol=1e-4)
-    value = _np3(bsdf.eval(ctx, si, bs.wo))
+    value = _np3(value)
     np.testing.assert_allclose(value[up], np.broadcast_to(c / math.pi, (len(z), 3)), rtol=1e-5)
     np.testing.assert_allclose(w[up] * pdf[up, None], value[up], rtol=1e-4)
-    np.testing.assert_allclose(np.array(bsdf.pdf(ctx, si, bs.wo)), pdf, rtol=1e-6)
+    np.testing.assert_allclose(np.array(pdf_of_wo), pdf, rtol=1e-6)
     assert (w[down] == 0).all() and (pdf[down] == 0).all()
     assert int(np.array(bs.sampled_type)[0]) == int(mi.BSDFFlags.DiffuseReflection)
 
