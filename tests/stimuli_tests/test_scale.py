@@ -128,7 +128,9 @@ def test_float16_stack_equals_its_float32_decoding_and_stays_within_the_bound(tm
     L16 = np.lib.format.open_memmap(tmp_path / "L.npy", mode="w+", dtype=np.float16, shape=L32.shape)
     L16[:] = L32
     L16.flush()
-    L16 = np.load(tmp_path / "L.npy", mmap_mode="r")
+    # opened for update, as the build's own stack (quantize_btf: open_memmap "w+") is: numba
+    # types a read-only array apart, and a kernel compiled for it alone costs many seconds
+    L16 = np.load(tmp_path / "L.npy", mmap_mode="r+")
     kw = dict(views=views, eta=1.2, eps_max=4.0, shape_xy=(side, side), tile=8, chunk=64)
     s16 = S.similarity_matrix(L16, ni, nv, **kw)
     dec = S.similarity_matrix(np.asarray(L16, np.float32), ni, nv, **dict(kw, eps_max=None))
