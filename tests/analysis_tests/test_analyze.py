@@ -373,7 +373,9 @@ def test_pilot_calls_experiment_simulate_when_a_manifest_exists(tmp_path, capsys
     exp.write_text(f'[experiment]\nmanifest = "{mpath}"\n')
     cfg = tmp_path / "config" / "s.toml"
     cfg.parent.mkdir()
-    cfg.write_text('[output]\ndir = "out"\n')
+    # the materials and ε are only the synthetic pilot's (the weibull one reads the manifest): two
+    # of each keep that second pilot, which only has to land in its own folder, small
+    cfg.write_text('[output]\ndir = "out"\n[materials]\nnames = ["alu", "wool"]\n[quantize]\neps = [6, 12]\n')
     assert pilot.main(["--config", str(cfg), "--experiment-config", str(exp), "--observers", "2",
                        "--n-boot", "10"]) == 0
     out = capsys.readouterr().out
