@@ -396,7 +396,8 @@ def test_mixed_real_and_simulated_observers_are_named(tmp_path, caplog):
     """analyze warns when real and simulated sessions are pooled, and the report says who is which."""
     import logging
     from fixtures.analysis import set_column
-    m, files = make_study(tmp_path, observers=3)
+    small = dict(sig={"alu": SIG["alu"]}, scenes=(("sphere", "point"),))    # who is who, not the fits
+    m, files = make_study(tmp_path, observers=3, **small)
     human = sorted({f.name.split("_")[0] for f in files})[0]
     for f in files:
         if f.name.startswith(human + "_"):
@@ -410,7 +411,7 @@ def test_mixed_real_and_simulated_observers_are_named(tmp_path, caplog):
     assert any("mix real and simulated" in n for n in res.notes)
     # all simulated: no warning
     caplog.clear()
-    m2, files2 = make_study(tmp_path / "b", observers=2)
+    m2, files2 = make_study(tmp_path / "b", observers=2, **small)
     analyze(files2, tmp_path / "o2", dataclasses.replace(CFG, n_boot=0), figures=False)
     assert not [r for r in caplog.records if "mix real and simulated" in r.getMessage()]
 
