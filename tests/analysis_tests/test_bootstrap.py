@@ -131,16 +131,20 @@ def test_one_and_thousands_of_observers():
 
 
 def test_recovery_and_coverage_loose_band():
-    """100 simulated 11-observer sets with catch trials, 200 refits each.
+    """60 simulated 11-observer sets with catch trials, 200 refits each.
 
     The study itself (>= 500 sets, 1000 refits, target 0.92–0.98) is
     bench/fit.py; this only guards against gross errors.
     """
+    # 60 sets (was 100; a set's fit, not its refits, is the cost).  Four seeds of 100 sets gave
+    # coverage 0.95–0.98, bias 0.29–0.43, RMSE 1.0–1.1.  At a true coverage of 0.95 the band's
+    # 0.85 fails with 60 sets with probability 7e-4 (binomial, >= 10 misses), at 0.96 1.3e-4;
+    # the bias bound 1.0 is 3.9 standard errors (sd 1.1 / sqrt 60) above 0.45: 5e-5.
     rng = np.random.default_rng(2024)
     true = threshold(0.25, *TRUE).value
     n = np.full(7, 11)
     est, hit = [], []
-    for _ in range(100):
+    for _ in range(60):
         k = rng.binomial(n, psi(LEVELS0, *TRUE))
         f = fit(LEVELS0, k, n)
         assert f.ok
