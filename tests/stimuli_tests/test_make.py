@@ -12,11 +12,7 @@ from stimuli import cli
 pytest.importorskip("mitsuba")
 
 
-@pytest.fixture
-def tiny_config(tmp_path):
-    p = tmp_path / "config" / "tiny.toml"
-    p.parent.mkdir()
-    p.write_text("""
+TINY = """
 [output]
 dir = "out"
 cache_dir = "cache"
@@ -35,11 +31,47 @@ supersample = 1
 n_lights = 8
 env_height = 16
 thumbnail = 24
-""")
+"""
+
+
+def _write_tiny(root):
+    p = Path(root) / "config" / "tiny.toml"
+    p.parent.mkdir()
+    p.write_text(TINY)
     return p
 
 
-def test_make_writes_statistics_indices_and_figures(tiny_config, caplog, capsys):
+@pytest.fixture
+def tiny_config(tmp_path):
+    return _write_tiny(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def batch_build(tmp_path_factory):
+    """The tiny build run once as a batch job (``make stimuli 2>build.log``): a fresh process with
+    stderr a file.  Returns ``(root, returncode, log text)``; the tests that take it only read it."""
+    import subprocess
+    import sys
+    cfg = _write_tiny(tmp_path_factory.mktemp("batch"))
+    log_path = cfg.parent / "build.log"
+    with log_path.open("w") as err:
+        r = subprocess.run([sys.executable, "-m", "stimuli.cli", "make", "-v", "--config", str(cfg)],
+                           stdout=subprocess.DEVNULL, stderr=err, cwd=cfg.parent.parent)
+    return cfg.parent.parent, r.returncode, log_path.read_text()
+
+
+def _render_log(caplog):
+    return [r.getMessage() for r in caplog.records if r.name == "stimuli.render"]
+
+
+def test_make_writes_statistics_indices_figures_and_renders_stimuli_incrementally(tiny_config, caplog, capsys):
+    """The statistics, indices and figures, and Section 6's stimuli: 2 scenes x 2 materials x 2 eps
+    pairs, a manifest that points at real images; a second run re-uses the synthesised BTFs and
+    the indices, says so and renders nothing; a changed material re-renders its scenes.
+    (One test: each step needs the build before it.)"""
+    from stimuli.manifest import image_path, read_manifest
+    from stimuli.files import file_sha256
+
     root = tiny_config.parent.parent
     caplog.set_level(logging.INFO)
     assert cli.main(["make", "--config", str(tiny_config)]) == 0
@@ -55,31 +87,6 @@ def test_make_writes_statistics_indices_and_figures(tiny_config, caplog, capsys)
     assert (q / "k_vs_eps.png").stat().st_size > 0
     assert (root / "out" / "statistics.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "sigma3" in capsys.readouterr().out
-
-    # a second run re-uses both the synthesised BTFs and the indices, and says so
-    caplog.clear()
-    before = {p: p.stat().st_mtime_ns for p in (root / "cache").rglob("images.npy")}
-    assert cli.main(["make", "--config", str(tiny_config)]) == 0
-    assert "loading cached synthesis" in caplog.text and "cache hit" in caplog.text
-    assert "synthesising" not in caplog.text
-    assert before == {p: p.stat().st_mtime_ns for p in (root / "cache").rglob("images.npy")}
-    # no temporary files are left anywhere
-    assert not [p for p in root.rglob(".*tmp-*")]
-
-
-def _render_log(caplog):
-    return [r.getMessage() for r in caplog.records if r.name == "stimuli.render"]
-
-
-def test_make_renders_stimuli_incrementally(tiny_config, caplog):
-    """Section 6's stimuli: 2 scenes x 2 materials x 2 eps pairs, a manifest that
-    points at real images, and a second run that renders nothing."""
-    from stimuli.manifest import image_path, read_manifest
-    from stimuli.files import file_sha256
-
-    root = tiny_config.parent.parent
-    caplog.set_level(logging.INFO)
-    assert cli.main(["make", "--config", str(tiny_config)]) == 0
     manifest = root / "out" / "manifest.csv"
     rows = read_manifest(manifest)
     assert len(rows) == 2 * 2 * 2
@@ -97,9 +104,15 @@ def test_make_renders_stimuli_incrementally(tiny_config, caplog):
     # both images of a pair share the full render's exposure
     assert len({r["exposure"] for r in rows if r["material"] == "impalla" and r["illumination"] == "point"}) == 1
 
+    # a second run re-uses both the synthesised BTFs and the indices, and says so, and renders nothing
     caplog.clear()
+    before = {p: p.stat().st_mtime_ns for p in (root / "cache").rglob("images.npy")}
     pngs = {p: p.stat().st_mtime_ns for p in (root / "out" / "stimuli").rglob("*.png")}
     assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    assert "loading cached synthesis" in caplog.text and "cache hit" in caplog.text
+    assert "synthesising" not in caplog.text
+    assert before == {p: p.stat().st_mtime_ns for p in (root / "cache").rglob("images.npy")}
+    assert not [p for p in root.rglob(".*tmp-*")]                # no temporary files are left anywhere
     assert any("up to date; nothing rendered" in m for m in _render_log(caplog))
     assert pngs == {p: p.stat().st_mtime_ns for p in (root / "out" / "stimuli").rglob("*.png")}
 
@@ -120,7 +133,7 @@ def _corners(a, c=3):
     return np.concatenate([a[:c, :c], a[:c, -c:], a[-c:, :c], a[-c:, -c:]]).reshape(-1, 3)
 
 
-def test_one_exposure_per_scene_same_background_png_is_srgb_of_exr(tiny_config):
+def test_one_exposure_per_scene_same_background_png_is_srgb_of_exr(batch_build):
     """Item 1 of issue 14: all stimuli of a scene share one exposure, so the environment
     behind the object is the same in each; the PNG is sRGB(exposure x EXR) within one step;
     the clipped shares are written and below the limit."""
@@ -129,8 +142,8 @@ def test_one_exposure_per_scene_same_background_png_is_srgb_of_exr(tiny_config):
     from stimuli.colour import linear_to_srgb
     from stimuli.manifest import image_path, read_manifest
 
-    root = tiny_config.parent.parent
-    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    root, returncode, log = batch_build
+    assert returncode == 0, log
     manifest = root / "out" / "manifest.csv"
     rows = read_manifest(manifest)
     for ill in ("point", "grace"):
@@ -158,18 +171,12 @@ def test_bad_scene_is_a_clear_error_before_any_work(tiny_config, capsys):
     assert not (tiny_config.parent.parent / "cache").exists()
 
 
-def test_a_log_file_has_whole_lines_only(tiny_config):
+def test_a_log_file_has_whole_lines_only(batch_build):
     """With stderr a file (a batch job, ``make stimuli 2>build.log``) no progress bar redraws into the
     log: every line is one whole log record, none glued onto a bar (``…leather_light]stimuli.render: …``)."""
     import re
-    import subprocess
-    import sys
-    log_path = tiny_config.parent / "build.log"
-    with log_path.open("w") as err:
-        r = subprocess.run([sys.executable, "-m", "stimuli.cli", "make", "-v", "--config", str(tiny_config)],
-                           stdout=subprocess.DEVNULL, stderr=err, cwd=tiny_config.parent.parent)
-    text = log_path.read_text()
-    assert r.returncode == 0, text
+    root, returncode, text = batch_build
+    assert returncode == 0, text
     assert "\r" not in text and "\x1b[" not in text
     lines = text.splitlines()
     record = re.compile(r"^[A-Za-z_][\w.]*: \S")
@@ -194,7 +201,7 @@ def _lstar(rgb):
     return np.where(y > (6 / 29) ** 3, 116 * np.cbrt(y) - 16, y * (29 / 3) ** 3)
 
 
-def test_realised_difference_columns_match_an_independent_computation(tiny_config, caplog):
+def test_realised_difference_columns_match_an_independent_computation(batch_build):
     """Item 2 of issue 14: per stimulus the BTF's mean L* error of the reconstruction and
     the displayed pair's mean dE*ab over the object are manifest columns, equal to a
     computation from the files themselves; falling steps are flagged in the log."""
@@ -203,9 +210,8 @@ def test_realised_difference_columns_match_an_independent_computation(tiny_confi
     from stimuli.manifest import falling_steps, image_path, read_manifest
     from stimuli.materials.btf import load
 
-    root = tiny_config.parent.parent
-    caplog.set_level(logging.INFO)
-    assert cli.main(["make", "--config", str(tiny_config)]) == 0
+    root, returncode, log = batch_build
+    assert returncode == 0, log
     manifest = root / "out" / "manifest.csv"
     rows = read_manifest(manifest)
 
@@ -234,7 +240,7 @@ def test_realised_difference_columns_match_an_independent_computation(tiny_confi
         err = np.abs(_lstar(flat) - _lstar(flat[src])).mean()
         assert r["lstar_error"] == pytest.approx(err, rel=1e-4, abs=1e-4)
         assert r["lstar_error"] > 0 and r["delta_e"] > 0
-    warned = [m.getMessage() for m in caplog.records if "not monotone in eps" in m.getMessage()]
+    warned = [line for line in log.splitlines() if "not monotone in eps" in line]     # the build's log (-v)
     steps = falling_steps(rows, "delta_e") + falling_steps(rows, "lstar_error", ("material",))
     assert len(warned) == len(steps) + bool(steps)
 
