@@ -19,8 +19,8 @@ import pytest
 from PIL import Image
 
 from experiment.session_file import read_rows, session_files
-from fixtures.experiment import (BG, SCREEN, XScreen, colour, make_stimuli, pair_probe_points, runner,
-                                write_config, xvfb)
+from fixtures.experiment import (BG, SCREEN, XScreen, colour, make_stimuli, pair_probe_points, prompt, relax,
+                                runner, write_config, xvfb)
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Xvfb and XTest are Linux-only")
 
@@ -36,9 +36,13 @@ def display():
 @pytest.fixture
 def screen(display):
     s = XScreen(display)
-    yield s
-    s.flush()
-    s.d.close()
+    prompt()                   # the polls run before other jobs (the runner does not: fixtures.experiment)
+    try:
+        yield s
+    finally:
+        relax()
+        s.flush()
+        s.d.close()
 
 
 @pytest.fixture
