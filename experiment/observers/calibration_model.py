@@ -29,6 +29,7 @@ discussed in :mod:`analysis.calibration`.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -86,11 +87,20 @@ class Constants:
 def population_p_yes(d, alpha_median, alpha_log_sd, beta, guess, lapse, nodes: int = 48) -> np.ndarray:
     """P̄(d) = E_z[ψ(d; α_median·e^{σz}, β, γ, λ)]: mean P(yes) over log-normal observers at pooled
     difference(s) d, with ψ of equations 3–4 (Gauss–Hermite, ``nodes`` points)."""
-    z, w = np.polynomial.hermite_e.hermegauss(nodes)
-    w = w / math.sqrt(2.0 * math.pi)
+    z, w = _gauss_hermite(nodes)
     a = alpha_median * np.exp(alpha_log_sd * z)
     d = np.asarray(d, float)[..., None]
     return np.sum(psi(d, a, beta, guess, lapse) * w, axis=-1)
+
+
+@functools.lru_cache(maxsize=8)
+def _gauss_hermite(nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes z and weights of E_z[f(z)] for z ~ N(0, 1) (``hermegauss`` scaled by 1/√(2π)), made once
+    per ``nodes``: the eigenvalue problem behind them cost more than the rest of a P̄ evaluation."""
+    z, w = np.polynomial.hermite_e.hermegauss(nodes)
+    w = w / math.sqrt(2.0 * math.pi)
+    z.flags.writeable = w.flags.writeable = False
+    return z, w
 
 
 def critical_difference(c: Constants, p_crit: float = P_THRESHOLD) -> float:
