@@ -99,10 +99,8 @@ def _share_numba_caches(checkout: Path, target: Path) -> None:
     has none (this file run alone), the installed copy compiles its own, as a user's first run
     does.  The tiny build still runs every kernel, from the installed package's own folder.
     """
-    for index in checkout.glob("*/**/__pycache__/*.nbi"):
+    for index in (i for pkg in PACKAGES for i in (checkout / pkg).glob("**/__pycache__/*.nbi")):
         rel = index.parent.parent.relative_to(checkout)
-        if rel.parts[0] not in PACKAGES:
-            continue
         module = index.name.split(".")[0] + ".py"
         src, dst = checkout / rel / module, target / rel / module
         if not dst.exists() or src.read_bytes() != dst.read_bytes():
