@@ -55,9 +55,8 @@ Recovery (bench/fit.py, 11 observers, 500 simulated sets per scenario, the
 README's "Parameter recovery" table): the bias of ε̂ at 0.25 is between −0.28
 and +0.57 (ε units; true ε̂ 2.6–7.9), its RMSE 0.82–1.17, and the 95 %
 percentile intervals of :mod:`analysis.bootstrap` cover the true value
-0.906–0.978 of the time: below the 0.92–0.98 band for a threshold under the
-tested range with γ = 0.10 and no catch trials (0.906) and for a steep β = 6
-with catch trials (0.914), where these priors pull γ̂ and β̂.
+0.916–0.978 of the time: just below the 0.92–0.98 band for a steep β = 6 with
+catch trials (0.916 ± 0.012), where the slope prior pulls β̂ down.
 
 The slope and location live on wide boxes in a stable parameterisation:
 log α and log β for the Weibull (positive, scale-free), α and log β for the
