@@ -394,6 +394,12 @@ def log_binom_coef(k, n) -> float:
 # ----------------------------------------------------------------------------- the vectorised core
 
 
+def _writable(a):
+    """``a`` as a C-contiguous, writable float64 array (copied only when it is not one): the one array
+    type the compiled kernels are built for."""
+    return np.require(a, np.float64, ("C", "W"))
+
+
 class Solver:
     """The fitting solver: log posterior of equation 3, its derivatives and its optimisers, for a batch.
 
@@ -450,7 +456,9 @@ class Solver:
         with np.errstate(divide="ignore"):
             self.lx = np.log(self.xs) if self.family == "weibull" else None
         self.xpos = self.xs > 0
+        self._lx = self.lx if self.lx is not None else self.xs     # what the kernels take for log levels
         self.free = np.array([True, True, opts.gamma is None, opts.lam is None])
+        self._kc = None
         lo, hi = self._box()
         self.lo, self.hi = np.array(lo), np.array(hi)
 
@@ -505,7 +513,47 @@ class Solver:
         (``hessian="exact"``, default) or the expected (Fisher) information,
         positive semi-definite but only linearly convergent; either plus the
         priors' exact curvature.  Fixed coordinates get a zero gradient.
+        Without ``need_fisher`` the Hessian is None (and a non-finite objective
+        is returned as it is, not as +inf).
+
+        The exact Hessian comes from the compiled kernel
+        (:func:`analysis.fit_kernels.evaluate`), equal to
+        :meth:`evaluate_reference`, the plain NumPy version.
         """
+        if self.hessian != "exact":
+            return self.evaluate_reference(theta, K, N, need_fisher)
+        from analysis import fit_kernels as FK    # lazy: numba stays out of ``import analysis``
+        theta = _writable(theta)
+        B, L = np.shape(K)
+        K, N = _writable(np.broadcast_to(K, (B, L))), _writable(np.broadcast_to(N, (B, L)))
+        obj, g, H = np.empty(B), np.empty((B, 4)), np.empty((B, 4, 4))
+        ci, c = self.kernel_constants()
+        FK.evaluate(ci, c, self.xs, self._lx, self.xpos, theta, K, N, FK.tanh_arguments(theta), need_fisher,
+                    obj, g, H)
+        return obj, g, (H if need_fisher else None)
+
+    def kernel_constants(self):
+        """(ci, c): what :mod:`analysis.fit_kernels` needs of the options, computed as the reference does.
+
+        ci = (family code, γ free, λ free, slope prior or not); c = (log γ_max, log γ fixed,
+        log λ_max, log λ fixed, a − 1, b − 1, a + b − 2 of γ's Beta prior, the same of λ's,
+        mean, sd and 1/sd² of the slope prior).
+        """
+        if self._kc is None:
+            from analysis.fit_kernels import FAMILY_CODES
+            o = self.opts
+            sp = o.slope_prior_for_family()
+            fixed = lambda v: (math.log(v) if v > 0 else -np.inf) if v is not None else 0.0
+            (ga, gb), (la, lb) = o.gamma_prior, o.lam_prior
+            mu, sd = sp if sp is not None else (0.0, 1.0)
+            ci = np.array([FAMILY_CODES[self.family], o.gamma is None, o.lam is None, sp is not None], np.int64)
+            c = np.array([math.log(o.gamma_max), fixed(o.gamma), math.log(o.lam_max), fixed(o.lam),
+                          ga - 1, gb - 1, ga + gb - 2, la - 1, lb - 1, la + lb - 2, mu, sd, 1.0 / sd ** 2], float)
+            self._kc = (ci, c)
+        return self._kc
+
+    def evaluate_reference(self, theta, K, N, need_fisher=True):
+        """:meth:`evaluate` in plain NumPy (the reference of the compiled kernel; also the Fisher option)."""
         o = self.opts
         t0, t1 = theta[:, :1], theta[:, 1:2]
         B, L = K.shape
@@ -671,12 +719,42 @@ class Solver:
 
         Each row keeps its own damping and stops on its own; rows that stall
         with a large projected gradient are reported as not converged.
+
+        Each iteration is two compiled kernels (:func:`analysis.fit_kernels.lm_prepare`,
+        :func:`~analysis.fit_kernels.lm_accept`) and NumPy's tanh between them; the
+        result equals :meth:`lm_reference`, the plain NumPy iteration.
         """
+        if self.hessian != "exact":
+            return self.lm_reference(theta0, K, N, max_iter, tol)
+        from analysis import fit_kernels as FK
+        theta = _writable(np.clip(np.array(theta0, float), self.lo, self.hi))
+        B = len(theta)
+        K = _writable(np.broadcast_to(K, (B, K.shape[-1])))
+        N = _writable(np.broadcast_to(N, (B, N.shape[-1])))
+        ci, c = self.kernel_constants()
+        obj, g, H = np.empty(B), np.empty((B, 4)), np.empty((B, 4, 4))
+        FK.evaluate(ci, c, self.xs, self._lx, self.xpos, theta, K, N, FK.tanh_arguments(theta), True, obj, g, H)
+        mu = np.full(B, 1e-3)
+        done = np.zeros(B, bool)
+        conv = np.zeros(B, bool)
+        idx = np.empty(B, np.int64)
+        gg, step, new, T = (np.empty((B, 4)) for _ in range(4))
+        for _ in range(max_iter):
+            n = FK.lm_prepare(theta, g, H, mu, done, self.lo, self.hi, self.free, idx, gg, step, new, T)
+            if not n:
+                break
+            np.tanh(T[:n], out=T[:n])
+            FK.lm_accept(ci, c, self.xs, self._lx, self.xpos, K, N, n, idx, gg, step, new, T, theta, obj, g, H,
+                         mu, done, conv, tol)
+        return theta, obj, conv
+
+    def lm_reference(self, theta0, K, N, max_iter=200, tol=1e-10):
+        """:meth:`lm` in plain NumPy (the reference of the compiled kernels)."""
         theta = np.clip(np.array(theta0, float), self.lo, self.hi)
         B = len(theta)
         K = np.broadcast_to(K, (B, K.shape[-1]))
         N = np.broadcast_to(N, (B, N.shape[-1]))
-        obj, g, H = self.evaluate(theta, K, N)
+        obj, g, H = self.evaluate_reference(theta, K, N)
         mu = np.full(B, 1e-3)
         done = np.zeros(B, bool)
         conv = np.zeros(B, bool)
@@ -701,7 +779,7 @@ class Solver:
             except np.linalg.LinAlgError:
                 step = -gg / np.maximum(np.einsum("bii->bi", A), 1e-12)
             new = np.clip(th + step, self.lo, self.hi)
-            nobj, ng, nH = self.evaluate(new, K[idx], N[idx])
+            nobj, ng, nH = self.evaluate_reference(new, K[idx], N[idx])
             better = np.isfinite(nobj) & (nobj <= obj[idx])
             gain = obj[idx] - nobj
             acc = idx[better]
