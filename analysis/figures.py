@@ -43,9 +43,13 @@ def _plt():
 
 
 def figure_png(fig) -> bytes:
-    """PNG bytes of a finished figure, which is then closed (every ``fig_*`` ends here)."""
+    """PNG bytes of a finished figure, which is then closed (every ``fig_*`` ends here).
+
+    A figure with a layout engine (``layout="constrained"``) already fits its content into its
+    size and is saved as it is; the others are cropped to their content (``bbox_inches="tight"``,
+    which costs a second full draw of the figure)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=90, bbox_inches=None if fig.get_layout_engine() is not None else "tight")
     _plt().close(fig)
     return buf.getvalue()
 
@@ -101,6 +105,14 @@ def _curve(ax, rec, x_max, colour, label, lw=1.5, ls="-", ci_levels=(0.25,), cov
         ax.plot([], [], color=colour, ls=":", label=f"{label} (no fit)")
 
 
+def _margins(width, height, nrow, ncol, left, right, bottom, top, wgap, hgap) -> dict:
+    """``gridspec_kw`` of a grid of panels with fixed margins and gaps in inches."""
+    aw = (width - left - right - wgap * (ncol - 1)) / ncol
+    ah = (height - bottom - top - hgap * (nrow - 1)) / nrow
+    return {"left": left / width, "right": 1 - right / width, "bottom": bottom / height, "top": 1 - top / height,
+            "wspace": wgap / aw, "hspace": hgap / ah}
+
+
 def _x_max(recs):
     t = tested_max(recs)
     return 1.1 * t if math.isfinite(t) else 1.0
@@ -114,9 +126,11 @@ def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "
     illums = sorted({r.group.illumination for r in cond})
     ncol = min(4, len(mats)) or 1
     nrow = math.ceil(len(mats) / ncol) or 1
-    # constrained layout keeps each row's title clear of the tick labels of the row above
+    # fixed margins in inches (a layout engine would measure every label of every panel at each save):
+    # room for the tick labels and axis labels, each row's title clear of the tick labels of the row above
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.8 * nrow), squeeze=False, sharey=True,
-                             layout="constrained")
+                             gridspec_kw=_margins(3.2 * ncol, 2.8 * nrow, nrow, ncol, left=0.55, right=0.1,
+                                                  bottom=0.45, top=0.55, wgap=0.12, hgap=0.5))
     x_max = _x_max(cond)
     n_bars = len(illums) + bool(pooled)
     offsets = [0.05 * (j - (n_bars - 1) / 2) for j in range(n_bars)]     # one ψ row per curve's 95 % bar

@@ -738,7 +738,8 @@ class Solver:
         done = np.zeros(B, bool)
         conv = np.zeros(B, bool)
         idx = np.empty(B, np.int64)
-        gg, step, new, T = (np.empty((B, 4)) for _ in range(4))
+        gg, step, new = (np.empty((B, 4)) for _ in range(3))
+        T = np.empty((B, 2))
         for _ in range(max_iter):
             n = FK.lm_prepare(theta, g, H, mu, done, self.lo, self.hi, self.free, idx, gg, step, new, T)
             if not n:
@@ -913,6 +914,13 @@ def fit(x, k, n, family: str | None = None, *, options: FitOptions | None = None
     return _finish(model, th_b, obj_b, conv_b, x, k, n, opts, flags)
 
 
+def warm_up() -> None:
+    """Load what every fit needs, once: the compiled kernels (:mod:`analysis.fit_kernels`, from numba's
+    cache) and SciPy's optimiser, by fitting a tiny data set.  Called before a fork pool starts, so that
+    its workers inherit them instead of each loading them again."""
+    fit([1.0, 2.0, 3.0], [0, 1, 2], [2, 2, 2])
+
+
 def _finish(model, theta, obj, converged, x, k, n, opts, flags):
     alpha, beta, gamma, lam = (float(v[0]) for v in model.natural(theta))
     ll_core = float(model.loglik(theta, k[None, :], n[None, :])[0])
@@ -980,5 +988,5 @@ def compare_families(x, k, n, families: Sequence[str] = FAMILIES, criterion: str
     return Comparison(best, criterion, fits, scores)
 
 
-__all__ = ["FitOptions", "Fit", "Solver", "Comparison", "fit", "compare_families", "tally", "pool",
+__all__ = ["FitOptions", "Fit", "Solver", "Comparison", "fit", "compare_families", "warm_up", "tally", "pool",
            "isotonic_lr", "log_binom_coef", "thin_data", "MIN_LEVELS", "MIN_TRIALS"]

@@ -55,7 +55,7 @@ _NLEVEL = 7
 _NBUF = _NLEVEL + 25
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def logaddexp(x, y):
     """``numpy.logaddexp`` of two floats by NumPy's own formula (``npy_logaddexp``)."""
     if x == y:
@@ -68,7 +68,22 @@ def logaddexp(x, y):
     return d
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _log_expit_pair(u):
+    """(log expit(u), log expit(−u)) = (−logaddexp(0, −u), −logaddexp(0, u)) as :func:`logaddexp` forms
+    them; both branches of both take log1p(exp(−|u|)), computed once here."""
+    if u == 0.0:
+        return -(0.0 + _LOG2), -(0.0 + _LOG2)
+    if u > 0:
+        t = math.log1p(math.exp(-u))
+        return -(0.0 + t), -(u + t)
+    if u < 0:
+        t = math.log1p(math.exp(u))
+        return -(-u + t), -(0.0 + t)
+    return -logaddexp(0.0, -u), -logaddexp(0.0, u)       # NaN
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def pairwise_sum(a, n):
     """``numpy.sum`` of the first ``n`` entries of ``a`` in NumPy's order: its pairwise sum, a plain
     loop below 8 entries and eight running sums up to 128 (a fit never has more levels)."""
@@ -97,30 +112,28 @@ def pairwise_sum(a, n):
     return s
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _tanh_args(theta, r, T, a):
-    """The arguments of tanh in expit(u), expit(−u), expit(v), expit(−v) of ``theta[r]``, into ``T[a]``."""
-    u, v = theta[r, 2], theta[r, 3]
-    T[a, 0] = 0.5 * u
-    T[a, 1] = 0.5 * (-u)
-    T[a, 2] = 0.5 * v
-    T[a, 3] = 0.5 * (-v)
+    """The arguments of tanh in expit(u) and expit(v) of ``theta[r]``, into ``T[a]``.  expit(−u) needs
+    tanh(−u/2) = −tanh(u/2): 0.5·(−u) is −(0.5·u) exactly, and NumPy's tanh is exactly odd."""
+    T[a, 0] = 0.5 * theta[r, 2]
+    T[a, 1] = 0.5 * theta[r, 3]
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _fill_tanh_args(theta, T):
     for r in range(theta.shape[0]):
         _tanh_args(theta, r, T, r)
 
 
 def tanh_arguments(theta):
-    """NumPy's tanh of the arguments that expit needs for each row of ``theta`` (B, 4): (B, 4)."""
-    T = np.empty((len(theta), 4))
+    """NumPy's tanh of the arguments that expit needs for each row of ``theta`` (B, 4): (B, 2)."""
+    T = np.empty((len(theta), 2))
     _fill_tanh_args(theta, T)
     return np.tanh(T, out=T)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _row_obj(ci, c, xs, lx, th, Tr, Kr, Nr, rs, buf):
     """The objective (−log posterior, before the reference turns a non-finite one into +inf) of one
     row ``th``; leaves what the gradient needs in ``rs`` and ``buf``.
@@ -132,27 +145,27 @@ def _row_obj(ci, c, xs, lx, th, Tr, Kr, Nr, rs, buf):
     t0, t1, u, v = th[0], th[1], th[2], th[3]
     L = xs.shape[0]
     e_u = 0.5 * (1.0 + Tr[0])
-    e_mu = 0.5 * (1.0 + Tr[1])
-    e_v = 0.5 * (1.0 + Tr[2])
-    e_mv = 0.5 * (1.0 + Tr[3])
+    e_mu = 0.5 * (1.0 + -Tr[0])
+    e_v = 0.5 * (1.0 + Tr[1])
+    e_mv = 0.5 * (1.0 + -Tr[1])
     lp = 0.0
     gp1 = gp2 = gp3 = 0.0
     hp1 = hp2 = hp3 = 0.0
     if gfree:
-        le_u = -logaddexp(0.0, -u)
+        le_u, le_mu = _log_expit_pair(u)
         lg = c[0] + le_u
         dg = math.exp(lg) * e_mu
-        lp = lp + (c[4] * le_u + c[5] * (-logaddexp(0.0, u)))
+        lp = lp + (c[4] * le_u + c[5] * le_mu)
         gp2 = c[4] * e_mu - c[5] * e_u
         hp2 = c[6] * e_u * e_mu
     else:
         lg = c[1]
         dg = 0.0
     if lfree:
-        le_v = -logaddexp(0.0, -v)
+        le_v, le_mv = _log_expit_pair(v)
         ll = c[2] + le_v
         dl = math.exp(ll) * e_mv
-        lp = lp + (c[7] * le_v + c[8] * (-logaddexp(0.0, v)))
+        lp = lp + (c[7] * le_v + c[8] * le_mv)
         gp3 = c[7] * e_mv - c[8] * e_v
         hp3 = c[9] * e_v * e_mv
     else:
@@ -204,7 +217,7 @@ def _row_obj(ci, c, xs, lx, th, Tr, Kr, Nr, rs, buf):
     return -(pairwise_sum(sums, L) + lp)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _row_grad(ci, xs, xpos, Kr, Nr, rs, buf, need_h, g, H):
     """Gradient (into ``g``, before the reference's cleaning) and, with ``need_h``, the cleaned Hessian
     (into ``H``) of the row that :func:`_row_obj` has just evaluated."""
@@ -306,7 +319,7 @@ def _row_grad(ci, xs, xpos, Kr, Nr, rs, buf, need_h, g, H):
             H[i, j] = x if math.isfinite(x) else 0.0
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def evaluate(ci, c, xs, lx, xpos, theta, K, N, T, need_h, obj, g, H):
     """:meth:`analysis.fit.Solver.evaluate_reference` for every row of ``theta`` (B, 4) with counts
     K, N (B, L) and the tanh values ``T`` of :func:`tanh_arguments`: into ``obj`` (B,), ``g`` (B, 4)
@@ -320,7 +333,7 @@ def evaluate(ci, c, xs, lx, xpos, theta, K, N, T, need_h, obj, g, H):
         obj[r] = o if (math.isfinite(o) or not need_h) else math.inf
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def lm_prepare(theta, g, H, mu, done, lo, hi, free, idx, gg, step, new, T):
     """The first half of an iteration of :meth:`analysis.fit.Solver.lm_reference`: for the rows not
     ``done`` (their numbers into ``idx``), the projected gradient ``gg``, the damped Newton ``step`` and
@@ -381,7 +394,7 @@ def lm_prepare(theta, g, H, mu, done, lo, hi, free, idx, gg, step, new, T):
     return n
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def lm_accept(ci, c, xs, lx, xpos, K, N, n, idx, gg, step, new, T, theta, obj, g, H, mu, done, conv, tol):
     """The second half of an iteration of :meth:`analysis.fit.Solver.lm_reference`: evaluate the ``n``
     new points (``T``: their tanh values), keep those that do not raise the objective, adapt the damping

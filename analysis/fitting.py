@@ -19,8 +19,9 @@ bootstrapped like any other, the tables and the report mark it, and
 
 Each job draws its bootstrap stream from ``SeedSequence([seed, crc32(key)])``,
 so results do not depend on the number of workers or the order of jobs.
-Jobs run in a process pool (one per core by default) when there are enough of
-them to pay for it; a tqdm bar shows progress on a terminal.
+Jobs run in a process pool (one per core by default, :func:`analysis.parallel.run_jobs`,
+the bootstraps first) when there are enough of them to pay for it; a tqdm bar shows
+progress on a terminal.
 """
 from __future__ import annotations
 
@@ -34,7 +35,8 @@ import numpy as np
 from analysis.bootstrap import COVERAGES, LEVELS, bootstrap
 from analysis.config import AnalysisConfig
 from analysis.groups import Group
-from analysis.fit import compare_families
+from analysis.fit import compare_families, warm_up
+from analysis.parallel import run_jobs
 from stimuli.progress import bar as progress_bar
 
 _NAN = float("nan")
@@ -130,30 +132,27 @@ def _job(args):
     return fit_group(group, cfg, n_boot)
 
 
+def _cost(job) -> float:
+    """A job's share of the work, for the order the pool starts them in: a bootstrap's refits, or one fit."""
+    group, cfg, n_boot = job
+    nb = cfg.n_boot if n_boot is None else n_boot
+    return (max(nb, 0) + 1) * max(len(group.x), 1)
+
+
 def fit_all(groups, cfg: AnalysisConfig, progress: bool = True) -> list[FitRecord]:
     """Fit every group (observer groups without bootstrap), in parallel when it pays; same order as ``groups``."""
     jobs = [(g, cfg, 0 if g.level.startswith("observer") else None) for g in groups]
     workers = cfg.workers or (os.cpu_count() or 1)
     heavy = sum(1 for _, _, nb in jobs if nb is None) * max(cfg.n_boot, 1)
+    parallel = workers > 1 and len(jobs) >= 4 and (heavy >= PARALLEL_MIN_REFITS
+                                                    or len(jobs) >= PARALLEL_MIN_REFITS // 100)
+    if parallel:
+        warm_up()                     # loaded once here, not once per forked worker
     bar = progress_bar(total=len(jobs), desc="fits + bootstrap", unit="fit", disable=not progress, leave=False)
-    out = [None] * len(jobs)
     try:
-        if workers > 1 and len(jobs) >= 4 and (heavy >= PARALLEL_MIN_REFITS or len(jobs) >= PARALLEL_MIN_REFITS // 100):
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-            with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as ex:
-                futs = {ex.submit(_job, j): i for i, j in enumerate(jobs)}
-                for fu in as_completed(futs):
-                    out[futs[fu]] = fu.result()
-                    bar.update()
-        else:
-            for i, j in enumerate(jobs):
-                out[i] = _job(j)
-                bar.update()
+        return run_jobs(_job, jobs, workers, parallel, bar, costs=[_cost(j) for j in jobs])
     finally:
         bar.close()
-    return out
 
 
 __all__ = ["FitRecord", "fit_group", "fit_all"]

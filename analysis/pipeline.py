@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import logging
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,6 +45,7 @@ from analysis.fit import MIN_LEVELS, MIN_TRIALS, thin_data
 from analysis.fitting import fit_all
 from analysis.groups import build_groups
 from analysis.observers import observer_spread, observer_summary
+from analysis.parallel import run_jobs
 from analysis.section7 import run as run_section7
 
 log = logging.getLogger("analysis")
@@ -272,36 +274,51 @@ def _write(res: Result, cfg: AnalysisConfig, paths, saved_scaling, figures: bool
 
 
 def _figures(main_recs, obs_recs, sec, comp, cfg):
-    figs = []
+    """``[(file name, caption, PNG bytes)]`` of every figure; drawn in worker processes where there are
+    several figures and workers (:func:`analysis.parallel.run_jobs`), each figure alone, heaviest first."""
+    jobs = []                                      # (name, caption, cost, figure function, its arguments)
     objects = sorted({r.group.object for r in main_recs if r.group.level == "condition"},
                      key=lambda o: (o != cfg.scaling_object, o))
     pooled = {r.group.material: r for r in main_recs if r.group.level == "material"}
     for o in objects:
-        figs.append((f"curves_{_safe(o)}.png", f"Psychometric functions on the {o} per material (Figure 8)",
-                     F.fig_conditions(main_recs, o, pooled if o == cfg.scaling_object else None)))
+        on = pooled if o == cfg.scaling_object else None
+        n = sum(1 for r in main_recs if r.group.level == "condition" and r.group.object == o) + len(on or ())
+        jobs.append((f"curves_{_safe(o)}.png", f"Psychometric functions on the {o} per material (Figure 8)",
+                     10 + n, F.fig_conditions, (main_recs, o, on)))
     if any(r.group.level == "scene" for r in main_recs):
-        figs.append(("pooled.png", "Psychometric functions pooled over materials (Figure 7)",
-                     F.fig_pooled(main_recs, cfg.scaling_object)))
+        jobs.append(("pooled.png", "Psychometric functions pooled over materials (Figure 7)", 4,
+                     F.fig_pooled, (main_recs, cfg.scaling_object)))
     if objects:
-        figs.append(("thresholds.png", "Thresholds ε̂ at ψ = 0.25 per material and scene (Table 3)",
-                     F.fig_thresholds(main_recs, T.scene_order(main_recs, cfg.scaling_object))))
+        jobs.append(("thresholds.png", "Thresholds ε̂ at ψ = 0.25 per material and scene (Table 3)", 4,
+                     F.fig_thresholds, (main_recs, T.scene_order(main_recs, cfg.scaling_object))))
     if sec.rows:
         s = sec.scaling.s if sec.scaling is not None else {}
         fit_rows = [r for r in sec.rows if r["role"] != "validation"]
         val_rows = [r for r in sec.rows if r["role"] == "validation"]
         eps_max = F.tested_max(r for r in main_recs if r.group.level == "condition")
         if fit_rows:
-            figs.append(("scaling.png", "Measured ε̂ beside εσ = s·σ3 for the scaling samples (Figure 9)",
-                         F.fig_scaling(fit_rows, s, "Scaling samples: measured ε̂ and εσ", eps_max)))
+            jobs.append(("scaling.png", "Measured ε̂ beside εσ = s·σ3 for the scaling samples (Figure 9)", 8,
+                         F.fig_scaling, (fit_rows, s, "Scaling samples: measured ε̂ and εσ", eps_max)))
         if val_rows:
-            figs.append(("validation.png", "Measured ε̂ beside predicted εσ for the validation samples (Figure 11)",
-                         F.fig_scaling(val_rows, s, "Validation samples: measured ε̂ and predicted εσ", eps_max)))
+            jobs.append(("validation.png", "Measured ε̂ beside predicted εσ for the validation samples (Figure 11)",
+                         8, F.fig_scaling, (val_rows, s, "Validation samples: measured ε̂ and predicted εσ",
+                                            eps_max)))
     if comp:
-        figs.append(("compression.png", "Compression pairs: mean response ± 2 SE (Figure 13)",
-                     F.fig_compression(comp)))
+        jobs.append(("compression.png", "Compression pairs: mean response ± 2 SE (Figure 13)", 3,
+                     F.fig_compression, (comp,)))
     if any(r.group.level == "observer-scene" for r in obs_recs):
-        figs.append(("observers.png", "Per-observer thresholds pooled over materials", F.fig_observers(obs_recs)))
-    return figs
+        jobs.append(("observers.png", "Per-observer thresholds pooled over materials", 2, F.fig_observers,
+                     (obs_recs,)))
+    workers = cfg.workers or (os.cpu_count() or 1)
+    pngs = run_jobs(_draw, [(fn, args) for *_, fn, args in jobs], workers, workers > 1 and len(jobs) > 1,
+                    costs=[c for _, _, c, _, _ in jobs])
+    return [(name, cap, png) for (name, cap, *_), png in zip(jobs, pngs)]
+
+
+def _draw(job) -> bytes:
+    """One figure's PNG: ``job`` is (figure function, its arguments)."""
+    fn, args = job
+    return fn(*args)
 
 
 def _safe(name: str) -> str:
