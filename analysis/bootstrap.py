@@ -195,6 +195,12 @@ def refit(model: Solver, theta_hat: np.ndarray, K: np.ndarray, N: np.ndarray, ex
     -------
     theta (B, 4), objective (B,), converged (B,)
     """
+    # A data set drawn twice is refitted once: every row's iteration is its own (a singular system
+    # anywhere sends the whole batch to the diagonal step, and the distinct rows meet the same ones).
+    Nb = np.broadcast_to(N, np.shape(K))
+    rows, inverse = np.unique(np.concatenate([K, Nb], axis=1), axis=0, return_inverse=True)
+    L = np.shape(K)[1]
+    K, Nb = rows[:, :L], rows[:, L:]
     B = len(K)
     starts = [np.broadcast_to(theta_hat, (B, 4))]
     if extra_starts is not None:
@@ -202,7 +208,7 @@ def refit(model: Solver, theta_hat: np.ndarray, K: np.ndarray, N: np.ndarray, ex
     S = len(starts)
     th0 = np.concatenate(starts)
     KK = np.tile(K, (S, 1))
-    NN = np.tile(np.broadcast_to(N, K.shape), (S, 1))
+    NN = np.tile(Nb, (S, 1))
     th, obj, conv = model.lm(th0, KK, NN)
     obj = obj.reshape(S, B)
     best = np.argmin(obj, axis=0)
@@ -211,13 +217,13 @@ def refit(model: Solver, theta_hat: np.ndarray, K: np.ndarray, N: np.ndarray, ex
     # The few rows that still crawl (a slope creeping to its bound along a flat
     # ridge) are finished by L-BFGS-B, one by one; typically 1–3 % of rows.
     if polish:
-        Nb = np.broadcast_to(N, K.shape)
         for i in np.flatnonzero(~conv):
             tp, op, okp = model.polish(th[i], K[i], Nb[i])
             if op <= obj[i]:
                 th[i], obj[i] = tp, op
             conv[i] = okp
-    return th, obj, conv
+    inverse = inverse.ravel()
+    return th[inverse], obj[inverse], conv[inverse]
 
 
 def extra_starts(model: Solver, fit: Fit) -> np.ndarray:
@@ -287,8 +293,8 @@ def predictive_psi(model: Solver, fit: Fit, rng, n_draws: int = 16000, dof: floa
     inside = np.all((draws >= model.lo) & (draws <= model.hi), axis=1)
     logq = -0.5 * (dof + d) * np.log1p(np.sum(zt * zt, axis=1) / dof)
     draws = np.where(inside[:, None], draws, th)             # outside the box: weight 0, no overflow
-    obj, _, _ = model.evaluate(draws, np.broadcast_to(K, (n_draws, K.shape[1])),
-                               np.broadcast_to(N, (n_draws, N.shape[1])), need_fisher=False)
+    obj = model.objective(draws, np.broadcast_to(K, (n_draws, K.shape[1])),
+                          np.broadcast_to(N, (n_draws, N.shape[1])))
     # the priors named in natural_scale hold on γ/γ_max (λ/λ_max): their logit carries expit(t)·expit(−t)
     logjac = np.zeros(n_draws)
     for j in [{"gamma": 2, "lambda": 3}[name] for name in natural_scale]:

@@ -42,14 +42,17 @@ def _plt():
     return plt
 
 
-def figure_png(fig) -> bytes:
+def figure_png(fig, crop: bool | None = None) -> bytes:
     """PNG bytes of a finished figure, which is then closed (every ``fig_*`` ends here).
 
-    A figure with a layout engine (``layout="constrained"``) already fits its content into its
-    size and is saved as it is; the others are cropped to their content (``bbox_inches="tight"``,
-    which costs a second full draw of the figure)."""
+    ``crop``: cut the figure to its content (``bbox_inches="tight"``, which costs a second full
+    draw); by default only a figure without a layout engine is cropped, since one with
+    ``layout="constrained"`` already fits its content into its size, and a figure laid out on
+    fixed margins says ``crop=False``."""
+    if crop is None:
+        crop = fig.get_layout_engine() is None
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches=None if fig.get_layout_engine() is not None else "tight")
+    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight" if crop else None)
     _plt().close(fig)
     return buf.getvalue()
 
@@ -142,7 +145,7 @@ def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "
         if pooled and m in pooled:
             _curve(ax, pooled[m], x_max, "black", "all (pooled)", lw=2.0, points=False, bar_offset=offsets[-1])
         ax.axhline(0.25, color="grey", lw=0.6, ls="--")
-        ax.set_title(m, fontsize=9)
+        ax.set_title(m, fontsize=9, y=1.0)      # placed, not moved clear of top tick labels (there are none)
         ax.set_ylim(-0.03, 1.03)
         ax.set_xlim(0, x_max)
     for ax in axes.flat[len(mats):]:
@@ -154,7 +157,7 @@ def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "
     axes.flat[0].legend(fontsize=7, loc="lower right")
     fig.suptitle(title or f"{obj}: psychometric functions per material (bars: 95 % CI of ε̂ at ψ = 0.25, "
                           f"one row per curve around the dashed line)", fontsize=10)
-    return figure_png(fig)
+    return figure_png(fig, crop=False)
 
 
 def fig_pooled(records, scaling_object: str = "sphere") -> bytes:

@@ -532,6 +532,20 @@ class Solver:
                     obj, g, H)
         return obj, g, (H if need_fisher else None)
 
+    def objective(self, theta, K, N):
+        """The objective alone, ``evaluate(theta, K, N, need_fisher=False)[0]`` without the gradient:
+        (B,), a non-finite value as it is (the compiled kernel :func:`analysis.fit_kernels.objective`)."""
+        if self.hessian != "exact":
+            return self.evaluate_reference(theta, K, N, need_fisher=False)[0]
+        from analysis import fit_kernels as FK
+        theta = _writable(theta)
+        B, L = np.shape(K)
+        K, N = _writable(np.broadcast_to(K, (B, L))), _writable(np.broadcast_to(N, (B, L)))
+        obj = np.empty(B)
+        ci, c = self.kernel_constants()
+        FK.objective(ci, c, self.xs, self._lx, theta, K, N, FK.tanh_arguments(theta), obj)
+        return obj
+
     def kernel_constants(self):
         """(ci, c): what :mod:`analysis.fit_kernels` needs of the options, computed as the reference does.
 
@@ -706,8 +720,7 @@ class Solver:
         theta = np.atleast_2d(theta)
         K = np.broadcast_to(K, (len(theta), np.shape(K)[-1]))
         N = np.broadcast_to(N, K.shape)
-        obj, _, _ = self.evaluate(theta, K, N, need_fisher=False)
-        return -obj - self.log_prior(theta)
+        return -self.objective(theta, K, N) - self.log_prior(theta)
 
     # -- vectorised optimiser -------------------------------------------------------
     def lm(self, theta0, K, N, max_iter=200, tol=1e-10):

@@ -154,29 +154,33 @@ def _row_obj(ci, c, xs, lx, th, Tr, Kr, Nr, rs, buf):
     if gfree:
         le_u, le_mu = _log_expit_pair(u)
         lg = c[0] + le_u
-        dg = math.exp(lg) * e_mu
+        eg = math.exp(lg)
+        dg = eg * e_mu
         lp = lp + (c[4] * le_u + c[5] * le_mu)
         gp2 = c[4] * e_mu - c[5] * e_u
         hp2 = c[6] * e_u * e_mu
     else:
         lg = c[1]
+        eg = math.exp(lg)
         dg = 0.0
     if lfree:
         le_v, le_mv = _log_expit_pair(v)
         ll = c[2] + le_v
-        dl = math.exp(ll) * e_mv
+        el = math.exp(ll)
+        dl = el * e_mv
         lp = lp + (c[7] * le_v + c[8] * le_mv)
         gp3 = c[7] * e_mv - c[8] * e_v
         hp3 = c[9] * e_v * e_mv
     else:
         ll = c[3]
+        el = math.exp(ll)
         dl = 0.0
     if slope:
         d = (t1 - c[10]) / c[11]
         lp = lp + -0.5 * d * d
         gp1 = -d / c[11]
         hp1 = c[12]
-    lc = math.log1p(-(math.exp(lg) + math.exp(ll)))
+    lc = math.log1p(-(eg + el))
     b = math.exp(t1)
     sums = buf[_NLEVEL]
     for l in range(L):
@@ -334,6 +338,15 @@ def evaluate(ci, c, xs, lx, xpos, theta, K, N, T, need_h, obj, g, H):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
+def objective(ci, c, xs, lx, theta, K, N, T, obj):
+    """The objective alone (:meth:`analysis.fit.Solver.objective`) of every row, into ``obj``."""
+    buf = np.empty((_NBUF, xs.shape[0]))
+    rs = np.empty(16)
+    for r in range(theta.shape[0]):
+        obj[r] = _row_obj(ci, c, xs, lx, theta[r], T[r], K[r], N[r], rs, buf)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def lm_prepare(theta, g, H, mu, done, lo, hi, free, idx, gg, step, new, T):
     """The first half of an iteration of :meth:`analysis.fit.Solver.lm_reference`: for the rows not
     ``done`` (their numbers into ``idx``), the projected gradient ``gg``, the damped Newton ``step`` and
@@ -432,4 +445,5 @@ def lm_accept(ci, c, xs, lx, xpos, K, N, n, idx, gg, step, new, T, theta, obj, g
             done[r] = True
 
 
-__all__ = ["FAMILY_CODES", "logaddexp", "pairwise_sum", "tanh_arguments", "evaluate", "lm_prepare", "lm_accept"]
+__all__ = ["FAMILY_CODES", "logaddexp", "pairwise_sum", "tanh_arguments", "evaluate", "objective", "lm_prepare",
+           "lm_accept"]

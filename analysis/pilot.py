@@ -74,6 +74,33 @@ def run_experiment_simulate(results: Path, observers: int, seed: int, exp_config
     return sorted(results.glob("*.csv"))
 
 
+def synthetic_sessions(out: Path, scfg, out_root: Path, observers: int = 11, seed: int = 2008):
+    """The synthetic pilot's files into ``out``: ``manifest.csv`` of the config's materials (σ1–σ3 from
+    ``<out_root>/statistics.csv`` when there, else nominal), ``truth.json`` and ``results/*.csv`` of
+    ``observers`` simulated observers (:func:`analysis.synthetic.simulate` in
+    :func:`analysis.synthetic.pilot_world`).  Returns (session files, where σ came from, materials)."""
+    mats = tuple(scfg.materials.names) + tuple(scfg.materials.validation)
+    stats = out_root / "statistics.csv"
+    if stats.exists():
+        known = Y.read_statistics(stats)
+        src = str(stats)
+    else:
+        known = Y.sigmas_from_sd(Y.NOMINAL_SD)
+        src = "nominal values (make stimuli has not written statistics.csv)"
+    missing = [m for m in mats if m not in known]
+    if missing:
+        raise PilotError(f"no sigma for material(s) {', '.join(missing)} in {src}")
+    sig = {m: known[m] for m in mats}
+    manifest = out / "manifest.csv"
+    Y.make_manifest(manifest, sig, Y.PAPER_SCENES, tuple(scfg.quantize.eps), catch=True,
+                    compression=[(m, "sphere", ill) for m in scfg.materials.names for ill in ("point", "grace")])
+    world = Y.pilot_world(sig)
+    conds = [(m, o, i) for m in sig for o, i in Y.PAPER_SCENES]
+    Y.write_truth(out / "truth.json", world, conds, sig, "pilot_world")
+    paths = Y.simulate(manifest, out / "results", world, n_observers=observers, seed=seed, spread=0.2)
+    return paths, src, len(sig)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pilot", description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default=None, help="stimuli config (default config/default.toml)")
@@ -113,27 +140,9 @@ def _pilot(args) -> int:
         except UserError as e:                             # what experiment simulate says, and how
             raise PilotError(f"experiment simulate: {e}") from None
     else:
-        mats = tuple(scfg.materials.names) + tuple(scfg.materials.validation)
-        stats = out_root / "statistics.csv"
-        if stats.exists():
-            known = Y.read_statistics(stats)
-            src = str(stats)
-        else:
-            known = Y.sigmas_from_sd(Y.NOMINAL_SD)
-            src = "nominal values (make stimuli has not written statistics.csv)"
-        missing = [m for m in mats if m not in known]
-        if missing:
-            raise PilotError(f"no sigma for material(s) {', '.join(missing)} in {src}")
-        sig = {m: known[m] for m in mats}
-        manifest = out / "manifest.csv"
-        Y.make_manifest(manifest, sig, Y.PAPER_SCENES, tuple(scfg.quantize.eps), catch=True,
-                        compression=[(m, "sphere", ill) for m in scfg.materials.names for ill in ("point", "grace")])
-        world = Y.pilot_world(sig)
-        conds = [(m, o, i) for m in sig for o, i in Y.PAPER_SCENES]
-        Y.write_truth(out / "truth.json", world, conds, sig, "pilot_world")
-        paths = Y.simulate(manifest, results, world, n_observers=args.observers, seed=args.seed, spread=0.2)
+        paths, src, n_mats = synthetic_sessions(out, scfg, out_root, args.observers, args.seed)
         truth_s = Y.PILOT_S
-        print(f"pilot: synthetic manifest of {len(sig)} materials (sigma from {src}), "
+        print(f"pilot: synthetic manifest of {n_mats} materials (sigma from {src}), "
               f"{args.observers} simulated observers, {len(paths)} session files")
     acfg = load_analysis_config(None)
     acfg = dataclasses.replace(acfg, validation=tuple(m for m in scfg.materials.validation))
