@@ -57,13 +57,21 @@ _NBUF = _NLEVEL + 25
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def logaddexp(x, y):
-    """``numpy.logaddexp`` of two floats by NumPy's own formula (``npy_logaddexp``)."""
+    """``numpy.logaddexp`` of two floats by NumPy's own formula (``npy_logaddexp``).
+
+    Where one argument is more than 60 above the other and at least 1e-6 in size the result is
+    that argument, as the formula gives it: the term it adds, log1p(exp(−60)) < 1e-26, is below
+    half its last bit, so the sum rounds back to it; exp and log1p are not called."""
     if x == y:
         return x + _LOG2
     d = x - y
     if d > 0:
+        if d > 60.0 and abs(x) >= 1e-6:
+            return x
         return x + math.log1p(math.exp(-d))
     if d <= 0:
+        if d < -60.0 and abs(y) >= 1e-6:
+            return y
         return y + math.log1p(math.exp(d))
     return d
 
@@ -198,6 +206,8 @@ def _row_obj(ci, c, xs, lx, th, Tr, Kr, Nr, rs, buf):
             logS = -z
             if z < 1e-3:
                 logF = w - 0.5 * z + z * z / 24.0
+            elif z > 60.0:               # expm1(−z) is −1 and its log 0: what the reference computes
+                logF = 0.0
             else:
                 logF = math.log(-math.expm1(-z))
             logf = w - z
