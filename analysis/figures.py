@@ -42,6 +42,11 @@ def _plt():
     return plt
 
 
+def load() -> None:
+    """Import matplotlib (Agg) now, ahead of the first figure (about half a second)."""
+    _plt()
+
+
 def figure_png(fig, crop: bool | None = None) -> bytes:
     """PNG bytes of a finished figure, which is then closed (every ``fig_*`` ends here).
 
@@ -352,5 +357,5 @@ def fig_observers(records) -> bytes:
     return figure_png(fig)
 
 
-__all__ = ["AXIS_HEADROOM", "axis_top", "tested_max", "draw_clipped", "figure_png", "fig_conditions", "fig_pooled",
+__all__ = ["AXIS_HEADROOM", "load", "axis_top", "tested_max", "draw_clipped", "figure_png", "fig_conditions", "fig_pooled",
            "fig_thresholds", "fig_scaling", "fig_compression", "fig_observers"]

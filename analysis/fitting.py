@@ -139,8 +139,10 @@ def _cost(job) -> float:
     return (max(nb, 0) + 1) * max(len(group.x), 1)
 
 
-def fit_all(groups, cfg: AnalysisConfig, progress: bool = True) -> list[FitRecord]:
-    """Fit every group (observer groups without bootstrap), in parallel when it pays; same order as ``groups``."""
+def fit_all(groups, cfg: AnalysisConfig, progress: bool = True, meanwhile=None) -> list[FitRecord]:
+    """Fit every group (observer groups without bootstrap), in parallel when it pays; same order as ``groups``.
+
+    ``meanwhile``: called in this process while the workers fit (:func:`analysis.parallel.run_jobs`)."""
     jobs = [(g, cfg, 0 if g.level.startswith("observer") else None) for g in groups]
     workers = cfg.workers or (os.cpu_count() or 1)
     heavy = sum(1 for _, _, nb in jobs if nb is None) * max(cfg.n_boot, 1)
@@ -150,7 +152,7 @@ def fit_all(groups, cfg: AnalysisConfig, progress: bool = True) -> list[FitRecor
         warm_up()                     # loaded once here, not once per forked worker
     bar = progress_bar(total=len(jobs), desc="fits + bootstrap", unit="fit", disable=not progress, leave=False)
     try:
-        return run_jobs(_job, jobs, workers, parallel, bar, costs=[_cost(j) for j in jobs])
+        return run_jobs(_job, jobs, workers, parallel, bar, costs=[_cost(j) for j in jobs], meanwhile=meanwhile)
     finally:
         bar.close()
 

@@ -13,7 +13,7 @@ from typing import Callable, Sequence
 
 
 def run_jobs(fn: Callable, jobs: Sequence, workers: int, parallel: bool, bar=None,
-             costs: Sequence[float] | None = None) -> list:
+             costs: Sequence[float] | None = None, meanwhile: Callable | None = None) -> list:
     """``[fn(job) for job in jobs]``, in a fork pool of up to ``workers`` processes when ``parallel``.
 
     Parameters
@@ -30,6 +30,10 @@ def run_jobs(fn: Callable, jobs: Sequence, workers: int, parallel: bool, bar=Non
         Advanced once per finished job (``stimuli.progress.bar``).
     costs : sequence of float or None
         Each job's share of the work: the pool starts them in falling cost (ties in their order).
+    meanwhile : callable or None
+        Called here once the pool has its jobs, while the workers run them (in a pool only):
+        work of a later stage that would otherwise wait, such as an import that every worker
+        of the next pool would repeat.
     """
     out = [None] * len(jobs)
     if not parallel:
@@ -44,6 +48,8 @@ def run_jobs(fn: Callable, jobs: Sequence, workers: int, parallel: bool, bar=Non
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     with ProcessPoolExecutor(max_workers=max(1, min(workers, len(jobs))), mp_context=ctx) as ex:
         futs = {ex.submit(fn, jobs[i]): i for i in order}
+        if meanwhile is not None:
+            meanwhile()
         for fu in as_completed(futs):
             out[futs[fu]] = fu.result()
             if bar is not None:

@@ -121,16 +121,18 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
     Raises :class:`analysis.data.DataError` or :class:`AnalysisError` (nothing written) on bad inputs.
     """
     cfg = cfg or AnalysisConfig()
-    res = compute(paths, cfg, manifest, skip_bad, saved_scaling, progress)
+    # matplotlib is imported while the fits run, so that the figures' workers find it loaded
+    res = compute(paths, cfg, manifest, skip_bad, saved_scaling, progress, meanwhile=F.load if figures else None)
     res.out_dir = Path(out_dir)
     return _write(res, cfg, paths, saved_scaling, figures)
 
 
 def compute(paths, cfg: AnalysisConfig | None = None, manifest=None, skip_bad: bool = False,
-            saved_scaling: Scaling | None = None, progress: bool = False) -> Result:
+            saved_scaling: Scaling | None = None, progress: bool = False, meanwhile=None) -> Result:
     """Everything ``analyze`` computes, in memory: validated trials, fits, Sections 7–8, summaries.
 
     Nothing is written; :func:`table_rows` gives the tables ``analyze`` writes as CSV.
+    ``meanwhile``: called while worker processes fit, if they do (:func:`analysis.fitting.fit_all`).
     Raises :class:`analysis.data.DataError` or :class:`AnalysisError` on bad inputs.
     """
     cfg = cfg or AnalysisConfig()
@@ -166,7 +168,7 @@ def compute(paths, cfg: AnalysisConfig | None = None, manifest=None, skip_bad: b
     n_main = sum(1 for g in groups if not g.level.startswith("observer"))
     note(f"fitting {n_main} psychometric function(s) with {cfg.n_boot} bootstrap refits each"
          + (f", and {len(groups) - n_main} per-observer fit(s)" if len(groups) > n_main else ""))
-    records = fit_all(groups, cfg, progress=progress)
+    records = fit_all(groups, cfg, progress=progress, meanwhile=meanwhile)
     for r in records:
         if r.group.level.startswith("observer"):
             continue
