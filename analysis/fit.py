@@ -394,10 +394,15 @@ def log_binom_coef(k, n) -> float:
 # ----------------------------------------------------------------------------- the vectorised core
 
 
-def _writable(a):
-    """``a`` as a C-contiguous, writable float64 array (copied only when it is not one): the one array
-    type the compiled kernels are built for."""
-    return np.require(a, np.float64, ("C", "W"))
+def _writable(a, shape=None):
+    """``a`` (broadcast to ``shape``) as a C-contiguous, writable float64 array, copied only when it is
+    not one already: the one array type the compiled kernels are built for."""
+    a = np.asarray(a)
+    if shape is not None and a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    if a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, np.float64, order="C")
 
 
 class Solver:
@@ -525,7 +530,7 @@ class Solver:
         from analysis import fit_kernels as FK    # lazy: numba stays out of ``import analysis``
         theta = _writable(theta)
         B, L = np.shape(K)
-        K, N = _writable(np.broadcast_to(K, (B, L))), _writable(np.broadcast_to(N, (B, L)))
+        K, N = _writable(K, (B, L)), _writable(N, (B, L))
         obj, g, H = np.empty(B), np.empty((B, 4)), np.empty((B, 4, 4))
         ci, c = self.kernel_constants()
         FK.evaluate(ci, c, self.xs, self._lx, self.xpos, theta, K, N, FK.tanh_arguments(theta), need_fisher,
@@ -540,7 +545,7 @@ class Solver:
         from analysis import fit_kernels as FK
         theta = _writable(theta)
         B, L = np.shape(K)
-        K, N = _writable(np.broadcast_to(K, (B, L))), _writable(np.broadcast_to(N, (B, L)))
+        K, N = _writable(K, (B, L)), _writable(N, (B, L))
         obj = np.empty(B)
         ci, c = self.kernel_constants()
         FK.objective(ci, c, self.xs, self._lx, theta, K, N, FK.tanh_arguments(theta), obj)
@@ -742,8 +747,7 @@ class Solver:
         from analysis import fit_kernels as FK
         theta = _writable(np.clip(np.array(theta0, float), self.lo, self.hi))
         B = len(theta)
-        K = _writable(np.broadcast_to(K, (B, K.shape[-1])))
-        N = _writable(np.broadcast_to(N, (B, N.shape[-1])))
+        K, N = _writable(K, (B, K.shape[-1])), _writable(N, (B, N.shape[-1]))
         ci, c = self.kernel_constants()
         obj, g, H = np.empty(B), np.empty((B, 4)), np.empty((B, 4, 4))
         FK.evaluate(ci, c, self.xs, self._lx, self.xpos, theta, K, N, FK.tanh_arguments(theta), True, obj, g, H)
@@ -814,7 +818,7 @@ class Solver:
         """scipy L-BFGS-B on the free coordinates with the analytic gradient."""
         from scipy.optimize import minimize      # lazy: keeps ``import analysis`` fast
         free = self.free
-        K2, N2 = K[None, :], N[None, :]
+        K2, N2 = _writable(np.reshape(K, (1, -1))), _writable(np.reshape(N, (1, -1)))
         base = np.array(theta, float)
 
         def f(z):

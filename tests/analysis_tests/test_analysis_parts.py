@@ -1,4 +1,4 @@
-"""The small parts of ``analyze``: kA, σ per material, config, observers, groups."""
+"""The small parts of ``analyze``: kA, σ per material, config, observers, groups, the worker pool."""
 import math
 
 import numpy as np
@@ -11,6 +11,7 @@ from analysis.data import load
 from analysis.fitting import fit_group
 from analysis.groups import build_groups
 from analysis.observers import observer_spread, observer_summary
+from analysis.parallel import run_jobs
 from fixtures.analysis import make_study
 from stimuli.configfile import ConfigError
 
@@ -118,3 +119,13 @@ def test_observer_spread_per_condition_sits_beside_the_pooled_condition_fit(tmp_
     # without the pooled records the columns are there, empty
     assert all(math.isnan(r["pooled_eps25"]) and r["pooled_status"] == "undefined"
                for r in observer_spread([r for r in recs if r.group.level != "condition"]))
+
+
+def test_jobs_come_back_in_their_order_whoever_ran_them():
+    """The pool starts the costliest job first and returns the results in the jobs' order; ``meanwhile``
+    runs here while the workers work, and only when there are workers."""
+    calls = []
+    jobs = [-3.0, 1.0, -2.0, 4.0]
+    assert run_jobs(abs, jobs, 2, True, costs=[1, 3, 2, 0], meanwhile=lambda: calls.append("pool")) == [3, 1, 2, 4]
+    assert run_jobs(abs, jobs, 2, False, meanwhile=lambda: calls.append("here")) == [3, 1, 2, 4]
+    assert calls == ["pool"]

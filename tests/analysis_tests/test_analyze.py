@@ -130,12 +130,20 @@ def test_cli_help_and_light_import():
     assert r.stdout.strip() == "[]", r.stdout + r.stderr
 
 
+def _without_seconds(path):
+    """A CSV's rows without the ``seconds`` column (a fit's own wall time)."""
+    rows = read_rows(path)
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+
+
 def test_deterministic_and_independent_of_workers(tmp_path, monkeypatch):
+    """One process or a pool of two for the fits and the figures: the same files, the same numbers to the
+    last digit and the same figures, byte for byte."""
     import concurrent.futures as cf
     m, files = make_study(tmp_path, sig={"alu": SIG["alu"], "wool": SIG["wool"]},
                           scenes=(("sphere", "point"), ("sphere", "grace")), observers=4)
     cfg = dataclasses.replace(CFG, n_boot=60, observer_fits="none")
-    a = analyze(files, tmp_path / "a", cfg, figures=False)
+    a = analyze(files, tmp_path / "a", cfg)
     pools = []
 
     class Spy(cf.ProcessPoolExecutor):
@@ -145,10 +153,17 @@ def test_deterministic_and_independent_of_workers(tmp_path, monkeypatch):
 
     monkeypatch.setattr(cf, "ProcessPoolExecutor", Spy)
     monkeypatch.setattr(fitting, "PARALLEL_MIN_REFITS", 1)
-    b = analyze(files, tmp_path / "b", dataclasses.replace(cfg, workers=2), figures=False)
-    assert pools == [2]                                                # the pool path ran
+    b = analyze(files, tmp_path / "b", dataclasses.replace(cfg, workers=2))
+    assert pools == [2, 2]                                             # the pool path ran: fits, figures
     assert len(a.records) == len(b.records) == 4 + 2 + 2
-    assert (tmp_path / "a" / "thresholds.csv").read_text() == (tmp_path / "b" / "thresholds.csv").read_text()
+    names = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "b").iterdir()) and "curves_sphere.png" in names
+    for name in names:
+        pa, pb = tmp_path / "a" / name, tmp_path / "b" / name
+        if name.endswith(".csv"):
+            assert _without_seconds(pa) == _without_seconds(pb), name
+        elif name.endswith(".png"):
+            assert pa.read_bytes() == pb.read_bytes(), name
     analyze(files, tmp_path / "c", dataclasses.replace(cfg, seed=1), figures=False)
     assert (tmp_path / "c" / "thresholds.csv").read_text() != (tmp_path / "a" / "thresholds.csv").read_text()
 
