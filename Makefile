@@ -50,7 +50,7 @@ pilot: stimuli
 	$(PY) -m analysis.pilot --config $(CONFIG) $(if $(MODEL),--model $(MODEL))
 
 # Each benchmark prints time, peak memory and error beside a baseline run in the same process.
-BENCHES := stats similarity substitution interp envlights render fit design_catch design compress observer cachecheck scale
+BENCHES := stats similarity substitution interp envlights render fit design_catch design compress observer cachecheck scale analyze
 
 bench: setup
 	@[ -d bench/.psignifit/psignifit ] || $(PIP) install -q --target bench/.psignifit --no-deps psignifit==4.3 \
