@@ -47,19 +47,47 @@ def load() -> None:
     _plt()
 
 
+#: Resolution of every figure's PNG, and the white kept around a cropped figure's content.
+DPI = 90
+CROP_PAD_IN = 0.1
+
+
 def figure_png(fig, crop: bool | None = None) -> bytes:
     """PNG bytes of a finished figure, which is then closed (every ``fig_*`` ends here).
 
-    ``crop``: cut the figure to its content (``bbox_inches="tight"``, which costs a second full
-    draw); by default only a figure without a layout engine is cropped, since one with
-    ``layout="constrained"`` already fits its content into its size, and a figure laid out on
+    ``crop``: cut the figure to what it draws, plus :data:`CROP_PAD_IN` of white.  The figure is
+    drawn once and cropped by its pixels (what ``bbox_inches="tight"`` gives, without its second
+    pass over every artist), so a figure that crops must have room on its canvas for everything
+    it draws (:func:`add_room`).  By default only a figure without a layout engine is cropped: one
+    with ``layout="constrained"`` already fits its content into its size, and a figure laid out on
     fixed margins says ``crop=False``."""
+    from PIL import Image
     if crop is None:
         crop = fig.get_layout_engine() is None
+    fig.set_dpi(DPI)
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    if crop:
+        ink = np.any(rgba != 255, axis=2)           # the background is opaque white
+        rows, cols = np.flatnonzero(ink.any(axis=1)), np.flatnonzero(ink.any(axis=0))
+        if len(rows):
+            pad = round(CROP_PAD_IN * DPI)
+            rgba = rgba[max(rows[0] - pad, 0):rows[-1] + pad + 1, max(cols[0] - pad, 0):cols[-1] + pad + 1]
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight" if crop else None)
+    Image.fromarray(np.ascontiguousarray(rgba)).save(buf, format="png", dpi=(DPI, DPI))
     _plt().close(fig)
     return buf.getvalue()
+
+
+def add_room(fig, left: float = 0.0, right: float = 0.0, bottom: float = 0.0, top: float = 0.0) -> None:
+    """Widen the canvas around the axes by so many inches on each side (the axes keep their size), for
+    what a cropped figure draws beyond its default margins: rotated tick labels, a legend outside."""
+    w, h = fig.get_size_inches()
+    p = fig.subplotpars
+    nw, nh = w + left + right, h + bottom + top
+    fig.set_size_inches(nw, nh)
+    fig.subplots_adjust(left=(p.left * w + left) / nw, right=1 - ((1 - p.right) * w + right) / nw,
+                        bottom=(p.bottom * h + bottom) / nh, top=1 - ((1 - p.top) * h + top) / nh)
 
 
 def axis_top(eps_max: float) -> float:
@@ -198,6 +226,7 @@ def fig_pooled(records, scaling_object: str = "sphere") -> bytes:
         ax.legend(fontsize=8, loc="lower right")
     axes[0, 0].set_ylabel("P(yes), all materials")
     fig.suptitle("Psychometric functions pooled over materials (bars: 68 % CIs)", fontsize=10)
+    add_room(fig, left=0.2, bottom=0.4, top=0.2)
     return figure_png(fig)
 
 
@@ -251,6 +280,7 @@ def fig_thresholds(records, scenes) -> bytes:
     ax.set_ylim(0, top)
     ax.set_title("Thresholds per condition (hatched: extrapolated; b: below the tested range; a: above; "
                  "↑: beyond the axis, value printed)", fontsize=9)
+    add_room(fig, left=0.3, right=2.5, bottom=1.5, top=0.3)        # the legend beside, the rotated names
     return figure_png(fig)
 
 
@@ -270,7 +300,7 @@ def fig_scaling(rows, s: dict, title: str, eps_max: float | None = None) -> byte
     mats = list(dict.fromkeys(r["material"] for r in rows))
     by = {(r["material"], r["illumination"]): r for r in rows}
     fig, axes = plt.subplots(1, len(illums), figsize=(max(3.0, 0.55 * len(mats)) * len(illums), 3.6),
-                             squeeze=False, sharey=True, layout="constrained")   # room for the long labels
+                             squeeze=False, sharey=True)
     for ax, ill in zip(axes[0], illums):
         for a, m in enumerate(mats):
             r = by.get((m, ill))
@@ -308,6 +338,7 @@ def fig_scaling(rows, s: dict, title: str, eps_max: float | None = None) -> byte
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(title + "  (!: εσ above the measured ε̂, not conservative; ↑: beyond the axis, value printed)",
                  fontsize=9)
+    add_room(fig, left=0.3, bottom=2.5, top=0.3)                   # the long rotated labels under "average"
     return figure_png(fig)
 
 
@@ -330,6 +361,7 @@ def fig_compression(rows, criterion: float = 0.25) -> bytes:
         ax.set_ylim(0, 1)
     axes[0, 0].set_ylabel("mean response ± 2 SE")
     fig.suptitle(f"Compression pairs (LPCA vs LPCA+): dashed line = the {criterion:.0%} criterion", fontsize=9)
+    add_room(fig, left=0.3, bottom=1.5, top=0.3)
     return figure_png(fig)
 
 
@@ -354,8 +386,9 @@ def fig_observers(records) -> bytes:
     ax.set_xticklabels([f"{o}/{i}" for o, i in scenes], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("observer's ε̂ (ψ = 0.25)")
     ax.set_title("Per-observer thresholds, pooled over materials (line: median)", fontsize=9)
+    add_room(fig, left=0.3, bottom=1.5, top=0.3)
     return figure_png(fig)
 
 
-__all__ = ["AXIS_HEADROOM", "load", "axis_top", "tested_max", "draw_clipped", "figure_png", "fig_conditions", "fig_pooled",
+__all__ = ["AXIS_HEADROOM", "DPI", "CROP_PAD_IN", "load", "add_room", "axis_top", "tested_max", "draw_clipped", "figure_png", "fig_conditions", "fig_pooled",
            "fig_thresholds", "fig_scaling", "fig_compression", "fig_observers"]

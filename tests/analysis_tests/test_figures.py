@@ -13,7 +13,7 @@ from fixtures.analysis import make_study
 def figs(monkeypatch):
     """Every figure drawn, kept open instead of turned into PNG bytes."""
     drawn = []
-    monkeypatch.setattr(F, "figure_png", lambda fig: drawn.append(fig) or b"")
+    monkeypatch.setattr(F, "figure_png", lambda fig, crop=None: drawn.append(fig) or b"")
     yield drawn
     import matplotlib.pyplot as plt
     for f in drawn:
@@ -89,3 +89,31 @@ def test_interval_bars_of_one_panel_are_drawn_on_separate_rows(figs, study):
     ys = sorted({float(ln.get_ydata()[0]) for ln in bars})
     assert len(bars) >= 2 and len(ys) == len(bars)                     # no two bars on one row
     assert all(abs(y - 0.25) <= 0.1 for y in ys)                       # all around the ψ = 0.25 line
+
+
+def test_a_cropped_figure_keeps_everything_it_draws_and_a_white_margin():
+    """figure_png crops by pixels: the legend beside the axes and the rotated labels below are kept (the
+    canvas got room for them), with CROP_PAD_IN of white on every side; crop=False keeps the canvas."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+    plt = F._plt()
+
+    def drawing():
+        fig, ax = plt.subplots(figsize=(4, 3))
+        ax.bar(range(3), [1, 2, 3], label="a long legend entry")
+        ax.set_xticks(range(3))
+        ax.set_xticklabels(["first label", "second label", "a much longer third label"], rotation=40, ha="right")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0))
+        F.add_room(fig, right=2.0, bottom=1.5)
+        return fig
+
+    png = np.asarray(Image.open(io.BytesIO(F.figure_png(drawing()))).convert("RGB"))
+    ink = np.any(png != 255, axis=2)
+    pad = round(F.CROP_PAD_IN * F.DPI)
+    rows, cols = np.flatnonzero(ink.any(axis=1)), np.flatnonzero(ink.any(axis=0))
+    assert (rows[0], cols[0]) == (pad, pad) and (len(ink) - 1 - rows[-1], ink.shape[1] - 1 - cols[-1]) == (pad, pad)
+    full = Image.open(io.BytesIO(F.figure_png(drawing(), crop=False)))
+    assert full.size == (round(6 * F.DPI), round(4.5 * F.DPI))
+    assert png.shape[0] < full.size[1] and png.shape[1] < full.size[0]
