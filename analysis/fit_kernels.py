@@ -142,6 +142,19 @@ def tanh_arguments(theta):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
+def _rate(free, t, ep, em, log_max, log_fixed, a1, b1, ab2):
+    """γ (or λ) of a row from its logit ``t`` (``ep``, ``em``: expit(t), expit(−t)), as the reference
+    forms them: (log γ, γ, dγ/dt, its prior's log density, that prior's gradient and curvature); a
+    fixed rate is ``log_fixed`` with no derivative and no prior."""
+    if not free:
+        return log_fixed, math.exp(log_fixed), 0.0, 0.0, 0.0, 0.0
+    le, lem = _log_expit_pair(t)
+    lr = log_max + le
+    er = math.exp(lr)
+    return lr, er, er * em, a1 * le + b1 * lem, a1 * em - b1 * ep, ab2 * ep * em
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _row_obj(ci, c, xs, lx, th, Tr, Kr, Nr, rs, buf):
     """The objective (−log posterior, before the reference turns a non-finite one into +inf) of one
     row ``th``; leaves what the gradient needs in ``rs`` and ``buf``.
@@ -157,32 +170,13 @@ def _row_obj(ci, c, xs, lx, th, Tr, Kr, Nr, rs, buf):
     e_v = 0.5 * (1.0 + Tr[1])
     e_mv = 0.5 * (1.0 + -Tr[1])
     lp = 0.0
-    gp1 = gp2 = gp3 = 0.0
-    hp1 = hp2 = hp3 = 0.0
+    gp1 = hp1 = 0.0
+    lg, eg, dg, lpg, gp2, hp2 = _rate(gfree, u, e_u, e_mu, c[0], c[1], c[4], c[5], c[6])
     if gfree:
-        le_u, le_mu = _log_expit_pair(u)
-        lg = c[0] + le_u
-        eg = math.exp(lg)
-        dg = eg * e_mu
-        lp = lp + (c[4] * le_u + c[5] * le_mu)
-        gp2 = c[4] * e_mu - c[5] * e_u
-        hp2 = c[6] * e_u * e_mu
-    else:
-        lg = c[1]
-        eg = math.exp(lg)
-        dg = 0.0
+        lp = lp + lpg
+    ll, el, dl, lpl, gp3, hp3 = _rate(lfree, v, e_v, e_mv, c[2], c[3], c[7], c[8], c[9])
     if lfree:
-        le_v, le_mv = _log_expit_pair(v)
-        ll = c[2] + le_v
-        el = math.exp(ll)
-        dl = el * e_mv
-        lp = lp + (c[7] * le_v + c[8] * le_mv)
-        gp3 = c[7] * e_mv - c[8] * e_v
-        hp3 = c[9] * e_v * e_mv
-    else:
-        ll = c[3]
-        el = math.exp(ll)
-        dl = 0.0
+        lp = lp + lpl
     if slope:
         d = (t1 - c[10]) / c[11]
         lp = lp + -0.5 * d * d
