@@ -18,7 +18,9 @@ to the edge and marked with an arrow and its value (:func:`draw_clipped`).  One
 extrapolated bootstrap bound of ε = 1000 would otherwise set the axis and flatten
 every bar.
 
-matplotlib is imported inside each function, so ``import analysis`` stays light.
+matplotlib is imported inside each function, so ``import analysis`` stays light.  Every figure is
+drawn once (:func:`figure_png`): the curve grids on fixed margins, the others on a canvas with room
+for what they draw, cropped by their pixels.
 """
 from __future__ import annotations
 
@@ -390,5 +392,6 @@ def fig_observers(records) -> bytes:
     return figure_png(fig)
 
 
-__all__ = ["AXIS_HEADROOM", "DPI", "CROP_PAD_IN", "load", "add_room", "axis_top", "tested_max", "draw_clipped", "figure_png", "fig_conditions", "fig_pooled",
-           "fig_thresholds", "fig_scaling", "fig_compression", "fig_observers"]
+__all__ = ["AXIS_HEADROOM", "DPI", "CROP_PAD_IN", "load", "add_room", "axis_top", "tested_max", "draw_clipped",
+           "figure_png", "fig_conditions", "fig_pooled", "fig_thresholds", "fig_scaling", "fig_compression",
+           "fig_observers"]

@@ -278,7 +278,7 @@ def _write(res: Result, cfg: AnalysisConfig, paths, saved_scaling, figures: bool
 def _figures(main_recs, obs_recs, sec, comp, cfg):
     """``[(file name, caption, PNG bytes)]`` of every figure; drawn in worker processes where there are
     several figures and workers (:func:`analysis.parallel.run_jobs`), each figure alone, heaviest first."""
-    jobs = []                                      # (name, caption, cost, figure function, its arguments)
+    jobs = []        # (name, caption, cost: its drawing time as timed, in 0.1 s, figure function, arguments)
     objects = sorted({r.group.object for r in main_recs if r.group.level == "condition"},
                      key=lambda o: (o != cfg.scaling_object, o))
     pooled = {r.group.material: r for r in main_recs if r.group.level == "material"}
@@ -286,12 +286,12 @@ def _figures(main_recs, obs_recs, sec, comp, cfg):
         on = pooled if o == cfg.scaling_object else None
         n = sum(1 for r in main_recs if r.group.level == "condition" and r.group.object == o) + len(on or ())
         jobs.append((f"curves_{_safe(o)}.png", f"Psychometric functions on the {o} per material (Figure 8)",
-                     10 + n, F.fig_conditions, (main_recs, o, on)))
+                     5 + n / 4, F.fig_conditions, (main_recs, o, on)))
     if any(r.group.level == "scene" for r in main_recs):
-        jobs.append(("pooled.png", "Psychometric functions pooled over materials (Figure 7)", 4,
+        jobs.append(("pooled.png", "Psychometric functions pooled over materials (Figure 7)", 3.5,
                      F.fig_pooled, (main_recs, cfg.scaling_object)))
     if objects:
-        jobs.append(("thresholds.png", "Thresholds ε̂ at ψ = 0.25 per material and scene (Table 3)", 4,
+        jobs.append(("thresholds.png", "Thresholds ε̂ at ψ = 0.25 per material and scene (Table 3)", 3.5,
                      F.fig_thresholds, (main_recs, T.scene_order(main_recs, cfg.scaling_object))))
     if sec.rows:
         s = sec.scaling.s if sec.scaling is not None else {}
