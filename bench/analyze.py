@@ -35,8 +35,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-#: main before issue 19's analysis work: "today's code".
-BASELINE_REV = "d28d01b"
+#: main before issue 19's analysis work (with issue 15's generator prior, so its numbers are this tree's):
+#: "today's code".
+BASELINE_REV = "3373abb"
 
 # The measured child: analyze's own entry point, then the resources of this process and its workers.
 CHILD = """
