@@ -18,7 +18,9 @@ to the edge and marked with an arrow and its value (:func:`draw_clipped`).  One
 extrapolated bootstrap bound of ε = 1000 would otherwise set the axis and flatten
 every bar.
 
-matplotlib is imported inside each function, so ``import analysis`` stays light.
+matplotlib is imported inside each function, so ``import analysis`` stays light.  Every figure is
+drawn once (:func:`figure_png`): the curve grids on fixed margins, the others on a canvas with room
+for what they draw, cropped by their pixels.
 """
 from __future__ import annotations
 
@@ -42,12 +44,53 @@ def _plt():
     return plt
 
 
-def figure_png(fig) -> bytes:
-    """PNG bytes of a finished figure, which is then closed (every ``fig_*`` ends here)."""
+def load() -> None:
+    """Import matplotlib (Agg) now, ahead of the first figure (about half a second)."""
+    _plt()
+
+
+#: Resolution of every figure's PNG, and the white kept around a cropped figure's content.
+DPI = 90
+CROP_PAD_IN = 0.1
+
+
+def figure_png(fig, crop: bool | None = None) -> bytes:
+    """PNG bytes of a finished figure, which is then closed (every ``fig_*`` ends here).
+
+    ``crop``: cut the figure to what it draws, plus :data:`CROP_PAD_IN` of white.  The figure is
+    drawn once and cropped by its pixels (what ``bbox_inches="tight"`` gives, without its second
+    pass over every artist), so a figure that crops must have room on its canvas for everything
+    it draws (:func:`add_room`).  By default only a figure without a layout engine is cropped: one
+    with ``layout="constrained"`` already fits its content into its size, and a figure laid out on
+    fixed margins says ``crop=False``."""
+    from PIL import Image
+    if crop is None:
+        crop = fig.get_layout_engine() is None
+    fig.set_dpi(DPI)
+    fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]   # the background is opaque white: no alpha to keep
+    if crop:
+        ink = np.any(rgb != 255, axis=2)
+        rows, cols = np.flatnonzero(ink.any(axis=1)), np.flatnonzero(ink.any(axis=0))
+        if len(rows):
+            pad = round(CROP_PAD_IN * DPI)
+            rgb = rgb[max(rows[0] - pad, 0):rows[-1] + pad + 1, max(cols[0] - pad, 0):cols[-1] + pad + 1]
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    # zlib level 1: a third of the default level's time for files 5 % larger
+    Image.fromarray(np.ascontiguousarray(rgb)).save(buf, format="png", dpi=(DPI, DPI), compress_level=1)
     _plt().close(fig)
     return buf.getvalue()
+
+
+def add_room(fig, left: float = 0.0, right: float = 0.0, bottom: float = 0.0, top: float = 0.0) -> None:
+    """Widen the canvas around the axes by so many inches on each side (the axes keep their size), for
+    what a cropped figure draws beyond its default margins: rotated tick labels, a legend outside."""
+    w, h = fig.get_size_inches()
+    p = fig.subplotpars
+    nw, nh = w + left + right, h + bottom + top
+    fig.set_size_inches(nw, nh)
+    fig.subplots_adjust(left=(p.left * w + left) / nw, right=1 - ((1 - p.right) * w + right) / nw,
+                        bottom=(p.bottom * h + bottom) / nh, top=1 - ((1 - p.top) * h + top) / nh)
 
 
 def axis_top(eps_max: float) -> float:
@@ -101,6 +144,14 @@ def _curve(ax, rec, x_max, colour, label, lw=1.5, ls="-", ci_levels=(0.25,), cov
         ax.plot([], [], color=colour, ls=":", label=f"{label} (no fit)")
 
 
+def _margins(width, height, nrow, ncol, left, right, bottom, top, wgap, hgap) -> dict:
+    """``gridspec_kw`` of a grid of panels with fixed margins and gaps in inches."""
+    aw = (width - left - right - wgap * (ncol - 1)) / ncol
+    ah = (height - bottom - top - hgap * (nrow - 1)) / nrow
+    return {"left": left / width, "right": 1 - right / width, "bottom": bottom / height, "top": 1 - top / height,
+            "wspace": wgap / aw, "hspace": hgap / ah}
+
+
 def _x_max(recs):
     t = tested_max(recs)
     return 1.1 * t if math.isfinite(t) else 1.0
@@ -114,9 +165,11 @@ def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "
     illums = sorted({r.group.illumination for r in cond})
     ncol = min(4, len(mats)) or 1
     nrow = math.ceil(len(mats) / ncol) or 1
-    # constrained layout keeps each row's title clear of the tick labels of the row above
+    # fixed margins in inches (a layout engine would measure every label of every panel at each save):
+    # room for the tick labels and axis labels, each row's title clear of the tick labels of the row above
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.8 * nrow), squeeze=False, sharey=True,
-                             layout="constrained")
+                             gridspec_kw=_margins(3.2 * ncol, 2.8 * nrow, nrow, ncol, left=0.55, right=0.1,
+                                                  bottom=0.45, top=0.55, wgap=0.12, hgap=0.5))
     x_max = _x_max(cond)
     n_bars = len(illums) + bool(pooled)
     offsets = [0.05 * (j - (n_bars - 1) / 2) for j in range(n_bars)]     # one ψ row per curve's 95 % bar
@@ -128,7 +181,7 @@ def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "
         if pooled and m in pooled:
             _curve(ax, pooled[m], x_max, "black", "all (pooled)", lw=2.0, points=False, bar_offset=offsets[-1])
         ax.axhline(0.25, color="grey", lw=0.6, ls="--")
-        ax.set_title(m, fontsize=9)
+        ax.set_title(m, fontsize=9, y=1.0)      # placed, not moved clear of top tick labels (there are none)
         ax.set_ylim(-0.03, 1.03)
         ax.set_xlim(0, x_max)
     for ax in axes.flat[len(mats):]:
@@ -140,7 +193,7 @@ def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "
     axes.flat[0].legend(fontsize=7, loc="lower right")
     fig.suptitle(title or f"{obj}: psychometric functions per material (bars: 95 % CI of ε̂ at ψ = 0.25, "
                           f"one row per curve around the dashed line)", fontsize=10)
-    return figure_png(fig)
+    return figure_png(fig, crop=False)
 
 
 def fig_pooled(records, scaling_object: str = "sphere") -> bytes:
@@ -176,6 +229,7 @@ def fig_pooled(records, scaling_object: str = "sphere") -> bytes:
         ax.legend(fontsize=8, loc="lower right")
     axes[0, 0].set_ylabel("P(yes), all materials")
     fig.suptitle("Psychometric functions pooled over materials (bars: 68 % CIs)", fontsize=10)
+    add_room(fig, left=0.2, bottom=0.4, top=0.2)
     return figure_png(fig)
 
 
@@ -229,6 +283,7 @@ def fig_thresholds(records, scenes) -> bytes:
     ax.set_ylim(0, top)
     ax.set_title("Thresholds per condition (hatched: extrapolated; b: below the tested range; a: above; "
                  "↑: beyond the axis, value printed)", fontsize=9)
+    add_room(fig, left=0.3, right=2.5, bottom=1.5, top=0.3)        # the legend beside, the rotated names
     return figure_png(fig)
 
 
@@ -248,7 +303,7 @@ def fig_scaling(rows, s: dict, title: str, eps_max: float | None = None) -> byte
     mats = list(dict.fromkeys(r["material"] for r in rows))
     by = {(r["material"], r["illumination"]): r for r in rows}
     fig, axes = plt.subplots(1, len(illums), figsize=(max(3.0, 0.55 * len(mats)) * len(illums), 3.6),
-                             squeeze=False, sharey=True, layout="constrained")   # room for the long labels
+                             squeeze=False, sharey=True)
     for ax, ill in zip(axes[0], illums):
         for a, m in enumerate(mats):
             r = by.get((m, ill))
@@ -286,6 +341,7 @@ def fig_scaling(rows, s: dict, title: str, eps_max: float | None = None) -> byte
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(title + "  (!: εσ above the measured ε̂, not conservative; ↑: beyond the axis, value printed)",
                  fontsize=9)
+    add_room(fig, left=0.3, bottom=2.5, top=0.3)                   # the long rotated labels under "average"
     return figure_png(fig)
 
 
@@ -308,6 +364,7 @@ def fig_compression(rows, criterion: float = 0.25) -> bytes:
         ax.set_ylim(0, 1)
     axes[0, 0].set_ylabel("mean response ± 2 SE")
     fig.suptitle(f"Compression pairs (LPCA vs LPCA+): dashed line = the {criterion:.0%} criterion", fontsize=9)
+    add_room(fig, left=0.3, bottom=1.5, top=0.3)
     return figure_png(fig)
 
 
@@ -332,8 +389,10 @@ def fig_observers(records) -> bytes:
     ax.set_xticklabels([f"{o}/{i}" for o, i in scenes], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("observer's ε̂ (ψ = 0.25)")
     ax.set_title("Per-observer thresholds, pooled over materials (line: median)", fontsize=9)
+    add_room(fig, left=0.3, bottom=1.5, top=0.3)
     return figure_png(fig)
 
 
-__all__ = ["AXIS_HEADROOM", "axis_top", "tested_max", "draw_clipped", "figure_png", "fig_conditions", "fig_pooled",
-           "fig_thresholds", "fig_scaling", "fig_compression", "fig_observers"]
+__all__ = ["AXIS_HEADROOM", "DPI", "CROP_PAD_IN", "load", "add_room", "axis_top", "tested_max", "draw_clipped",
+           "figure_png", "fig_conditions", "fig_pooled", "fig_thresholds", "fig_scaling", "fig_compression",
+           "fig_observers"]

@@ -393,6 +393,17 @@ def log_binom_coef(k, n) -> float:
 # ----------------------------------------------------------------------------- the vectorised core
 
 
+def _writable(a, shape=None):
+    """``a`` (broadcast to ``shape``) as a C-contiguous, writable float64 array, copied only when it is
+    not one already: the one array type the compiled kernels are built for."""
+    a = np.asarray(a)
+    if shape is not None and a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    if a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, np.float64, order="C")
+
+
 class Solver:
     """The fitting solver: log posterior of equation 3, its derivatives and its optimisers, for a batch.
 
@@ -449,7 +460,9 @@ class Solver:
         with np.errstate(divide="ignore"):
             self.lx = np.log(self.xs) if self.family == "weibull" else None
         self.xpos = self.xs > 0
+        self._lx = self.lx if self.lx is not None else self.xs     # what the kernels take for log levels
         self.free = np.array([True, True, opts.gamma is None, opts.lam is None])
+        self._kc = None
         lo, hi = self._box()
         self.lo, self.hi = np.array(lo), np.array(hi)
 
@@ -504,7 +517,61 @@ class Solver:
         (``hessian="exact"``, default) or the expected (Fisher) information,
         positive semi-definite but only linearly convergent; either plus the
         priors' exact curvature.  Fixed coordinates get a zero gradient.
+        Without ``need_fisher`` the Hessian is None (and a non-finite objective
+        is returned as it is, not as +inf).
+
+        The exact Hessian comes from the compiled kernel
+        (:func:`analysis.fit_kernels.evaluate`), equal to
+        :meth:`evaluate_reference`, the plain NumPy version.
         """
+        if self.hessian != "exact":
+            return self.evaluate_reference(theta, K, N, need_fisher)
+        from analysis import fit_kernels as FK    # lazy: numba stays out of ``import analysis``
+        theta = _writable(theta)
+        B, L = np.shape(K)
+        K, N = _writable(K, (B, L)), _writable(N, (B, L))
+        obj, g, H = np.empty(B), np.empty((B, 4)), np.empty((B, 4, 4))
+        ci, c = self.kernel_constants()
+        FK.evaluate(ci, c, self.xs, self._lx, self.xpos, theta, K, N, FK.tanh_arguments(theta), need_fisher,
+                    obj, g, H)
+        return obj, g, (H if need_fisher else None)
+
+    def objective(self, theta, K, N):
+        """The objective alone, ``evaluate(theta, K, N, need_fisher=False)[0]`` without the gradient:
+        (B,), a non-finite value as it is (the compiled kernel :func:`analysis.fit_kernels.objective`)."""
+        if self.hessian != "exact":
+            return self.evaluate_reference(theta, K, N, need_fisher=False)[0]
+        from analysis import fit_kernels as FK
+        theta = _writable(theta)
+        B, L = np.shape(K)
+        K, N = _writable(K, (B, L)), _writable(N, (B, L))
+        obj = np.empty(B)
+        ci, c = self.kernel_constants()
+        FK.objective(ci, c, self.xs, self._lx, theta, K, N, FK.tanh_arguments(theta), obj)
+        return obj
+
+    def kernel_constants(self):
+        """(ci, c): what :mod:`analysis.fit_kernels` needs of the options, computed as the reference does.
+
+        ci = (family code, γ free, λ free, slope prior or not); c = (log γ_max, log γ fixed,
+        log λ_max, log λ fixed, a − 1, b − 1, a + b − 2 of γ's Beta prior, the same of λ's,
+        mean, sd and 1/sd² of the slope prior).
+        """
+        if self._kc is None:
+            from analysis.fit_kernels import FAMILY_CODES
+            o = self.opts
+            sp = o.slope_prior_for_family()
+            fixed = lambda v: (math.log(v) if v > 0 else -np.inf) if v is not None else 0.0
+            (ga, gb), (la, lb) = o.gamma_prior, o.lam_prior
+            mu, sd = sp if sp is not None else (0.0, 1.0)
+            ci = np.array([FAMILY_CODES[self.family], o.gamma is None, o.lam is None, sp is not None], np.int64)
+            c = np.array([math.log(o.gamma_max), fixed(o.gamma), math.log(o.lam_max), fixed(o.lam),
+                          ga - 1, gb - 1, ga + gb - 2, la - 1, lb - 1, la + lb - 2, mu, sd, 1.0 / sd ** 2], float)
+            self._kc = (ci, c)
+        return self._kc
+
+    def evaluate_reference(self, theta, K, N, need_fisher=True):
+        """:meth:`evaluate` in plain NumPy (the reference of the compiled kernel; also the Fisher option)."""
         o = self.opts
         t0, t1 = theta[:, :1], theta[:, 1:2]
         B, L = K.shape
@@ -657,8 +724,7 @@ class Solver:
         theta = np.atleast_2d(theta)
         K = np.broadcast_to(K, (len(theta), np.shape(K)[-1]))
         N = np.broadcast_to(N, K.shape)
-        obj, _, _ = self.evaluate(theta, K, N, need_fisher=False)
-        return -obj - self.log_prior(theta)
+        return -self.objective(theta, K, N) - self.log_prior(theta)
 
     # -- vectorised optimiser -------------------------------------------------------
     def lm(self, theta0, K, N, max_iter=200, tol=1e-10):
@@ -670,12 +736,42 @@ class Solver:
 
         Each row keeps its own damping and stops on its own; rows that stall
         with a large projected gradient are reported as not converged.
+
+        Each iteration is two compiled kernels (:func:`analysis.fit_kernels.lm_prepare`,
+        :func:`~analysis.fit_kernels.lm_accept`) and NumPy's tanh between them; the
+        result equals :meth:`lm_reference`, the plain NumPy iteration.
         """
+        if self.hessian != "exact":
+            return self.lm_reference(theta0, K, N, max_iter, tol)
+        from analysis import fit_kernels as FK
+        theta = _writable(np.clip(np.array(theta0, float), self.lo, self.hi))
+        B = len(theta)
+        K, N = _writable(K, (B, K.shape[-1])), _writable(N, (B, N.shape[-1]))
+        ci, c = self.kernel_constants()
+        obj, g, H = np.empty(B), np.empty((B, 4)), np.empty((B, 4, 4))
+        FK.evaluate(ci, c, self.xs, self._lx, self.xpos, theta, K, N, FK.tanh_arguments(theta), True, obj, g, H)
+        mu = np.full(B, 1e-3)
+        done = np.zeros(B, bool)
+        conv = np.zeros(B, bool)
+        idx = np.empty(B, np.int64)
+        gg, step, new = (np.empty((B, 4)) for _ in range(3))
+        T = np.empty((B, 2))
+        for _ in range(max_iter):
+            n = FK.lm_prepare(theta, g, H, mu, done, self.lo, self.hi, self.free, idx, gg, step, new, T)
+            if not n:
+                break
+            np.tanh(T[:n], out=T[:n])
+            FK.lm_accept(ci, c, self.xs, self._lx, self.xpos, K, N, n, idx, gg, step, new, T, theta, obj, g, H,
+                         mu, done, conv, tol)
+        return theta, obj, conv
+
+    def lm_reference(self, theta0, K, N, max_iter=200, tol=1e-10):
+        """:meth:`lm` in plain NumPy (the reference of the compiled kernels)."""
         theta = np.clip(np.array(theta0, float), self.lo, self.hi)
         B = len(theta)
         K = np.broadcast_to(K, (B, K.shape[-1]))
         N = np.broadcast_to(N, (B, N.shape[-1]))
-        obj, g, H = self.evaluate(theta, K, N)
+        obj, g, H = self.evaluate_reference(theta, K, N)
         mu = np.full(B, 1e-3)
         done = np.zeros(B, bool)
         conv = np.zeros(B, bool)
@@ -700,7 +796,7 @@ class Solver:
             except np.linalg.LinAlgError:
                 step = -gg / np.maximum(np.einsum("bii->bi", A), 1e-12)
             new = np.clip(th + step, self.lo, self.hi)
-            nobj, ng, nH = self.evaluate(new, K[idx], N[idx])
+            nobj, ng, nH = self.evaluate_reference(new, K[idx], N[idx])
             better = np.isfinite(nobj) & (nobj <= obj[idx])
             gain = obj[idx] - nobj
             acc = idx[better]
@@ -721,7 +817,7 @@ class Solver:
         """scipy L-BFGS-B on the free coordinates with the analytic gradient."""
         from scipy.optimize import minimize      # lazy: keeps ``import analysis`` fast
         free = self.free
-        K2, N2 = K[None, :], N[None, :]
+        K2, N2 = _writable(np.reshape(K, (1, -1))), _writable(np.reshape(N, (1, -1)))
         base = np.array(theta, float)
 
         def f(z):
@@ -834,6 +930,13 @@ def fit(x, k, n, family: str | None = None, *, options: FitOptions | None = None
     return _finish(model, th_b, obj_b, conv_b, x, k, n, opts, flags)
 
 
+def warm_up() -> None:
+    """Load what every fit needs, once: the compiled kernels (:mod:`analysis.fit_kernels`, from numba's
+    cache) and SciPy's optimiser, by fitting a tiny data set.  Called before a fork pool starts, so that
+    its workers inherit them instead of each loading them again."""
+    fit([1.0, 2.0, 3.0], [0, 1, 2], [2, 2, 2])
+
+
 def _finish(model, theta, obj, converged, x, k, n, opts, flags):
     alpha, beta, gamma, lam = (float(v[0]) for v in model.natural(theta))
     ll_core = float(model.loglik(theta, k[None, :], n[None, :])[0])
@@ -901,5 +1004,5 @@ def compare_families(x, k, n, families: Sequence[str] = FAMILIES, criterion: str
     return Comparison(best, criterion, fits, scores)
 
 
-__all__ = ["FitOptions", "Fit", "Solver", "Comparison", "fit", "compare_families", "tally", "pool",
+__all__ = ["FitOptions", "Fit", "Solver", "Comparison", "fit", "compare_families", "warm_up", "tally", "pool",
            "isotonic_lr", "log_binom_coef", "thin_data", "MIN_LEVELS", "MIN_TRIALS"]
