@@ -24,7 +24,7 @@ under the fit's priors except γ's, which is the weak Beta(1.2, 1.2) of
 shrunk towards few false alarms, which lowers its error, but a generator so
 shrunk cannot simulate the guess rates a panel may have, and the intervals
 missed low where the true γ is high (coverage 0.906 for a threshold below the
-tested range with γ = 0.10, 0.955 with the weak generator prior; bench/fit.py).
+tested range with γ = 0.10, 0.956 with the weak generator prior; bench/fit.py, 500 sets).
 
 Observers who differ (``observers``): the pooled counts of a panel whose
 members differ in sensitivity are not independent binomials.  With one
@@ -60,10 +60,9 @@ why the default draws from ψ̄.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -337,8 +336,7 @@ def generator_options(options):
     fit's own, with γ's prior replaced by the weak :data:`GENERATOR_GAMMA_PRIOR` (where γ is fitted)."""
     if options.gamma is not None:
         return options
-    return dataclasses.replace(options, gamma_prior=GENERATOR_GAMMA_PRIOR)
-
+    return replace(options, gamma_prior=GENERATOR_GAMMA_PRIOR)
 
 
 #: Gauss–Hermite nodes (probabilists') and weights over an observer's latent z ~ N(0, 1).
