@@ -41,7 +41,7 @@ from analysis import report as H
 from analysis import tables as T
 from analysis.compression import compression_summary
 from analysis.config import AnalysisConfig
-from analysis.fit import MIN_LEVELS, MIN_TRIALS, thin_data
+from analysis.fit import MIN_LEVELS, MIN_TRIALS, thin_data, warm_up
 from analysis.fitting import fit_all
 from analysis.groups import build_groups
 from analysis.observers import observer_spread, observer_summary
@@ -127,6 +127,23 @@ def analyze(paths, out_dir, cfg: AnalysisConfig | None = None, manifest=None, sk
     return _write(res, cfg, paths, saved_scaling, figures)
 
 
+def _read(job):
+    """What the session files give before any fit: (dataset, groups, compression pairs, model predictions,
+    the predictions files read) by :func:`analysis.data.load`, :func:`analysis.groups.build_groups`,
+    :func:`analysis.compression.compression_summary` and :mod:`experiment.predictions_file`; ``job`` is
+    (paths, manifest, skip_bad, cfg)."""
+    paths, manifest, skip_bad, cfg = job
+    ds = D.load(paths, manifest, skip_bad, cfg.timeouts)
+    pred, files = {}, predictions_file.find([rep.path for rep in ds.files])
+    for f in files:
+        try:
+            pred.update(predictions_file.read(f))
+        except predictions_file.PredictionsFileError as e:
+            raise AnalysisError(str(e)) from None
+    return (ds, build_groups(ds.trials, cfg.scaling_object, cfg.observer_fits), compression_summary(ds.trials),
+            pred, files)
+
+
 def compute(paths, cfg: AnalysisConfig | None = None, manifest=None, skip_bad: bool = False,
             saved_scaling: Scaling | None = None, progress: bool = False, meanwhile=None) -> Result:
     """Everything ``analyze`` computes, in memory: validated trials, fits, Sections 7–8, summaries.
@@ -142,7 +159,10 @@ def compute(paths, cfg: AnalysisConfig | None = None, manifest=None, skip_bad: b
         notes.append(msg)
         log.log(level, msg)
 
-    ds = D.load(paths, manifest, skip_bad, cfg.timeouts)
+    # The files are read and grouped in a worker process while this one loads the fitter (the compiled
+    # kernels, SciPy's optimiser), which the fits' workers then inherit: the two took turns on one core.
+    workers = cfg.workers or (os.cpu_count() or 1)
+    ds, groups, comp, pred, pred_files = run_jobs(_read, [(paths, manifest, skip_bad, cfg)], 1, workers > 1, meanwhile=warm_up)[0]
     for rep in ds.skipped:
         note(f"skipped bad file {rep.path}:\n  " + rep.message().replace("\n", "\n  "), logging.WARNING)
     for path, why in ds.empty:
@@ -161,8 +181,6 @@ def compute(paths, cfg: AnalysisConfig | None = None, manifest=None, skip_bad: b
     if n_to:
         note(f"{n_to} timed-out trial(s) counted as " + ("'no'" if cfg.timeouts == "no" else "missing"))
 
-    groups = build_groups(t, cfg.scaling_object, cfg.observer_fits)
-    comp = compression_summary(t)
     if not groups and not comp:
         raise AnalysisError("no reduction, catch or compression trials in the session files")
     n_main = sum(1 for g in groups if not g.level.startswith("observer"))
@@ -196,12 +214,7 @@ def compute(paths, cfg: AnalysisConfig | None = None, manifest=None, skip_bad: b
         note(n_, logging.WARNING)
     obs = observer_summary(t, ds.participants)
     spread = observer_spread(records)
-    pred = {}
-    for f in predictions_file.find([rep.path for rep in ds.files]):
-        try:
-            pred.update(predictions_file.read(f))
-        except predictions_file.PredictionsFileError as e:
-            raise AnalysisError(str(e)) from None
+    for f in pred_files:
         note(f"model predictions read from {f}")
     pred_rows = P.compare(records, pred, ds.manifest, sec.scaling) if pred else []
 
