@@ -222,7 +222,7 @@ def fig_pooled(records, scaling_object: str = "sphere") -> bytes:
         for j, r in enumerate(sorted(recs, key=lab)):
             _curve(ax, r, x_max, _COLOURS[j % len(_COLOURS)], lab(r), ci_levels=(0.25, 0.5, 0.75), coverage="ci68",
                    bar_offset=0.03 * (j - (n - 1) / 2))
-        ax.set_title(title, fontsize=10)
+        ax.set_title(title, fontsize=10, y=1.0)
         ax.set_xlabel("ε")
         ax.set_ylim(-0.03, 1.03)
         ax.set_xlim(0, x_max)
@@ -282,7 +282,7 @@ def fig_thresholds(records, scenes) -> bytes:
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))     # beside the bars, never over them
     ax.set_ylim(0, top)
     ax.set_title("Thresholds per condition (hatched: extrapolated; b: below the tested range; a: above; "
-                 "↑: beyond the axis, value printed)", fontsize=9)
+                 "↑: beyond the axis, value printed)", fontsize=9, y=1.0)
     add_room(fig, left=0.3, right=2.5, bottom=1.5, top=0.3)        # the legend beside, the rotated names
     return figure_png(fig)
 
@@ -335,7 +335,7 @@ def fig_scaling(rows, s: dict, title: str, eps_max: float | None = None) -> byte
         ax.set_xticks(range(len(mats)))
         ax.set_xticklabels(labels, rotation=40, ha="right", fontsize=7)
         sv = s.get(ill)
-        ax.set_title(f"{ill}" + (f" (s={sv:.3g})" if sv is not None and math.isfinite(sv) else ""), fontsize=9)
+        ax.set_title(f"{ill}" + (f" (s={sv:.3g})" if sv is not None and math.isfinite(sv) else ""), fontsize=9, y=1.0)
     axes[0, 0].set_ylabel("ε")
     axes[0, 0].set_ylim(0, top)
     axes[0, 0].legend(fontsize=7)
@@ -360,7 +360,7 @@ def fig_compression(rows, criterion: float = 0.25) -> bytes:
         ax.axhline(criterion, color="red", lw=0.8, ls="--")
         ax.set_xticks(range(len(mats)))
         ax.set_xticklabels(mats, rotation=40, ha="right", fontsize=7)
-        ax.set_title(f"{o}/{i}", fontsize=9)
+        ax.set_title(f"{o}/{i}", fontsize=9, y=1.0)
         ax.set_ylim(0, 1)
     axes[0, 0].set_ylabel("mean response ± 2 SE")
     fig.suptitle(f"Compression pairs (LPCA vs LPCA+): dashed line = the {criterion:.0%} criterion", fontsize=9)
@@ -388,7 +388,7 @@ def fig_observers(records) -> bytes:
     ax.set_xticks(range(len(scenes)))
     ax.set_xticklabels([f"{o}/{i}" for o, i in scenes], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("observer's ε̂ (ψ = 0.25)")
-    ax.set_title("Per-observer thresholds, pooled over materials (line: median)", fontsize=9)
+    ax.set_title("Per-observer thresholds, pooled over materials (line: median)", fontsize=9, y=1.0)
     add_room(fig, left=0.3, bottom=1.5, top=0.3)
     return figure_png(fig)
 
