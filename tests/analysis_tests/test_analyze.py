@@ -137,8 +137,8 @@ def _without_seconds(path):
 
 
 def test_deterministic_and_independent_of_workers(tmp_path, monkeypatch):
-    """One process or a pool of two for the fits and the figures: the same files, the same numbers to the
-    last digit and the same figures, byte for byte."""
+    """One process, or the files read in a worker and a pool of two for the fits and the figures: the same
+    files, the same numbers to the last digit and the same figures, byte for byte."""
     import concurrent.futures as cf
     m, files = make_study(tmp_path, sig={"alu": SIG["alu"], "wool": SIG["wool"]},
                           scenes=(("sphere", "point"), ("sphere", "grace")), observers=4)
@@ -154,7 +154,7 @@ def test_deterministic_and_independent_of_workers(tmp_path, monkeypatch):
     monkeypatch.setattr(cf, "ProcessPoolExecutor", Spy)
     monkeypatch.setattr(fitting, "PARALLEL_MIN_REFITS", 1)
     b = analyze(files, tmp_path / "b", dataclasses.replace(cfg, workers=2))
-    assert pools == [2, 2]                                             # the pool path ran: fits, figures
+    assert pools == [1, 2, 2]                          # the pool path ran: the files' reader, fits, figures
     assert len(a.records) == len(b.records) == 4 + 2 + 2
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert names == sorted(p.name for p in (tmp_path / "b").iterdir()) and "curves_sphere.png" in names
