@@ -159,10 +159,11 @@ def compute(paths, cfg: AnalysisConfig | None = None, manifest=None, skip_bad: b
         notes.append(msg)
         log.log(level, msg)
 
-    # The files are read and grouped in a worker process while this one loads the fitter (the compiled
-    # kernels, SciPy's optimiser), which the fits' workers then inherit: the two took turns on one core.
+    # With workers, the files are read and grouped in a forked process while this one loads the fitter (the
+    # compiled kernels, SciPy's optimiser), which the fits' workers then inherit, instead of one after the other.
     workers = cfg.workers or (os.cpu_count() or 1)
-    ds, groups, comp, pred, pred_files = run_jobs(_read, [(paths, manifest, skip_bad, cfg)], 1, workers > 1, meanwhile=warm_up)[0]
+    ds, groups, comp, pred, pred_files = run_jobs(_read, [(paths, manifest, skip_bad, cfg)], 1, workers > 1,
+                                                  meanwhile=warm_up)[0]
     for rep in ds.skipped:
         note(f"skipped bad file {rep.path}:\n  " + rep.message().replace("\n", "\n  "), logging.WARNING)
     for path, why in ds.empty:
