@@ -10,13 +10,38 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 #: Environment variable naming the Mitsuba variant (e.g. ``cuda_ad_rgb`` on a GPU).
 VARIANT_ENV = "STIMULI_VARIANT"
 DEFAULT_VARIANT = "llvm_ad_rgb"
 #: Environment variable with the size of drjit's thread pool; unset = all cores.
 THREADS_ENV = "STIMULI_THREADS"
 
+#: The byte boundary every NumPy array handed to drjit starts on (:func:`upload`).
+ALIGN = 64
+
 _modules = None
+
+
+def upload(cls, a, dtype=np.float32):
+    """``cls(a)`` for a drjit array type ``cls``, from a contiguous copy of ``a`` (as
+    ``dtype``, flattened) that starts on an :data:`ALIGN`-byte boundary.
+
+    drjit reads NumPy memory in place, and its LLVM backend compiles a load from an
+    aligned array (``align 32``) differently from one at wherever malloc put it
+    (``align 1``): the same kernel on other inputs then hashes differently, misses
+    drjit's kernel cache (in memory and on disk, ``~/.drjit``) and is built again by
+    LLVM (seconds for the BTF lookup), in every process and every run.  From aligned
+    memory a kernel is built once and found again by every later process.  The values
+    read are the same either way.
+    """
+    a = np.asarray(a, dtype).reshape(-1)
+    buf = np.empty(a.nbytes + ALIGN, np.uint8)
+    start = -buf.ctypes.data % ALIGN
+    out = buf[start:start + a.nbytes].view(a.dtype)
+    out[:] = a
+    return cls(out)
 
 
 def auto_variant(mi, dr) -> str:

@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from stimuli.materials.triangulation import DirectionTriangulation, triangulation
-from stimuli.variant import mitsuba
+from stimuli.variant import mitsuba, upload
 
 #: float32 tolerance: below this (in disk units) a point counts as inside a
 #: triangle, and a weight is dropped.
@@ -61,12 +61,12 @@ class DrTriangulation:
         self.res = table.shape[0]
         self.K = table.shape[2]
         self.cell = float(cell)
-        self._table = mi.Int32(table.astype(np.int32).ravel())
+        self._table = upload(mi.Int32, table, np.int32)
         S = tri.simplices
-        self._simp = [mi.UInt32(S[:, k].astype(np.uint32)) for k in range(3)]
+        self._simp = [upload(mi.UInt32, S[:, k], np.uint32) for k in range(3)]
         org, minv = tri._tri_origin, tri._tri_minv
-        self._org = [mi.Float(org[:, k].astype(np.float32)) for k in range(2)]
-        self._minv = [mi.Float(minv[:, i, j].astype(np.float32)) for i in range(2) for j in range(2)]
+        self._org = [upload(mi.Float, org[:, k]) for k in range(2)]
+        self._minv = [upload(mi.Float, minv[:, i, j]) for i in range(2) for j in range(2)]
         # Hull edges as plain numbers: there are few (24 for the 81 directions),
         # so the clamp is unrolled over them in the kernel.
         self._edges = [(int(a), int(b), tri.points[a].astype(float), tri.points[b].astype(float))
@@ -293,7 +293,7 @@ class DrBTF:
             group = np.zeros(self.ni, bool)
             group[np.asarray(light_group, np.int64)] = True
             need = need & np.tile(group, self.nv)
-            self.light_group = mi.Bool(group)
+            self.light_group = upload(mi.Bool, group, bool)
         self.needed = need
         m = np.flatnonzero(need)
         stored = [m] + [self._source(I)[m] for I in ([index] if index is not None else []) + list(indices)]
@@ -322,9 +322,8 @@ class DrBTF:
                 ids = stored[s0:s0 + UPLOAD_CHUNK]
                 imgs = downsample(np.asarray(flat[ids]), self.level).reshape(len(ids), T, 3)[:, t0:t1]
                 slots = rows + (s0 + np.arange(len(ids)))[None, :]              # (texels, k)
-                at = (slots[:, :, None] * 3 + np.arange(3)).astype(np.uint32).ravel()
-                dr.scatter(part, F(np.ascontiguousarray(imgs.transpose(1, 0, 2), dtype).ravel()),
-                           mi.UInt32(at))
+                at = slots[:, :, None] * 3 + np.arange(3)
+                dr.scatter(part, upload(F, imgs.transpose(1, 0, 2), dtype), upload(mi.UInt32, at, np.uint32))
                 dr.eval(part)
             self.images.append(part)
         self.lights = DrTriangulation.of(btf.lights, projection)
@@ -354,7 +353,7 @@ class DrBTF:
         if lost.any():
             raise ValueError(f"the index maps {int(lost.sum())} images the scene reads to images that "
                              f"were not uploaded: pass it in indices= when the DrBTF is made")
-        self.src = mi.UInt32(np.maximum(slot, 0).astype(np.uint32))
+        self.src = upload(mi.UInt32, np.maximum(slot, 0), np.uint32)
 
     def texel(self, m, texel, active=True):
         """Linear RGB of uploaded slot ``m`` (already substituted) at texel number ``texel``."""

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stimuli.variant import mitsuba
+from stimuli.variant import mitsuba, upload
 from stimuli.render.drlookup import DrTriangulation
 from stimuli.render.scene import Lights, SceneSpec, build, lights_of, mesh_of
 from stimuli.scenes import objects
@@ -110,7 +110,7 @@ class Geometry:
         K = self.K
         for c0 in range(0, self.n, chunk):
             c1 = min(self.n, c0 + chunk)
-            slots = mi.UInt32(np.arange(c0 * K, c1 * K, dtype=np.uint32))
+            slots = upload(mi.UInt32, np.arange(c0 * K, c1 * K), np.uint32)
             li = np.array(dr.gather(mi.UInt32, self.light_index, slots)).reshape(c1 - c0, K)
             lw = np.array(dr.gather(mi.Color3f, self.light_weight, slots))
             lon = (lw > 0).any(axis=0).reshape(c1 - c0, K)
@@ -158,7 +158,7 @@ def sample_positions(spec: SceneSpec) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _rays(mi, sensor, pos):
-    p = mi.Point2f(mi.Float(pos[:, 0].astype(np.float32)), mi.Float(pos[:, 1].astype(np.float32)))
+    p = mi.Point2f(upload(mi.Float, pos[:, 0]), upload(mi.Float, pos[:, 1]))
     ray, _ = sensor.sample_ray(time=0.0, sample1=0.5, sample2=p, sample3=mi.Point2f(0.5, 0.5))
     return ray
 
@@ -257,7 +257,7 @@ def ground_shadow(mi, dr, scene, origins: np.ndarray, dirs: np.ndarray, floor_y:
     radius = float(np.sqrt(3.0))                 # the object lies in [-1, 1]^3
     total = np.zeros(3)
     lit = np.zeros((len(on), 3))
-    qo = mi.Point3f(*[mi.Float(q[:, k].astype(np.float32)) for k in range(3)])
+    qo = mi.Point3f(*[upload(mi.Float, q[:, k]) for k in range(3)])
     for d, e in zip(lights.vectors, lights.values):
         w = e * max(0.0, float(d[1]))
         if not np.any(w > 0):
@@ -269,7 +269,7 @@ def ground_shadow(mi, dr, scene, origins: np.ndarray, dirs: np.ndarray, floor_y:
         blocked = np.zeros(len(on), bool)
         if near.any():
             ray = mi.Ray3f(qo, mi.Vector3f(*[float(c) for c in d]))
-            blocked = np.array(scene.ray_test(ray, mi.Bool(near))).astype(bool) & near
+            blocked = np.array(scene.ray_test(ray, upload(mi.Bool, near, bool))).astype(bool) & near
         lit += np.where(blocked[:, None], 0.0, w[None, :])
     ok = total > 0
     f[np.ix_(on, np.flatnonzero(ok))] = lit[:, ok] / total[ok]
@@ -409,6 +409,6 @@ def trace(spec: SceneSpec, light_dirs, view_dirs, lights: Lights | None = None,
                                                    .reshape(n, ni, 3))
     del wbuf
     return Geometry(spec=spec, lights=lights, pixel=hpix.astype(np.int64), uv=uv, view_index=vidx,
-                    view_weight=vw, light_index=mi.UInt32(light_index.ravel()),
-                    light_weight=mi.Float(light_weight.ravel()), K=K, hits=hits.reshape(H, W),
+                    view_weight=vw, light_index=upload(mi.UInt32, light_index, np.uint32),
+                    light_weight=upload(mi.Float, light_weight), K=K, hits=hits.reshape(H, W),
                     background=background.reshape(H, W, 3), misses=misses.reshape(H, W), ni=ni, raw=raw)

@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from stimuli.materials.interp import btf_lookup
-from stimuli.variant import mitsuba
+from stimuli.variant import mitsuba, upload
 from stimuli.render.drlookup import DrBTF, mip_level, texel_weights
 from stimuli.render.geometry import Geometry
 
@@ -42,11 +42,11 @@ def shade_samples(geom: Geometry, drbtf: DrBTF):
     if n == 0:
         return np.zeros((0, 3))
     sample = dr.arange(mi.UInt32, n)
-    u = mi.Float(geom.uv[:, 0])
-    v = mi.Float(geom.uv[:, 1])
+    u = upload(mi.Float, geom.uv[:, 0])
+    v = upload(mi.Float, geom.uv[:, 1])
     texels, tw = texel_weights(u, v, drbtf.H, drbtf.W)
-    vi = [mi.UInt32(geom.view_index[:, b].astype(np.uint32)) for b in range(3)]
-    vw = [mi.Float(geom.view_weight[:, b]) for b in range(3)]
+    vi = [upload(mi.UInt32, geom.view_index[:, b], np.uint32) for b in range(3)]
+    vw = [upload(mi.Float, geom.view_weight[:, b]) for b in range(3)]
     wts = [[vw[b] * tw[t] for t in range(4)] for b in range(3)]
     K = geom.K
     dr.eval(texels, wts, vi)

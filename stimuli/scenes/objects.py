@@ -57,7 +57,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from stimuli.variant import mitsuba as _pick
+from stimuli.variant import mitsuba as _pick, upload
 
 #: Default BTF tiles per unit UV: 8 tiles around the sphere's equator, 4 from
 #: pole to pole, i.e. a 4 × 4 tile texture over each hemisphere (the paper mapped
@@ -632,12 +632,12 @@ def to_mitsuba(mesh: Mesh, name: str | None = None, uv_scale: float | None = Non
         args["props"] = props
     m = mi.Mesh(name or mesh.name, mesh.vertex_count, mesh.face_count, **args)
     params = mi.traverse(m)
-    params["vertex_positions"] = mi.Float(np.ascontiguousarray(mesh.positions, np.float32).ravel())
-    params["vertex_normals"] = mi.Float(np.ascontiguousarray(mesh.normals, np.float32).ravel())
-    params["vertex_texcoords"] = mi.Float(np.ascontiguousarray(mesh.uvs * scale, np.float32).ravel())
-    params["faces"] = mi.UInt32(np.ascontiguousarray(mesh.faces, np.uint32).ravel())
+    params["vertex_positions"] = upload(mi.Float, mesh.positions)
+    params["vertex_normals"] = upload(mi.Float, mesh.normals)
+    params["vertex_texcoords"] = upload(mi.Float, mesh.uvs * scale)
+    params["faces"] = upload(mi.UInt32, mesh.faces, np.uint32)
     params.update()
     # The smooth tangents s go in as a vertex attribute: Mitsuba's own s is ∂p/∂u of each
     # triangle, constant over it, so the BTF's azimuths would jump at every edge.
-    m.add_attribute(TANGENT_ATTRIBUTE, 3, mi.Float(np.ascontiguousarray(mesh.tangents, np.float32).ravel()))
+    m.add_attribute(TANGENT_ATTRIBUTE, 3, upload(mi.Float, mesh.tangents))
     return m

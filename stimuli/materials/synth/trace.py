@@ -49,7 +49,7 @@ import numpy as np
 from stimuli.materials.directions import Directions
 from stimuli.materials.synth.heightfield import Surface
 from stimuli.progress import bar as progress_bar
-from stimuli.variant import mitsuba
+from stimuli.variant import mitsuba, upload
 
 #: Largest θ (degrees) used to size the tiling margin; steeper rays are clamped there.
 MAX_THETA = 88.0
@@ -86,6 +86,13 @@ def _margin(surface: Surface, lights: Directions, views: Directions, delta: floa
     """Sideways reach of any ray, in tile units (see the module docstring)."""
     theta = min(MAX_THETA, float(max(lights.theta.max(), views.theta.max())))
     return (surface.relief + 2.0 * delta) * np.tan(np.radians(theta))
+
+
+def _up3(cls, a: np.ndarray):
+    """``cls`` (a drjit 3-vector type) of the rows of ``a`` (n, 3), each component uploaded
+    from aligned memory (:func:`stimuli.variant.upload`)."""
+    mi, _ = mitsuba()
+    return cls(*(upload(mi.Float, a[:, k]) for k in range(3)))
 
 
 class HeightFieldScene:
@@ -130,10 +137,10 @@ class HeightFieldScene:
         mesh = mi.Mesh("heightfield", verts.shape[0], faces.shape[0],
                        has_vertex_normals=bool(smooth_normals))
         params = mi.traverse(mesh)
-        params["vertex_positions"] = mi.Float(verts.astype(np.float32).ravel())
+        params["vertex_positions"] = upload(mi.Float, verts)
         if smooth_normals:
-            params["vertex_normals"] = mi.Float(nrm.astype(np.float32).reshape(-1))
-        params["faces"] = mi.UInt32(faces.astype(np.uint32).ravel())
+            params["vertex_normals"] = upload(mi.Float, nrm)
+        params["faces"] = upload(mi.UInt32, faces, np.uint32)
         params.update()
         self.scene = mi.load_dict({"type": "scene", "heightfield": mesh})
         self.extent = m / n
@@ -147,8 +154,8 @@ class HeightFieldScene:
     # --- helpers -------------------------------------------------------------
     def _ray_test(self, o: np.ndarray, d: np.ndarray, maxt: np.ndarray) -> np.ndarray:
         mi, dr = mitsuba()
-        ray = mi.Ray3f(mi.Point3f(o.T.astype(np.float32)), mi.Vector3f(d.T.astype(np.float32)))
-        ray.maxt = mi.Float(maxt.astype(np.float32))
+        ray = mi.Ray3f(_up3(mi.Point3f, o), _up3(mi.Vector3f, d))
+        ray.maxt = upload(mi.Float, maxt)
         return np.asarray(self.scene.ray_test(ray), dtype=bool)
 
     def _openness(self) -> np.ndarray:
@@ -197,9 +204,8 @@ class HeightFieldScene:
         o = np.concatenate([uv, np.zeros((len(uv), 1))], axis=1) + lift * wo
         o[:, :2] -= np.floor(o[:, :2])              # start inside the central tile
         maxt = (self.zmax - self.zmin + 2.0 * self.delta) / wz
-        ray = mi.Ray3f(mi.Point3f(o.T.astype(np.float32)),
-                       mi.Vector3f(np.broadcast_to(-wo, o.shape).T.astype(np.float32)))
-        ray.maxt = mi.Float(np.full(len(o), maxt, dtype=np.float32))
+        ray = mi.Ray3f(_up3(mi.Point3f, o), _up3(mi.Vector3f, np.broadcast_to(-wo, o.shape)))
+        ray.maxt = upload(mi.Float, np.full(len(o), maxt))
         si = self.scene.ray_intersect(ray)
         valid = np.asarray(si.is_valid(), dtype=bool)
         q = np.asarray(si.p, dtype=np.float64).T
@@ -229,12 +235,12 @@ class HeightFieldScene:
         V3 = mi.Vector3f
 
         def up(a):
-            return V3(np.ascontiguousarray(a.T, dtype=np.float32))
+            return _up3(V3, a)
 
         q, ng, n, t, b = (up(hit[k]) for k in ("q", "ng", "n", "t", "b"))
         mat = hit["mat"].astype(np.float32)
         alb, f0 = up(mat[:, 0:3]), up(mat[:, 3:6])
-        ax, ay, op = mi.Float(mat[:, 6]), mi.Float(mat[:, 7]), mi.Float(mat[:, 10])
+        ax, ay, op = (upload(mi.Float, mat[:, k]) for k in (6, 7, 10))
         dr.eval(q, ng, n, t, b, alb, f0, ax, ay, op)
         w_o = V3(*(dr.opaque(mi.Float, float(c)) for c in wo))
         amb = dr.opaque(mi.Float, self.surface.ambient)
