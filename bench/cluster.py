@@ -80,7 +80,8 @@ if r.returncode:
     sys.stderr.write(r.stderr[-4000:])
     sys.exit(r.returncode)
 u = resource.getrusage(resource.RUSAGE_CHILDREN)
-print(json.dumps({"seconds": dt, "maxrss_kb": u.ru_maxrss, "cpu": u.ru_utime + u.ru_stime}))
+timing = [l.split("timing: ", 1)[1] for l in r.stderr.splitlines() if "timing: " in l]
+print(json.dumps({"seconds": dt, "maxrss_kb": u.ru_maxrss, "cpu": u.ru_utime + u.ru_stime, "timing": timing}))
 """
 
 
@@ -93,7 +94,7 @@ def build(folder: Path, text: str, workers: int) -> dict:
     conf = folder / "config" / "bench.toml"
     conf.parent.mkdir(parents=True, exist_ok=True)
     conf.write_text(text)
-    cmd = [sys.executable, "-m", "stimuli.cli", "-q", "make", "--config", str(conf), "--workers", str(workers)]
+    cmd = [sys.executable, "-m", "stimuli.cli", "make", "--config", str(conf), "--workers", str(workers)]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     env.pop("STIMULI_WORKERS", None)
     load0 = os.getloadavg()[0]
@@ -199,11 +200,13 @@ def main() -> int:
           f"{len(args.scenes)} scenes at {args.width}^2, eps 3 and 9; {os.cpu_count()} cores; in {tmp}")
     try:
         rows = []
-        for label, workers in (("serial", 1), (f"cluster x{args.workers}", args.workers)):
+        # the cluster first: where a kernel cache (drjit's, numba's) is still cold, the serial build
+        # after it is the one that finds it warm
+        for label, workers in ((f"cluster x{args.workers}", args.workers), ("serial", 1)):
             folder = tmp / label.split()[0]
             first = build(folder, text, workers)
             again = build(folder, text, workers)
-            rows.append((label, first, again, outputs(folder / "out")))
+            rows.insert(0, (label, first, again, outputs(folder / "out")))
         base = rows[0]
         print(f"{'build':12s} {'scratch s':>10s} {'ratio':>6s} {'CPU s':>7s} {'ratio':>6s} {'no-op s':>8s} "
               f"{'ratio':>6s} {'peak MiB':>9s} {'outputs':>10s}   load before/after")
@@ -214,6 +217,9 @@ def main() -> int:
                   f"{again['seconds']:8.2f} {again['seconds'] / base[2]['seconds']:6.2f} "
                   f"{first['maxrss_kb'] / 1024:9.0f} {same:>10s}   "
                   f"{first['load'][0]:.1f}/{first['load'][1]:.1f}")
+        print(f"where the {rows[1][0]} build's {rows[1][1]['seconds']:.1f} s went (its log):")
+        for line in rows[1][1]["timing"]:
+            print("  " + line)
         ratio = rows[1][1]["seconds"] / base[1]["seconds"]
         print(f"{len(base[3])} output files compared; cluster / serial from scratch {ratio:.2f} "
               f"(goal <= 0.65: {'met' if ratio <= 0.65 else 'not met'})")

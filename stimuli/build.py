@@ -49,8 +49,8 @@ from stimuli.files import OUTPUT_RECORD, HashRecord, build_lock, format_bytes, o
 from stimuli.materials import synth
 from stimuli.materials.resolve import cached_material, config_directions, material_name, resolve_material
 from stimuli.pipeline import (BTFInfo, MaterialDone, btf_info, load_entry, load_version, log_k, make_inputs,
-                              statistics_cache, statistics_of, write_material, write_render_outputs,
-                              write_tables)
+                              material_entries, statistics_cache, statistics_of, write_material,
+                              write_render_outputs, write_tables)
 from stimuli.progress import bar as progress_bar
 from stimuli.reduction.quantize import cache_key, quantize_btf, write_outputs
 from stimuli.render.pipeline import (compact_object, exposure_from, full_render, manifest_rows, plan,
@@ -116,14 +116,27 @@ def make(cfg: Config, render: bool = True, scheduler: str | None = None, workers
 
 def _make(cfg, names, out, cache, render, runner) -> Path:
     record = output_record(out)
+    t0 = time.perf_counter()
     done = material_stages(cfg, names, out, cache, record, runner, render)
-    entries = write_tables(done, out, record)
     if not render:
+        write_tables(done, out, record)
         log.info("--no-render: stimuli not rendered")
         return out
-    t0 = time.perf_counter()
-    rows = render_stages(cfg, entries, {d.label: d.info for d in done}, out, cache, runner)
-    write_render_outputs(cfg, rows, out, cache, record, t0)
+    t1 = time.perf_counter()
+    tables = []
+
+    def write_tables_meanwhile():         # this process's work while the workers render
+        t = time.perf_counter()
+        write_tables(done, out, record)
+        tables.append(time.perf_counter() - t)
+
+    rows = render_stages(cfg, material_entries(done), {d.label: d.info for d in done}, out, cache, runner,
+                         write_tables_meanwhile)
+    t2 = time.perf_counter()
+    write_render_outputs(cfg, rows, out, cache, record, t1)
+    log.info("timing: materials %.1f s (the cluster's start %.1f s of it), renders %.1f s (Table 1 and "
+             "Figure 4 %.1f s of it, in this process while the first renders ran), manifest and contact "
+             "sheet %.1f s", t1 - t0, runner.start_seconds, t2 - t1, sum(tables), time.perf_counter() - t2)
     return out
 
 
@@ -339,10 +352,17 @@ def material_stages(cfg: Config, names, out: Path, cache: Path, record, runner: 
             for label, st in state.items()]
 
 
-def render_stages(cfg: Config, entries, infos: dict, out: Path, cache: Path, runner: Runner) -> list[dict]:
+def render_stages(cfg: Config, entries, infos: dict, out: Path, cache: Path, runner: Runner,
+                  meanwhile=None) -> list[dict]:
     """Section 6's stimuli by tasks: the full-data renders of each scene with work, its
     exposure, then each group that is not up to date.  ``infos``: each material's
-    :class:`~stimuli.pipeline.BTFInfo` by label, for the estimates.  Returns the manifest rows."""
+    :class:`~stimuli.pipeline.BTFInfo` by label, for the estimates; ``meanwhile``, if
+    given, is called once the full-data renders are submitted (this process's own work,
+    done while the workers render).  Returns the manifest rows.
+
+    The scenes' full-data renders are ordered scene by scene (Dask priorities), so that a
+    worker traces each scene's geometry once for the tasks in a row it runs of it, and
+    the first scene's exposure, and so its renders, are there first."""
     use_config_variant(cfg)
     groups = plan(cfg, entries, out)
     todo = todo_groups(cfg, groups)
@@ -359,13 +379,17 @@ def render_stages(cfg: Config, entries, infos: dict, out: Path, cache: Path, run
     fulls = [(g, _task("full", what(g), full_task, (cfg, g, cache), infos[g.material.label], cfg, kind[s]))
              for s in scenes for g in order[s]]
     runner.begin(len(fulls) + len(todo), [t for _, t in fulls])
-    bar = progress_bar(total=sum(len(g.keys) for g in todo), desc="stimuli: rendering", unit="img",
-                       disable=not todo)
     full_of, objects, waiting, failures = {}, {}, {s: len(order[s]) for s in scenes}, []
+    rank = {s: i for i, s in enumerate(scenes)}
     for g, t in fulls:
+        t.priority = -rank[g.scene]
         full_of[id(g)] = h = runner.submit(t)
         # what the exposure reads of it, on its own: the image stays where it is, for the group's render
-        runner.submit(Task("exposure input", t.what, operator.getitem, (h, 0)))
+        runner.submit(Task("exposure input", t.what, operator.getitem, (h, 0), priority=t.priority))
+    if meanwhile is not None:
+        meanwhile()
+    bar = progress_bar(total=sum(len(g.keys) for g in todo), desc="stimuli: rendering", unit="img",
+                       disable=not todo)
     by_what = {what(g): g for g in groups if g.scene in waiting}
     for h in runner.completed():
         t = h.task

@@ -47,6 +47,7 @@ import collections
 import logging
 import os
 import sys
+import time
 import traceback
 import uuid
 from dataclasses import dataclass, field
@@ -216,6 +217,10 @@ class Runner:
         self._ac = None
         self._need = 0.0                     # the largest estimate planned so far
         self.started = False
+        self.start_seconds = 0.0             # how long the cluster took to start (or to connect to)
+        self._stream = None                  # Dask's task stream: each task's compute time
+        self._stage_of: dict = {}            # task key -> stage
+        self._t_started = 0.0
 
     # ----------------------------------------------------------------- lifetime
     def __enter__(self) -> "Runner":
@@ -226,6 +231,7 @@ class Runner:
 
     def close(self) -> None:
         if self.client is not None:
+            self._log_busy()
             self.client.close()
             self.client = None
         if self._cluster is not None:
@@ -250,6 +256,7 @@ class Runner:
 
     def start(self) -> None:
         """Start the LocalCluster, or connect to ``[cluster] scheduler``; check its workers."""
+        t0 = time.perf_counter()
         try:
             from distributed import Client, LocalCluster
         except ImportError as e:         # pragma: no cover - a broken installation
@@ -278,9 +285,40 @@ class Runner:
         self.started = True
         self.client.forward_logging("stimuli")
         self._check_workers(where)
-        from distributed import as_completed
+        from distributed import as_completed, get_task_stream
         self._ac = as_completed([])
-        log.info("tasks run on %s", where)
+        self._stream = get_task_stream(self.client)
+        self._stream.__enter__()
+        self._t_started = time.perf_counter()
+        self.start_seconds = self._t_started - t0
+        log.info("tasks run on %s (started in %.1f s)", where, self.start_seconds)
+
+    def busy(self) -> tuple[dict, int, float]:
+        """What the workers did since the cluster started: compute seconds and tasks by
+        stage (from Dask's task stream), the number of workers and the seconds since."""
+        self._stream.__exit__(None, None, None)
+        by: dict = {}
+        for t in self._stream.data:
+            stage = self._stage_of.get(t["key"], "other")
+            spent = sum(s["stop"] - s["start"] for s in t["startstops"] if s["action"] == "compute")
+            seconds, n = by.get(stage, (0.0, 0))
+            by[stage] = (seconds + spent, n + 1)
+        workers = len(self.client.scheduler_info(n_workers=-1)["workers"])
+        return by, workers, time.perf_counter() - self._t_started
+
+    def _log_busy(self) -> None:
+        if self._stream is None:
+            return
+        try:
+            by, workers, seconds = self.busy()
+        except Exception as e:               # a cluster that went away: the build's outputs are done
+            log.debug("no task stream from the cluster: %s", e)
+            return
+        total = sum(v[0] for v in by.values())
+        log.info("timing: %d workers computed %.1f s in the %.1f s since the cluster started (%.0f%% busy): %s",
+                 workers, total, seconds, 100 * total / max(1e-9, workers * seconds),
+                 ", ".join(f"{stage} {v[0]:.1f} s ({v[1]} task{'s' if v[1] > 1 else ''})"
+                           for stage, v in sorted(by.items(), key=lambda kv: -kv[1][0])))
 
     def _local_plan(self) -> tuple[int, int, int]:
         """A LocalCluster's workers, the memory of each (bytes) and the threads of a task.
@@ -354,6 +392,7 @@ class Runner:
                                       args, key=task.key, pure=False, priority=task.priority,
                                       resources={MEMORY: task.memory} if task.memory else None)
         self._futures[h.future.key] = h
+        self._stage_of[h.future.key] = task.stage
         self._ac.add(h.future)
         return h
 

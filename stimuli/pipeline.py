@@ -309,6 +309,11 @@ def write_tables(done: list[MaterialDone], out: Path, record) -> list[MaterialEn
     record.save()
     log.info("%s in %s: %s", "statistics.csv and .png", out,
              f"written ({', '.join(written)})" if written else "up to date, not redrawn")
+    return material_entries(done)
+
+
+def material_entries(done: list[MaterialDone]) -> list[MaterialEntry]:
+    """The render stage's entries of ``done`` (what :func:`write_tables` returns)."""
     return [_material_entry(d) for d in done]
 
 
@@ -435,5 +440,5 @@ def load_version(cfg: Config, source: str, btf_hash: str, cache: Path) -> BTF:
 
 
 __all__ = ["PipelineError", "statistics_of", "statistics_cache", "stats", "synth", "quantize", "make", "make_inputs",
-           "BTFInfo", "btf_info", "MaterialDone", "write_material", "log_k", "write_tables", "write_render_outputs",
+           "BTFInfo", "btf_info", "MaterialDone", "write_material", "log_k", "write_tables", "material_entries", "write_render_outputs",
            "load_entry", "load_version", "probe"]
