@@ -1,6 +1,8 @@
 """Benchmark: a tiny database built serially and on a LocalCluster of two workers.
 
-Six synthetic materials at a small size go through every stage of ``stimuli make``
+Six synthetic materials at a small size (128² texels: big enough that the work of a
+task outweighs a worker's start-up, the imports and kernel loads each process pays once)
+go through every stage of ``stimuli make``
 (synthesis, statistics, similarity and indices, the renders of two or three scenes,
 the manifest and the contact sheet) twice from scratch, each build in its own
 process and its own folders:
@@ -26,7 +28,8 @@ functions, each in a fresh process, and the table puts each task's peak resident
 (``VmHWM``: every resident page, the memory-mapped BTF's too, as a worker's nanny counts
 them) beside its estimate.
 
-    .venv/bin/python bench/cluster.py                    # 6 materials at 32^2, 21 x 21 directions
+    .venv/bin/python bench/cluster.py                    # 6 materials at 128^2, 21 x 21 directions
+    .venv/bin/python bench/cluster.py --size 32          # the first, smaller database
     .venv/bin/python bench/cluster.py --size 16 --per-ring 3 --width 64    # smaller
     .venv/bin/python bench/cluster.py --estimates --size 64 --per-ring 0 --width 800
 """
@@ -176,7 +179,8 @@ def check_estimates(args, tmp: Path) -> int:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--size", type=int, default=32, help="texels per side (default 32)")
+    ap.add_argument("--size", type=int, default=None,
+                    help="texels per side (default 128; 64 with --estimates)")
     ap.add_argument("--per-ring", type=int, default=4, dest="per_ring",
                     help="directions per ring of the 81 (default 4: 21 x 21 images)")
     ap.add_argument("--width", type=int, default=96, help="render size in pixels (default 96)")
@@ -187,6 +191,8 @@ def main() -> int:
     ap.add_argument("--estimates", action="store_true",
                     help="check the tasks' memory estimates against their peaks instead (one material)")
     args = ap.parse_args()
+    if args.size is None:
+        args.size = 64 if args.estimates else 128
     if args.estimates:
         tmp = Path(tempfile.mkdtemp(prefix="bench-cluster-", dir=args.dir))
         try:

@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("mitsuba")
 
-from stimuli.variant import mitsuba  # noqa: E402
+from stimuli.variant import ALIGN, mitsuba, upload  # noqa: E402
 from stimuli.scenes import lights as envlights
 from stimuli.scenes import envmap  # noqa: E402
 from stimuli.materials.btf import BTF  # noqa: E402
@@ -27,19 +27,9 @@ VIEWS = ring_subset(ubo81(), 3)      # 16: ni != nv everywhere
 
 
 def _flt(a):
-    """``mi.Float`` of a float32 copy of ``a`` that starts on a 64-byte boundary.
-
-    drjit reads NumPy memory in place and compiles an aligned and an unaligned load
-    differently, so inputs at wherever malloc put them give a new kernel (seconds of LLVM
-    build for the BTF lookup) almost every time; aligned ones give one kernel per lookup,
-    which the tests of one process share and drjit's kernel cache keeps between runs.
-    """
-    a = np.ascontiguousarray(a, np.float32).ravel()
-    buf = np.empty(a.size + 16, np.float32)
-    start = (-buf.ctypes.data % 64) // 4
-    out = buf[start:start + a.size]
-    out[:] = a
-    return mi.Float(out)
+    """``mi.Float`` of ``a`` from aligned memory (:func:`stimuli.variant.upload`): one kernel
+    per lookup, which the tests of one process share and drjit's kernel cache keeps."""
+    return upload(mi.Float, a)
 
 
 def _vec(a):
@@ -72,6 +62,38 @@ def _random_dirs(n, seed=0):
     v[:, 2] = np.abs(v[:, 2])
     v[: n // 10, 2] *= -0.1                      # a few below the horizon: clamped to it
     return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+# --- uploads from aligned memory --------------------------------------------------
+
+def test_upload_gives_one_kernel_wherever_the_numpy_array_lies():
+    """The same values from memory on and off a 64-byte boundary give the same array and
+    the same kernel (one hash: found again in drjit's cache, not built again)."""
+    values = np.linspace(0.0, 1.0, 1000, dtype=np.float32)
+
+    def at(shift):                      # the values in memory ``shift`` floats past a boundary
+        buf = np.empty(values.size + 32, np.float32)
+        start = (-buf.ctypes.data % ALIGN) // 4 + shift
+        out = buf[start:start + values.size]
+        out[:] = values
+        return out
+
+    on, off = at(0), at(1)
+    assert on.ctypes.data % ALIGN == 0 and off.ctypes.data % ALIGN != 0
+    got = []
+    with dr.scoped_set_flag(dr.JitFlag.KernelHistory):
+        dr.kernel_history_clear()
+        for src in (on, off, values[::-1].copy()[::-1]):
+            y = dr.fma(upload(mi.Float, src), 3.0, 0.5)
+            dr.eval(y)
+            got.append(np.array(y))
+        hist = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+    assert len({k["hash"] for k in hist}) == 1, "an upload off the boundary compiled another kernel"
+    for g in got[1:]:
+        np.testing.assert_array_equal(g, got[0])                  # bit for bit
+    np.testing.assert_allclose(got[0], values * 3.0 + 0.5, rtol=1e-6)
+    x = upload(mi.UInt32, np.arange(5, dtype=np.int64), np.uint32)
+    assert isinstance(x, mi.UInt32) and np.array(x).tolist() == [0, 1, 2, 3, 4]
 
 
 # --- the drjit lookup against the numpy reference ---------------------------------
