@@ -19,7 +19,16 @@ machine's cores must do), the peak resident memory of the largest process of the
 of its reaped processes: the client, or a worker) and whether the two builds' outputs
 are identical (SHA-256 of every file of the output folder but the stat-fingerprint
 records).  The load average before and after each build is printed: on a shared
-machine the other jobs take cores from the workers.
+machine the other jobs take cores from the workers.  Below the table come the cluster
+build's own ``timing:`` lines (its log): its phases, the cluster's start, and its
+workers' compute seconds by stage (Dask's task stream).
+
+The serial build is no one-core baseline: its synthesis and renders run drjit kernels
+on every core, so on a machine of two cores two workers of one thread each (the
+cluster's rule: no worker oversubscribes the cores) halve only its one-threaded stages
+(the statistics, the maps' figures, the similarity's Python); with the workers' compute
+seconds W and the serial build's wall time S, the cluster can take no less than
+W / 2 / S of it, its workers never idle.
 
 ``--estimates`` checks the memory estimates the tasks declare instead
 (:func:`stimuli.build.estimate`): one material (``--size``, ``--per-ring``, default 64²
@@ -39,6 +48,7 @@ import argparse
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -226,6 +236,12 @@ def main() -> int:
         print(f"where the {rows[1][0]} build's {rows[1][1]['seconds']:.1f} s went (its log):")
         for line in rows[1][1]["timing"]:
             print("  " + line)
+        busy = [float(m.group(1)) for line in rows[1][1]["timing"]
+                for m in [re.search(r"workers computed ([0-9.]+) s", line)] if m]
+        if busy:
+            print(f"  its workers' compute time / {args.workers} / serial wall time = "
+                  f"{busy[0] / args.workers / base[1]['seconds']:.2f}: the least these tasks could take of the "
+                  f"serial time, no worker ever idle")
         ratio = rows[1][1]["seconds"] / base[1]["seconds"]
         print(f"{len(base[3])} output files compared; cluster / serial from scratch {ratio:.2f} "
               f"(goal <= 0.65: {'met' if ratio <= 0.65 else 'not met'})")
