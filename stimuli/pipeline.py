@@ -440,5 +440,5 @@ def load_version(cfg: Config, source: str, btf_hash: str, cache: Path) -> BTF:
 
 
 __all__ = ["PipelineError", "statistics_of", "statistics_cache", "stats", "synth", "quantize", "make", "make_inputs",
-           "BTFInfo", "btf_info", "MaterialDone", "write_material", "log_k", "write_tables", "material_entries", "write_render_outputs",
-           "load_entry", "load_version", "probe"]
+           "BTFInfo", "btf_info", "MaterialDone", "write_material", "log_k", "write_tables", "material_entries",
+           "write_render_outputs", "load_entry", "load_version", "probe"]

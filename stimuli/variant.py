@@ -36,11 +36,12 @@ def upload(cls, a, dtype=np.float32):
     memory a kernel is built once and found again by every later process.  The values
     read are the same either way.
     """
-    a = np.asarray(a, dtype).reshape(-1)
-    buf = np.empty(a.nbytes + ALIGN, np.uint8)
+    a, dtype = np.asarray(a), np.dtype(dtype)
+    nbytes = a.size * dtype.itemsize
+    buf = np.empty(nbytes + ALIGN, np.uint8)
     start = -buf.ctypes.data % ALIGN
-    out = buf[start:start + a.nbytes].view(a.dtype)
-    out[:] = a
+    out = buf[start:start + nbytes].view(dtype)
+    np.copyto(out.reshape(a.shape), a, casting="unsafe")      # one copy, as astype would make
     return cls(out)
 
 
