@@ -127,7 +127,7 @@ from pathlib import Path
 import numpy as np
 from stimuli import build, pipeline
 from stimuli.config import load_config
-from stimuli.render.pipeline import MaterialEntry, plan
+from stimuli.render.pipeline import MaterialEntry, exposure_from, plan
 conf, stage, name = sys.argv[1:4]
 cfg = load_config(conf)
 cache, out = cfg.resolve(cfg.output.cache_dir), cfg.resolve(cfg.output.dir)
@@ -152,7 +152,7 @@ else:
     g = [g for g in plan(cfg, [entry], out) if g.scene.name == stage.split(":")[1]][0]
     kind = "render-point" if g.scene.illumination == "point" else "render-env"
     full = build.full_task(cfg, g, cache)
-    build.render_task(cfg, g, cache, 1.0, full)
+    build.render_task(cfg, g, cache, exposure_from([full[0]], cfg), full)   # the scene's exposure, as a build sets it
 hwm = [int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmHWM:")][0]
 est, basis = build.estimate(kind, pipeline.BTFInfo(**info), cfg)
 print(json.dumps({"hwm": hwm, "estimate": est, "basis": basis}))
