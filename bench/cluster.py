@@ -1,6 +1,8 @@
 """Benchmark: a tiny database built serially and on a LocalCluster of two workers.
 
-Six synthetic materials at a small size go through every stage of ``stimuli make``
+Six synthetic materials at a small size (128² texels: big enough that the work of a
+task outweighs a worker's start-up, the imports and kernel loads each process pays once)
+go through every stage of ``stimuli make``
 (synthesis, statistics, similarity and indices, the renders of two or three scenes,
 the manifest and the contact sheet) twice from scratch, each build in its own
 process and its own folders:
@@ -17,7 +19,16 @@ machine's cores must do), the peak resident memory of the largest process of the
 of its reaped processes: the client, or a worker) and whether the two builds' outputs
 are identical (SHA-256 of every file of the output folder but the stat-fingerprint
 records).  The load average before and after each build is printed: on a shared
-machine the other jobs take cores from the workers.
+machine the other jobs take cores from the workers.  Below the table come the cluster
+build's own ``timing:`` lines (its log): its phases, the cluster's start, and its
+workers' compute seconds by stage (Dask's task stream).
+
+The serial build is no one-core baseline: its synthesis and renders run drjit kernels
+on every core, so on a machine of two cores two workers of one thread each (the
+cluster's rule: no worker oversubscribes the cores) halve only its one-threaded stages
+(the statistics, the maps' figures, the similarity's Python); with the workers' compute
+seconds W and the serial build's wall time S, the cluster can take no less than
+W / 2 / S of it, its workers never idle.
 
 ``--estimates`` checks the memory estimates the tasks declare instead
 (:func:`stimuli.build.estimate`): one material (``--size``, ``--per-ring``, default 64²
@@ -26,7 +37,8 @@ functions, each in a fresh process, and the table puts each task's peak resident
 (``VmHWM``: every resident page, the memory-mapped BTF's too, as a worker's nanny counts
 them) beside its estimate.
 
-    .venv/bin/python bench/cluster.py                    # 6 materials at 32^2, 21 x 21 directions
+    .venv/bin/python bench/cluster.py                    # 6 materials at 128^2, 21 x 21 directions
+    .venv/bin/python bench/cluster.py --size 32          # the first, smaller database
     .venv/bin/python bench/cluster.py --size 16 --per-ring 3 --width 64    # smaller
     .venv/bin/python bench/cluster.py --estimates --size 64 --per-ring 0 --width 800
 """
@@ -36,6 +48,7 @@ import argparse
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -80,7 +93,8 @@ if r.returncode:
     sys.stderr.write(r.stderr[-4000:])
     sys.exit(r.returncode)
 u = resource.getrusage(resource.RUSAGE_CHILDREN)
-print(json.dumps({"seconds": dt, "maxrss_kb": u.ru_maxrss, "cpu": u.ru_utime + u.ru_stime}))
+timing = [l.split("timing: ", 1)[1] for l in r.stderr.splitlines() if "timing: " in l]
+print(json.dumps({"seconds": dt, "maxrss_kb": u.ru_maxrss, "cpu": u.ru_utime + u.ru_stime, "timing": timing}))
 """
 
 
@@ -93,7 +107,7 @@ def build(folder: Path, text: str, workers: int) -> dict:
     conf = folder / "config" / "bench.toml"
     conf.parent.mkdir(parents=True, exist_ok=True)
     conf.write_text(text)
-    cmd = [sys.executable, "-m", "stimuli.cli", "-q", "make", "--config", str(conf), "--workers", str(workers)]
+    cmd = [sys.executable, "-m", "stimuli.cli", "make", "--config", str(conf), "--workers", str(workers)]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     env.pop("STIMULI_WORKERS", None)
     load0 = os.getloadavg()[0]
@@ -113,7 +127,7 @@ from pathlib import Path
 import numpy as np
 from stimuli import build, pipeline
 from stimuli.config import load_config
-from stimuli.render.pipeline import MaterialEntry, plan
+from stimuli.render.pipeline import MaterialEntry, exposure_from, plan
 conf, stage, name = sys.argv[1:4]
 cfg = load_config(conf)
 cache, out = cfg.resolve(cfg.output.cache_dir), cfg.resolve(cfg.output.dir)
@@ -138,7 +152,7 @@ else:
     g = [g for g in plan(cfg, [entry], out) if g.scene.name == stage.split(":")[1]][0]
     kind = "render-point" if g.scene.illumination == "point" else "render-env"
     full = build.full_task(cfg, g, cache)
-    build.render_task(cfg, g, cache, 1.0, full)
+    build.render_task(cfg, g, cache, exposure_from([full[0]], cfg), full)   # the scene's exposure, as a build sets it
 hwm = [int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmHWM:")][0]
 est, basis = build.estimate(kind, pipeline.BTFInfo(**info), cfg)
 print(json.dumps({"hwm": hwm, "estimate": est, "basis": basis}))
@@ -175,7 +189,8 @@ def check_estimates(args, tmp: Path) -> int:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--size", type=int, default=32, help="texels per side (default 32)")
+    ap.add_argument("--size", type=int, default=None,
+                    help="texels per side (default 128; 64 with --estimates)")
     ap.add_argument("--per-ring", type=int, default=4, dest="per_ring",
                     help="directions per ring of the 81 (default 4: 21 x 21 images)")
     ap.add_argument("--width", type=int, default=96, help="render size in pixels (default 96)")
@@ -186,6 +201,8 @@ def main() -> int:
     ap.add_argument("--estimates", action="store_true",
                     help="check the tasks' memory estimates against their peaks instead (one material)")
     args = ap.parse_args()
+    if args.size is None:
+        args.size = 64 if args.estimates else 128
     if args.estimates:
         tmp = Path(tempfile.mkdtemp(prefix="bench-cluster-", dir=args.dir))
         try:
@@ -199,11 +216,13 @@ def main() -> int:
           f"{len(args.scenes)} scenes at {args.width}^2, eps 3 and 9; {os.cpu_count()} cores; in {tmp}")
     try:
         rows = []
-        for label, workers in (("serial", 1), (f"cluster x{args.workers}", args.workers)):
+        # the cluster first: where a kernel cache (drjit's, numba's) is still cold, the serial build
+        # after it is the one that finds it warm
+        for label, workers in ((f"cluster x{args.workers}", args.workers), ("serial", 1)):
             folder = tmp / label.split()[0]
             first = build(folder, text, workers)
             again = build(folder, text, workers)
-            rows.append((label, first, again, outputs(folder / "out")))
+            rows.insert(0, (label, first, again, outputs(folder / "out")))
         base = rows[0]
         print(f"{'build':12s} {'scratch s':>10s} {'ratio':>6s} {'CPU s':>7s} {'ratio':>6s} {'no-op s':>8s} "
               f"{'ratio':>6s} {'peak MiB':>9s} {'outputs':>10s}   load before/after")
@@ -214,6 +233,15 @@ def main() -> int:
                   f"{again['seconds']:8.2f} {again['seconds'] / base[2]['seconds']:6.2f} "
                   f"{first['maxrss_kb'] / 1024:9.0f} {same:>10s}   "
                   f"{first['load'][0]:.1f}/{first['load'][1]:.1f}")
+        print(f"where the {rows[1][0]} build's {rows[1][1]['seconds']:.1f} s went (its log):")
+        for line in rows[1][1]["timing"]:
+            print("  " + line)
+        busy = [float(m.group(1)) for line in rows[1][1]["timing"]
+                for m in [re.search(r"workers computed ([0-9.]+) s", line)] if m]
+        if busy:
+            print(f"  its workers' compute time / {args.workers} / serial wall time = "
+                  f"{busy[0] / args.workers / base[1]['seconds']:.2f}: the least these tasks could take of the "
+                  f"serial time, no worker ever idle")
         ratio = rows[1][1]["seconds"] / base[1]["seconds"]
         print(f"{len(base[3])} output files compared; cluster / serial from scratch {ratio:.2f} "
               f"(goal <= 0.65: {'met' if ratio <= 0.65 else 'not met'})")
