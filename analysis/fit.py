@@ -18,8 +18,11 @@ posterior mode (penalised likelihood) rather than a pure MLE:
 * γ/0.5 ~ Beta(1.2, 6) and λ/0.5 ~ Beta(1.2, 6): mode 0.02, mean 0.08,
   95 % below 0.22 — false alarms, like lapses, are rare, but 11 observers
   at the bottom (top) level still move them;
-* slope: log β ~ N(log 3, 0.7) for the Weibull shape (95 % in 0.76–12, the
-  span of psignifit 4's default width prior on this design).
+* slope: log β ~ N(log 3, 0.85) for the Weibull shape (95 % in 0.57–16,
+  a little wider than psignifit 4's default width prior on this design, 0.76–12:
+  with sd 0.7 a steep panel, β = 6, was pulled to β̂ too low, and its intervals
+  missed high, coverage 0.916 over 500 sets with catch trials; sd 0.85 raised it
+  to 0.94 on 200 sets for 1–4 % more RMSE elsewhere).
 
 Why these two (issue 15): without catch trials (the paper's ε = 3…18) γ rests
 on its prior.  Under the flat Beta(1.2, 1.2) of the first version the mean γ̂
@@ -126,7 +129,7 @@ _LOG_BETA_WEIBULL = (math.log(0.1), math.log(50.0))
 _AT_BOUND = 0.02              # fraction of an interval that counts as "at its bound"
 _NONMONO_CRIT = 3.84          # χ²₁ 95 % point for the isotonic likelihood ratio
 # Default slope priors (mean, sd) of the internal slope coordinate, see FitOptions.
-_SLOPE_PRIOR = {"weibull": (math.log(3.0), 0.7), "gumbel": (math.log(0.1), 1.0), "logistic": (math.log(0.1), 1.0)}
+_SLOPE_PRIOR = {"weibull": (math.log(3.0), 0.85), "gumbel": (math.log(0.1), 1.0), "logistic": (math.log(0.1), 1.0)}
 #: The least data that is not ``too_thin`` (module docstring, "Too little data"): distinct levels with trials
 #: (ε = 0 included) and trials in all.  The paper's single observer (6 levels × 1 trial) meets both.
 MIN_LEVELS = 3
@@ -157,8 +160,8 @@ class FitOptions:
         scale β is bounded relative to the tested range instead.
     slope_prior : (mean, sd), "auto" or None
         Normal prior on log β (Weibull) or log(β / largest level)
-        (gumbel/logistic).  "auto" is N(log 3, 0.7) for the Weibull shape
-        (95 % of its mass on 0.76 ≤ β ≤ 12) and N(log 0.1, 1) for the scale of
+        (gumbel/logistic).  "auto" is N(log 3, 0.85) for the Weibull shape
+        (95 % of its mass on 0.57 ≤ β ≤ 16) and N(log 0.1, 1) for the scale of
         the other two; ``None`` turns it off (slopes then only have the box).
     """
 
