@@ -24,7 +24,7 @@ under the fit's priors except γ's, which is the weak Beta(1.2, 1.2) of
 shrunk towards few false alarms, which lowers its error, but a generator so
 shrunk cannot simulate the guess rates a panel may have, and the intervals
 missed low where the true γ is high (coverage 0.906 for a threshold below the
-tested range with γ = 0.10, 0.956 with the weak generator prior; bench/fit.py, 500 sets).
+tested range with γ = 0.10, 0.958 with the weak generator prior; bench/fit.py, 500 sets).
 
 Observers who differ (``observers``): the pooled counts of a panel whose
 members differ in sensitivity are not independent binomials.  With one

@@ -28,7 +28,7 @@ Why these two (issue 15): without catch trials (the paper's ε = 3…18) γ rest
 on its prior.  Under the flat Beta(1.2, 1.2) of the first version the mean γ̂
 was 0.11 for a true 0.05 and ε̂25's RMSE 1.41× psignifit 4.3's on the same 300
 sets (1.89× for a threshold below the tested range); the lapse-like prior on γ
-and the tighter slope prior bring it to 0.77–0.98× in every homogeneous
+and the slope prior bring it to 0.79–0.995× in every homogeneous
 scenario of bench/fit.py, with and without catch trials.  The estimate stays
 the posterior mode (like psignifit's MAP): the posterior mean of ε̂25 by
 importance sampling did about as well on three scenarios (0.87–0.92× with
@@ -55,11 +55,11 @@ Why bounds and priors:
   gives the bounded MLE instead.
 
 Recovery (bench/fit.py, 11 observers, 500 simulated sets per scenario, the
-README's "Parameter recovery" table): the bias of ε̂ at 0.25 is between −0.28
-and +0.57 (ε units; true ε̂ 2.6–7.9), its RMSE 0.82–1.17, and the 95 %
+README's "Parameter recovery" table): the bias of ε̂ at 0.25 is between −0.20
+and +0.53 (ε units; true ε̂ 2.6–7.9), its RMSE 0.83–1.23, and the 95 %
 percentile intervals of :mod:`analysis.bootstrap` cover the true value
-0.916–0.978 of the time: just below the 0.92–0.98 band for a steep β = 6 with
-catch trials (0.916 ± 0.012), where the slope prior pulls β̂ down.
+0.946–0.980 of the time, inside the 0.92–0.98 band in every scenario; the
+RMSE is 0.79–0.995× psignifit 4.3's on the same 300 sets.
 
 The slope and location live on wide boxes in a stable parameterisation:
 log α and log β for the Weibull (positive, scale-free), α and log β for the
