@@ -8,11 +8,13 @@ import signal
 import threading
 import time
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fixtures.stimuli import write_tiny_config
 from stimuli import cli
 from stimuli.config import Config
 from stimuli.files import LOCK_NAME, OUTPUT_RECORD, parse_temp_name
@@ -21,34 +23,8 @@ from stimuli.render.pipeline import compact_object, exposure_from
 pytest.importorskip("mitsuba")
 distributed = pytest.importorskip("distributed")
 
-TINY = """
-[output]
-dir = "out"
-cache_dir = "{cache}"
-[materials]
-names = ["impalla", "leather_dark"]
-size = {size}
-per_ring = {per_ring}
-supersample = 1
-[quantize]
-eps = [3, 9]
-[render]
-scenes = ["sphere/point", "sphere/grace"]
-width = 24
-height = 24
-supersample = 1
-n_lights = 8
-env_height = 16
-thumbnail = 24
-max_clipped = {max_clipped}
-"""
-
-
-def _config(root: Path, cache="cache", size=8, per_ring=2, max_clipped=0.05) -> Path:
-    p = root / "config" / "tiny.toml"
-    p.parent.mkdir(parents=True)
-    p.write_text(TINY.format(cache=cache, size=size, per_ring=per_ring, max_clipped=max_clipped))
-    return p
+#: The tiny database of test_make, with ``max_clipped`` written out (a test sets it to 0).
+_config = partial(write_tiny_config, max_clipped=0.05)
 
 
 def _outputs(out: Path) -> dict:

@@ -7,43 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fixtures.stimuli import write_tiny_config
 from stimuli import cli
 
 pytest.importorskip("mitsuba")
 
 
-TINY = """
-[output]
-dir = "out"
-cache_dir = "cache"
-[materials]
-names = ["impalla", "leather_dark"]
-size = 8
-per_ring = 2
-supersample = 1
-[quantize]
-eps = [3, 9]
-[render]
-scenes = ["sphere/point", "sphere/grace"]
-width = 24
-height = 24
-supersample = 1
-n_lights = 8
-env_height = 16
-thumbnail = 24
-"""
-
-
-def _write_tiny(root):
-    p = Path(root) / "config" / "tiny.toml"
-    p.parent.mkdir()
-    p.write_text(TINY)
-    return p
-
-
 @pytest.fixture
 def tiny_config(tmp_path):
-    return _write_tiny(tmp_path)
+    return write_tiny_config(tmp_path)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +24,7 @@ def batch_build(tmp_path_factory):
     stderr a file.  Returns ``(root, returncode, log text)``; the tests that take it only read it."""
     import subprocess
     import sys
-    cfg = _write_tiny(tmp_path_factory.mktemp("batch"))
+    cfg = write_tiny_config(tmp_path_factory.mktemp("batch"))
     log_path = cfg.parent / "build.log"
     with log_path.open("w") as err:
         r = subprocess.run([sys.executable, "-m", "stimuli.cli", "make", "-v", "--config", str(cfg)],
