@@ -7,6 +7,7 @@ the project's configuration: unknown key, wrong type or impossible value is a
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,6 +49,11 @@ class AnalysisConfig:
     seed: int = field(default=0, metadata=check(lo=0))
     #: Worker processes for the fits; 0 = one per CPU core.
     workers: int = field(default=0, metadata=check(lo=0))
+
+    @property
+    def n_workers(self) -> int:
+        """The worker processes :attr:`workers` asks for: 0 counts the CPU cores."""
+        return self.workers or (os.cpu_count() or 1)
 
 
 @dataclass(frozen=True)

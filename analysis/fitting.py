@@ -25,7 +25,6 @@ progress on a terminal.
 """
 from __future__ import annotations
 
-import os
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -144,7 +143,7 @@ def fit_all(groups, cfg: AnalysisConfig, progress: bool = True, meanwhile=None) 
 
     ``meanwhile``: called in this process while the workers fit (:func:`analysis.parallel.run_jobs`)."""
     jobs = [(g, cfg, 0 if g.level.startswith("observer") else None) for g in groups]
-    workers = cfg.workers or (os.cpu_count() or 1)
+    workers = cfg.n_workers
     heavy = sum(1 for _, _, nb in jobs if nb is None) * max(cfg.n_boot, 1)
     parallel = workers > 1 and len(jobs) >= 4 and (heavy >= PARALLEL_MIN_REFITS
                                                     or len(jobs) >= PARALLEL_MIN_REFITS // 100)

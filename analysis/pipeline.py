@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import logging
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -161,7 +160,7 @@ def compute(paths, cfg: AnalysisConfig | None = None, manifest=None, skip_bad: b
 
     # With workers, the files are read and grouped in a forked process while this one loads the fitter (the
     # compiled kernels, SciPy's optimiser), which the fits' workers then inherit, instead of one after the other.
-    workers = cfg.workers or (os.cpu_count() or 1)
+    workers = cfg.n_workers
     ds, groups, comp, pred, pred_files = run_jobs(_read, [(paths, manifest, skip_bad, cfg)], 1, workers > 1,
                                                   meanwhile=warm_up)[0]
     for rep in ds.skipped:
@@ -325,7 +324,7 @@ def _figures(main_recs, obs_recs, sec, comp, cfg):
     if any(r.group.level == "observer-scene" for r in obs_recs):
         jobs.append(("observers.png", "Per-observer thresholds pooled over materials", 2, F.fig_observers,
                      (obs_recs,)))
-    workers = cfg.workers or (os.cpu_count() or 1)
+    workers = cfg.n_workers
     pngs = run_jobs(_draw, [(fn, args) for *_, fn, args in jobs], workers, workers > 1 and len(jobs) > 1,
                     costs=[c for _, _, c, _, _ in jobs])
     return [(name, cap, png) for (name, cap, *_), png in zip(jobs, pngs)]
