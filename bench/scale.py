@@ -271,14 +271,17 @@ def main():
     dirs = directions(args.dirs)
     n = len(dirs) ** 2
     texels = args.size ** 2
-    need = n * texels * (0.3 + 6 + (0 if args.no_baseline else 12) + 2) + 3 * n * n * 4
+    mem_total = _meminfo("MemTotal")
+    est = estimates(n, texels, args.width)
+    # today's float32 cache is written only by today's reader, which is skipped where it cannot run
+    baseline_cache = not args.no_baseline and est["read"] <= 0.8 * mem_total
+    need = n * texels * (0.3 + 6 + (12 if baseline_cache else 0) + 2) + 3 * n * n * 4
     parent = Path(args.tmp or tempfile.gettempdir())
     free = shutil.disk_usage(parent).free
     print(f"BTF: {len(dirs)} x {len(dirs)} = {n} images of {args.size}² texels; renders {args.width}²; "
           f"disk needed ~{need / 1e9:.1f} GB, free {free / 1e9:.1f} GB in {parent}")
     if need > free:
         sys.exit(f"bench/scale.py: not enough free disk in {parent} (~{need / 1e9:.0f} GB needed)")
-    mem_total = _meminfo("MemTotal")
     work = Path(tempfile.mkdtemp(prefix="bench-scale-", dir=parent))
     print(f"work folder: {work}")
     print("columns per code: seconds, peak anonymous MiB, VmHWM MiB (all resident pages)")
@@ -297,7 +300,6 @@ def main():
         from stimuli.config import load_config
         from stimuli.render.pipeline import scene_specs
         scenes = [s.name for s in scene_specs(load_config(ROOT / "config" / "default.toml"))]
-        est = estimates(n, texels, args.width)
         for code, src in codes.items():
             warm = run_child(args, work, code, "warm", None, src)
             if "failed" in warm:
