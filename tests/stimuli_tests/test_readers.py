@@ -727,7 +727,7 @@ def write_dfmf(path, lights, views, W, H, U, SxV, model=0, version=4, rotations=
     out.append(struct.pack("<II", W, H))
     if rotations:
         out.append(struct.pack("<I", 1) + np.eye(3, dtype="<f4").tobytes())
-    out.append(struct.pack("<II", U[0].shape[1], model) + np.zeros(12, "<f4").tobytes())
+    out.append(struct.pack("<Ii", U[0].shape[1], model) + np.zeros(12, "<f4").tobytes())
     for u, s in zip(U, SxV):
         nc = u.shape[1]
         out += [bytes([2]), struct.pack("<III", nc, u.shape[0], s.shape[0]), np.ones(nc, "<f2").tobytes(),
@@ -806,6 +806,9 @@ def test_ubo2014_bad_files_are_named(tmp_path):
         read_btf(f)
     f.write_bytes(b"!FMF0" + good[5:])
     with pytest.raises(BTFError, match="an FMF container"):
+        read_btf(f)
+    write_dfmf(f, lights, views, 3, 2, U, SxV, model=-1)       # an int32, as Bonn's btflib writes it
+    with pytest.raises(BTFError, match=r"colour model -1; the reader knows 0"):
         read_btf(f)
     f.write_bytes(good)
     with pytest.raises(BTFError, match="carries its own 6 light directions"):

@@ -18,7 +18,7 @@ factorisation"; the C++ reader that the btf-extractor package wraps), field by f
   the light count (u32) and the lights' (θ, φ), the same list for every view; a
   direction is ``(cos φ sin θ, sin φ sin θ, cos θ)``;
 * width and height (u32 each), and with ``R`` a rotation count (u32) and 3 × 3 f32 each;
-* the factorisation: a component count (u32), the colour model (u32), a colour mean
+* the factorisation: a component count (u32), the colour model (i32), a colour mean
   (3 × f32) and transform (9 × f32), unused; then per channel the scalar size (u8: 2, 4
   or 8 bytes), its component count ``nc`` (u32), rows and columns (u32 each; rows =
   views × lights, row ``v · ni + i``, columns = W · H, column ``y · W + x``), the
@@ -36,9 +36,15 @@ Reading streams: ``U`` and ``SxV`` are memory-mapped from the file, the images a
 multiplied out a chunk at a time straight into the cache when one is given.  With
 ``dtype="auto"`` they are stored as float16: the factors themselves are half floats.
 
-The reader was checked against that C++ reader's layout and arithmetic only, by files
-this project writes (``tests/stimuli_tests/test_readers.py``); no database file could be
-read here.  The older ``FMF0``/``FMF1`` variants are refused with a message.
+The reader was checked against that C++ reader's layout and arithmetic by files this
+project writes (``tests/stimuli_tests/test_readers.py``), and its field order and types
+against two other public implementations of the container: the University of Bonn's own
+MATLAB writer (btflib, ``write_common_header`` and ``write_ubo_dfmf``: the same fields in
+the same order, the colour model an int32, rotations 3 × 3 singles each, ``U`` and
+``SxV`` written transposed from column-major MATLAB, i.e. row-major here) and pysmtb's
+Python reader (``read_ubo_btf_dfmf``: the same header, sampling and per-channel blocks,
+and the same 1e-5 around the exponential).  No database file could be read here.  The
+older ``FMF0``/``FMF1`` variants are refused with a message.
 """
 from __future__ import annotations
 
@@ -142,7 +148,7 @@ def read_header(path) -> dict:
     if rotations:
         c.take(36 * c.u32("the rotation count"), "the rotations")
     c.u32("the component count")
-    model = c.u32("the colour model")
+    model = struct.unpack("<i", c.take(4, "the colour model"))[0]
     c.f32(12, "the colour mean and transform")
     if model not in (0, 11):
         raise BTFError(f"{path}: colour model {model}; the reader knows 0 (RGB) and 11 (log-YUV)")
