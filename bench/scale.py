@@ -15,9 +15,10 @@ cache are file-backed and can be dropped, so they are left out), beside ``VmHWM`
 resident pages).  The table prints time and peak per stage side by side with their
 ratios, and the error of the new code against today's: the read's largest image
 difference, the statistics' largest σ difference, A's largest entry difference, k(ε),
-and each render's mean and 99th-percentile ΔE over the object.  A baseline stage that
-cannot run (its estimated memory above 80 % of this machine's) is said and skipped; the
-later baseline stages then read the new code's files.
+and each render's mean and 99th-percentile ΔE over the object (full data, and at ε = 9
+under the new code's indices for both codes, so that it measures the renderer alone).
+A baseline stage that cannot run (its estimated memory above 80 % of this machine's) is
+said and skipped; the later baseline stages then read the new code's files.
 
     .venv/bin/python bench/scale.py                   # 256² texels, 81 × 81 directions
     .venv/bin/python bench/scale.py --size 64 --width 200
@@ -163,8 +164,9 @@ def render(args, work: Path, code: str, btf) -> dict:
     cfg = load_config()               # the code's own default config (today's lacks new keys)
     spec = [s for s in scene_specs(cfg) if s.name == args.scene][0]
     spec = dataclasses.replace(spec, width=args.width, height=args.width)
-    I_path = work / f"{code}_I.npy"
-    I = np.load(I_path if I_path.exists() else work / "new_I.npy")[EPS.index(9.0)]
+    # both codes render under the new code's indices, so the ε = 9 error is the renderer's alone:
+    # the float16 L* stack may move an A entry across ε (the indices row compares k(ε))
+    I = np.load(work / "new_I.npy")[EPS.index(9.0)]
     g = trace(spec, btf.lights, btf.views)
     info = {}
     if code == "new":
