@@ -276,7 +276,9 @@ class Runner:
             logging.getLogger("distributed").setLevel(logging.WARNING)
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                          memory_limit=memory, resources={MEMORY: memory},
-                                         dashboard_address=None, silence_logs=logging.CRITICAL)
+                                         # a free port: None still serves HTTP on 8787, and a second
+                                         # build on the machine then warns that 8787 is taken
+                                         dashboard_address=":0", silence_logs=logging.CRITICAL)
             self.client = Client(self._cluster)
             where = (f"a LocalCluster of {n} worker{'s' if n > 1 else ''} ({format_bytes(memory)}, "
                      f"{self.threads} thread{'s' if self.threads > 1 else ''} each)")
