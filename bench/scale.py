@@ -22,7 +22,7 @@ said and skipped; the later baseline stages then read the new code's files.
 
     .venv/bin/python bench/scale.py                   # 256² texels, 81 × 81 directions
     .venv/bin/python bench/scale.py --size 64 --width 200
-    .venv/bin/python bench/scale.py --full            # 400², 151 × 151: ~60 GB disk, 1–1.5 h
+    .venv/bin/python bench/scale.py --full            # 400², 151 × 151: ~37 GB disk, about 2 h
 
 ``--full`` checks the free disk before it starts; everything is written to one named
 temporary folder (printed), removed afterwards unless ``--keep``.
@@ -248,7 +248,7 @@ def main():
     ap.add_argument("--size", type=int, default=256, help="texels per side (default 256)")
     ap.add_argument("--dirs", default="ubo81", help="a named direction set: ubo81 (default) or spiral151")
     ap.add_argument("--width", type=int, default=800, help="render size in pixels (default 800)")
-    ap.add_argument("--full", action="store_true", help="400² texels, 151 × 151 directions (~60 GB disk)")
+    ap.add_argument("--full", action="store_true", help="400² texels, 151 × 151 directions (~37 GB disk, about 2 h)")
     ap.add_argument("--max-upload-gb", type=float, default=0.0, dest="max_upload_gb",
                     help="the new renderer's upload budget ([render] max_upload_gb; --full: 4)")
     ap.add_argument("--prefilter", default="sample", choices=("sample", "pixel"),
