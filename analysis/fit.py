@@ -15,27 +15,38 @@ Counts k "yes" of n trials per level are fitted by binomial likelihood.
 *and* under weak Beta priors on γ/γ_max and λ/λ_max, so the estimate is a
 posterior mode (penalised likelihood) rather than a pure MLE:
 
-* γ/0.5 ~ Beta(1.2, 6) and λ/0.5 ~ Beta(1.2, 6): mode 0.02, mean 0.08,
-  95 % below 0.22 — false alarms, like lapses, are rare, but 11 observers
-  at the bottom (top) level still move them;
-* slope: log β ~ N(log 3, 0.85) for the Weibull shape (95 % in 0.57–16,
-  a little wider than psignifit 4's default width prior on this design, 0.76–12:
-  with sd 0.7 a steep panel, β = 6, was pulled to β̂ too low, and its intervals
-  missed high, coverage 0.916 over 500 sets with catch trials; sd 0.85 raised it
-  to 0.94 on 200 sets for 1–4 % more RMSE elsewhere).
+* γ/0.5 ~ Beta(1.2, 8) and λ/0.5 ~ Beta(1.2, 8): mode 0.014, mean 0.065,
+  95 % below 0.17 — false alarms, like lapses, are rare (psignifit 4's
+  Beta(1, 10) on either has mean 0.09), but 11 observers at the bottom (top)
+  level still move them;
+* width: psignifit 4's default width prior (``FitOptions.width_prior``): the
+  width of F from 0.05 to 0.95 (in log ε for the Weibull) is flat up to the
+  tested range R and falls as (1 + cos(π/2 · (width − R)/R))/2 to 0 at 3R.
+  On the paper's ε = 3…18 that is flat for β ≥ 2.27 and 0 at β = 0.76: a
+  panel that says "yes" as often at ε = 3 as at ε = 9 is not read as a
+  shallow function that reaches 0.25 far below the tested range;
+* slope: log β ~ N(log 3, 1.2) for the Weibull shape (95 % in 0.29–32): it
+  keeps steep "step" fits finite where the width prior is flat.
 
-Why these two (issue 15): without catch trials (the paper's ε = 3…18) γ rests
+Why these (issue 15): without catch trials (the paper's ε = 3…18) γ rests
 on its prior.  Under the flat Beta(1.2, 1.2) of the first version the mean γ̂
 was 0.11 for a true 0.05 and ε̂25's RMSE 1.41× psignifit 4.3's on the same 300
-sets (1.89× for a threshold below the tested range); the lapse-like prior on γ
-and the slope prior bring it to 0.79–0.995× in every homogeneous
-scenario of bench/fit.py, with and without catch trials.  The estimate stays
+sets (1.89× for a threshold below the tested range).  A lapse-like prior on γ
+and a slope prior N(log 3, 0.85) brought it to 0.79–0.995× in every homogeneous
+scenario, but with observers who differ and a threshold below the tested range
+(true ε̂25 2.59 < 3) ours extrapolated further than psignifit on both sides,
+1.118× its RMSE on 100 paired sets: a high "yes" rate at ε = 3 gave a shallow
+β̂ ≈ 1 and ε̂ ≈ 1.1 where psignifit's width prior holds it near 1.8.  No
+change to the slope, γ or λ priors alone (nor a prior on the location, nor the
+posterior mean) closed that; psignifit's width prior does, with the slope prior
+widened to sd 1.2 so that it no longer also pulls shallow fits, and γ, λ nearer
+psignifit's (bench/fit.py, README "Parameter recovery").  The estimate stays
 the posterior mode (like psignifit's MAP): the posterior mean of ε̂25 by
 importance sampling did about as well on three scenarios (0.87–0.92× with
-the earlier slope prior) but costs a seeded Monte Carlo draw per fit and no
+an earlier slope prior) but costs a seeded Monte Carlo draw per fit and no
 longer lies on the fitted curve.  The price of the priors: a
 panel with many false alarms is shrunk towards fewer (12 of 22 catch trials
-"yes", 0.55, gives γ̂ = 0.32); fix γ or add catch trials where that matters.
+"yes", 0.55, gives γ̂ = 0.28); fix γ or add catch trials where that matters.
 
 Why bounds and priors:
 
@@ -51,8 +62,8 @@ Why bounds and priors:
   scenario, generating β from 2 to 6) and, in 150–200-set pilot runs, lifted
   the 95 % bootstrap coverage from 0.88–0.93 (flat γ/λ priors, no slope
   prior) into the 0.92–0.98 band.
-  ``FitOptions(gamma_prior=(1, 1), lam_prior=(1, 1), slope_prior=None)``
-  gives the bounded MLE instead.
+  ``FitOptions(gamma_prior=(1, 1), lam_prior=(1, 1), slope_prior=None,
+  width_prior=None)`` gives the bounded MLE instead.
 
 Recovery (bench/fit.py, 11 observers, 500 simulated sets per scenario, the
 README's "Parameter recovery" table): the bias of ε̂ at 0.25 is between −0.20
@@ -129,7 +140,15 @@ _LOG_BETA_WEIBULL = (math.log(0.1), math.log(50.0))
 _AT_BOUND = 0.02              # fraction of an interval that counts as "at its bound"
 _NONMONO_CRIT = 3.84          # χ²₁ 95 % point for the isotonic likelihood ratio
 # Default slope priors (mean, sd) of the internal slope coordinate, see FitOptions.
-_SLOPE_PRIOR = {"weibull": (math.log(3.0), 0.85), "gumbel": (math.log(0.1), 1.0), "logistic": (math.log(0.1), 1.0)}
+_SLOPE_PRIOR = {"weibull": (math.log(3.0), 1.2), "gumbel": (math.log(0.1), 1.0), "logistic": (math.log(0.1), 1.0)}
+#: Width of F from 0.05 to 0.95 in units of its argument w (w = β(log ε − log α) for the Weibull,
+#: (ε − α)/β for the other two): the width prior's measure of the slope, psignifit 4's ``width``.
+_WIDTH_SPAN = {"weibull": math.log(math.log(20.0)) - math.log(-math.log(0.95)),
+               "gumbel": math.log(math.log(20.0)) - math.log(-math.log(0.95)),
+               "logistic": 2.0 * math.log(19.0)}
+#: How close to the end of the width prior's support the box on the slope stops (in the slope
+#: coordinate): the log prior there is about −26, finite, so that no start or step meets −inf.
+_WIDTH_MARGIN = 1e-6
 #: The least data that is not ``too_thin`` (module docstring, "Too little data"): distinct levels with trials
 #: (ε = 0 included) and trials in all.  The paper's single observer (6 levels × 1 trial) meets both.
 MIN_LEVELS = 3
@@ -160,9 +179,17 @@ class FitOptions:
         scale β is bounded relative to the tested range instead.
     slope_prior : (mean, sd), "auto" or None
         Normal prior on log β (Weibull) or log(β / largest level)
-        (gumbel/logistic).  "auto" is N(log 3, 0.85) for the Weibull shape
-        (95 % of its mass on 0.57 ≤ β ≤ 16) and N(log 0.1, 1) for the scale of
+        (gumbel/logistic).  "auto" is N(log 3, 1.2) for the Weibull shape
+        (95 % of its mass on 0.29 ≤ β ≤ 32) and N(log 0.1, 1) for the scale of
         the other two; ``None`` turns it off (slopes then only have the box).
+    width_prior : (a, b) or None
+        The width prior of psignifit 4 (Schütt et al. 2016) on how shallow F
+        may be: the width of F from 0.05 to 0.95 (in log ε for the Weibull, in ε
+        for the other two) is flat up to a·R, R the tested range (of the
+        positive levels, in log ε, for the Weibull), then falls as
+        cos²(π/2 · (width − aR) / ((b − a)R)) to 0 at b·R; the box on the slope
+        stops just short of b·R.  (1, 3) is psignifit's; ``None`` turns it off
+        (and so does a design with fewer than two distinct positive levels).
     """
 
     family: str = "weibull"
@@ -170,10 +197,11 @@ class FitOptions:
     lam: float | None = None
     gamma_max: float = 0.5
     lam_max: float = 0.5
-    gamma_prior: tuple[float, float] = (1.2, 6.0)
-    lam_prior: tuple[float, float] = (1.2, 6.0)
+    gamma_prior: tuple[float, float] = (1.2, 8.0)
+    lam_prior: tuple[float, float] = (1.2, 8.0)
     log_beta_bounds: tuple[float, float] | None = None
     slope_prior: tuple[float, float] | str | None = "auto"
+    width_prior: tuple[float, float] | None = (1.0, 3.0)
 
     def slope_prior_for_family(self) -> tuple[float, float] | None:
         """(mean, sd) of the normal prior on the internal slope coordinate, or None."""
@@ -193,6 +221,9 @@ class FitOptions:
         for pr in (self.gamma_prior, self.lam_prior):
             if len(pr) != 2 or min(pr) < 1:
                 raise ValueError("Beta prior parameters must be >= 1 (a density that does not diverge)")
+        if self.width_prior is not None:
+            if len(self.width_prior) != 2 or not 0 < self.width_prior[0] < self.width_prior[1]:
+                raise ValueError(f"width_prior (a, b) needs 0 < a < b, not {self.width_prior!r}")
 
 
 # ----------------------------------------------------------------------------- results
@@ -466,8 +497,27 @@ class Solver:
         self._lx = self.lx if self.lx is not None else self.xs     # what the kernels take for log levels
         self.free = np.array([True, True, opts.gamma is None, opts.lam is None])
         self._kc = None
+        self.width_range = self._width_range()
         lo, hi = self._box()
         self.lo, self.hi = np.array(lo), np.array(hi)
+
+    def _width_range(self):
+        """R of the width prior in internal units (0: no prior): the tested range of the positive
+        levels in log ε (Weibull) or of all levels (the other two)."""
+        if self.opts.width_prior is None:
+            return 0.0
+        xs = self.xs
+        if self.family == "weibull":
+            pos = xs[xs > 0]
+            return float(np.log(pos.max()) - np.log(pos.min())) if len(pos) > 1 else 0.0
+        return float(xs.max() - xs.min())
+
+    def _width_constants(self):
+        """(s, span, a·R, κ) of the width prior: width = span·exp(s·t1), φ = κ·(width − a·R)."""
+        a, b = self.opts.width_prior
+        R = self.width_range
+        return (-1.0 if self.family == "weibull" else 1.0, _WIDTH_SPAN[self.family], a * R,
+                0.5 * math.pi / ((b - a) * R))
 
     def _box(self):
         xs = self.xs
@@ -483,6 +533,13 @@ class Solver:
             rng = float(xs.max() - xs.min()) or 1.0
             b0 = (float(xs.min()) - 10 * rng, float(xs.max()) + 10 * rng)
             b1 = (math.log(rng / 1000.0), math.log(rng * 10.0))
+        if self.width_range > 0:
+            # where the width prior's density reaches 0 (width = b·R): the slope stops just short of it
+            edge = math.log(self.opts.width_prior[1] * self.width_range / _WIDTH_SPAN[self.family])
+            if self.family == "weibull":
+                b1 = (max(b1[0], -edge + _WIDTH_MARGIN), b1[1])
+            else:
+                b1 = (b1[0], min(b1[1], edge - _WIDTH_MARGIN))
         return ([b0[0], b1[0], -_LOGIT_BOUND, -_LOGIT_BOUND],
                 [b0[1], b1[1], _LOGIT_BOUND, _LOGIT_BOUND])
 
@@ -556,9 +613,9 @@ class Solver:
     def kernel_constants(self):
         """(ci, c): what :mod:`analysis.fit_kernels` needs of the options, computed as the reference does.
 
-        ci = (family code, γ free, λ free, slope prior or not); c = (log γ_max, log γ fixed,
-        log λ_max, log λ fixed, a − 1, b − 1, a + b − 2 of γ's Beta prior, the same of λ's,
-        mean, sd and 1/sd² of the slope prior).
+        ci = (family code, γ free, λ free, slope prior or not, width prior or not); c = (log γ_max,
+        log γ fixed, log λ_max, log λ fixed, a − 1, b − 1, a + b − 2 of γ's Beta prior, the same of
+        λ's, mean, sd and 1/sd² of the slope prior, s, span, a·R and κ of the width prior).
         """
         if self._kc is None:
             from analysis.fit_kernels import FAMILY_CODES
@@ -567,9 +624,12 @@ class Solver:
             fixed = lambda v: (math.log(v) if v > 0 else -np.inf) if v is not None else 0.0
             (ga, gb), (la, lb) = o.gamma_prior, o.lam_prior
             mu, sd = sp if sp is not None else (0.0, 1.0)
-            ci = np.array([FAMILY_CODES[self.family], o.gamma is None, o.lam is None, sp is not None], np.int64)
+            wp = self.width_range > 0
+            ws = self._width_constants() if wp else (0.0, 0.0, 0.0, 0.0)
+            ci = np.array([FAMILY_CODES[self.family], o.gamma is None, o.lam is None, sp is not None, wp], np.int64)
             c = np.array([math.log(o.gamma_max), fixed(o.gamma), math.log(o.lam_max), fixed(o.lam),
-                          ga - 1, gb - 1, ga + gb - 2, la - 1, lb - 1, la + lb - 2, mu, sd, 1.0 / sd ** 2], float)
+                          ga - 1, gb - 1, ga + gb - 2, la - 1, lb - 1, la + lb - 2, mu, sd, 1.0 / sd ** 2, *ws],
+                         float)
             self._kc = (ci, c)
         return self._kc
 
@@ -716,10 +776,37 @@ class Solver:
             lp += -0.5 * d * d
             gp[:, 1] = -d / sd
             hp[:, 1] = 1.0 / sd ** 2
+        if self.width_range > 0:
+            wl, wg, wh = self._width_prior(theta[:, 1])
+            lp += wl
+            gp[:, 1] += wg
+            hp[:, 1] += wh
+        return lp, gp, hp
+
+    def _width_prior(self, t1):
+        """log density of the width prior (:class:`FitOptions` ``width_prior``), its derivative and
+        its negative curvature in the slope coordinate t1, row by row with the C library's exp, log,
+        cos and sin (those of the compiled kernel).  With φ = κ·(width − aR) ∈ [0, π/2): log cos²φ."""
+        s, span, aR, kap = self._width_constants()
+        lp, gp, hp = np.zeros(len(t1)), np.zeros(len(t1)), np.zeros(len(t1))
+        for r, t in enumerate(t1):
+            w = span * math.exp(s * t)
+            if w > aR:
+                phi = kap * (w - aR)
+                c = math.cos(phi)
+                if c <= 0.0:                     # beyond b·R (only outside the box): no prior mass
+                    lp[r] = -math.inf
+                    continue
+                tn = math.sin(phi) / c
+                d1 = kap * s * w                 # dφ/dt1
+                d2 = kap * w                     # d²φ/dt1²
+                lp[r] = 2.0 * math.log(c)
+                gp[r] = -2.0 * tn * d1
+                hp[r] = 2.0 * d1 * d1 / (c * c) + 2.0 * tn * d2
         return lp, gp, hp
 
     def log_prior(self, theta):
-        """log of the priors on γ, λ (and the slope, if any), normalising constants left out."""
+        """log of the priors on γ, λ (and the slope and width, if any), normalising constants left out."""
         return self._prior(np.atleast_2d(theta))[0]
 
     def loglik(self, theta, K, N):

@@ -159,7 +159,7 @@ def _row_obj(ci, c, xs, lx, th, Tr, Kr, Nr, rs, buf):
     """The objective (−log posterior, before the reference turns a non-finite one into +inf) of one
     row ``th``; leaves what the gradient needs in ``rs`` and ``buf``.
 
-    ``ci`` = (family code, γ free, λ free, slope prior); ``c`` the constants of
+    ``ci`` = (family code, γ free, λ free, slope prior, width prior); ``c`` the constants of
     :meth:`analysis.fit.Solver.kernel_constants`; ``Tr`` the row's tanh values.
     """
     fam, gfree, lfree, slope = ci[0], ci[1], ci[2], ci[3]
@@ -182,6 +182,20 @@ def _row_obj(ci, c, xs, lx, th, Tr, Kr, Nr, rs, buf):
         lp = lp + -0.5 * d * d
         gp1 = -d / c[11]
         hp1 = c[12]
+    if ci[4]:                            # the width prior (Solver._width_prior)
+        w = c[14] * math.exp(c[13] * t1)
+        if w > c[15]:
+            phi = c[16] * (w - c[15])
+            cp = math.cos(phi)
+            if cp <= 0.0:
+                lp = lp + -math.inf
+            else:
+                tn = math.sin(phi) / cp
+                d1 = c[16] * c[13] * w
+                d2 = c[16] * w
+                lp = lp + 2.0 * math.log(cp)
+                gp1 = gp1 + -2.0 * tn * d1
+                hp1 = hp1 + (2.0 * d1 * d1 / (cp * cp) + 2.0 * tn * d2)
     lc = math.log1p(-(eg + el))
     b = math.exp(t1)
     sums = buf[_NLEVEL]

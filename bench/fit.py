@@ -92,7 +92,7 @@ TRUTHS = (
     ("steep (a=10, b=6,   g=.05, l=.03)", 10.0, 6.0, 0.05, 0.03),
 )
 #: The baseline: the bounded maximum-likelihood fit without the weak priors (Wichmann–Hill style).
-MLE = dict(gamma_prior=(1.0, 1.0), lam_prior=(1.0, 1.0), slope_prior=None)
+MLE = dict(gamma_prior=(1.0, 1.0), lam_prior=(1.0, 1.0), slope_prior=None, width_prior=None)
 #: (name, levels) of the experimental designs.
 DESIGNS = (
     ("paper eps 3..18", np.array([3, 6, 9, 12, 15, 18], float)),

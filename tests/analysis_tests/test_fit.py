@@ -35,7 +35,8 @@ def test_analytic_gradient(family, fixed):
         k[0] = 0
     m = Solver(x, FitOptions(family=family, slope_prior=(1.0, 1.0), **fixed))
     rng = np.random.default_rng(3)
-    th = m.starts(k, n)[:5] + rng.normal(0, 0.3, (5, 4))
+    # inside the box, whose slope bound is where the width prior's density ends
+    th = np.clip(m.starts(k, n)[:5] + rng.normal(0, 0.3, (5, 4)), m.lo + 0.05, m.hi - 0.05)
     K, N = np.broadcast_to(k, (5, 7)), np.broadcast_to(n, (5, 7))
     _, g, _ = m.evaluate(th, K, N)
     num = np.zeros_like(g)
@@ -54,7 +55,7 @@ def test_exact_hessian(family, fixed):
     k = np.array([0, 2, 4, 6, 9, 10, 11], float)
     n = np.full(7, 11.0)
     m = Solver(x, FitOptions(family=family, **fixed))
-    th = m.starts(k, n)[:5] + np.random.default_rng(4).normal(0, 0.3, (5, 4))
+    th = np.clip(m.starts(k, n)[:5] + np.random.default_rng(4).normal(0, 0.3, (5, 4)), m.lo + 0.05, m.hi - 0.05)
     K, N = np.broadcast_to(k, (5, 7)), np.broadcast_to(n, (5, 7))
     _, _, H = m.evaluate(th, K, N)
     num = np.zeros_like(H)
@@ -70,6 +71,52 @@ def test_exact_hessian(family, fixed):
     a, conv = m.lm(th, K, N, max_iter=500)[1:]
     b = mf.lm(th, K, N, max_iter=500)[1]
     assert np.all(a <= b + 1e-6) and conv.all()
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_width_prior_is_psignifits_with_exact_derivatives(family):
+    """The width prior: flat while F's 0.05–0.95 width is within the tested range R, then psignifit 4's
+    (1 + cos(π/2 · (width − R)/R)) / 2 to 0 at 3R; its gradient and curvature in the slope coordinate
+    are exact, and the box on the slope stops just short of 3R."""
+    x = LEVELS0 if family == "weibull" else LEVELS0 - 2.0
+    m = Solver(x, FitOptions(family=family, slope_prior=None, gamma_prior=(1, 1), lam_prior=(1, 1)))
+    R = math.log(18 / 3) if family == "weibull" else 18.0
+    R_int = R if family == "weibull" else R / m.scale
+    assert m.width_range == pytest.approx(R_int)
+    span = P._WIDTH_SPAN[family]
+    sign = -1.0 if family == "weibull" else 1.0
+    width = np.array([0.3, 0.9, 1.2, 1.7, 2.2, 2.9]) * R_int      # flat, then well inside the fall-off
+    t1 = np.log(width / span) / sign
+    th = np.zeros((len(t1), 4))
+    th[:, 1] = t1
+    lp = m.log_prior(th)
+    y = np.maximum(width - R_int, 0) / R_int
+    assert np.allclose(lp, np.log((1 + np.cos(np.pi / 2 * y)) / 2), atol=1e-12)
+    assert np.all(lp[:2] == 0.0)
+    _, gp, hp = m._prior(th)
+    h = 1e-6
+    up, dn = th.copy(), th.copy()
+    up[:, 1] += h
+    dn[:, 1] -= h
+    assert np.allclose(gp[:, 1], (m.log_prior(up) - m.log_prior(dn)) / (2 * h), rtol=1e-5, atol=1e-7)
+    assert np.allclose(hp[:, 1], -(m._prior(up)[1][:, 1] - m._prior(dn)[1][:, 1]) / (2 * h), rtol=1e-5, atol=1e-6)
+    edge = m.lo[1] if family == "weibull" else m.hi[1]            # width just short of 3R
+    assert span * math.exp(sign * edge) == pytest.approx(3 * R_int, rel=1e-5)
+    assert span * math.exp(sign * edge) < 3 * R_int
+    at_edge = np.zeros((1, 4))
+    at_edge[0, 1] = edge
+    assert -30 < m.log_prior(at_edge)[0] < -20                    # finite where the box stops
+    beyond = at_edge.copy()
+    beyond[0, 1] += sign * 0.1                                    # wider than 3R
+    assert m.log_prior(beyond)[0] == -np.inf
+    assert Solver(x, FitOptions(family=family, width_prior=None)).width_range == 0.0
+    assert Solver(np.array([0.0, 5.0]), FitOptions()).width_range == 0.0    # one positive level: no range
+
+
+def test_width_prior_options_are_checked():
+    for bad in [(0.0, 3.0), (2.0, 1.0), (1.0,)]:
+        with pytest.raises(ValueError, match="width_prior"):
+            FitOptions(width_prior=bad)
 
 
 def test_log_space_likelihood_far_tails():
@@ -215,8 +262,8 @@ def test_lambda_at_its_bound():
     assert top.ok and "lambda_at_bound" in top.flags and top.lam < 0.01
     fixed = fit(LEVELS0, np.array([0, 0, 2, 8, 11, 11, 11]), n, lam=0.0)
     assert fixed.lam == 0.0 and np.isfinite(fixed.loglik) and fixed.threshold().ok
-    plateau = fit(LEVELS0, np.full(7, 4000) * 0 + np.array([0, 1200, 2000, 2000, 2000, 2000, 2000]),
-                  np.full(7, 4000))                               # ψ stops at 0.5
+    plateau = fit(LEVELS0, np.array([0, 12000, 20000, 20000, 20000, 20000, 20000]),
+                  np.full(7, 40000))                              # ψ stops at 0.5, against the λ prior
     assert "lambda_at_bound" in plateau.flags
     assert plateau.threshold(0.75).status == "above"
 

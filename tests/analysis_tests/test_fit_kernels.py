@@ -2,12 +2,14 @@
 reference of analysis.fit.Solver (evaluate_reference, lm_reference) bit for bit; the run's speed is
 bench/analyze.py's."""
 import math
+import types
 
 import numpy as np
 import pytest
 
 from experiment.psychometric import FAMILIES
 
+from analysis import fit as P
 from analysis import fit_kernels as FK
 from analysis.bootstrap import extra_starts, refit
 from analysis.fit import FitOptions, Solver, fit
@@ -17,18 +19,50 @@ LEVELS0 = np.array([0, 3, 6, 9, 12, 15, 18], float)
 
 def _libm_numpy() -> bool:
     """Whether NumPy's exp and log here are the C library's, as the kernels' are (not so where NumPy
-    brings its own AVX-512 loops): then the kernels must equal the reference bit for bit."""
+    brings its own AVX-512 loops)."""
     x = np.random.default_rng(0).normal(0, 20, 2000)
     return all(np.exp(x) == [math.exp(v) for v in x]) and all(np.log(np.abs(x)) == [math.log(abs(v)) for v in x])
+
+
+def _libm(f, edge):
+    """A NumPy-like function that applies the C library's ``f`` element by element; ``edge(v)`` gives
+    the value where ``math`` raises (log 0, exp overflow), as the kernels' ``math`` calls give it."""
+    def g(x):
+        a = np.asarray(x, float)
+        out = np.empty(a.shape)
+        for i, v in enumerate(a.flat):
+            try:
+                out.flat[i] = f(v)
+            except (ValueError, OverflowError):
+                out.flat[i] = edge(v)
+        return out
+    return g
+
+
+_LOG_EDGE = lambda v: -math.inf if v == 0 else math.nan         # noqa: E731
+#: NumPy with the C library's exp, log, log1p and expm1: what the reference computes under it is what
+#: the kernels compute on any machine, so an iteration that sits on the edge of its stopping test does
+#: not stop one step apart (NumPy's AVX-512 exp and log differ from glibc's in the last bit).
+LIBM_NP = types.ModuleType("numpy_with_libm")
+LIBM_NP.__dict__.update(np.__dict__)
+LIBM_NP.exp = _libm(math.exp, lambda v: math.inf)
+LIBM_NP.expm1 = _libm(math.expm1, lambda v: math.inf)
+LIBM_NP.log = _libm(math.log, _LOG_EDGE)
+LIBM_NP.log1p = _libm(math.log1p, lambda v: _LOG_EDGE(v + 1.0))
+
+
+@pytest.fixture(autouse=True)
+def _reference_on_libm(monkeypatch):
+    """Where NumPy's exp and log are not the C library's, the reference (and the Solver around the
+    kernels) runs on :data:`LIBM_NP`, so that the two must still agree bit for bit."""
+    if not _libm_numpy():
+        monkeypatch.setattr(P, "np", LIBM_NP)
 
 
 def assert_same(a, b):
     a, b = np.asarray(a), np.asarray(b)
     assert a.shape == b.shape
-    if _libm_numpy():
-        assert np.array_equal(a, b, equal_nan=True), np.nanmax(np.abs(a - b))
-    else:
-        assert np.allclose(a, b, rtol=1e-9, atol=1e-12, equal_nan=True)
+    assert np.array_equal(a, b, equal_nan=True), np.nanmax(np.abs(a - b))
 
 
 def _problem(family, options, L, seed, B=60):
@@ -48,7 +82,8 @@ def _problem(family, options, L, seed, B=60):
 
 @pytest.mark.parametrize("family", FAMILIES)
 @pytest.mark.parametrize("options", [{}, {"gamma": 0.0}, {"lam": 0.02, "slope_prior": None},
-                                     {"gamma_prior": (1, 1), "lam_prior": (1, 1)}])
+                                     {"gamma_prior": (1, 1), "lam_prior": (1, 1)}, {"width_prior": None},
+                                     {"width_prior": (0.5, 2.0), "slope_prior": None}])
 @pytest.mark.parametrize("L", [7, 10])             # 10 levels: NumPy's pairwise sum runs eight sums
 def test_objective_gradient_hessian_and_iteration_equal_the_reference(family, options, L):
     m, th, K, N = _problem(family, options, L, seed=L)
