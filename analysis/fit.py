@@ -57,20 +57,22 @@ Why bounds and priors:
   u = −∞ where an optimiser drifts without end;
 * with 11 observers the likelihood alone is multimodal and biased: steep
   "step" fits (β → ∞) explain noise, put the 25 % point at the step, and
-  inflate ε̂ and its spread.  The weak slope and lapse priors cut the RMSE of
-  ε̂ at 0.25 by 8–27 % against the bounded MLE (bench/fit.py, 500 sets per
-  scenario, generating β from 2 to 6) and, in 150–200-set pilot runs, lifted
+  inflate ε̂ and its spread.  The weak priors put the RMSE of ε̂ at 0.25 at
+  0.46–0.88× the bounded MLE's with identical observers and 0.42–1.01× with
+  observers who differ (bench/fit.py, 500 sets per scenario, generating β
+  from 2 to 6) and, in 150–200-set pilot runs of an earlier version, lifted
   the 95 % bootstrap coverage from 0.88–0.93 (flat γ/λ priors, no slope
   prior) into the 0.92–0.98 band.
   ``FitOptions(gamma_prior=(1, 1), lam_prior=(1, 1), slope_prior=None,
   width_prior=None)`` gives the bounded MLE instead.
 
 Recovery (bench/fit.py, 11 observers, 500 simulated sets per scenario, the
-README's "Parameter recovery" table): the bias of ε̂ at 0.25 is between −0.20
-and +0.53 (ε units; true ε̂ 2.6–7.9), its RMSE 0.83–1.23, and the 95 %
-percentile intervals of :mod:`analysis.bootstrap` cover the true value
-0.946–0.980 of the time, inside the 0.92–0.98 band in every scenario; the
-RMSE is 0.79–0.995× psignifit 4.3's on the same 300 sets.
+README's "Parameter recovery" table): with identical observers the bias of ε̂
+at 0.25 is between −0.11 and +0.54 (ε units; true ε̂ 2.6–7.9), its RMSE
+0.88–1.23, and the 95 % percentile intervals of :mod:`analysis.bootstrap`
+cover the true value 0.950–0.980 of the time; the RMSE is 0.84–0.97×
+psignifit 4.3's on the same 300 sets, and 0.89–1.03× its (η free) on 100 sets
+with observers who differ.
 
 The slope and location live on wide boxes in a stable parameterisation:
 log α and log β for the Weibull (positive, scale-free), α and log β for the
