@@ -34,7 +34,7 @@ psignifit is set up as a lab would for this yes/no design: sigmoid
 "weibull" (its Weibull is the Gumbel of log ε, so levels are passed as log ε;
 an ε = 0 catch level goes to log(ε_min) − 5, where F ≈ 0), experiment type
 "yes/no", stimulus range the tested positive ε, η (overdispersion) fixed at 0
-with identical observers (≈0.5 s per fit instead of ≈15 s) and free with the
+with identical observers (≈0.5 s per fit instead of 4–8 s) and free with the
 30 % spread.  Its point estimate is the MAP;
 its interval is the equal-tailed credible interval of ε̂25 from 2000
 posterior samples (its own ``threshold(…, return_ci=True)`` at 0.25 comes
@@ -49,9 +49,10 @@ counts only, on the same sets.  Set i of a scenario draws its bootstrap from
 its own seed, so the numbers do not depend on ``--jobs``.  psignifit's results
 depend on the data set alone and are kept in ``bench/.cache/psignifit`` (one
 JSON per set, keyed by its counts and settings; ``--part psignifit`` fills it
-ahead of time), so a before/after pair of runs pays its ~15 s fits once.
-With the 30 % spread psignifit runs on the mid-range truth's two designs
-(``--psignifit-overdispersed-truths`` adds others, ~25 min of one core each).
+ahead of time), so a before/after pair of runs pays its slow fits once.
+With the 30 % spread psignifit runs on every truth's two designs (600 fits with η free;
+``--psignifit-overdispersed-truths`` picks fewer).  Filling the whole cache from empty took
+48 min on 2 cores (``--part psignifit --jobs 2``), the run itself with it 8.7 min.
 
 psignifit is not a dependency of this package.  ``make bench`` installs it into
 ``bench/.psignifit`` (``pip install --target bench/.psignifit --no-deps
@@ -106,10 +107,10 @@ PANELS = (
     ("alpha 30 %", 0.3),
 )
 SCENARIOS = {"homogeneous": (0,), "overdispersed": (1,), "all": (0, 1)}
-#: The truths whose overdispersed scenarios psignifit also fits (eta free, ~15 s a fit: 100 sets of each of
-#: the two designs is ~50 min of one core): the mid-range threshold.  The other truths' overdispersed
-#: scenarios run ours only (coverage, RMSE against the MLE); ``--psignifit-overdispersed-truths`` adds them.
-PSIGNIFIT_OVERDISPERSED_TRUTHS = (0,)
+#: The truths whose overdispersed scenarios psignifit also fits (eta free, 4–8 s a fit: 100 sets of each of
+#: the two designs is 7–13 min of one core): all three, as issue 15's paired rule asks of every scenario.
+#: ``--psignifit-overdispersed-truths`` takes fewer (then the others' overdispersed scenarios run ours only).
+PSIGNIFIT_OVERDISPERSED_TRUTHS = (0, 1, 2)
 
 
 def import_psignifit():
@@ -191,7 +192,7 @@ def psignifit_fit(ps, levels, k, n, rng, n_samples=2000, eta_free=False):
 
 
 #: Where psignifit's results are kept: they depend on the data set and its settings only, never on our
-#: fitter, so a "before" and an "after" run (and a rerun) share them instead of paying ~15 s a fit again.
+#: fitter, so a "before" and an "after" run (and a rerun) share them instead of paying 4–8 s a fit again.
 PSIGNIFIT_CACHE = os.path.join(HERE, ".cache", "psignifit")
 _PS = None                          # psignifit, imported once per worker process
 
@@ -348,10 +349,10 @@ def main(argv=None):
     ap.add_argument("--baseline-refits", type=int, default=100,
                     help="part C: samples refitted one fit() at a time for the baseline")
     ap.add_argument("--psignifit-sets-overdispersed", type=int, default=100,
-                    help="psignifit fits (eta free, ~15 s each) per overdispersed scenario")
+                    help="psignifit fits (eta free, 4-8 s each) per overdispersed scenario")
     ap.add_argument("--scenarios", choices=sorted(SCENARIOS), default="all",
                     help="observer panels: homogeneous (identical observers), overdispersed (alpha with a 30 %% "
-                         "log-normal spread; psignifit with eta free, ~15 s a fit) or all")
+                         "log-normal spread; psignifit with eta free, 4-8 s a fit) or all")
     ap.add_argument("--psignifit-overdispersed-truths", type=int, nargs="*", default=list(PSIGNIFIT_OVERDISPERSED_TRUTHS),
                     help="indices into TRUTHS (0 mid, 1 low, 2 steep) whose overdispersed scenarios psignifit fits")
     ap.add_argument("--no-baselines", dest="baselines", action="store_false",
