@@ -177,7 +177,7 @@ def test_fit_with_and_without_catch_trials():
 
 def test_the_guess_rate_is_not_inflated_where_the_paper_design_leaves_it_weakly_identified():
     """Without catch trials (ε = 3…18, 11 observers) γ rests on the prior: under the flat Beta(1.2, 1.2) of γ/0.5
-    the mean γ̂ was about 0.11 for a true 0.05 and ε̂25's RMSE 1.4× psignifit's; the lapse-like Beta(1.2, 6) keeps
+    the mean γ̂ was about 0.11 for a true 0.05 and ε̂25's RMSE 1.4× psignifit's; the lapse-like Beta(1.2, 8) keeps
     it near the truth (bench/fit.py holds the full comparison)."""
     rng = np.random.default_rng(21)
     x, n = LEVELS0[1:], np.full(6, 11)
