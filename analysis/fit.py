@@ -509,10 +509,13 @@ class Solver:
         if self.opts.width_prior is None:
             return 0.0
         xs = self.xs
-        if self.family == "weibull":
-            pos = xs[xs > 0]
-            return float(np.log(pos.max()) - np.log(pos.min())) if len(pos) > 1 else 0.0
-        return float(xs.max() - xs.min())
+        if self.family != "weibull":
+            return float(xs.max() - xs.min())
+        pos = xs[xs > 0]
+        R = float(np.log(pos.max()) - np.log(pos.min())) if len(pos) > 1 else 0.0
+        # levels so close that even the steepest β of the box is wider than b·R: no prior (it would be 0)
+        beta_max = math.exp((self.opts.log_beta_bounds or _LOG_BETA_WEIBULL)[1])
+        return R if _WIDTH_SPAN["weibull"] / beta_max < self.opts.width_prior[1] * R * (1 - 1e-3) else 0.0
 
     def _width_constants(self):
         """(s, span, a·R, κ) of the width prior: width = span·exp(s·t1), φ = κ·(width − a·R)."""

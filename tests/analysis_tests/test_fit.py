@@ -111,6 +111,9 @@ def test_width_prior_is_psignifits_with_exact_derivatives(family):
     assert m.log_prior(beyond)[0] == -np.inf
     assert Solver(x, FitOptions(family=family, width_prior=None)).width_range == 0.0
     assert Solver(np.array([0.0, 5.0]), FitOptions()).width_range == 0.0    # one positive level: no range
+    close = np.array([0.0, 10.0, 10.2])               # 3R narrower than F at the steepest β of the box
+    assert Solver(close, FitOptions()).width_range == 0.0
+    assert fit(close, [0, 5, 9], [11, 11, 11]).ok
 
 
 def test_width_prior_options_are_checked():
