@@ -519,8 +519,13 @@ def test_ctrl_c_during_a_write_waits_until_the_line_is_whole(tmp_path, monkeypat
         os.kill(os.getpid(), signal.SIGINT)          # Ctrl-C half-way through the line
         real(fd, data[10:])
     monkeypatch.setattr(SF, "_write_all", interrupted_write)
-    with pytest.raises(KeyboardInterrupt):
-        f.append(_full_row(trial=1))
+    # Ctrl-C as at a terminal, even where this test run was started with SIGINT ignored
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            f.append(_full_row(trial=1))
+    finally:
+        signal.signal(signal.SIGINT, old)
     f.close()
     assert [r["trial"] for r in read_rows(f.path)] == [1]
 
