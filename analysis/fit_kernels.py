@@ -12,13 +12,15 @@ step, as the reference's batched solve (which raises for the whole batch) does. 
 function the kernels leave to NumPy is tanh (in the logistic ``expit`` that maps γ and λ):
 NumPy has its own vectorised tanh, which differs from the C library's in the last bit, so
 the caller computes it with NumPy (:func:`tanh_arguments`, and ``np.tanh`` between the two
-halves of an iteration).  exp, log, log1p and expm1 are the C library's in both.
+halves of an iteration).  exp, log, log1p and expm1 are the C library's in both (the width
+prior's cos and sin too: the reference takes them from ``math``, row by row).
 
-So on this project's machines (x86-64 with AVX2, glibc, NumPy 2.3 and SciPy 1.17 wheels) the
-kernels equal the reference bit for bit (``tests/analysis_tests/test_fit_kernels.py``); where
-NumPy brings its own exp or log (its AVX-512 loops) or the two OpenBLAS builds differ, the
-last bits may differ, and an iteration whose stopping test sits on the edge may stop one step
-earlier or later.
+So on x86-64 with AVX2, glibc, NumPy 2.3 and SciPy 1.17 wheels the kernels equal the
+reference bit for bit; where NumPy brings its own exp or log (its AVX-512 loops) or the two
+OpenBLAS builds differ, the last bits may differ, and an iteration whose stopping test sits
+on the edge may stop one step earlier or later.  ``tests/analysis_tests/test_fit_kernels.py``
+holds them equal bit for bit on either machine: where NumPy's exp and log are its own, it
+runs the reference on the C library's.
 
 Why faster: the reference spends its time in NumPy's per-call overhead (a point fit's 32
 starts are arrays of 32 rows) and in values it computes and then masks away (``np.where``)
