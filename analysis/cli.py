@@ -15,9 +15,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 
-from stimuli.cliutil import add_config, add_verbosity, run_command, setup_logging_from
+from stimuli.cliutil import add_config, add_verbosity, exit_now, run_command, setup_logging_from
 from stimuli.scaling_file import load_scaling
 
 from analysis.config import load_analysis_config
@@ -71,5 +70,11 @@ def main(argv=None) -> int:
     return run_command("analyze", lambda: _analyze(args), user_errors=USER_ERRORS)
 
 
+def console() -> None:
+    """The ``analyze`` console command: :func:`main`, then the process ends without the interpreter's
+    teardown (:func:`stimuli.cliutil.exit_now`: half a second of ``analyze``'s five)."""
+    exit_now(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

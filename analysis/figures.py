@@ -123,8 +123,7 @@ def _curve(ax, rec, x_max, colour, label, lw=1.5, ls="-", ci_levels=(0.25,), cov
     ψ + ``bar_offset`` (curves of one panel get different offsets so their bars do not overlap)."""
     g = rec.group
     if points and len(g.x):
-        p = g.k / np.maximum(g.n, 1)
-        ax.scatter(g.x, p, s=12 + 60 * g.n / max(g.n.max(), 1), color=colour, alpha=0.6, edgecolor="none")
+        ax.scatter(*_points(rec), color=colour, alpha=0.6, edgecolor="none")
     if rec.ok:
         xs = np.linspace(0.0, x_max, 300)
         ax.plot(xs, psi(xs, rec.alpha, rec.beta, rec.gamma, rec.lam, rec.family), color=colour, lw=lw, ls=ls,
@@ -142,6 +141,12 @@ def _curve(ax, rec, x_max, colour, label, lw=1.5, ls="-", ci_levels=(0.25,), cov
                 ax.plot([t["value"]], [y], marker="|", color=colour, ms=10)
     else:
         ax.plot([], [], color=colour, ls=":", label=f"{label} (no fit)")
+
+
+def _points(rec):
+    """A fit's data points for a scatter: ε, the proportion of "yes" and the marker area (∝ trials)."""
+    g = rec.group
+    return g.x, g.k / np.maximum(g.n, 1), 12 + 60 * g.n / max(g.n.max(), 1)
 
 
 def _margins(width, height, nrow, ncol, left, right, bottom, top, wgap, hgap) -> dict:
@@ -174,10 +179,17 @@ def fig_conditions(records, obj: str, pooled: dict | None = None, title: str = "
     n_bars = len(illums) + bool(pooled)
     offsets = [0.05 * (j - (n_bars - 1) / 2) for j in range(n_bars)]     # one ψ row per curve's 95 % bar
     for ax, m in zip(axes.flat, mats):
+        dots = []                  # (ε, P(yes), area, colour): one scatter per panel, not one per curve
         for j, ill in enumerate(illums):
             for r in cond:
                 if r.group.material == m and r.group.illumination == ill:
-                    _curve(ax, r, x_max, _COLOURS[j % len(_COLOURS)], ill, bar_offset=offsets[j])
+                    _curve(ax, r, x_max, _COLOURS[j % len(_COLOURS)], ill, bar_offset=offsets[j], points=False)
+                    if len(r.group.x):
+                        dots.append((*_points(r), [_COLOURS[j % len(_COLOURS)]] * len(r.group.x)))
+        if dots:                   # drawn under every line, as one scatter per curve was (zorder 1 < 2)
+            x, y, area, colours = zip(*dots)
+            ax.scatter(np.concatenate(x), np.concatenate(y), s=np.concatenate(area), color=sum(colours, []),
+                       alpha=0.6, edgecolor="none")
         if pooled and m in pooled:
             _curve(ax, pooled[m], x_max, "black", "all (pooled)", lw=2.0, points=False, bar_offset=offsets[-1])
         ax.axhline(0.25, color="grey", lw=0.6, ls="--")
@@ -305,25 +317,34 @@ def fig_scaling(rows, s: dict, title: str, eps_max: float | None = None) -> byte
     fig, axes = plt.subplots(1, len(illums), figsize=(max(3.0, 0.55 * len(mats)) * len(illums), 3.6),
                              squeeze=False, sharey=True)
     for ax, ill in zip(axes[0], illums):
+        # one bar call per series and panel (a call per bar cost a third of analyze's figure time)
+        pos, h_meas, err_lo, err_hi, pos_s, h_sig = [], [], [], [], [], []
         for a, m in enumerate(mats):
             r = by.get((m, ill))
             if r is None:
                 continue
             e = r["eps_hat_input"]
             h = min(e, top) if math.isfinite(e) else 0.0
-            yerr = None
+            lo_e = hi_e = math.nan                      # no interval: no error bar at all (NaN draws nothing)
             if math.isfinite(r["ci95_lo"]) and math.isfinite(e):
-                yerr = [[max(h - r["ci95_lo"], 0)], [max(min(r["ci95_hi"], top) - h, 0)]]
-            ax.bar(a - 0.2, h, 0.4, color="#1f77b4" if ill != "average" else "#444444", yerr=yerr, capsize=2,
-                   error_kw={"lw": 0.8}, label="ε̂ measured" if a == 0 else None)
+                lo_e, hi_e = max(h - r["ci95_lo"], 0), max(min(r["ci95_hi"], top) - h, 0)
+            pos.append(a - 0.2)
+            h_meas.append(h)
+            err_lo.append(lo_e)
+            err_hi.append(hi_e)
             draw_clipped(ax, a - 0.2, e if math.isfinite(e) and e > top else r["ci95_hi"], top)
             es = r["eps_sigma"]
-            ax.bar(a + 0.2, min(es, top) if math.isfinite(es) else 0.0, 0.4,
-                   color="#ffbf00" if ill == "average" else "#ff7f0e", label="εσ = s·σ3" if a == 0 else None)
+            pos_s.append(a + 0.2)
+            h_sig.append(min(es, top) if math.isfinite(es) else 0.0)
             draw_clipped(ax, a + 0.2, es, top)
             if r["conservative"] is False:
                 ax.text(a + 0.2, (min(es, top) if math.isfinite(es) else 0) + 0.2, "!", ha="center", color="red",
                         fontsize=9)
+        if pos:
+            ax.bar(pos, h_meas, 0.4, color="#1f77b4" if ill != "average" else "#444444",
+                   yerr=[err_lo, err_hi] if any(math.isfinite(v) for v in err_lo) else None, capsize=2,
+                   error_kw={"lw": 0.8}, label="ε̂ measured")
+            ax.bar(pos_s, h_sig, 0.4, color="#ffbf00" if ill == "average" else "#ff7f0e", label="εσ = s·σ3")
         labels = list(mats)
         if ill == "average":          # Figure 9's bottom rows: sd σ3 and kA at the average εσ
             for a, m in enumerate(mats):

@@ -27,10 +27,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 from pathlib import Path
 
-from stimuli.cliutil import add_verbosity, run_command, setup_logging_from
+from stimuli.cliutil import add_verbosity, exit_now, run_command, setup_logging_from
 from stimuli.config import load_config
 from stimuli.errors import UserError
 from experiment.config import load_experiment_config
@@ -158,5 +157,11 @@ def _pilot(args) -> int:
     return 0
 
 
+def console() -> None:
+    """The ``pilot`` console command (and ``make pilot``): :func:`main`, then
+    :func:`stimuli.cliutil.exit_now`."""
+    exit_now(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

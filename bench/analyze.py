@@ -4,7 +4,7 @@ The study is the synthetic pilot (``pilot --synthetic``: 11 simulated observers 
 22 session files, 2,640 trials; 53 pooled fits with 1,000 bootstrap refits each and 55
 per-observer fits, 3 families each), or the session files of a folder given with ``--results``
 (e.g. the 22 files of ``make pilot`` on the stimuli of ``make stimuli``, with ``--manifest``).
-The baseline is a ``git archive`` copy of ``--baseline-rev`` (main before issue 19 by default)
+The baseline is a ``git archive`` copy of ``--baseline-rev`` (:data:`BASELINE_REV` by default)
 unpacked in the work folder.  Each run is the console command ``analyze`` in its own process,
 baseline and new code taking turns (``--runs`` each, default 3), so that both see the same load;
 per run: wall time, CPU time (the process and its worker processes) and peak resident memory
@@ -35,18 +35,23 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-#: main before issue 19's analysis work (with issue 15's generator prior, so its numbers are this tree's):
-#: "today's code".
-BASELINE_REV = "3373abb"
+#: main at the start of the last round of issue 19's analysis work (issue 15's fitter with its width prior,
+#: so its numbers are this tree's).  Main before issue 19's analysis work is 3373abb: its time is the
+#: issue's first "before", its numbers those of the fitter before the width prior.
+BASELINE_REV = "0e59c91"
 
 # The measured child: analyze's own entry point, then the resources of this process and its workers.
 CHILD = """
 import json, resource, sys
-from analysis.cli import main
-rc = main(sys.argv[1:])
+from analysis import cli
+rc = cli.main(sys.argv[1:])
 me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
 print(json.dumps({"rc": rc, "cpu": me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime,
                   "peak_mb": max(me.ru_maxrss, kids.ru_maxrss) / 1024}))
+if hasattr(cli, "console"):           # the console command of that code ends so (stimuli.cliutil.exit_now)
+    from stimuli.cliutil import exit_now
+    exit_now(rc)
+sys.exit(rc)
 """
 
 

@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
+import os
 import sys
-from typing import Callable
+from typing import Callable, NoReturn
 
 from stimuli.config import Config, load_config
 from stimuli.errors import UserError
@@ -142,5 +144,24 @@ def run_command(prog: str, command: Callable[[], int], user_errors: tuple[type[B
         return 130
 
 
+def exit_now(status: int) -> NoReturn:
+    """End a console command with ``status`` once its work is done, without the interpreter's teardown.
+
+    Python's exit frees every object of every module it has loaded; with numba's LLVM, SciPy,
+    matplotlib and pandas loaded that alone takes about half a second of one core, after the
+    last file was written.  Here the logs and the standard streams are flushed and closed, and
+    the process ends at once (``os._exit``).  Only for a command's very last step, after every
+    file it writes is closed and every worker joined: what a ``finally`` or ``atexit`` would still
+    do is skipped.  Tests call the commands' ``main`` instead, which returns.
+    """
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):     # a closed pipe or stream: nothing more can reach it
+            pass
+    os._exit(status)
+
+
 __all__ = ["USER_ERRORS", "MATERIAL_OVERRIDES", "add_config", "add_material_overrides", "add_common",
-           "add_cache_dir", "config_from", "run_command"]
+           "add_cache_dir", "config_from", "run_command", "exit_now"]

@@ -144,7 +144,21 @@ def test_console_scripts_name_every_command():
     from pathlib import Path
     scripts = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
     assert {v.split(":")[0] for v in scripts.values()} == set(COMMANDS)
-    assert scripts["pilot"] == "analysis.pilot:main" and scripts["calibrate"] == "analysis.calibration:main"
+    assert scripts["pilot"] == "analysis.pilot:console" and scripts["calibrate"] == "analysis.calibration:main"
+    assert scripts["analyze"] == "analysis.cli:console"
+
+
+def test_exit_now_flushes_the_log_and_the_streams(tmp_path):
+    """``exit_now`` skips the interpreter's teardown but not what a user reads: a log file's last record,
+    and stdout and stderr written to pipes (block-buffered, so lost by a bare ``os._exit``)."""
+    log = tmp_path / "run.log"
+    code = ("import logging, sys; from stimuli.cliutil import exit_now; "
+            f"logging.getLogger().addHandler(logging.FileHandler({str(log)!r})); "
+            "logging.getLogger().warning('last record'); print('out', end=''); print('err', end='', file=sys.stderr); "
+            "exit_now(3)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert (r.returncode, r.stdout, r.stderr) == (3, "out", "err")
+    assert log.read_text() == "last record\n"
 
 
 def test_verbosity_on_the_command_or_its_sub_command_means_the_same():

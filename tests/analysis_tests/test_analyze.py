@@ -120,6 +120,25 @@ def test_cli_exit_codes_and_messages(run, tmp_path, capsys):
     assert "cannot read" in capsys.readouterr().err
 
 
+def test_the_console_command_ends_at_once_and_loses_nothing(run, tmp_path):
+    """``python -m analysis.cli`` (the ``analyze`` console script) ends by ``exit_now``: its exit status,
+    its last line on stdout (a pipe, so buffered), every output and the complete log are there; a user
+    error still says what was wrong on stderr."""
+    root, m, files, res = run
+    out = tmp_path / "o"
+    r = subprocess.run([sys.executable, "-m", "analysis.cli", *map(str, files), "--out", str(out), "--n-boot", "20",
+                        "--workers", "2", "-q"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    names = {p.name for p in out.iterdir()}
+    assert EXPECTED <= names and r.stdout == f"analyze: wrote {len(names)} files to {out}; report: {out / 'report.html'}\n"
+    assert _without_seconds(out / "thresholds.csv")            # a whole table, header and rows
+    log = (out / "analysis.log").read_text()
+    assert log.endswith("\n") and "session file" in log
+    r = subprocess.run([sys.executable, "-m", "analysis.cli", str(tmp_path / "none.csv")], capture_output=True,
+                       text=True)
+    assert r.returncode == 2 and "none.csv" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_cli_help_and_light_import():
     r = subprocess.run([sys.executable, "-m", "analysis.cli", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "--skip-bad" in r.stdout and "--manifest" in r.stdout
