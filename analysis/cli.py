@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 
 from stimuli.cliutil import add_config, add_verbosity, exit_now, run_command, setup_logging_from
 from stimuli.scaling_file import load_scaling
@@ -71,8 +72,15 @@ def main(argv=None) -> int:
 
 
 def console() -> None:
-    """The ``analyze`` console command: :func:`main`, then the process ends without the interpreter's
-    teardown (:func:`stimuli.cliutil.exit_now`: half a second of ``analyze``'s five)."""
+    """The ``analyze`` console command: :func:`main` without the cyclic garbage collector, then the process
+    ends without the interpreter's teardown (:func:`stimuli.cliutil.exit_now`: half a second of
+    ``analyze``'s five).
+
+    Why no collector: its passes over every object loaded (numba's, SciPy's, matplotlib's), three full ones
+    while the fitter loads alone, cost about 0.4 s of CPU on the pilot, in the parent and again in the
+    forked workers that inherit those objects; the run makes few reference cycles (closed matplotlib
+    figures, in the workers), and its peak memory stays the same (222 MB, the pilot)."""
+    gc.disable()
     exit_now(main())
 
 

@@ -8,7 +8,7 @@ The baseline is a ``git archive`` copy of ``--baseline-rev`` (:data:`BASELINE_RE
 unpacked in the work folder.  Each run is the console command ``analyze`` in its own process,
 baseline and new code taking turns (``--runs`` each, default 3), so that both see the same load;
 per run: wall time, CPU time (the process and its worker processes) and peak resident memory
-(the largest process).  Printed: each run, the medians side by side and their ratios new /
+(the largest process), from ``os.wait4``.  Printed: each run, the medians side by side and their ratios new /
 baseline, the load average before and after, and the error: every number of every output CSV
 of the last new run against the last baseline run, as the largest relative difference (the
 ``seconds`` column, a fit's own wall time, is left out).  ``analysis.log`` and ``report.html``
@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import math
 import os
 import shutil
@@ -40,23 +39,20 @@ sys.path.insert(0, str(ROOT))
 #: issue's first "before", its numbers those of the fitter before the width prior.
 BASELINE_REV = "0e59c91"
 
-# The measured child: analyze's own entry point, then the resources of this process and its workers.
+# The measured child: the ``analyze`` console command of that code (its ``console``, where it has one:
+# no cyclic collector, no interpreter teardown), else its ``main`` as the console script ran it then.
 CHILD = """
-import json, resource, sys
+import sys
 from analysis import cli
-rc = cli.main(sys.argv[1:])
-me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-print(json.dumps({"rc": rc, "cpu": me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime,
-                  "peak_mb": max(me.ru_maxrss, kids.ru_maxrss) / 1024}))
-if hasattr(cli, "console"):           # the console command of that code ends so (stimuli.cliutil.exit_now)
-    from stimuli.cliutil import exit_now
-    exit_now(rc)
-sys.exit(rc)
+sys.argv[0] = "analyze"
+cli.console() if hasattr(cli, "console") else sys.exit(cli.main())
 """
 
 
 def run(code: Path, files: list[Path], out: Path, args) -> dict:
-    """One ``analyze`` of ``files`` into ``out`` with the code under ``code``; its measurements."""
+    """One ``analyze`` of ``files`` into ``out`` with the code under ``code``; its measurements: wall time,
+    CPU time of the process and the workers it waited for, and the peak resident memory of the largest
+    of them (``os.wait4``)."""
     cmd = [sys.executable, "-c", CHILD, *map(str, files), "--out", str(out), "-q"]
     if args.manifest:
         cmd += ["--manifest", str(args.manifest)]
@@ -65,14 +61,17 @@ def run(code: Path, files: list[Path], out: Path, args) -> dict:
     if args.no_figures:
         cmd += ["--no-figures"]
     env = dict(os.environ, PYTHONPATH=str(code))
-    t0 = time.perf_counter()
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=code)
-    wall = time.perf_counter() - t0
-    if p.returncode != 0:
-        sys.exit(f"bench/analyze.py: analyze failed with {code}:\n" + "\n".join(p.stderr.splitlines()[-8:]))
-    res = json.loads(p.stdout.strip().splitlines()[-1])
-    res["wall"] = wall
-    return res
+    with tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=err, cwd=code)
+        _, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+        p.returncode = os.waitstatus_to_exitcode(status)
+        if p.returncode != 0:
+            err.seek(0)
+            sys.exit(f"bench/analyze.py: analyze failed with {code}:\n"
+                     + "\n".join(err.read().decode(errors="replace").splitlines()[-8:]))
+    return {"wall": wall, "cpu": ru.ru_utime + ru.ru_stime, "peak_mb": ru.ru_maxrss / 1024}
 
 
 def _number(cell: str):
