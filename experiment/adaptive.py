@@ -9,21 +9,38 @@ over the parameters of the same ψ the analysis fits, equations 3–4,
 on a grid (:class:`ParamGrid`, from ``[adaptive]`` of the experiment config).
 Each answer multiplies the posterior of its condition by ψ ("yes") or 1 − ψ
 ("no") at the ε shown (a catch trial, the identical pair, at ε = 0); the next
-trial of a condition shows the ε of the manifest that minimises the expected
-entropy of that posterior after one more answer (QUEST+'s rule).  The
-posteriors only choose where to look: the thresholds are then fitted by the
-analysis from all observers' trials, exactly as for the constant design.
+trial of a condition shows the ε of the manifest that minimises, after one more
+answer, the expected value of the ``[adaptive] target``:
+
+* ``"threshold"`` (the default): the posterior variance of log ε̂25, the 25 %
+  threshold of equation 5 that the analysis reports, as a function of the grid
+  point (QUEST+ with a marginal target, Watson 2017: the parameters that do not
+  set ε̂25 are not worth trials of their own);
+* ``"entropy"``: the entropy of the whole posterior over (α, β, γ, λ), QUEST+'s
+  default rule (questplus's ``min_entropy``).
+
+The prior (``[adaptive] prior``) is uniform over the grid (``"uniform"``), or
+(``"pooled"``, the default) the likelihood of the answers that earlier observers
+gave in the same condition, raised to ``prior_weight``, times the uniform one:
+with 3 trials per condition and observer (120 trials) an observer's own answers
+barely move a uniform posterior, so that every observer would be shown nearly
+the same few ε, while the pooled fit of the analysis sees all observers' answers
+at once (README "Adaptive design").  The posteriors only choose where to look:
+the thresholds are then fitted by the analysis from all observers' trials,
+exactly as for the constant design.
 
 Two implementations of the same update and choice, which a test holds equal:
 
 * :class:`QuestPlusPosterior` — the reference, PyPI's ``questplus``
   (what PsychoPy's ``QuestPlusHandler`` wraps), whose likelihood table is
   replaced by :func:`likelihood_yes` (this project's ψ; ``questplus``'s own
-  linear-scale Weibull is the same function, to rounding); the runner and
-  ``experiment simulate`` use it, one update and choice taking about 50 ms in
-  the 2 s pause between two trials;
+  linear-scale Weibull is the same function, to rounding) and whose posterior
+  starts at the prior; questplus updates it and chooses by entropy, the
+  threshold target is :func:`expected_threshold_variance` of its posterior; the
+  runner and ``experiment simulate`` use it, one update and choice taking about
+  50 ms in the 2 s pause between two trials;
 * :class:`BatchPosterior` — many posteriors at once in NumPy (the benchmark's
-  millions of simulated updates), the expected entropy by four matrix products.
+  millions of simulated updates), either target by a few matrix products.
 
 Pure: numpy (and questplus) only; no PsychoPy.
 """
@@ -33,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from experiment.psychometric import psi
+from experiment.psychometric import P_THRESHOLD, psi, thresholds_array
 from experiment.schedule import Trial, condition_of, with_stimulus
 
 #: The answers of the yes/no task, in the order of QUEST+'s outcome domain.
@@ -88,6 +105,71 @@ def likelihood_yes(levels, grid: ParamGrid) -> np.ndarray:
     return psi(x, a, b, g, lam)
 
 
+#: What the choice of the next ε minimises (``[adaptive] target``).
+TARGETS = ("threshold", "entropy")
+#: Where a posterior starts (``[adaptive] prior``).
+PRIORS = ("pooled", "uniform")
+
+
+def log_threshold(grid: ParamGrid) -> np.ndarray:
+    """log ε̂25 (equation 5, ψ = :data:`~experiment.psychometric.P_THRESHOLD`) at every grid point, flat
+    (``ij`` order), the quantity whose posterior variance the ``"threshold"`` target minimises."""
+    if max(grid.gamma) >= P_THRESHOLD or max(grid.lam) >= 1 - P_THRESHOLD:
+        raise ValueError(f"the threshold target needs every gamma < {P_THRESHOLD} and lam < {1 - P_THRESHOLD} "
+                         f"(else psi never crosses {P_THRESHOLD} above eps = 0), got gamma {list(grid.gamma)}, "
+                         f"lam {list(grid.lam)}")
+    a, b, g, lam = grid.mesh()
+    t, _ = thresholds_array(P_THRESHOLD, a, b, g, lam)
+    return np.log(t).ravel()
+
+
+def log_prior_from_counts(counts, levels, grid: ParamGrid, weight: float = 1.0) -> np.ndarray:
+    """The ``"pooled"`` prior, as a log density over the grid (flat, ``ij`` order, up to a constant):
+    ``weight`` × the binomial log likelihood of ``counts``, ``{ε: (yes, n)}`` of earlier observers in
+    one condition (ε = 0: catch trials); ε that are no level of ``levels`` (nor 0) are refused."""
+    levels = np.asarray(levels, float)
+    out = np.zeros(grid.size)
+    if not counts:
+        return out
+    x = np.array(sorted(counts), float)
+    bad = [e for e in x if e != 0 and e not in levels]
+    if bad:
+        raise ValueError(f"prior counts at eps {bad}: no level of this condition ({levels.tolist()})")
+    yes = likelihood_yes(x, grid).reshape(len(x), -1)
+    k = np.array([counts[e][0] for e in x], float)[:, None]
+    n = np.array([counts[e][1] for e in x], float)[:, None]
+    out = (k * np.log(yes) + (n - k) * np.log1p(-yes)).sum(axis=0)
+    return weight * out
+
+
+def expected_threshold_variance(P: np.ndarray, L_yes: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """E over the next answer of the posterior variance of ``t`` (log ε̂25 per grid point), per level.
+
+    ``P``: posteriors, shape (n, G); ``L_yes``: ψ per level and grid point, (levels, G).  With
+    p_o = Σ P L_o, m_o = Σ P L_o t, s_o = Σ P L_o t², the posterior after answer o has variance
+    s_o/p_o − (m_o/p_o)², so the expectation is Σ_o (s_o − m_o²/p_o).  Returns (n, levels)."""
+    out = np.zeros((P.shape[0], L_yes.shape[0]))
+    for Lo in (L_yes, 1.0 - L_yes):
+        p = P @ Lo.T
+        m = (P * t) @ Lo.T
+        s2 = (P * (t * t)) @ Lo.T
+        out += s2 - m * m / np.maximum(p, np.finfo(float).tiny)
+    return out
+
+
+def _check_choice(target, grid):
+    if target not in TARGETS:
+        raise ValueError(f"target must be one of {TARGETS}, not {target!r}")
+    return log_threshold(grid) if target == "threshold" else None
+
+
+def _normalised(log_prior, size) -> np.ndarray:
+    lp = np.zeros(size) if log_prior is None else np.asarray(log_prior, float).reshape(-1, size)
+    lp = np.atleast_2d(lp)
+    p = np.exp(lp - lp.max(axis=1, keepdims=True))
+    return p / p.sum(axis=1, keepdims=True)
+
+
 def _check_levels(levels) -> np.ndarray:
     levels = np.asarray(levels, float)
     if levels.ndim != 1 or len(levels) == 0 or np.any(levels <= 0) or len(np.unique(levels)) != len(levels):
@@ -103,10 +185,16 @@ class QuestPlusPosterior:
     levels : sequence of float
         The ε the condition can show (its manifest rows), all > 0.
     grid : ParamGrid
-        The parameter grid; the prior is uniform over it.
+        The parameter grid.
+    target : str
+        What the next ε minimises (:data:`TARGETS`): the expected posterior variance of
+        log ε̂25 (``"threshold"``) or questplus's own expected entropy (``"entropy"``).
+    log_prior : array of grid.size, optional
+        The prior's log density (flat, ``ij`` order; :func:`log_prior_from_counts`);
+        None: uniform.
     """
 
-    def __init__(self, levels, grid: ParamGrid):
+    def __init__(self, levels, grid: ParamGrid, target: str = "threshold", log_prior=None):
         import questplus                          # xarray behind it: loaded only where a posterior is made
         import xarray as xr
         self.levels = _check_levels(levels)
@@ -127,6 +215,13 @@ class QuestPlusPosterior:
         self.questplus_likelihoods = lik.copy()
         self.qp.likelihoods = xr.DataArray(table, dims=lik.dims, coords=lik.coords)
         self._catch = None
+        self.target, self._t = target, _check_choice(target, grid)
+        self._yes = yes.reshape(len(self.levels), -1)
+        if log_prior is not None:                  # questplus's posterior starts at the prior
+            pdims = ("threshold", "slope", "lower_asymptote", "lapse_rate")
+            prior = xr.DataArray(_normalised(log_prior, grid.size).reshape(grid.shape), dims=pdims)
+            self.qp.prior = prior.transpose(*self.qp.prior.dims).assign_coords(self.qp.prior.coords)
+            self.qp.posterior = self.qp.prior.copy()
 
     def update(self, eps: float, response: str) -> None:
         """The answer ``response`` ("yes"/"no") to ε = ``eps`` (a level, or 0 for a catch trial)."""
@@ -145,8 +240,14 @@ class QuestPlusPosterior:
         self.qp.update(stim={"intensity": float(eps)}, outcome={"response": response})
 
     def next_eps(self) -> float:
-        """The level that minimises the expected posterior entropy after one more answer."""
-        return float(self.qp.next_stim["intensity"])
+        """The level that minimises the target's expected value after one more answer (the first of equal ones)."""
+        if self.target == "entropy":
+            return float(self.qp.next_stim["intensity"])
+        return float(self.levels[int(np.argmin(self.expected_threshold_variance()))])
+
+    def expected_threshold_variance(self) -> np.ndarray:
+        """:func:`expected_threshold_variance` of questplus's posterior, per level."""
+        return expected_threshold_variance(self.posterior().reshape(1, -1), self._yes, self._t)[0]
 
     def posterior(self) -> np.ndarray:
         """The posterior as an array of :attr:`ParamGrid.shape` (α, β, γ, λ)."""
@@ -178,21 +279,31 @@ class BatchPosterior:
     which is questplus's −Σ_o p_o Σ_θ P' log P' with P' = P L_o / p_o written out, so
     that it takes four matrix products for all posteriors and levels.
 
+    The threshold target is :func:`expected_threshold_variance`, three matrix products an outcome.
+
     Parameters
     ----------
     n : int
         Number of posteriors (e.g. simulated observers × experiments).
-    levels, grid :
+    levels, grid, target :
         As :class:`QuestPlusPosterior`.
+    log_prior : array (grid.size,) or (n, grid.size), optional
+        The priors' log densities (one for all, or one a posterior); None: uniform.
     """
 
-    def __init__(self, n: int, levels, grid: ParamGrid):
+    def __init__(self, n: int, levels, grid: ParamGrid, target: str = "threshold", log_prior=None):
         self.levels = _check_levels(levels)
         self.grid = grid
         yes = likelihood_yes(np.concatenate([[0.0], self.levels]), grid).reshape(len(self.levels) + 1, -1)
         self.L = np.stack([yes, 1.0 - yes])                       # (outcome, 1 + level, θ); level 0 is ε = 0
         self.LlogL = _xlogx(self.L[:, 1:])
-        self.P = np.full((n, grid.size), 1.0 / grid.size)
+        self.target, self._t = target, _check_choice(target, grid)
+        self.P = np.ascontiguousarray(np.broadcast_to(_normalised(log_prior, grid.size), (n, grid.size)))
+
+    def reset(self, which, log_prior=None) -> None:
+        """Posteriors ``which`` start again, at ``log_prior`` ((grid.size,) or one row each; None: uniform)."""
+        which = np.asarray(which)
+        self.P[which] = np.broadcast_to(_normalised(log_prior, self.grid.size), (len(which), self.grid.size))
 
     def update(self, which, eps, yes) -> None:
         """Answers ``yes`` (bool array) of posteriors ``which`` (index array) to ε ``eps``
@@ -220,9 +331,16 @@ class BatchPosterior:
             out += _xlogx(pk) - PlogP @ Lo.T - P @ self.LlogL[o].T
         return out
 
+    def expected_threshold_variance(self, which=None) -> np.ndarray:
+        """E[Var log ε̂25] per posterior and level, shape (len(which), len(levels))."""
+        P = self.P if which is None else self.P[np.asarray(which)]
+        t = self._t if self._t is not None else log_threshold(self.grid)
+        return expected_threshold_variance(P, self.L[0, 1:], t)
+
     def next_eps(self, which=None) -> np.ndarray:
-        """The level of least expected entropy for each posterior (the first of equal ones)."""
-        return self.levels[np.argmin(self.expected_entropy(which), axis=1)]
+        """The level of least expected target (:attr:`target`) for each posterior (the first of equal ones)."""
+        crit = self.expected_entropy(which) if self.target == "entropy" else self.expected_threshold_variance(which)
+        return self.levels[np.argmin(crit, axis=1)]
 
 
 class AdaptiveRun:
@@ -236,21 +354,34 @@ class AdaptiveRun:
         The parameter grid of every posterior.
     posterior : class
         :class:`QuestPlusPosterior` (the runner's) or anything with its ``update``
-        and ``next_eps``.
+        and ``next_eps`` and the same constructor.
+    target : str
+        :data:`TARGETS`, as :class:`QuestPlusPosterior`.
+    prior_counts : dict, optional
+        ``{condition: {ε: (yes, n)}}``, the earlier observers' answers (the ``"pooled"``
+        prior, :func:`log_prior_from_counts`); a condition left out starts uniform.
+    prior_weight : float
+        The power of their likelihood.
     """
 
-    def __init__(self, rows, grid: ParamGrid, posterior=QuestPlusPosterior):
+    def __init__(self, rows, grid: ParamGrid, posterior=QuestPlusPosterior, target: str = "threshold",
+                 prior_counts=None, prior_weight: float = 1.0):
         self.by_condition: dict[tuple, dict[float, dict]] = {}
         for r in sorted(rows, key=lambda r: r["stimulus_id"]):
             if r["pair_kind"] != "identical":
                 self.by_condition.setdefault(condition_of(r), {}).setdefault(float(r["eps"]), r)
         self.grid, self._make = grid, posterior
+        self.target, self.prior_counts, self.prior_weight = target, dict(prior_counts or {}), prior_weight
+        _check_choice(target, grid)
         self.posteriors: dict[tuple, object] = {}
         self._next: dict[tuple, float] = {}         # a condition's choice, kept until its next answer
 
     def posterior_of(self, cond):
         if cond not in self.posteriors:
-            self.posteriors[cond] = self._make(sorted(self.by_condition[cond]), self.grid)
+            levels = sorted(self.by_condition[cond])
+            counts = self.prior_counts.get(cond)
+            lp = log_prior_from_counts(counts, levels, self.grid, self.prior_weight) if counts else None
+            self.posteriors[cond] = self._make(levels, self.grid, target=self.target, log_prior=lp)
         return self.posteriors[cond]
 
     def prepare(self, trials) -> None:
@@ -300,4 +431,5 @@ class AdaptiveRun:
         return problems
 
 
-__all__ = ["OUTCOMES", "ParamGrid", "likelihood_yes", "QuestPlusPosterior", "BatchPosterior", "AdaptiveRun"]
+__all__ = ["OUTCOMES", "TARGETS", "PRIORS", "ParamGrid", "likelihood_yes", "log_threshold", "log_prior_from_counts",
+           "expected_threshold_variance", "QuestPlusPosterior", "BatchPosterior", "AdaptiveRun"]

@@ -30,6 +30,8 @@ SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 
 #: The designs of ``[experiment] design``.
 DESIGNS = ("constant", "adaptive")
+ADAPTIVE_TARGETS = ("threshold", "entropy")     # experiment.adaptive.TARGETS
+ADAPTIVE_PRIORS = ("pooled", "uniform")         # experiment.adaptive.PRIORS
 
 QUESTION = "Can you spot any differences in the material covering the two objects?"
 
@@ -79,7 +81,7 @@ class ExperimentSection:
 @dataclass(frozen=True)
 class AdaptiveSection:
     """The QUEST+ posteriors of the adaptive design (:mod:`experiment.adaptive`): a grid over
-    the parameters of ψ (equations 3–4), uniform prior.  α is geometric from ``alpha_min`` to
+    the parameters of ψ (equations 3–4).  α is geometric from ``alpha_min`` to
     ``alpha_max``; wide enough that the prior, not the grid, bounds the thresholds."""
     alpha_min: float = field(default=0.5, metadata=check(lo=0.0, lo_open=True))
     alpha_max: float = field(default=40.0, metadata=check(lo=0.0, lo_open=True))
@@ -87,8 +89,20 @@ class AdaptiveSection:
     beta: tuple[float, ...] = field(default=(1.5, 2.5, 4.0), metadata=check(lo=0.0, lo_open=True, nonempty=True))
     gamma: tuple[float, ...] = field(default=(0.01, 0.05, 0.15), metadata=check(lo=0.0, hi=1.0, nonempty=True))
     lam: tuple[float, ...] = field(default=(0.01, 0.05), metadata=check(lo=0.0, hi=1.0, nonempty=True))
+    #: What the next ε minimises after one more answer: ``threshold``, the posterior variance of
+    #: log ε̂25 (QUEST+ with a marginal target); ``entropy``, the whole posterior's entropy.
+    target: str = field(default="threshold", metadata=check(choices=ADAPTIVE_TARGETS))
+    #: ``pooled``: a participant's posterior of a condition starts at the likelihood of the answers
+    #: the other participants in the results folder gave there (snapshot at the first session,
+    #: kept beside the session files); ``uniform``: a flat prior over the grid.
+    prior: str = field(default="pooled", metadata=check(choices=ADAPTIVE_PRIORS))
+    #: The power of the earlier participants' likelihood in the pooled prior (1: as if one's own).
+    prior_weight: float = field(default=1.0, metadata=check(lo=0.0, hi=1.0, lo_open=True))
 
     def __post_init__(self):
+        if self.target == "threshold" and (max(self.gamma) >= 0.25 or max(self.lam) >= 0.75):
+            raise ConfigError(f"adaptive: target = \"threshold\" needs every gamma < 0.25 and lam < 0.75 (psi "
+                              f"must cross 0.25), got gamma {list(self.gamma)}, lam {list(self.lam)}")
         if self.alpha_max <= self.alpha_min:
             raise ConfigError(f"adaptive.alpha_max ({self.alpha_max}) must exceed adaptive.alpha_min "
                               f"({self.alpha_min})")
