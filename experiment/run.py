@@ -36,7 +36,9 @@ observers (:mod:`experiment.simulate`) and writes files of the same format.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import re
 import shlex
 import signal
 import sys
@@ -169,14 +171,15 @@ def plan_session(cfg: ExperimentConfig, participant: str, session: int, resume: 
     if e.design == "adaptive":
         previous.sort(key=lambda r: r["trial"])
         adaptive = replay_adaptive(cfg, participant, session, rows, schedule, others, previous,
-                                   mine[-1] if mine else None)
+                                   mine[-1] if mine else None, dry_run=dry_run, log=log)
     return Plan(cfg, participant, session, manifest, file_sha256(manifest), seed, trials, todo,
                 mine[-1] if mine else None, previous, adaptive)
 
 
 def replay_adaptive(cfg: ExperimentConfig, participant: str, session: int, rows, schedule, others: dict,
-                    previous: list, path) -> AdaptiveRun:
-    """The posteriors of ``participant`` before the next trial of ``session``: every answer of the
+                    previous: list, path, dry_run: bool = False, log=print) -> AdaptiveRun:
+    """The posteriors of ``participant`` before the next trial of ``session``: the prior
+    (``[adaptive] prior``; the pooled one from :func:`pooled_prior`), then every answer of the
     earlier sessions (which must be complete: the posteriors carry over), then this session's,
     replayed in the order they were given (:meth:`experiment.adaptive.AdaptiveRun.replay`)."""
     later = sorted(k for k in others if k > session)
@@ -193,13 +196,120 @@ def replay_adaptive(cfg: ExperimentConfig, participant: str, session: int, rows,
                                f"adaptive design session {session} continues the posteriors of session {k}, "
                                f"so finish session {k} first (experiment run ... --session {k} --resume)")
         earlier += got
-    run = AdaptiveRun(rows, ParamGrid.from_config(cfg.adaptive))
+    counts = None
+    if cfg.adaptive.prior == "pooled":
+        counts = pooled_prior(cfg, participant, rows, fresh=not (earlier or previous or any(others.values())),
+                              write=not dry_run, log=log)
+    run = make_adaptive_run(cfg, rows, counts)
     problems = run.replay(schedule, earlier + previous)
     if problems:
         raise SessionError(f"{participant}: replaying the answers so far does not give the trials the files "
                            f"hold ({problems[0]}){' in ' + str(path) if path else ''}; the files were not "
                            f"written with this configuration ([experiment] and [adaptive] of {cfg.source})")
     return run
+
+
+def make_adaptive_run(cfg: ExperimentConfig, rows, prior_counts=None) -> AdaptiveRun:
+    """A participant's :class:`~experiment.adaptive.AdaptiveRun` as ``[adaptive]`` says, starting at
+    ``prior_counts`` (``{condition: {ε: (yes, n)}}``) where the prior is pooled."""
+    a = cfg.adaptive
+    return AdaptiveRun(rows, ParamGrid.from_config(a), target=a.target,
+                       prior_counts=prior_counts if a.prior == "pooled" else None, prior_weight=a.prior_weight)
+
+
+def prior_filename(participant: str, exp_name: str) -> str:
+    """The pooled prior of ``participant``'s adaptive sessions, beside the session files."""
+    return f"{participant}_{exp_name}_prior.json"
+
+
+def count_answers(session_rows, manifest_rows, counts=None) -> dict:
+    """``{condition: {ε: [yes, n]}}`` of the main and catch trials (ε = 0) of ``session_rows`` whose
+    stimulus is a row of ``manifest_rows`` with the same ε (others are no data about these stimuli)."""
+    known = {r["stimulus_id"]: float(r["eps"]) for r in manifest_rows}
+    counts = {} if counts is None else counts
+    for r in session_rows:
+        if r["trial_type"] not in ("main", "catch") or known.get(r["stimulus_id"]) != float(r["eps"]):
+            continue
+        eps = 0.0 if r["trial_type"] == "catch" else float(r["eps"])
+        c = counts.setdefault(condition_of(r), {}).setdefault(eps, [0, 0])
+        c[0] += r["response"] == "yes"
+        c[1] += 1
+    return counts
+
+
+def _prior_json(participant: str, exp_name: str, sources: list, counts: dict) -> str:
+    return json.dumps({"participant": participant, "experiment": exp_name,
+                       "what": "the answers of other participants that this participant's adaptive posteriors "
+                               "start from (experiment.run.pooled_prior)",
+                       "sources": sources,
+                       "counts": [[*cond, eps, k, n] for cond in sorted(counts)
+                                  for eps, (k, n) in sorted(counts[cond].items())]}, indent=1) + "\n"
+
+
+def read_prior_file(path) -> dict:
+    """The counts ``{condition: {ε: (yes, n)}}`` of a :func:`prior_filename` file."""
+    try:
+        got = json.loads(Path(path).read_text())
+        counts = {}
+        for m, o, i, eps, k, n in got["counts"]:
+            counts.setdefault((m, o, i), {})[float(eps)] = (int(k), int(n))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SessionError(f"{path}: not a prior file ({exc})") from exc
+    return counts
+
+
+def pooled_prior(cfg: ExperimentConfig, participant: str, rows, fresh: bool, write: bool = True,
+                 log=print) -> dict:
+    """The pooled prior's counts of ``participant``: ``{condition: {ε: (yes, n)}}``.
+
+    Where the participant has no answer yet (``fresh``) they are the answers that every
+    *other* participant's session files of this experiment in the results folder hold
+    now (main and catch trials of this manifest's stimuli; a torn last line left out,
+    a file with other problems skipped and logged); they are written to
+    :func:`prior_filename` (replacing one that no answer depends on yet, unless not
+    ``write``).  Once the participant has answers, the posteriors must start where they
+    started, so that file is read back, never recomputed: a resume or the next session
+    replays the same prior whatever other participants added meanwhile."""
+    e = cfg.experiment
+    path = cfg.results_path / prior_filename(participant, e.name)
+    if not fresh:
+        if not path.is_file():
+            raise SessionError(f"{participant} has adaptive answers but no {path.name} in {cfg.results_path}: the "
+                               f"pooled prior their posteriors started from is lost, so they cannot be replayed. "
+                               f"Restore the file, or set [adaptive] prior = \"uniform\" only if the sessions "
+                               f"were run with it")
+        return read_prior_file(path)
+    pat = re.compile(r"(.+)_" + re.escape(e.name) + r"_" + session_file._FILE_DATE_RE + r"\.csv")
+    files = []
+    if cfg.results_path.is_dir():
+        for p in sorted(cfg.results_path.iterdir()):
+            m = pat.fullmatch(p.name)
+            if m and m.group(1) != participant:
+                files.append(p)
+    counts, sources = {}, []
+    for got in session_file.check_files(files):
+        bad = [p for p in got.problems if p is not got.torn]
+        if bad:
+            log(f"adaptive prior: {got.path.name} left out ({bad[0]})")
+            continue
+        if not got.rows or got.rows[0]["participant"] == participant:
+            continue
+        before = sum(n for c in counts.values() for _, n in c.values())
+        count_answers(got.rows, rows, counts)
+        sources.append([got.path.name, sum(n for c in counts.values() for _, n in c.values()) - before])
+    counts = {c: {eps: tuple(v) for eps, v in d.items()} for c, d in counts.items()}
+    if write:
+        cfg.results_path.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "w") as f:
+            f.write(_prior_json(participant, e.name, sources, counts))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        n = sum(n for c in counts.values() for _, n in c.values())
+        log(f"adaptive prior of {participant}: {n} answers of {len(sources)} other session file(s) "
+            f"({path.name})")
+    return counts
 
 
 def _refused(path) -> str:
@@ -606,6 +716,11 @@ def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str,
     (``simulate.rt_median_s``, ``rt_sigma``); an rt beyond the timeout is a
     timeout, recorded as "no" like the real runner does.  Onsets advance by
     rt (or the timeout) plus the pause, as in a real session.
+
+    In the adaptive design the observers run one after another, as a lab's would: with
+    ``[adaptive] prior = "pooled"`` each starts from the answers of the simulated observers
+    before it in this call (not from other files in ``out_dir``), kept beside its files as
+    the runner keeps it (:func:`prior_filename`).
     """
     manifest, rows = load_stimuli(cfg)
     model = load_model(model_name, cfg, manifest, rows)
@@ -617,11 +732,19 @@ def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str,
     width = max(2, len(str(participants)))
     start = datetime.now().astimezone().replace(microsecond=0)
     written = []
+    pooled = {}                                  # the answers of the observers before (the pooled prior)
     for k, obs in enumerate(observers, start=1):
         pid = check_participant(f"{prefix}{k:0{width}d}")
         pseed = participant_seed(cfg, pid, rows)
         schedule = schedule_for(rows, pid, pseed, e)
-        adaptive = AdaptiveRun(rows, ParamGrid.from_config(cfg.adaptive)) if e.design == "adaptive" else None
+        adaptive = None
+        if e.design == "adaptive":
+            prior = {c: {eps: tuple(v) for eps, v in d.items()} for c, d in pooled.items()}
+            adaptive = make_adaptive_run(cfg, rows, prior)
+            if cfg.adaptive.prior == "pooled":       # as the runner keeps it: beside the session files
+                Path(out_dir).mkdir(parents=True, exist_ok=True)
+                (Path(out_dir) / prior_filename(pid, e.name)).write_text(
+                    _prior_json(pid, e.name, [[f.name, None] for f in written], prior))
         for s in range(1, e.sessions + 1):
             trials = session_trials(schedule, s)
             plan = Plan(cfg, pid, s, manifest, sha, pseed, trials, trials, None, [], adaptive)
@@ -646,6 +769,8 @@ def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str,
                         adaptive.observe(t, "yes" if says_yes and not timed_out else "no")
                     clock += tm.timeout_s if timed_out else rt
             written.append(f.path)
+            if adaptive is not None:
+                count_answers(session_file.read_rows(f.path), rows, pooled)
     _write_predictions(out_dir, model, model_name, rows)
     return written
 

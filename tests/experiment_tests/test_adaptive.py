@@ -266,10 +266,14 @@ def test_image_observers_answer_adaptive_sessions(tmp_path):
     mrows = read_manifest(manifest)
     from experiment.schedule import schedule_for
     ecfg = load_experiment_config(cfg)
-    for pid in {r["participant"] for r in rows}:
+    from experiment.run import make_adaptive_run, prior_filename, read_prior_file
+    for pid in sorted({r["participant"] for r in rows}):
         mine = sorted((r for r in rows if r["participant"] == pid), key=lambda r: r["trial"])
         sched = schedule_for(mrows, pid, mine[0]["schedule_seed"], ecfg.experiment)
-        assert AdaptiveRun(mrows, ParamGrid.from_config(ecfg.adaptive)).replay(sched, mine) == []
+        # (from the pooled prior of the observers before it, kept beside the files)
+        prior = read_prior_file(tmp_path / "results" / "simulated" / prior_filename(pid, ecfg.experiment.name))
+        assert sum(n for c in prior.values() for _, n in c.values()) == 4 * (int(pid[-1]) - 1)
+        assert make_adaptive_run(ecfg, mrows, prior).replay(sched, mine) == []
 
 
 def test_a_participant_cannot_switch_design_between_sessions(adaptive_study):
