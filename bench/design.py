@@ -58,7 +58,7 @@ from analysis.fitting import fit_group  # noqa: E402
 from analysis.groups import ALL, Group  # noqa: E402
 from analysis.simstudy import coverage, observer_alphas  # noqa: E402
 from benchlib import measure  # noqa: E402
-from experiment.adaptive import BatchPosterior, ParamGrid  # noqa: E402
+from experiment.adaptive import PRIORS, TARGETS, BatchPosterior, ParamGrid  # noqa: E402
 from experiment.config import load_experiment_config  # noqa: E402
 from experiment.psychometric import psi, threshold  # noqa: E402
 from stimuli.config import load_config  # noqa: E402
@@ -102,54 +102,69 @@ def image_tables(levels, observers, studies, rng, manifest, experiment_config=No
 
 
 def constant_counts(p, cols, catch, rng):
-    """Pooled (k, n) per study over ε = 0 and the grid: each column of ``cols`` once per observer."""
+    """Each observer's (k, n) per study over ε = 0 and the grid, shape (studies, observers, 1 + L): each
+    column of ``cols`` once per observer."""
     S, O, W = p.shape
-    k, n = np.zeros((S, W)), np.zeros((S, W))
-    yes = rng.random((S, O, len(cols))) < p[:, :, cols]
-    k[:, cols] = yes.sum(axis=1)
-    n[:, cols] = O
+    k, n = np.zeros((S, O, W)), np.zeros((S, O, W))
+    k[:, :, cols] = rng.random((S, O, len(cols))) < p[:, :, cols]
+    n[:, :, cols] = 1
     if catch:
-        k[:, 0] = (rng.random((S, O, catch)) < p[:, :, :1]).sum(axis=(1, 2))
-        n[:, 0] = O * catch
+        k[:, :, 0] = (rng.random((S, O, catch)) < p[:, :, :1]).sum(axis=2)
+        n[:, :, 0] = catch
     return k, n
 
 
-def adaptive_counts(p, levels, grid, trials, catch, rng):
-    """Pooled (k, n) per study: each observer's trials of the condition placed by QUEST+ (one posterior each)."""
+def adaptive_counts(p, levels, grid, trials, catch, rng, target="threshold", prior="pooled", weight=1.0):
+    """Each observer's (k, n) per study, as :func:`constant_counts`: the trials of the condition placed by
+    QUEST+ (one posterior each).
+
+    The observers of a study run one after another, as the runner's participants do: with the
+    ``"pooled"`` prior observer j's posterior starts at the likelihood of observers 1 … j−1's
+    answers (raised to ``weight``), as :func:`experiment.run.pooled_prior` and
+    :func:`experiment.adaptive.log_prior_from_counts` make it; ``target`` is
+    :data:`experiment.adaptive.TARGETS`.  All studies at once (one posterior a study)."""
     S, O, W = p.shape
-    N = S * O
-    flat = p.reshape(N, W)
     base, extra = divmod(trials, CONDITIONS)
-    n_main = base + (rng.random(N) < extra / CONDITIONS)
-    length = int(n_main.max()) + catch
-    kinds = np.full((N, length), -1)                    # 1 main, 0 catch, -1 none
-    for i in range(N):
-        seq = np.array([1] * int(n_main[i]) + [0] * catch)
-        kinds[i, :len(seq)] = seq[rng.permutation(len(seq))]
-    post = BatchPosterior(N, levels, grid)
-    k, n = np.zeros((N, W)), np.zeros((N, W))
-    for step in range(length):
-        for kind in (1, 0):
-            who = np.flatnonzero(kinds[:, step] == kind)
-            if not who.size:
-                continue
-            if kind == 1:
-                eps = post.next_eps(who)
-                col = 1 + np.searchsorted(levels, eps)
-            else:
-                eps, col = np.zeros(who.size), np.zeros(who.size, int)
-            yes = rng.random(who.size) < flat[who, col]
-            post.update(who, eps, yes)
-            np.add.at(k, (who, col), yes)
-            np.add.at(n, (who, col), 1)
-    return k.reshape(S, O, W).sum(axis=1), n.reshape(S, O, W).sum(axis=1)
+    post = BatchPosterior(S, levels, grid, target=target)
+    logL = np.log(post.L)                               # (outcome, 1 + level, grid point)
+    acc = np.zeros((S, grid.size))                      # log likelihood of the observers before
+    everyone = np.arange(S)
+    k, n = np.zeros((S, O, W)), np.zeros((S, O, W))
+    for j in range(O):
+        post.reset(everyone, weight * acc if prior == "pooled" else None)
+        n_main = base + (rng.random(S) < extra / CONDITIONS)
+        length = int(n_main.max()) + catch
+        kinds = np.full((S, length), -1)                # 1 main, 0 catch, -1 none
+        for i in range(S):
+            seq = np.array([1] * int(n_main[i]) + [0] * catch)
+            kinds[i, :len(seq)] = seq[rng.permutation(len(seq))]
+        for step in range(length):
+            for kind in (1, 0):
+                who = np.flatnonzero(kinds[:, step] == kind)
+                if not who.size:
+                    continue
+                if kind == 1:
+                    eps = post.next_eps(who)
+                    col = 1 + np.searchsorted(levels, eps)
+                else:
+                    eps, col = np.zeros(who.size), np.zeros(who.size, int)
+                yes = rng.random(who.size) < p[who, j, col]
+                post.update(who, eps, yes)
+                acc[who] += logL[np.where(yes, 0, 1), col]
+                np.add.at(k, (who, j, col), yes)
+                np.add.at(n, (who, j, col), 1)
+    return k, n
 
 
 def _fit_one(job):
-    x, k, n, n_boot, seed = job
+    x, k, n, n_boot, seed = job                          # k, n: each observer's counts (observers, 1 + L)
     cfg = AnalysisConfig(n_boot=n_boot, family="weibull", families=("weibull",), workers=1, seed=seed)
-    keep = n > 0
-    rec = fit_group(Group("condition", "sim", "sim", "sim", ALL, x[keep], k[keep], n[keep]), cfg)
+    keep = n.sum(axis=0) > 0
+    # as analyze fits a condition: the pooled counts, and each observer's for the bootstrap's
+    # between-observer correlation (analysis.groups.Group.obs_k)
+    ok, on = k[:, keep], n[:, keep]
+    rec = fit_group(Group("condition", "sim", "sim", "sim", ALL, x[keep], ok.sum(axis=0), on.sum(axis=0),
+                          obs_k=ok, obs_n=on), cfg)
     if not rec.ok:
         return None
     t = rec.threshold(0.25)
@@ -180,6 +195,9 @@ def run(args):
     ex = load_experiment_config(args.experiment_config)
     sim, catch = ex.simulate, ex.experiment.catch_per_condition
     grid = ParamGrid.from_config(ex.adaptive)
+    aim = args.target or ex.adaptive.target
+    prior = args.prior or ex.adaptive.prior
+    weight = ex.adaptive.prior_weight if args.prior_weight is None else args.prior_weight
     levels = np.asarray(load_config(args.adaptive_config).quantize.eps, float)
     paper = np.asarray(load_config(args.stimuli_config).quantize.eps, float)
     missing = [e for e in paper if e not in levels]
@@ -206,7 +224,8 @@ def run(args):
     rows = []
     for name, tab, truths in populations:
         designs = [("constant", 240, lambda: constant_counts(tab, cols, catch, rng))]
-        designs += [("adaptive", T, (lambda T=T: adaptive_counts(tab, levels, grid, T, catch, rng)))
+        designs += [("adaptive", T, (lambda T=T: adaptive_counts(tab, levels, grid, T, catch, rng, aim,
+                                                                 prior, weight)))
                     for T in args.trials]
         for design, T, simulate in designs:
             (K, N), t_sim, peak = measure(simulate)
@@ -217,7 +236,8 @@ def run(args):
                      seconds=t_sim + time.perf_counter() - t0, sim_s=t_sim, peak=peak)
             rows.append(r)
     return rows, {"levels": levels, "paper": paper, "grid": grid, "catch": catch, "observers": sim.participants,
-                  "beta": sim.beta, "gamma": sim.gamma, "lam": sim.lam, "spread": sim.alpha_spread}
+                  "beta": sim.beta, "gamma": sim.gamma, "lam": sim.lam, "spread": sim.alpha_spread,
+                  "target": aim, "prior": prior, "weight": weight}
 
 
 def main(argv=None):
@@ -238,6 +258,11 @@ def main(argv=None):
                     help="the constant design's levels (default: config/default.toml)")
     ap.add_argument("--adaptive-config", default=os.path.join(ROOT, "config", "adaptive.toml"),
                     help="the adaptive design's grid (default: config/adaptive.toml)")
+    ap.add_argument("--target", choices=TARGETS, default=None,
+                    help="QUEST+'s target (default: [adaptive] target; 'entropy' is QUEST+'s own rule)")
+    ap.add_argument("--prior", choices=PRIORS, default=None,
+                    help="the posteriors' prior (default: [adaptive] prior; 'uniform': every observer from scratch)")
+    ap.add_argument("--prior-weight", type=float, default=None, help="default: [adaptive] prior_weight")
     ap.add_argument("--quick", action="store_true", help="40 studies, 100 refits, 1 worker: a smoke run")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -250,26 +275,30 @@ def main(argv=None):
           f"seed {args.seed}; catch trials per condition {info['catch']} (config/experiment.toml)")
     print(f"constant: eps {', '.join(f'{e:g}' for e in info['paper'])} once per observer; adaptive: QUEST+ over eps "
           f"{info['levels'][0]:g}..{info['levels'][-1]:g} ({len(info['levels'])} levels), posterior grid "
-          f"{len(g.alpha)} alpha x {len(g.beta)} beta x {len(g.gamma)} gamma x {len(g.lam)} lambda; Weibull "
+          f"{len(g.alpha)} alpha x {len(g.beta)} beta x {len(g.gamma)} gamma x {len(g.lam)} lambda, target "
+          f"{info['target']}, prior {info['prior']}" + (f" (weight {info['weight']:g})" if info["prior"] == "pooled"
+                                                       else "") + "; Weibull "
           f"observers beta {info['beta']:g}, gamma {info['gamma']:g}, lambda {info['lam']:g}, alpha spread "
           f"{info['spread']:g}")
     print(f"{'population':22s} {'design':9s} {'trials':>6s} {'fits':>5s} {'bias':>7s} {'RMSE':>6s} {'RMSE/c':>6s} "
-          f"{'med|e|':>6s} {'w95':>6s} {'cov95':>6s} {'±MC':>5s} {'s':>7s} {'s/c':>5s} {'sim s':>6s} {'sim MB':>7s} {'mem/c':>6s}")
+          f"{'med|e|':>6s} {'med/c':>5s} {'w95':>6s} {'cov95':>6s} {'±MC':>5s} {'s':>7s} {'s/c':>5s} {'sim s':>6s} {'sim MB':>7s} {'mem/c':>6s}")
     verdicts = []
     for name in dict.fromkeys(r["population"] for r in rows):
         group = [r for r in rows if r["population"] == name]
         base = group[0]
         for r in group:
             print(f"{name:22s} {r['design']:9s} {r['trials']:6d} {r['fits']:5d} {r['bias']:+7.3f} {r['rmse']:6.3f} "
-                  f"{r['rmse'] / base['rmse']:6.2f} {r['mae50']:6.3f} {r['w95']:6.2f} {r['cov95']:6.3f} {r['mc95']:5.3f} "
+                  f"{r['rmse'] / base['rmse']:6.2f} {r['mae50']:6.3f} {r['mae50'] / base['mae50']:5.2f} {r['w95']:6.2f} {r['cov95']:6.3f} {r['mc95']:5.3f} "
                   f"{r['seconds']:7.1f} {r['seconds'] / base['seconds']:5.2f} {r['sim_s']:6.2f} {r['peak'] / 2**20:7.1f} "
                   f"{r['peak'] / base['peak']:6.2f}" + (f"  ({r['no_fit']} without a fit)" if r["no_fit"] else ""))
-        ok = [r for r in group[1:] if r["rmse"] <= base["rmse"]]
-        best = min(ok, key=lambda r: r["main"]) if ok else None
-        verdicts.append(f"{name}: " + (f"adaptive reaches the constant design's RMSE {base['rmse']:.3f} at "
-                                       f"{best['main']} main trials per observer ({best['main'] / 240:.0%} of 240)"
-                                       if best else f"no adaptive budget reaches the constant design's RMSE "
-                                                    f"{base['rmse']:.3f}"))
+        verdict = []
+        for key, what in (("rmse", "RMSE"), ("mae50", "med|e|")):
+            ok = [r for r in group[1:] if r[key] <= base[key]]
+            best = min(ok, key=lambda r: r["main"]) if ok else None
+            verdict.append(f"reaches the constant design's {what} {base[key]:.3f} at {best['main']} main trials per "
+                           f"observer ({best['main'] / 240:.0%} of 240)" if best else
+                           f"reaches the constant design's {what} {base[key]:.3f} at no budget")
+        verdicts.append(f"{name}: adaptive " + "; ".join(verdict))
     print("\n".join(verdicts))
     print(f"total {time.perf_counter() - t0:.1f} s")
 
