@@ -224,11 +224,13 @@ def prior_filename(participant: str, exp_name: str) -> str:
 
 def count_answers(session_rows, manifest_rows, counts=None) -> dict:
     """``{condition: {ε: [yes, n]}}`` of the main and catch trials (ε = 0) of ``session_rows`` whose
-    stimulus is a row of ``manifest_rows`` with the same ε (others are no data about these stimuli)."""
+    stimulus is a row of ``manifest_rows`` (a main trial's with the same ε): others are no data about
+    these stimuli."""
     known = {r["stimulus_id"]: float(r["eps"]) for r in manifest_rows}
     counts = {} if counts is None else counts
     for r in session_rows:
-        if r["trial_type"] not in ("main", "catch") or known.get(r["stimulus_id"]) != float(r["eps"]):
+        if r["stimulus_id"] not in known or r["trial_type"] not in ("main", "catch") or (
+                r["trial_type"] == "main" and known[r["stimulus_id"]] != float(r["eps"])):
             continue
         eps = 0.0 if r["trial_type"] == "catch" else float(r["eps"])
         c = counts.setdefault(condition_of(r), {}).setdefault(eps, [0, 0])

@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from experiment.adaptive import AdaptiveRun, BatchPosterior, ParamGrid, QuestPlusPosterior, likelihood_yes
+from experiment.adaptive import (AdaptiveRun, BatchPosterior, ParamGrid, QuestPlusPosterior, likelihood_yes,
+                                 log_prior_from_counts)
 from experiment.config import load_experiment_config
 from experiment.run import SessionError, plan_session, simulate_sessions
 from experiment.schedule import build_adaptive_schedule, condition_of, session_trials
@@ -285,3 +286,136 @@ def test_a_participant_cannot_switch_design_between_sessions(adaptive_study):
     adaptive = load_experiment_config(write_config(root, experiment={"sessions": 2, "design": "adaptive"}))
     with pytest.raises(SessionError, match="another schedule.*design"):
         plan_session(adaptive, "P02", 2, resume=False)
+
+
+def _brute_threshold_variance(P, levels, grid):
+    """The threshold target by its definition, one grid point and answer at a time: for each level, each
+    answer's posterior by Bayes' rule and the variance of log eps25 under it (eps25 of each grid point from
+    experiment.psychometric.threshold), weighted by the answer's predictive probability."""
+    from experiment.psychometric import psi, threshold
+    pts = [(a, b, g, lam) for a in grid.alpha for b in grid.beta for g in grid.gamma for lam in grid.lam]
+    t = [np.log(threshold(0.25, *q).value) for q in pts]
+    out = []
+    for e in levels:
+        total = 0.0
+        for yes in (True, False):
+            w = [P[i] * (psi(e, *q) if yes else 1 - psi(e, *q)) for i, q in enumerate(pts)]
+            p = sum(w)
+            mean = sum(wi * ti for wi, ti in zip(w, t)) / p
+            total += p * sum(wi * (ti - mean) ** 2 for wi, ti in zip(w, t)) / p
+        out.append(total)
+    return np.array(out)
+
+
+def test_threshold_target_equals_a_brute_force_reference():
+    """The threshold target (expected posterior variance of log eps25 after one more answer) of BatchPosterior
+    and of QuestPlusPosterior against the plain computation, from a pooled prior and along answers; the
+    choice is the level of least expected variance."""
+    grid = ParamGrid.geometric(1.0, 30.0, 5, [1.5, 3.0], [0.02, 0.1], [0.01, 0.05])
+    lp = log_prior_from_counts({0.0: (1, 4), 4.0: (2, 6), 9.0: (5, 6)}, LEVELS, grid)
+    batch = BatchPosterior(2, LEVELS, grid, log_prior=lp)
+    ref = QuestPlusPosterior(LEVELS, grid, log_prior=lp)
+    assert batch.target == ref.target == "threshold"
+    rng = np.random.default_rng(1)
+    for step in range(6):
+        want = _brute_threshold_variance(ref.posterior().ravel(), LEVELS, grid)
+        np.testing.assert_allclose(batch.expected_threshold_variance()[0], want, rtol=1e-9)
+        np.testing.assert_allclose(ref.expected_threshold_variance(), want, rtol=1e-9)
+        assert batch.next_eps()[0] == ref.next_eps() == LEVELS[int(np.argmin(want))]
+        eps, yes = (0.0 if step == 3 else ref.next_eps()), bool(rng.random() < 0.5)
+        batch.update([0, 1], [eps, eps], [yes, yes])
+        ref.update(eps, "yes" if yes else "no")
+        np.testing.assert_allclose(batch.P[0], ref.posterior().ravel(), rtol=1e-10, atol=1e-15)
+    # the entropy target is questplus's own rule, also from a prior
+    e_batch = BatchPosterior(1, LEVELS, grid, target="entropy", log_prior=lp)
+    e_ref = QuestPlusPosterior(LEVELS, grid, target="entropy", log_prior=lp)
+    np.testing.assert_allclose(e_batch.expected_entropy()[0], e_ref.expected_entropy(), rtol=1e-10)
+    assert e_batch.next_eps()[0] == e_ref.next_eps()
+    with pytest.raises(ValueError, match="target must be one of"):
+        BatchPosterior(1, LEVELS, grid, target="variance")
+    with pytest.raises(ValueError, match="gamma < 0.25"):
+        BatchPosterior(1, LEVELS, ParamGrid.geometric(1.0, 30.0, 5, [2.0], [0.3], [0.01]))
+
+
+def test_pooled_prior_is_the_posterior_of_the_earlier_answers():
+    """log_prior_from_counts: a posterior started at the earlier observers' counts is the uniform one
+    updated with their answers one by one (any order); weight w is their likelihood to the power w."""
+    answers = [(4.0, True), (4.0, False), (9.0, True), (0.0, False), (2.0, False), (9.0, True)]
+    b = BatchPosterior(1, LEVELS, SMALL)
+    counts = {}
+    for e, yes in answers:
+        b.update([0], [e], [yes])
+        k, n = counts.get(e, (0, 0))
+        counts[e] = (k + yes, n + 1)
+    pooled = BatchPosterior(1, LEVELS, SMALL, log_prior=log_prior_from_counts(counts, LEVELS, SMALL))
+    np.testing.assert_allclose(pooled.P[0], b.P[0], rtol=1e-10)
+    half = BatchPosterior(1, LEVELS, SMALL, log_prior=log_prior_from_counts(counts, LEVELS, SMALL, 0.5))
+    np.testing.assert_allclose(half.P[0], np.sqrt(b.P[0]) / np.sqrt(b.P[0]).sum(), rtol=1e-10)
+    assert np.all(log_prior_from_counts({}, LEVELS, SMALL) == 0)
+    with pytest.raises(ValueError, match="no level"):
+        log_prior_from_counts({5.0: (1, 2)}, LEVELS, SMALL)
+    b.reset([0])                                                      # back to the uniform prior
+    np.testing.assert_array_equal(b.P[0], np.full(SMALL.size, 1 / SMALL.size))
+
+
+def test_the_runner_keeps_the_pooled_prior_of_a_participants_first_answer(adaptive_study):
+    """[adaptive] prior = "pooled": a new participant's posteriors start at the other participants' answers
+    in the results folder, snapshot in {participant}_{name}_prior.json when the first session is planned;
+    a resume replays that snapshot, whatever was added since (as the next session does: the resume test
+    above), and refuses without it."""
+    from datetime import datetime
+    from experiment.run import (_constant_fields, _trial_fields, make_adaptive_run, prior_filename,
+                                read_prior_file)
+    from experiment.schedule import schedule_for
+    root, cfg_path = adaptive_study
+    cfg = load_experiment_config(cfg_path)
+    assert cfg.adaptive.prior == "pooled" and cfg.adaptive.target == "threshold"
+    rows = read_manifest(root / "manifest.csv")
+    simulate_sessions(cfg, 2, "weibull", 3, cfg.results_path, "Q")        # two earlier participants
+    earlier = [r for f in sorted(cfg.results_path.glob("Q*.csv")) for r in read_rows(f)]
+    assert len(earlier) == 2 * (12 + 2)
+    prior_path = cfg.results_path / prior_filename("P01", "test")
+    plan_session(cfg, "P01", 1, resume=False, dry_run=True, log=lambda m: None)
+    assert not prior_path.exists()                                       # a dry run writes nothing
+    said = []
+    plan = plan_session(cfg, "P01", 1, resume=False, log=said.append)
+    assert "28 answers of 4 other session file(s)" in said[0]
+    counts = read_prior_file(prior_path)
+    assert sum(n for c in counts.values() for _, n in c.values()) == 28
+    assert sum(k for c in counts.values() for k, _ in c.values()) == sum(r["response"] == "yes" for r in earlier)
+    # the uninterrupted run from that prior, with the same answers
+    uninterrupted = make_adaptive_run(cfg, rows, counts)
+    full = []
+    for t in schedule_for(rows, "P01", plan.seed, cfg.experiment):
+        t = uninterrupted.choose(t)
+        full.append((t.session, t.trial, t.stimulus_id))
+        uninterrupted.observe(t, _answer(t))
+    assert full != [(t.session, t.trial, t.stimulus_id) for t in
+                    _chosen(make_adaptive_run(cfg, rows, None), schedule_for(rows, "P01", plan.seed, cfg.experiment))]
+    const = _constant_fields(cfg, plan, "2026-05-01T10:00:00.000+00:00", "human")
+    with SessionFile.create(cfg.results_path, "P01", "test", datetime(2026, 5, 1)) as f:
+        for k, t in enumerate(plan.todo[:5]):
+            t = plan.adaptive.choose(t)
+            assert (t.session, t.trial, t.stimulus_id) == full[k]
+            f.append(dict(const, **_trial_fields(t), response=_answer(t), rt=0.5, timed_out=0, onset=1.0 + k,
+                          pause_s=2.0))
+            plan.adaptive.observe(t, _answer(t))
+    simulate_sessions(cfg, 1, "weibull", 4, cfg.results_path, "R")        # a participant after P01's start
+    resumed = plan_session(cfg, "P01", 1, resume=True, log=lambda m: None)
+    assert read_prior_file(prior_path) == counts                          # the snapshot, not recomputed
+    for k, t in enumerate(resumed.todo):
+        t = resumed.adaptive.choose(t)
+        assert (t.session, t.trial, t.stimulus_id) == full[5 + k]
+        resumed.adaptive.observe(t, _answer(t))
+    prior_path.unlink()
+    with pytest.raises(SessionError, match="no P01_test_prior.json"):
+        plan_session(cfg, "P01", 1, resume=True, log=lambda m: None)
+
+
+def _chosen(run, trials):
+    out = []
+    for t in trials:
+        t = run.choose(t)
+        out.append(t)
+        run.observe(t, _answer(t))
+    return out
