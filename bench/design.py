@@ -12,9 +12,12 @@ unchanged:
   120, 240; a remainder is one more trial for that share of the conditions, here a
   coin per observer), each ε chosen by QUEST+ over the adaptive grid
   (config/adaptive.toml, 14 levels from 1 to 22) from that observer's answers so far, with the
-  posterior grid of ``[adaptive]`` in config/experiment.toml
-  (:class:`experiment.adaptive.BatchPosterior`, which a test holds equal to PyPI
-  ``questplus``);
+  posterior grid, target and prior of ``[adaptive]`` in config/experiment.toml
+  (:class:`experiment.adaptive.BatchPosterior`, which tests hold equal to PyPI
+  ``questplus`` and to a brute-force reference); the observers of a study run one after
+  another, as a lab's participants do, so that with the ``"pooled"`` prior each starts from
+  the answers of those before it (``--target``, ``--prior``, ``--prior-weight`` override the
+  config: ``--target entropy --prior uniform`` is the first version's rule);
 * both designs add ``catch_per_condition`` catch trials (ε = 0) per observer and
   condition, from config/experiment.toml, whatever its value; in the adaptive design
   they fall at random places among the condition's trials and update its posterior;
@@ -26,16 +29,19 @@ unchanged:
   CONFIG=config/adaptive.toml``; without them that population is skipped and said
   so), one condition drawn per study, its truth the population's predicted ε̂25;
 * the fit: :func:`analysis.fitting.fit_group` on the condition's counts pooled over
-  the 11 observers (Weibull, ``--boot`` parametric-bootstrap refits), as ``analyze``.
+  the 11 observers, with each observer's counts for the bootstrap's between-observer
+  correlation (Weibull, ``--boot`` parametric-bootstrap refits), as ``analyze``.
 
 Printed per population and design: trials per observer (over the 40 conditions,
 catch trials included), fits, bias and RMSE of ε̂25 against the truth, the median
 absolute error (``med|e|``: RMSE is ruled by the few fits extrapolated far beyond the
 tested range), the median width of the 95 % interval and its coverage with the Monte Carlo SE √(p(1−p)/n),
-the RMSE relative to the constant design's (the baseline, same studies, same
-observers), the time of simulating and fitting and the traced peak memory of the
+for the Weibull populations also the coverage of the population's *average* ψ's ε̂25
+(``cov95m``, :func:`mixture_eps25`, 4 % below the median observer's: what a pooled fit
+estimates), the RMSE and med|e| relative to the constant design's (the baseline, same
+studies, same observers), the time of simulating and fitting and the traced peak memory of the
 simulation (the posteriors), also as ratios to the baseline's.  The last lines say, per population, the fewest adaptive
-trials whose RMSE is at most the constant design's.
+trials whose RMSE (and med|e|) is at most the constant design's.
 
     .venv/bin/python bench/design.py [--studies 500] [--boot 1000] [--workers 2] [--quick] [--seed 0]
 """
@@ -179,7 +185,17 @@ def fit_all(x, K, N, n_boot, seed, workers):
     return [_fit_one(j) for j in jobs]
 
 
-def summarise(fits, truths):
+def mixture_eps25(alpha, beta, gamma, lam, spread, n=200001):
+    """ε̂25 of the population's average ψ (α log-normal with ``spread``), the threshold that the pooled
+    fit of many observers tends to: below the median observer's, since the sensitive observers say
+    "yes" first (4 % for β 3 and a 20 % spread).  Quadrature over α's quantiles."""
+    from scipy.optimize import brentq
+    from scipy.stats import norm
+    a = alpha * np.exp(spread * norm.ppf((np.arange(n) + 0.5) / n))
+    return brentq(lambda e: float(np.mean(psi(e, a, beta, gamma, lam))) - 0.25, 1e-3 * alpha, 1e3 * alpha)
+
+
+def summarise(fits, truths, mixture=None):
     got = [(f, t) for f, t in zip(fits, truths) if f is not None]
     est = np.array([f[0] for f, _ in got])
     lo = np.array([f[1] for f, _ in got])
@@ -187,8 +203,10 @@ def summarise(fits, truths):
     tr = np.array([t for _, t in got])
     err = est - tr
     cov, mc = coverage(lo, hi, tr)
+    covm = coverage(lo, hi, mixture)[0] if mixture is not None else float("nan")
     return {"fits": len(got), "no_fit": len(fits) - len(got), "bias": float(np.mean(err)),
-            "rmse": float(np.sqrt(np.mean(err ** 2))), "mae50": float(np.median(np.abs(err))), "w95": float(np.median(hi - lo)), "cov95": cov, "mc95": mc}
+            "rmse": float(np.sqrt(np.mean(err ** 2))), "mae50": float(np.median(np.abs(err))),
+            "w95": float(np.median(hi - lo)), "cov95": cov, "mc95": mc, "cov95m": covm}
 
 
 def run(args):
@@ -213,16 +231,17 @@ def run(args):
         alpha = target / unit
         tab = weibull_tables(alpha, sim.beta, sim.gamma, sim.lam, levels, sim.participants, args.studies,
                              sim.alpha_spread, rng)
-        populations.append((f"weibull eps25={target:g}", tab, np.full(args.studies, float(target))))
+        mix = mixture_eps25(alpha, sim.beta, sim.gamma, sim.lam, sim.alpha_spread)
+        populations.append((f"weibull eps25={target:g}", tab, np.full(args.studies, float(target)), mix))
     if not args.no_image:
         tab, truths = image_tables(levels, sim.participants, args.studies, rng, args.image_manifest,
                                    args.experiment_config)
         if tab is None:
             print(f"image observer: skipped ({truths})")
         else:
-            populations.append(("image observer", tab, truths))
+            populations.append(("image observer", tab, truths, None))
     rows = []
-    for name, tab, truths in populations:
+    for name, tab, truths, mix in populations:
         designs = [("constant", 240, lambda: constant_counts(tab, cols, catch, rng))]
         designs += [("adaptive", T, (lambda T=T: adaptive_counts(tab, levels, grid, T, catch, rng, aim,
                                                                  prior, weight)))
@@ -231,8 +250,8 @@ def run(args):
             (K, N), t_sim, peak = measure(simulate)
             t0 = time.perf_counter()                 # (tracemalloc would slow the fitter's Python severalfold)
             fits = fit_all(x, K, N, args.boot, args.seed, args.workers)
-            r = summarise(fits, truths)
-            r.update(population=name, design=design, trials=T + CONDITIONS * catch, main=T,
+            r = summarise(fits, truths, mix)
+            r.update(population=name, mixture=mix, design=design, trials=T + CONDITIONS * catch, main=T,
                      seconds=t_sim + time.perf_counter() - t0, sim_s=t_sim, peak=peak)
             rows.append(r)
     return rows, {"levels": levels, "paper": paper, "grid": grid, "catch": catch, "observers": sim.participants,
@@ -281,14 +300,14 @@ def main(argv=None):
           f"observers beta {info['beta']:g}, gamma {info['gamma']:g}, lambda {info['lam']:g}, alpha spread "
           f"{info['spread']:g}")
     print(f"{'population':22s} {'design':9s} {'trials':>6s} {'fits':>5s} {'bias':>7s} {'RMSE':>6s} {'RMSE/c':>6s} "
-          f"{'med|e|':>6s} {'med/c':>5s} {'w95':>6s} {'cov95':>6s} {'±MC':>5s} {'s':>7s} {'s/c':>5s} {'sim s':>6s} {'sim MB':>7s} {'mem/c':>6s}")
+          f"{'med|e|':>6s} {'med/c':>5s} {'w95':>6s} {'cov95':>6s} {'±MC':>5s} {'cov95m':>6s} {'s':>7s} {'s/c':>5s} {'sim s':>6s} {'sim MB':>7s} {'mem/c':>6s}")
     verdicts = []
     for name in dict.fromkeys(r["population"] for r in rows):
         group = [r for r in rows if r["population"] == name]
         base = group[0]
         for r in group:
             print(f"{name:22s} {r['design']:9s} {r['trials']:6d} {r['fits']:5d} {r['bias']:+7.3f} {r['rmse']:6.3f} "
-                  f"{r['rmse'] / base['rmse']:6.2f} {r['mae50']:6.3f} {r['mae50'] / base['mae50']:5.2f} {r['w95']:6.2f} {r['cov95']:6.3f} {r['mc95']:5.3f} "
+                  f"{r['rmse'] / base['rmse']:6.2f} {r['mae50']:6.3f} {r['mae50'] / base['mae50']:5.2f} {r['w95']:6.2f} {r['cov95']:6.3f} {r['mc95']:5.3f} {r['cov95m']:6.3f} "
                   f"{r['seconds']:7.1f} {r['seconds'] / base['seconds']:5.2f} {r['sim_s']:6.2f} {r['peak'] / 2**20:7.1f} "
                   f"{r['peak'] / base['peak']:6.2f}" + (f"  ({r['no_fit']} without a fit)" if r["no_fit"] else ""))
         verdict = []
@@ -298,7 +317,9 @@ def main(argv=None):
             verdict.append(f"reaches the constant design's {what} {base[key]:.3f} at {best['main']} main trials per "
                            f"observer ({best['main'] / 240:.0%} of 240)" if best else
                            f"reaches the constant design's {what} {base[key]:.3f} at no budget")
-        verdicts.append(f"{name}: adaptive " + "; ".join(verdict))
+        mix = group[0].get("mixture")
+        verdicts.append(f"{name}" + (f" (average psi's eps25 {mix:.3f})" if mix is not None else "")
+                        + ": adaptive " + "; ".join(verdict))
     print("\n".join(verdicts))
     print(f"total {time.perf_counter() - t0:.1f} s")
 
