@@ -61,7 +61,8 @@ OUTCOMES = ("yes", "no")
 class ParamGrid:
     """The parameter grid of the posteriors: α (geometric), β, γ, λ of equations 3–4.
 
-    The prior is uniform over the grid (so uniform in log α).
+    The ``"uniform"`` prior is uniform over the grid (so uniform in log α); the ``"pooled"`` one
+    (:func:`log_prior_from_counts`) multiplies it by the earlier observers' likelihood.
     """
     alpha: tuple[float, ...]
     beta: tuple[float, ...]
@@ -298,7 +299,7 @@ class BatchPosterior:
         self.L = np.stack([yes, 1.0 - yes])                       # (outcome, 1 + level, θ); level 0 is ε = 0
         self.LlogL = _xlogx(self.L[:, 1:])
         self.target, self._t = target, _check_choice(target, grid)
-        self.P = np.ascontiguousarray(np.broadcast_to(_normalised(log_prior, grid.size), (n, grid.size)))
+        self.P = np.array(np.broadcast_to(_normalised(log_prior, grid.size), (n, grid.size)))
 
     def reset(self, which, log_prior=None) -> None:
         """Posteriors ``which`` start again, at ``log_prior`` ((grid.size,) or one row each; None: uniform)."""
