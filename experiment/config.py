@@ -69,8 +69,9 @@ class ExperimentSection:
     #: condition ([adaptive]; :mod:`experiment.adaptive`).
     design: str = field(default="constant", metadata=check(choices=DESIGNS))
     #: The adaptive design's main trials per participant over all conditions and sessions
-    #: (120 over 40 conditions: 3 each), catch and practice trials not counted.
-    trials_per_observer: int = field(default=240, metadata=check(lo=1, hi=100000))
+    #: (120 over 40 conditions: 3 each, half the constant design's; README "Adaptive design"),
+    #: catch and practice trials not counted.
+    trials_per_observer: int = field(default=120, metadata=check(lo=1, hi=100000))
 
     def __post_init__(self):
         if not SAFE_NAME.fullmatch(self.name):
