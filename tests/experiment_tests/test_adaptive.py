@@ -142,6 +142,11 @@ def test_simulated_adaptive_sessions_are_deterministic_and_analysed(adaptive_stu
     assert len(a) == 4
     ra, rb = [_strip(read_rows(p)) for p in a], [_strip(read_rows(p)) for p in b]
     assert ra == rb                                       # the same seed: the same run
+    # sim02 started from sim01's answers (the pooled prior), as the files beside them say
+    from experiment.run import prior_filename, read_prior_file
+    pa, pb = (read_prior_file(root / d / prior_filename("sim02", "test")) for d in ("a", "b"))
+    assert pa == pb and sum(n for c in pa.values() for _, n in c.values()) == 12 + 2
+    assert read_prior_file(root / "a" / prior_filename("sim01", "test")) == {}
     rows = [r for f in ra for r in f]
     assert {r["design"] for r in rows} == {"adaptive"}
     main = [r for r in rows if r["trial_type"] == "main"]
