@@ -38,7 +38,8 @@ Two implementations of the same update and choice, which a test holds equal:
   starts at the prior; questplus updates it and chooses by entropy, the
   threshold target is :func:`expected_threshold_variance` of its posterior; the
   runner and ``experiment simulate`` use it, one update and choice taking about
-  50 ms in the 2 s pause between two trials;
+  3 ms (9 ms with the entropy target; default grid, 14 levels) in the 2 s pause
+  between two trials;
 * :class:`BatchPosterior` — many posteriors at once in NumPy (the benchmark's
   millions of simulated updates), either target by a few matrix products.
 
