@@ -52,7 +52,7 @@ import numpy as np
 from PIL import Image
 
 from stimuli.errors import UserError
-from stimuli.files import file_sha256
+from stimuli.files import atomic_write_text, file_sha256
 from stimuli.manifest import ManifestError, image_path, read_manifest
 
 from experiment import predictions_file, session_file
@@ -745,8 +745,8 @@ def simulate_sessions(cfg: ExperimentConfig, participants: int, model_name: str,
             adaptive = make_adaptive_run(cfg, rows, prior)
             if cfg.adaptive.prior == "pooled":       # as the runner keeps it: beside the session files
                 Path(out_dir).mkdir(parents=True, exist_ok=True)
-                (Path(out_dir) / prior_filename(pid, e.name)).write_text(
-                    _prior_json(pid, e.name, [[f.name, None] for f in written], prior))
+                atomic_write_text(Path(out_dir) / prior_filename(pid, e.name),
+                                  _prior_json(pid, e.name, [[f.name, None] for f in written], prior))
         for s in range(1, e.sessions + 1):
             trials = session_trials(schedule, s)
             plan = Plan(cfg, pid, s, manifest, sha, pseed, trials, trials, None, [], adaptive)
