@@ -120,6 +120,17 @@ def constant_counts(p, cols, catch, rng):
     return k, n
 
 
+def trial_kinds(n_main, catch: int, rng) -> np.ndarray:
+    """Each study's trials of one condition in a random order: ``(S, length)``, 1 a main trial, 0 a catch
+    trial, -1 none (a study with fewer main trials than the longest)."""
+    length = int(n_main.max()) + catch
+    kinds = np.full((len(n_main), length), -1)
+    for i in range(len(n_main)):
+        seq = np.array([1] * int(n_main[i]) + [0] * catch)
+        kinds[i, :len(seq)] = seq[rng.permutation(len(seq))]
+    return kinds
+
+
 def adaptive_counts(p, levels, grid, trials, catch, rng, target="threshold", prior="pooled", weight=1.0):
     """Each observer's (k, n) per study, as :func:`constant_counts`: the trials of the condition placed by
     QUEST+ (one posterior each).
@@ -139,11 +150,8 @@ def adaptive_counts(p, levels, grid, trials, catch, rng, target="threshold", pri
     for j in range(O):
         post.reset(everyone, weight * acc if prior == "pooled" else None)
         n_main = base + (rng.random(S) < extra / CONDITIONS)
-        length = int(n_main.max()) + catch
-        kinds = np.full((S, length), -1)                # 1 main, 0 catch, -1 none
-        for i in range(S):
-            seq = np.array([1] * int(n_main[i]) + [0] * catch)
-            kinds[i, :len(seq)] = seq[rng.permutation(len(seq))]
+        kinds = trial_kinds(n_main, catch, rng)
+        length = kinds.shape[1]
         for step in range(length):
             for kind in (1, 0):
                 who = np.flatnonzero(kinds[:, step] == kind)

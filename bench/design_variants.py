@@ -123,11 +123,8 @@ def seq_counts(p, levels, grid, trials, catch, rng, crit="H", share=0.0, post=No
     base, extra = divmod(trials, D.CONDITIONS)
     for j in range(O):
         n_main = base + (rng.random(S) < extra / D.CONDITIONS)
-        length = int(n_main.max()) + catch
-        kinds = np.full((S, length), -1)
-        for i in range(S):
-            seq = np.array([1] * int(n_main[i]) + [0] * catch)
-            kinds[i, :len(seq)] = seq[rng.permutation(len(seq))]
+        kinds = D.trial_kinds(n_main, catch, rng)
+        length = kinds.shape[1]
         lp = share * acc
         own = np.zeros((S, G))
         cnt = np.zeros(S, int)
