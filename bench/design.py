@@ -131,6 +131,16 @@ def trial_kinds(n_main, catch: int, rng) -> np.ndarray:
     return kinds
 
 
+def trial_steps(kinds):
+    """``(kind, studies)`` per trial position of :func:`trial_kinds`' ``kinds``: its main trials (kind 1)
+    first, then its catch trials (0), each the studies that have one there."""
+    for step in range(kinds.shape[1]):
+        for kind in (1, 0):
+            who = np.flatnonzero(kinds[:, step] == kind)
+            if who.size:
+                yield kind, who
+
+
 def adaptive_counts(p, levels, grid, trials, catch, rng, target="threshold", prior="pooled", weight=1.0):
     """Each observer's (k, n) per study, as :func:`constant_counts`: the trials of the condition placed by
     QUEST+ (one posterior each).
@@ -150,23 +160,17 @@ def adaptive_counts(p, levels, grid, trials, catch, rng, target="threshold", pri
     for j in range(O):
         post.reset(everyone, weight * acc if prior == "pooled" else None)
         n_main = base + (rng.random(S) < extra / CONDITIONS)
-        kinds = trial_kinds(n_main, catch, rng)
-        length = kinds.shape[1]
-        for step in range(length):
-            for kind in (1, 0):
-                who = np.flatnonzero(kinds[:, step] == kind)
-                if not who.size:
-                    continue
-                if kind == 1:
-                    eps = post.next_eps(who)
-                    col = 1 + np.searchsorted(levels, eps)
-                else:
-                    eps, col = np.zeros(who.size), np.zeros(who.size, int)
-                yes = rng.random(who.size) < p[who, j, col]
-                post.update(who, eps, yes)
-                acc[who] += logL[np.where(yes, 0, 1), col]
-                np.add.at(k, (who, j, col), yes)
-                np.add.at(n, (who, j, col), 1)
+        for kind, who in trial_steps(trial_kinds(n_main, catch, rng)):
+            if kind == 1:
+                eps = post.next_eps(who)
+                col = 1 + np.searchsorted(levels, eps)
+            else:
+                eps, col = np.zeros(who.size), np.zeros(who.size, int)
+            yes = rng.random(who.size) < p[who, j, col]
+            post.update(who, eps, yes)
+            acc[who] += logL[np.where(yes, 0, 1), col]
+            np.add.at(k, (who, j, col), yes)
+            np.add.at(n, (who, j, col), 1)
     return k, n
 
 

@@ -124,30 +124,25 @@ def seq_counts(p, levels, grid, trials, catch, rng, crit="H", share=0.0, post=No
     for j in range(O):
         n_main = base + (rng.random(S) < extra / D.CONDITIONS)
         kinds = D.trial_kinds(n_main, catch, rng)
-        length = kinds.shape[1]
         lp = share * acc
         own = np.zeros((S, G))
         cnt = np.zeros(S, int)
-        for step in range(length):
-            for kind in (1, 0):
-                who = np.flatnonzero(kinds[:, step] == kind)
-                if not who.size:
-                    continue
-                if kind == 1:
-                    z = lp[who] + own[who]
-                    P = np.exp(z - z.max(1, keepdims=True)); P /= P.sum(1, keepdims=True)
-                    col = 1 + post.choose(P)
-                    if fixed_n:
-                        f = cnt[who] < fixed_n
-                        if f.any():
-                            col[f] = 1 + np.searchsorted(levels, np.asarray(fixed)[(j + cnt[who][f]) % len(fixed)])
-                    cnt[who] += 1
-                else:
-                    col = np.zeros(who.size, int)
-                yes = rng.random(who.size) < p[who, j, col]
-                ll = post.logL[np.where(yes, 0, 1), col]
-                own[who] += ll
-                np.add.at(k, (who, col), yes); np.add.at(n, (who, col), 1)
+        for kind, who in D.trial_steps(kinds):
+            if kind == 1:
+                z = lp[who] + own[who]
+                P = np.exp(z - z.max(1, keepdims=True)); P /= P.sum(1, keepdims=True)
+                col = 1 + post.choose(P)
+                if fixed_n:
+                    f = cnt[who] < fixed_n
+                    if f.any():
+                        col[f] = 1 + np.searchsorted(levels, np.asarray(fixed)[(j + cnt[who][f]) % len(fixed)])
+                cnt[who] += 1
+            else:
+                col = np.zeros(who.size, int)
+            yes = rng.random(who.size) < p[who, j, col]
+            ll = post.logL[np.where(yes, 0, 1), col]
+            own[who] += ll
+            np.add.at(k, (who, col), yes); np.add.at(n, (who, col), 1)
         acc += own
     return k, n
 
