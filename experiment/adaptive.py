@@ -51,6 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from experiment.config import ADAPTIVE_PRIORS, ADAPTIVE_TARGETS
 from experiment.psychometric import P_THRESHOLD, psi, thresholds_array
 from experiment.schedule import Trial, condition_of, with_stimulus
 
@@ -107,10 +108,9 @@ def likelihood_yes(levels, grid: ParamGrid) -> np.ndarray:
     return psi(x, a, b, g, lam)
 
 
-#: What the choice of the next ε minimises (``[adaptive] target``).
-TARGETS = ("threshold", "entropy")
-#: Where a posterior starts (``[adaptive] prior``).
-PRIORS = ("pooled", "uniform")
+#: What the choice of the next ε minimises (``[adaptive] target``), and where a posterior starts
+#: (``[adaptive] prior``): the config's choices, defined once there.
+TARGETS, PRIORS = ADAPTIVE_TARGETS, ADAPTIVE_PRIORS
 
 
 def log_threshold(grid: ParamGrid) -> np.ndarray:

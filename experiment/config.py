@@ -30,8 +30,9 @@ SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 
 #: The designs of ``[experiment] design``.
 DESIGNS = ("constant", "adaptive")
-ADAPTIVE_TARGETS = ("threshold", "entropy")     # experiment.adaptive.TARGETS
-ADAPTIVE_PRIORS = ("pooled", "uniform")         # experiment.adaptive.PRIORS
+#: ``[adaptive] target`` and ``prior`` (experiment.adaptive's TARGETS and PRIORS).
+ADAPTIVE_TARGETS = ("threshold", "entropy")
+ADAPTIVE_PRIORS = ("pooled", "uniform")
 
 QUESTION = "Can you spot any differences in the material covering the two objects?"
 

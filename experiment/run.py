@@ -301,13 +301,7 @@ def pooled_prior(cfg: ExperimentConfig, participant: str, rows, fresh: bool, wri
         sources.append([got.path.name, sum(n for c in counts.values() for _, n in c.values()) - before])
     counts = {c: {eps: tuple(v) for eps, v in d.items()} for c, d in counts.items()}
     if write:
-        cfg.results_path.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "w") as f:
-            f.write(_prior_json(participant, e.name, sources, counts))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        atomic_write_text(path, _prior_json(participant, e.name, sources, counts))
         n = sum(n for c in counts.values() for _, n in c.values())
         log(f"adaptive prior of {participant}: {n} answers of {len(sources)} other session file(s) "
             f"({path.name})")
